@@ -1,0 +1,41 @@
+"""The 20 inertial parameters: per link, about the link frame's origin, in the link frame.
+
+Order per link (upper then lower), as Pinocchio's ``toDynamicParameters``:
+``m, m cx, m cy, m cz, Ixx, Ixy, Iyy, Ixz, Iyz, Izz`` in kg, kg m, kg m^2.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jaxleg._params import LegParams
+
+N_INERTIAL = 20
+INERTIAL_NAMES = tuple(
+    f"{link}.{name}"
+    for link in ("upper", "lower")
+    for name in ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz"))
+_TRIU = ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))
+
+
+def link_inertial(mass, com, inertia):
+    """(10,) parameters of one link about its frame's origin."""
+    i_origin = inertia + mass * (jnp.dot(com, com) * jnp.eye(3, dtype=com.dtype)
+                                 - jnp.outer(com, com))
+    second = jnp.stack([i_origin[i, j] for i, j in _TRIU])
+    return jnp.concatenate([mass[None], mass * com, second])
+
+
+def inertial_parameters(p: LegParams) -> jax.Array:
+    """The 20 inertial parameters of a leg, (20,) in kg, kg m, kg m^2."""
+    return jnp.concatenate([link_inertial(p.mass[i], p.com[i], p.inertia[i]) for i in range(2)])
+
+
+def unpack_link(pi: jax.Array):
+    """One link's (10,) parameters -> mass (), first moment m c (3,), inertia about the origin (3, 3)."""
+    mass, first = pi[0], pi[1:4]
+    i_origin = jnp.zeros((3, 3), pi.dtype)
+    for value, (i, j) in zip(pi[4:], _TRIU):
+        i_origin = i_origin.at[i, j].set(value).at[j, i].set(value)
+    return mass, first, i_origin

@@ -1,0 +1,170 @@
+"""The leg's physical parameters: a validated pytree of arrays."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+# Field name -> shape of one leg. Every field is an array leaf; a batch of legs
+# carries the same leading axes on every field.
+_FIELD_SHAPES: dict[str, tuple[int, ...]] = {
+    "upper_length": (),
+    "lower_length": (),
+    "mass": (2,),
+    "com": (2, 3),
+    "inertia": (2, 3, 3),
+    "gravity": (3,),
+}
+_FIELDS = tuple(_FIELD_SHAPES)
+_DEFAULT_GRAVITY = (0.0, 0.0, -9.81)
+# Relative slack for the symmetry, definiteness and triangle checks: a tensor
+# built in float32 must still pass.
+_INERTIA_RTOL = 1e-6
+
+
+def _is_concrete(value: Any) -> bool:
+    return not isinstance(value, jax.core.Tracer)
+
+
+def _solid_cylinder_inertia(mass: float, length: float, radius: float) -> np.ndarray:
+    """Inertia about the CoM of a solid cylinder along z, kg m^2."""
+    lateral = mass * (3.0 * radius**2 + length**2) / 12.0
+    return np.diag([lateral, lateral, 0.5 * mass * radius**2])
+
+
+@jax.tree_util.register_pytree_node_class
+class LegParams:
+    """Physical parameters of the 4-DoF leg (SI units).
+
+    Attributes:
+      upper_length: () m, hip to knee along link 1's +z axis.
+      lower_length: () m, knee to tip along link 2's +z axis.
+      mass: (2,) kg, upper and lower link.
+      com: (2, 3) m, each link's centre of mass in its own link frame (link 1's
+        frame sits at the hip, link 2's at the knee).
+      inertia: (2, 3, 3) kg m^2, each link's inertia about its centre of mass,
+        in its link frame.
+      gravity: (3,) m/s^2 in the world frame.
+
+    A batch of legs is one ``LegParams`` whose fields share leading axes, so
+    ``jax.jit``, ``jax.vmap`` and ``jax.grad`` pass straight through it.
+    Construction from concrete values checks shapes, signs, finiteness and that
+    each inertia is symmetric positive definite and obeys the triangle
+    inequality, raising ``ValueError`` naming the field; construction with
+    traced values (inside jit/vmap) checks nothing.
+    """
+
+    __slots__ = _FIELDS
+
+    upper_length: jax.Array
+    lower_length: jax.Array
+    mass: jax.Array
+    com: jax.Array
+    inertia: jax.Array
+    gravity: jax.Array
+
+    def __init__(self, *, upper_length, lower_length, mass, com, inertia,
+                 gravity=_DEFAULT_GRAVITY):
+        values = dict(upper_length=upper_length, lower_length=lower_length,
+                      mass=mass, com=com, inertia=inertia, gravity=gravity)
+        if all(_is_concrete(v) for v in values.values()):
+            _validate({k: np.asarray(v) for k, v in values.items()})
+        for name, value in values.items():
+            object.__setattr__(self, name, jnp.asarray(value))
+
+    def __setattr__(self, name, value):
+        raise AttributeError("LegParams is immutable; use p.replace(...)")
+
+    @classmethod
+    def default(cls) -> "LegParams":
+        """A nominal human-sized robot leg.
+
+        ========  ======  ======  =================  ==========================
+        link      length  mass    CoM (link frame)   inertia about CoM
+        ========  ======  ======  =================  ==========================
+        upper     0.40 m  3.0 kg  (0, 0, 0.20) m     solid cylinder, r = 5 cm
+        lower     0.40 m  1.5 kg  (0, 0, 0.18) m     solid cylinder, r = 3.5 cm
+        ========  ======  ======  =================  ==========================
+
+        Gravity is (0, 0, -9.81) m/s^2, so at q = 0 the leg points straight up.
+        """
+        return cls(
+            upper_length=0.40,
+            lower_length=0.40,
+            mass=np.array([3.0, 1.5]),
+            com=np.array([[0.0, 0.0, 0.20], [0.0, 0.0, 0.18]]),
+            inertia=np.stack([_solid_cylinder_inertia(3.0, 0.40, 0.05),
+                              _solid_cylinder_inertia(1.5, 0.40, 0.035)]),
+        )
+
+    def replace(self, **fields) -> "LegParams":
+        """A copy with the given fields replaced (validated like construction)."""
+        unknown = set(fields) - set(_FIELDS)
+        if unknown:
+            raise ValueError(f"LegParams has no field(s) {sorted(unknown)}; "
+                             f"expected some of {list(_FIELDS)}")
+        return LegParams(**{**self._asdict(), **fields})
+
+    @property
+    def batch_shape(self) -> tuple[int, ...]:
+        """Leading axes shared by every field; () for a single leg."""
+        return tuple(jnp.shape(self.upper_length))
+
+    def _asdict(self) -> dict[str, Any]:
+        return {name: getattr(self, name) for name in _FIELDS}
+
+    def tree_flatten(self):
+        return tuple(getattr(self, name) for name in _FIELDS), None
+
+    @classmethod
+    def tree_unflatten(cls, aux, children):
+        del aux
+        obj = object.__new__(cls)  # no validation: leaves may be tracers or None
+        for name, child in zip(_FIELDS, children):
+            object.__setattr__(obj, name, child)
+        return obj
+
+    def __repr__(self):
+        body = ", ".join(f"{k}={np.asarray(v).tolist()!r}" if _is_concrete(v) else f"{k}={v}"
+                         for k, v in self._asdict().items())
+        return f"LegParams({body})"
+
+
+def replace_unchecked(p: LegParams, **fields) -> LegParams:
+    """``p.replace(**fields)`` without validation, for values built inside transforms."""
+    leaves = {**p._asdict(), **fields}
+    return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(p), [leaves[k] for k in _FIELDS])
+
+
+def _validate(values: dict[str, np.ndarray]) -> None:
+    batch = values["upper_length"].shape
+    for name, value in values.items():
+        expected = batch + _FIELD_SHAPES[name]
+        if value.shape != expected:
+            raise ValueError(f"LegParams.{name} has shape {value.shape}; expected "
+                             f"{expected} (batch shape {batch} + {_FIELD_SHAPES[name]})")
+        if not np.issubdtype(value.dtype, np.number) or np.iscomplexobj(value):
+            raise ValueError(f"LegParams.{name} has dtype {value.dtype}; expected real numbers")
+        if not np.all(np.isfinite(value)):
+            raise ValueError(f"LegParams.{name} = {value.tolist()} is not finite")
+    for name in ("upper_length", "lower_length", "mass"):
+        if np.any(values[name] <= 0):
+            raise ValueError(f"LegParams.{name} = {values[name].tolist()}; expected > 0 "
+                             f"({'m' if 'length' in name else 'kg'})")
+    inertia = values["inertia"].astype(np.float64)
+    scale = np.abs(inertia).max(axis=(-1, -2), keepdims=True)
+    asym = np.abs(inertia - np.swapaxes(inertia, -1, -2))
+    if np.any(asym > _INERTIA_RTOL * scale):
+        raise ValueError(f"LegParams.inertia = {values['inertia'].tolist()} is not symmetric")
+    eig = np.linalg.eigvalsh(0.5 * (inertia + np.swapaxes(inertia, -1, -2)))
+    tol = _INERTIA_RTOL * scale[..., 0]
+    if np.any(eig <= tol):
+        raise ValueError(f"LegParams.inertia has principal moments {eig.tolist()}; "
+                         "expected a positive definite tensor (kg m^2)")
+    total = eig.sum(axis=-1, keepdims=True)
+    if np.any(total - 2.0 * eig < -tol):
+        raise ValueError(f"LegParams.inertia has principal moments {eig.tolist()}; expected "
+                         "each to be at most the sum of the other two (triangle inequality)")

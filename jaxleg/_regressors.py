@@ -1,0 +1,121 @@
+"""Linear-in-parameters forms of the dynamics: tau = Y(q, qd, qdd) theta.
+
+Two parametrisations:
+
+* the 20 inertial parameters, per link (upper then lower), about the link
+  frame's origin and in the link frame, in the order
+  ``m, m cx, m cy, m cz, Ixx, Ixy, Iyy, Ixz, Iyz, Izz``;
+* the paper's 5 CoM parameters theta' = (Lc1^2, Lc1, Lc2^2, Lc2, 1), Lc being
+  each link's CoM distance along its own z axis, scaled by a nominal leg.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxleg import _dynamics, _inertia, _kinematics, _newton_euler
+from jaxleg._params import LegParams, replace_unchecked
+
+N_COM = 5
+COM_NAMES = ("a", "b", "c", "d", "e")
+
+
+def _inertial_lagrangian(p: LegParams, pi: jax.Array, q: jax.Array, qd: jax.Array) -> jax.Array:
+    """L = K - P written linearly in the inertial parameters pi (20,).
+
+    Per link, with v_o the frame origin's velocity in the link frame and w the
+    link-frame angular velocity: K = 1/2 m v_o.v_o + v_o.(w x m c) + 1/2 w.I_o w
+    and P = -g.(m o + R m c). Only p's lengths and gravity are used.
+    """
+    rot, origins, origins_dot, omega = _kinematics.link_velocities(p, q, qd)
+    total = jnp.zeros((), q.dtype)
+    for link in range(2):
+        mass, first, i_origin = _inertia.unpack_link(pi[10 * link:10 * link + 10])
+        v = rot[link].T @ origins_dot[link]
+        w = omega[link]
+        kinetic = 0.5 * mass * jnp.dot(v, v) + jnp.dot(v, jnp.cross(w, first)) + 0.5 * w @ i_origin @ w
+        potential = -jnp.dot(p.gravity, mass * origins[link] + rot[link] @ first)
+        total = total + kinetic - potential
+    return total
+
+
+def inertial_regressor(p: LegParams, q: jax.Array, qd: jax.Array, qdd: jax.Array) -> jax.Array:
+    """Y (4, 20) with inverse_dynamics(p, q, qd, qdd) == Y @ _inertia.inertial_parameters(p).
+
+    Depends on p only through its lengths and gravity.
+    """
+    def tau(pi):
+        return _dynamics.euler_lagrange(lambda q, qd: _inertial_lagrangian(p, pi, q, qd), q, qd, qdd)
+    return jax.jacfwd(tau)(jnp.zeros(_inertia.N_INERTIAL, q.dtype))
+
+
+def com_parameters(p: LegParams) -> jax.Array:
+    """The paper's theta' = (Lc1^2, Lc1, Lc2^2, Lc2, 1), (5,) in m^2, m, m^2, m, 1."""
+    lc = p.com[..., 2]
+    return jnp.stack([lc[..., 0]**2, lc[..., 0], lc[..., 1]**2, lc[..., 1], jnp.ones_like(lc[..., 0])],
+                     axis=-1)
+
+
+def com_basis(p_nom: LegParams) -> jax.Array:
+    """T (20, 5) with inertial_parameters(p) == T @ theta, theta = com_parameters(p) / com_parameters(p_nom),
+    for every leg p that shares p_nom's masses, inertias and lateral CoM offsets.
+
+    The inertial parameters are quadratic in each link's CoM distance Lc, so
+    their Taylor coefficients at Lc = 0 are exact.
+    """
+    def pi_of(lc):
+        return _inertia.inertial_parameters(replace_unchecked(p_nom, com=p_nom.com.at[:, 2].set(lc)))
+    zero = jnp.zeros(2, p_nom.com.dtype)
+    const = pi_of(zero)
+    linear = jax.jacfwd(pi_of)(zero)
+    quad = 0.5 * jnp.diagonal(jax.jacfwd(jax.jacfwd(pi_of))(zero), axis1=1, axis2=2)
+    basis = jnp.stack([quad[:, 0], linear[:, 0], quad[:, 1], linear[:, 1], const], axis=1)
+    return basis * com_parameters(p_nom)
+
+
+def com_regressor(p_nom: LegParams, q: jax.Array, qd: jax.Array, qdd: jax.Array) -> jax.Array:
+    """The paper's Phi' = Phi(p_nom) diag(theta'(p_nom)), (4, 5).
+
+    For any leg p_true that differs from p_nom only in its CoM distances,
+    inverse_dynamics(p_true, ...) == com_regressor(p_nom, ...) @ theta with
+    theta = com_parameters(p_true) / com_parameters(p_nom), all ones for p_nom.
+    The constant column (e) is the torque of p_nom with both CoMs moved onto
+    the joint origins' xy plane: masses at the joints plus the rotational
+    inertia about the CoM and any lateral CoM offset.
+    """
+    return _newton_euler.inertial_regressor_ne(p_nom, q, qd, qdd) @ com_basis(p_nom)
+
+
+class Identifiability(NamedTuple):
+    """Which combinations of the 20 inertial parameters the torques determine."""
+
+    rank: jax.Array  # () numerical rank of the stacked regressor
+    singular_values: jax.Array  # (20,) descending, N m per unit parameter
+    base: jax.Array  # (20, 20) right singular vectors; rows [:rank] span the identifiable combinations
+
+
+def random_states(key: jax.Array, n: int, dtype=None, *, q_y_max: float = 1.2):
+    """n random (q, qd, qdd), each (n, 4), with |q_y_hip| <= q_y_max rad, away from gimbal lock."""
+    dtype = jnp.zeros(()).dtype if dtype is None else dtype
+    kq, kqd, kqdd = jax.random.split(key, 3)
+    limit = jnp.array([jnp.pi, q_y_max, jnp.pi, jnp.pi], dtype)
+    q = jax.random.uniform(kq, (n, 4), dtype, -1.0, 1.0) * limit
+    qd = jax.random.uniform(kqd, (n, 4), dtype, -3.0, 3.0)
+    qdd = jax.random.uniform(kqdd, (n, 4), dtype, -10.0, 10.0)
+    return q, qd, qdd
+
+
+def identifiability(p: LegParams, key: jax.Array, n_samples: int = 200) -> Identifiability:
+    """Numerical rank and base parameters of the 20-parameter regressor.
+
+    Stacks Y over n_samples random states (see ``random_states``), takes its SVD,
+    and counts singular values above max(shape) * eps * s_max.
+    """
+    q, qd, qdd = random_states(key, n_samples, p.mass.dtype)
+    y = jax.vmap(_newton_euler.inertial_regressor_ne, in_axes=(None, 0, 0, 0))(p, q, qd, qdd).reshape(-1, _inertia.N_INERTIAL)
+    _, s, vt = jnp.linalg.svd(y, full_matrices=True)
+    tol = max(y.shape) * jnp.finfo(y.dtype).eps * s[0]
+    return Identifiability(rank=jnp.sum(s > tol), singular_values=s, base=vt)
