@@ -1,5 +1,21 @@
 """jaxleg: differentiable adaptive control of a 4-DoF robot leg, in JAX."""
 
+from jaxleg._closed_loop import ACCELERATIONS as ACCELERATIONS
+from jaxleg._closed_loop import Log as Log
+from jaxleg._closed_loop import LoopConfig as LoopConfig
+from jaxleg._closed_loop import LoopSettings as LoopSettings
+from jaxleg._closed_loop import attach_payload as attach_payload
+from jaxleg._closed_loop import relative_error as relative_error
+from jaxleg._closed_loop import rollout as rollout
+from jaxleg._closed_loop import true_theta as true_theta
+from jaxleg._controllers import CONTROLLERS as CONTROLLERS
+from jaxleg._controllers import Gains as Gains
+from jaxleg._controllers import Model as Model
+from jaxleg._controllers import PARAMETRISATIONS as PARAMETRISATIONS
+from jaxleg._controllers import control as control
+from jaxleg._controllers import make_model as make_model
+from jaxleg._controllers import nominal_theta as nominal_theta
+from jaxleg._controllers import regressor as model_regressor
 from jaxleg._dynamics import bias_torque as bias_torque
 from jaxleg._dynamics import coriolis_matrix as coriolis_matrix
 from jaxleg._dynamics import forward_dynamics as forward_dynamics
@@ -9,6 +25,12 @@ from jaxleg._dynamics import kinetic_energy as kinetic_energy
 from jaxleg._dynamics import lagrangian as lagrangian
 from jaxleg._dynamics import mass_matrix as mass_matrix
 from jaxleg._dynamics import potential_energy as potential_energy
+from jaxleg._estimators import ESTIMATORS as ESTIMATORS
+from jaxleg._estimators import Estimator as Estimator
+from jaxleg._estimators import RLSState as RLSState
+from jaxleg._estimators import make_estimator as make_estimator
+from jaxleg._estimators import rls as rls
+from jaxleg._estimators import rls_sqrt as rls_sqrt
 from jaxleg._inertia import INERTIAL_NAMES as INERTIAL_NAMES
 from jaxleg._inertia import inertial_parameters as inertial_parameters
 from jaxleg._kinematics import Kinematics as Kinematics
@@ -32,6 +54,14 @@ from jaxleg._regressors import com_regressor as com_regressor
 from jaxleg._regressors import identifiability as identifiability
 from jaxleg._regressors import inertial_regressor as inertial_regressor
 from jaxleg._regressors import random_states as random_states
+from jaxleg._trajectories import MultiSine as MultiSine
+from jaxleg._trajectories import Quintic as Quintic
+from jaxleg._trajectories import Reference as Reference
+from jaxleg._trajectories import default_multisine as default_multisine
+from jaxleg._trajectories import default_quintic as default_quintic
+from jaxleg._trajectories import multisine as multisine
+from jaxleg._trajectories import quintic as quintic
+
 
 
 __version__ = "0.1.0"

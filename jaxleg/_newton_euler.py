@@ -1,56 +1,146 @@
-"""Fast dynamics: Newton-Euler in the inertial parameters, one forward derivative deep.
+"""Fast dynamics: explicit Newton-Euler written in scalars, no automatic differentiation.
 
 The Lagrangian functions in ``_dynamics`` are the reference; these compute the
-same quantities with one ``jax.jvp`` of the joint velocities (for the link
-accelerations) and one linear transpose (for J^T), instead of nested second and
-third derivatives, so they compile in a fraction of the time and run several
-times faster. They are what the plant, the controllers and the estimators use.
+same quantities in closed form. Every quantity is a tuple of scalar arrays
+(a 3-vector is three scalars), so the whole computation is elementwise: XLA
+fuses a forward-dynamics evaluation into a few kernels, and under ``vmap`` each
+scalar becomes a vector over legs, one fused GPU kernel for the batch. They are
+what the plant, controllers and estimators use, tested against the reference to
+1e-10 in float64.
 
-Per link, with world-frame angular velocity w, acceleration alpha, frame-origin
-acceleration a, first moment h = R m c and inertia about the origin
-I = R I_o R^T, the wrench the joints must supply about the link origin is
+Everything is in the world frame, about the link-frame origins (the hip for
+link 1, the knee for link 2). The joint axes are a1 = z, a2 = -Rz(q1) y,
+a3 = Rz(q1) Ry(-q2) x through the hip and a4 = R1 y through the knee. Per link,
+with angular velocity w, acceleration alpha, origin acceleration a, first
+moment h = R m c and inertia about the origin I = R I_o R^T, the joints supply
 f = m (a - g) + alpha x h + w x (w x h) and n = I alpha + w x (I w) + h x (a - g);
-tau = sum over links of J_o^T f + J_w^T n (virtual power).
+tau_4 = a4 . n2 and, carrying the knee's wrench to the hip,
+tau_1..3 = a_i . (n1 + n2 + knee x f2). The mass matrix is sum J^T Phi J over
+links, Phi the spatial inertia about the link origin.
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 
-from jaxleg import _dynamics, _inertia, _kinematics
-from jaxleg._params import LegParams, replace_unchecked
+from jaxleg import _dynamics, _inertia
+from jaxleg._params import LegParams
 
 
-def _velocities(p: LegParams, q: jax.Array, qd: jax.Array):
-    """World angular velocities (2, 3) rad/s and frame-origin velocities (2, 3) m/s."""
-    rot, origins = _kinematics.link_frames(p, q)
-    z = jnp.zeros(3, q.dtype).at[2].set(1.0)
-    rz_q1 = _kinematics._rot(2, q[0])
-    axes = jnp.stack([z, -rz_q1[:, 1], (rz_q1 @ _kinematics._rot(1, -q[1]))[:, 0], rot[0][:, 1]])
-    w1 = axes[:3].T @ qd[:3]
-    w2 = w1 + axes[3] * qd[3]
-    v2 = jnp.cross(w1, origins[1])
-    return jnp.stack([w1, w2]), jnp.stack([jnp.zeros_like(v2), v2])
+def _add(*vs):
+    return tuple(sum(c) for c in zip(*vs))
+
+
+def _scale(v, s):
+    return tuple(c * s for c in v)
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+class _Link(NamedTuple):
+    """One link's inertial parameters about its frame origin, link frame, as scalars."""
+
+    mass: jax.Array
+    first: tuple  # m c
+    inertia: tuple  # (Ixx, Ixy, Iyy, Ixz, Iyz, Izz)
+
+    def apply(self, cols, v):
+        """I_world v for I_world = R I_o R^T, R given by its columns."""
+        u = tuple(_dot(c, v) for c in cols)
+        xx, xy, yy, xz, yz, zz = self.inertia
+        iu = (xx * u[0] + xy * u[1] + xz * u[2], xy * u[0] + yy * u[1] + yz * u[2],
+              xz * u[0] + yz * u[1] + zz * u[2])
+        return _add(_scale(cols[0], iu[0]), _scale(cols[1], iu[1]), _scale(cols[2], iu[2]))
+
+    def first_world(self, cols):
+        return _add(_scale(cols[0], self.first[0]), _scale(cols[1], self.first[1]),
+                    _scale(cols[2], self.first[2]))
+
+
+def _links(pi: jax.Array):
+    return tuple(_Link(pi[10 * l], tuple(pi[10 * l + 1:10 * l + 4]), tuple(pi[10 * l + 4:10 * l + 10]))
+                 for l in range(2))
+
+
+class _Frames(NamedTuple):
+    r1: tuple  # columns of R1
+    r2: tuple  # columns of R2
+    axes: tuple  # the four world joint axes
+    knee: tuple  # m
+
+
+def _frames(p: LegParams, q: jax.Array) -> _Frames:
+    c1, c2, c3, c4 = (jnp.cos(q[i]) for i in range(4))
+    s1, s2, s3, s4 = (jnp.sin(q[i]) for i in range(4))
+    zero, one = jnp.zeros_like(c1), jnp.ones_like(c1)
+    a3 = (c1 * c2, s1 * c2, s2)  # column 0 of Rz(q1) Ry(-q2)
+    r1y = (-s1 * c3 - c1 * s2 * s3, c1 * c3 - s1 * s2 * s3, c2 * s3)
+    r1z = (s1 * s3 - c1 * s2 * c3, -c1 * s3 - s1 * s2 * c3, c2 * c3)
+    r2 = (_add(_scale(a3, c4), _scale(r1z, -s4)), r1y, _add(_scale(a3, s4), _scale(r1z, c4)))
+    axes = ((zero, zero, one), (s1, -c1, zero), a3, r1y)
+    return _Frames((a3, r1y, r1z), r2, axes, _scale(r1z, p.upper_length))
+
+
+def _rnea(fr: _Frames, links, gravity, qd, qdd):
+    a1, a2, a3, a4 = fr.axes
+    w_a = _scale(a1, qd[0])
+    w_b = _add(w_a, _scale(a2, qd[1]))
+    w1 = _add(w_b, _scale(a3, qd[2]))
+    w2 = _add(w1, _scale(a4, qd[3]))
+    al1 = _add(_scale(a1, qdd[0]), _scale(a2, qdd[1]), _scale(a3, qdd[2]),
+               _cross(w_a, _scale(a2, qd[1])), _cross(w_b, _scale(a3, qd[2])))
+    al2 = _add(al1, _scale(a4, qdd[3]), _cross(w1, _scale(a4, qd[3])))
+    g = tuple(gravity[i] for i in range(3))
+    acc2 = _add(_cross(al1, fr.knee), _cross(w1, _cross(w1, fr.knee)))
+
+    def wrench(link: _Link, cols, w, al, acc):
+        h = link.first_world(cols)
+        acc_g = _add(acc, _scale(g, -1.0))
+        f = _add(_scale(acc_g, link.mass), _cross(al, h), _cross(w, _cross(w, h)))
+        n = _add(link.apply(cols, al), _cross(w, link.apply(cols, w)), _cross(h, acc_g))
+        return f, n
+    zero3 = _scale(g, 0.0)
+    f1, n1 = wrench(links[0], fr.r1, w1, al1, zero3)
+    f2, n2 = wrench(links[1], fr.r2, w2, al2, acc2)
+    hip = _add(n1, n2, _cross(fr.knee, f2))
+    return jnp.stack([_dot(a1, hip), _dot(a2, hip), _dot(a3, hip), _dot(a4, n2)])
+
+
+def _mass_matrix(fr: _Frames, links) -> jax.Array:
+    upper, lower = links
+    axes = fr.axes
+    lin = [_cross(a, fr.knee) for a in axes[:3]]  # lower-link origin velocity per unit hip rate
+    h2 = lower.first_world(fr.r2)
+    i1 = [upper.apply(fr.r1, a) for a in axes[:3]]
+    i2 = [lower.apply(fr.r2, a) for a in axes]
+    hv = [_cross(h2, v) for v in lin]  # [h]x v
+    rows = [[None] * 4 for _ in range(4)]
+    for i in range(4):
+        for j in range(i, 4):
+            value = _dot(axes[i], i2[j])
+            if j < 3:
+                value = value + _dot(axes[i], i1[j]) + _dot(axes[i], hv[j])
+            if i < 3:
+                value = value + _dot(axes[j], hv[i])
+                if j < 3:
+                    value = value + lower.mass * _dot(lin[i], lin[j])
+            rows[i][j] = rows[j][i] = value
+    return jnp.stack([jnp.stack(r) for r in rows])
 
 
 def inverse_dynamics_pi(p: LegParams, pi: jax.Array, q: jax.Array, qd: jax.Array,
                         qdd: jax.Array) -> jax.Array:
     """tau (4,) N m of the leg whose 20 inertial parameters are pi; p gives lengths and gravity."""
-    rot, _ = _kinematics.link_frames(p, q)
-    vel = lambda q, qd: _velocities(p, q, qd)
-    (w, _), (alpha, acc) = jax.jvp(vel, (q, qd), (qd, qdd))
-    links = pi.reshape(2, 10)
-    mass, first = links[:, 0], links[:, 1:4]
-    i_link = jax.vmap(_inertia.unpack_link)(links)[2]
-    h = jnp.einsum("lij,lj->li", rot, first)
-    inertia = jnp.einsum("lij,ljk,lmk->lim", rot, i_link, rot)
-    acc_g = acc - p.gravity
-    force = mass[:, None] * acc_g + jnp.cross(alpha, h) + jnp.cross(w, jnp.cross(w, h))
-    iw = jnp.einsum("lij,lj->li", inertia, w)
-    moment = jnp.einsum("lij,lj->li", inertia, alpha) + jnp.cross(w, iw) + jnp.cross(h, acc_g)
-    _, transpose = jax.vjp(lambda qd: vel(q, qd), qd)
-    return transpose((moment, force))[0]
+    return _rnea(_frames(p, q), _links(pi), p.gravity, qd, qdd)
 
 
 def inverse_dynamics_ne(p: LegParams, q: jax.Array, qd: jax.Array, qdd: jax.Array) -> jax.Array:
@@ -69,12 +159,14 @@ def bias_torque_ne(p: LegParams, q: jax.Array, qd: jax.Array) -> jax.Array:
     return inverse_dynamics_ne(p, q, qd, jnp.zeros_like(q))
 
 
+def mass_matrix_pi(p: LegParams, pi: jax.Array, q: jax.Array) -> jax.Array:
+    """M(q) (4, 4) kg m^2 of the leg whose inertial parameters are pi."""
+    return _mass_matrix(_frames(p, q), _links(pi))
+
+
 def mass_matrix_ne(p: LegParams, q: jax.Array) -> jax.Array:
-    """Fast ``mass_matrix``: M(q) (4, 4) kg m^2, one unit acceleration per column."""
-    weightless = replace_unchecked(p, gravity=jnp.zeros_like(p.gravity))
-    pi = _inertia.inertial_parameters(p)
-    zero = jnp.zeros_like(q)
-    return jax.jacfwd(lambda qdd: inverse_dynamics_pi(weightless, pi, q, zero, qdd))(zero)
+    """Fast ``mass_matrix``: M(q) (4, 4) kg m^2."""
+    return mass_matrix_pi(p, _inertia.inertial_parameters(p), q)
 
 
 def cholesky_solve_4(m: jax.Array, b: jax.Array):
@@ -96,12 +188,26 @@ def cholesky_solve_4(m: jax.Array, b: jax.Array):
     x = [None] * n
     for i in reversed(range(n)):
         x[i] = (y[i] - sum(low[k][i] * x[k] for k in range(i + 1, n))) / low[i][i]
-    pivots = jnp.stack([low[i][i] for i in range(n)]) ** 2
-    return jnp.stack(x), jnp.min(pivots)
+    pivot = low[0][0] ** 2
+    for i in range(1, n):
+        pivot = jnp.minimum(pivot, low[i][i] ** 2)
+    return jnp.stack(x), pivot
 
 
 def forward_dynamics_ne(p: LegParams, q: jax.Array, qd: jax.Array, tau: jax.Array) -> jax.Array:
     """Fast ``forward_dynamics``: qdd (4,) rad/s^2, NaN where M is singular (gimbal lock)."""
-    m = mass_matrix_ne(p, q)
-    qdd, pivot = cholesky_solve_4(m, tau - bias_torque_ne(p, q, qd))
+    fr, links = _frames(p, q), _links(_inertia.inertial_parameters(p))
+    m = _mass_matrix(fr, links)
+    qdd, pivot = cholesky_solve_4(m, tau - _rnea(fr, links, p.gravity, qd, jnp.zeros_like(qd)))
     return jnp.where(pivot > _dynamics.singular_pivot_threshold(m), qdd, jnp.nan)
+
+
+def momentum_pi(p: LegParams, pi: jax.Array, q: jax.Array, qd: jax.Array) -> jax.Array:
+    """Generalised momentum dK/dqd = M(q) qd, (4,) N m s, for inertial parameters pi."""
+    return mass_matrix_pi(p, pi, q) @ qd
+
+
+def momentum_free_torque_pi(p: LegParams, pi: jax.Array, q: jax.Array, qd: jax.Array) -> jax.Array:
+    """n(q, qd) = tau - d/dt(M qd) = G(q) - C(q, qd)^T qd, (4,) N m: what needs no acceleration."""
+    dp_dq_qd = jax.jvp(lambda q: momentum_pi(p, pi, q, qd), (q,), (qd,))[1]
+    return inverse_dynamics_pi(p, pi, q, qd, jnp.zeros_like(q)) - dp_dq_qd

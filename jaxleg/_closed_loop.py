@@ -1,0 +1,267 @@
+"""The paper's experiment as one jitted ``lax.scan``: reference -> controller -> plant -> estimator.
+
+Time runs in control steps of ``control_dt`` s (100 Hz by default). In step k
+the controller sees the measured state at t_k and the reference, its torque is
+held (zero-order hold) over [t_k, t_k+1) while the plant takes ``substeps``
+integration steps, and then the estimator takes one regression pair.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxleg import _controllers, _estimators, _inertia, _newton_euler, _plant, _regressors
+from jaxleg._controllers import Gains, Model
+from jaxleg._params import LegParams, replace_unchecked
+
+ACCELERATIONS = ("true", "difference", "filtered")
+_N_FIT_STATES = 32  # random states whose stacked regressor defines identifiability and fitted truths
+_FIT_KEY = 20240601
+
+
+class LoopConfig(NamedTuple):
+    """Static choices of a closed-loop run (hashable: a change recompiles)."""
+
+    params: str = "com"  # "com" (the paper's 5) or "inertial" (the 20)
+    controller: str = "ctc"  # see jaxleg.CONTROLLERS
+    estimator: str = "rls-sqrt"  # see jaxleg.ESTIMATORS
+    accel: str = "true"  # "true" plant acceleration, "difference" of velocities, "filtered" regressor
+    integrator: str = "rk4"  # "rk4" or "euler" (semi-implicit)
+    control_dt: float = 0.01  # s, the zero-order-hold period
+    substeps: int = 10  # plant steps per control period (1 kHz by default)
+    n_steps: int = 1000  # control steps (10 s by default)
+    hold_compensation: bool = True  # "ctc" evaluated at the middle of each hold (see jaxleg.control)
+
+    def validate(self) -> "LoopConfig":
+        """Raise ValueError naming the first bad field; return self."""
+        choices = dict(params=_controllers.PARAMETRISATIONS, controller=_controllers.CONTROLLERS,
+                       estimator=_estimators.ESTIMATORS, accel=ACCELERATIONS, integrator=_plant.INTEGRATORS)
+        for field, allowed in choices.items():
+            if getattr(self, field) not in allowed:
+                raise ValueError(f"LoopConfig.{field} = {getattr(self, field)!r}; expected one of {allowed}")
+        if not self.control_dt > 0:
+            raise ValueError(f"LoopConfig.control_dt = {self.control_dt!r}; expected > 0 s")
+        for field in ("substeps", "n_steps"):
+            if not (isinstance(getattr(self, field), int) and getattr(self, field) >= 1):
+                raise ValueError(f"LoopConfig.{field} = {getattr(self, field)!r}; expected an integer >= 1")
+        return self
+
+    @property
+    def plant_dt(self) -> float:
+        return self.control_dt / self.substeps
+
+
+class LoopSettings(NamedTuple):
+    """Traced settings of a closed-loop run: new values reuse the compiled program."""
+
+    gains: Gains
+    forgetting: jax.Array  # () lambda in (0, 1]
+    noise_weight: jax.Array  # () r > 0
+    p0: jax.Array  # () initial covariance scale
+    max_trace: jax.Array  # () cap on trace(P); inf for none
+    filter_bandwidth: jax.Array  # () rad/s, the "filtered" mode's low-pass a/(s + a)
+    q_noise: jax.Array  # () rad, std of the position measurement noise
+    qd_noise: jax.Array  # () rad/s, std of the velocity measurement noise
+    payload_mass: jax.Array  # () kg, a point mass grasped at the tip ...
+    payload_time: jax.Array  # () s ... from this time on (inf: never)
+    speed_limit: jax.Array  # () rad/s; a joint faster than this marks the leg diverged
+
+    @classmethod
+    def default(cls, dtype=None, **overrides) -> "LoopSettings":
+        """No forgetting, r = 1, p0 = 1, no cap, a = 20 rad/s, no noise, no payload, 50 rad/s."""
+        f = lambda x: jnp.asarray(x, dtype)
+        values = dict(gains=Gains.default(dtype), forgetting=f(1.0), noise_weight=f(1.0), p0=f(1.0),
+                      max_trace=f(jnp.inf), filter_bandwidth=f(20.0), q_noise=f(0.0), qd_noise=f(0.0),
+                      payload_mass=f(0.0), payload_time=f(jnp.inf), speed_limit=f(50.0))
+        values.update({k: v if k == "gains" else f(v) for k, v in overrides.items()})
+        return cls(**values)
+
+
+class Log(NamedTuple):
+    """One row per control step k (leading axis K = n_steps)."""
+
+    t: jax.Array  # (K,) s
+    q: jax.Array  # (K, 4) rad, true state at t[k]
+    qd: jax.Array  # (K, 4) rad/s
+    q_ref: jax.Array  # (K, 4) rad
+    tau: jax.Array  # (K, 4) N m, held over [t[k], t[k+1])
+    theta_hat: jax.Array  # (K, n) the estimate tau[k] was computed with
+    theta_true: jax.Array  # (K, n) the plant's parameters in the same parametrisation
+    trace_p: jax.Array  # (K,) trace of the estimator's covariance
+    pred_error: jax.Array  # (K,) N m, |tau - Y theta_hat| of step k's regression pair, before its update
+    rel_error: jax.Array  # (K,) |theta_hat - theta_true| / |theta_true| on the identifiable combinations
+    diverged: jax.Array  # (K,) bool, set from the first non-finite or too-fast state on
+
+
+def attach_payload(p: LegParams, mass) -> LegParams:
+    """The leg with a point mass (kg) rigidly attached at the tip, merged into the lower link."""
+    tip = jnp.zeros(3, p.com.dtype).at[2].set(p.lower_length)
+    m2, c2, i2 = p.mass[1], p.com[1], p.inertia[1]
+    total = m2 + mass
+    com = (m2 * c2 + mass * tip) / total
+    shift = lambda m, d: m * (jnp.dot(d, d) * jnp.eye(3, dtype=d.dtype) - jnp.outer(d, d))
+    inertia = i2 + shift(m2, c2 - com) + shift(mass, tip - com)
+    return replace_unchecked(p, mass=p.mass.at[1].set(total), com=p.com.at[1].set(com),
+                             inertia=p.inertia.at[1].set(inertia))
+
+
+class _Truth(NamedTuple):
+    projector: jax.Array  # (n, n) onto the identifiable combinations of theta
+    stacked: jax.Array  # (S, 20) stacked inertial regressor at the fit states
+    model_stacked: jax.Array  # (S, n) the same under the model's parametrisation
+
+
+def _truth(config: LoopConfig, model: Model) -> _Truth:
+    q, qd, qdd = _regressors.random_states(jax.random.key(_FIT_KEY), _N_FIT_STATES, model.p_nom.mass.dtype)
+    y = jax.vmap(_newton_euler.inertial_regressor_ne, (None, 0, 0, 0))(model.p_nom, q, qd, qdd)
+    y = y.reshape(-1, _inertia.N_INERTIAL)
+    ym = y @ model.basis
+    _, s, vt = jnp.linalg.svd(ym, full_matrices=False)
+    keep = s > max(ym.shape) * jnp.finfo(ym.dtype).eps * s[0] * 10.0
+    basis = vt * keep[:, None]
+    return _Truth(basis.T @ basis, y, ym)
+
+
+def true_theta(config: LoopConfig, model: Model, p: LegParams, truth: _Truth | None = None) -> jax.Array:
+    """The plant p's parameters under the model's parametrisation, (n,).
+
+    "inertial": inertial_parameters(p). "com": the least-squares theta whose
+    torques best match p's over fixed random states; exactly
+    com_parameters(p) / com_parameters(p_nom) when p differs from the nominal
+    leg only in its CoM distances.
+    """
+    if config.params == "inertial":
+        return _inertia.inertial_parameters(p)
+    truth = _truth(config, model) if truth is None else truth
+    return jnp.linalg.lstsq(truth.model_stacked, truth.stacked @ _inertia.inertial_parameters(p))[0]
+
+
+def relative_error(projector, theta_hat, theta_true):
+    """|P (theta_hat - theta_true)| / |P theta_true|, P onto the identifiable combinations."""
+    return (jnp.linalg.norm(projector @ (theta_hat - theta_true), axis=-1)
+            / jnp.linalg.norm(projector @ theta_true, axis=-1))
+
+
+class _Carry(NamedTuple):
+    q: jax.Array
+    qd: jax.Array
+    q_meas: jax.Array
+    qd_meas: jax.Array
+    est: _estimators.RLSState
+    filt: tuple  # (tau_f, yp_f, yn_f, yp_prev, yn_prev) for "filtered", else ()
+    diverged: jax.Array
+
+
+def _measure(settings: LoopSettings, key, q, qd):
+    kq, kqd = jax.random.split(key)
+    return (q + settings.q_noise * jax.random.normal(kq, q.shape, q.dtype),
+            qd + settings.qd_noise * jax.random.normal(kqd, qd.shape, qd.dtype))
+
+
+def _filter_regressors(model: Model, q, qd):
+    """Momentum regressor Y_p and momentum-free regressor Y_n, each (4, n)."""
+    p = model.p_nom
+    zero = jnp.zeros(_inertia.N_INERTIAL, q.dtype)
+    yp = jax.jacfwd(lambda pi: _newton_euler.momentum_pi(p, pi, q, qd))(zero)
+    yn = jax.jacfwd(lambda pi: _newton_euler.momentum_free_torque_pi(p, pi, q, qd))(zero)
+    return yp @ model.basis, yn @ model.basis
+
+
+@functools.partial(jax.jit, static_argnames="config")
+def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, settings: LoopSettings,
+            key: jax.Array, theta_hat0: jax.Array | None = None) -> Log:
+    """Run the adaptive closed loop once; returns its Log.
+
+    Args:
+      config: static choices (``LoopConfig``); validate it first.
+      p_true: the plant's leg (differs from p_nom in its inertial parameters).
+      p_nom: the controller's nominal leg: lengths and gravity are taken as
+        known, and the parameters start from it unless theta_hat0 is given.
+      reference: a trajectory (``Quintic``, ``MultiSine`` or any pytree with
+        ``__call__(t) -> Reference``); the plant starts at reference(0).
+      settings: traced settings (``LoopSettings``): gains, estimator, noise, payload.
+      key: PRNG key for the measurement noise.
+      theta_hat0: (n,) initial estimate; default the nominal leg's.
+
+    Everything runs in one ``lax.scan``; vmap over p_true, theta_hat0 or
+    settings for batches. A leg whose state turns non-finite or faster than
+    settings.speed_limit is frozen and flagged in ``Log.diverged``.
+    """
+    dtype = p_nom.mass.dtype
+    dt, a = jnp.asarray(config.control_dt, dtype), settings.filter_bandwidth
+    model = _controllers.make_model(config.params, p_nom)
+    truth = _truth(config, model)
+    theta0 = _controllers.nominal_theta(config.params, p_nom) if theta_hat0 is None else theta_hat0
+    estimator = _estimators.make_estimator(config.estimator, forgetting=settings.forgetting,
+                                           noise=settings.noise_weight, p0=settings.p0,
+                                           max_trace=settings.max_trace)
+    p_payload = attach_payload(p_true, settings.payload_mass)
+    theta_before = true_theta(config, model, p_true, truth)
+    theta_after = true_theta(config, model, p_payload, truth)
+    ref0 = reference(jnp.zeros((), dtype))
+    pd_inertia = (jnp.diagonal(_newton_euler.mass_matrix_ne(p_nom, ref0.q))
+                  if config.controller == "pd-gravity" else None)
+    beta = jnp.exp(-a * dt)
+
+    q0, qd0 = ref0.q, ref0.qd
+    q_meas0, qd_meas0 = _measure(settings, jax.random.fold_in(key, 0), q0, qd0)
+    if config.accel == "filtered":
+        yp0, yn0 = _filter_regressors(model, q_meas0, qd_meas0)
+        filt = (jnp.zeros(4, dtype), yp0, jnp.zeros_like(yn0), yp0, yn0)
+    else:
+        filt = ()
+    # The prior covers the identifiable combinations only, so forgetting cannot wind P up elsewhere.
+    est0 = estimator.init(theta0, truth.projector)
+    carry0 = _Carry(q0, qd0, q_meas0, qd_meas0, est0, filt, jnp.zeros((), bool))
+
+    def step(carry: _Carry, k):
+        t = k.astype(dtype) * dt
+        ref = reference(t)
+        grasped = t >= settings.payload_time
+        p_plant = jax.tree.map(lambda x, y: jnp.where(grasped, y, x), p_true, p_payload)
+        theta_true = jnp.where(grasped, theta_after, theta_before)
+        theta_hat = carry.est.theta_hat
+        ref_mid = reference(t + 0.5 * dt) if config.hold_compensation else None
+        tau = _controllers.control(config.controller, model, theta_hat, settings.gains, carry.q_meas,
+                                   carry.qd_meas, ref, pd_inertia, ref_mid, dt)
+
+        def substep(state, _):
+            q, qd, qdd = _plant.plant_step(p_plant, state[0], state[1], tau, config.plant_dt, config.integrator)
+            return (q, qd), qdd
+        (q1, qd1), qdds = jax.lax.scan(substep, (carry.q, carry.qd), None, length=config.substeps)
+        qdd_true = qdds[0]  # the plant's acceleration at t_k
+        q_meas1, qd_meas1 = _measure(settings, jax.random.fold_in(key, k + 1), q1, qd1)
+
+        filt = carry.filt
+        if config.accel == "true":
+            y, tau_reg = _controllers.regressor(model, carry.q_meas, carry.qd_meas, qdd_true), tau
+        elif config.accel == "difference":
+            mid_q, mid_qd = 0.5 * (carry.q_meas + q_meas1), 0.5 * (carry.qd_meas + qd_meas1)
+            y, tau_reg = _controllers.regressor(model, mid_q, mid_qd, (qd_meas1 - carry.qd_meas) / dt), tau
+        else:
+            tau_f, yp_f, yn_f, yp_prev, yn_prev = filt
+            yp, yn = _filter_regressors(model, q_meas1, qd_meas1)
+            tau_f = beta * tau_f + (1.0 - beta) * tau
+            yp_f = beta * yp_f + (1.0 - beta) * 0.5 * (yp_prev + yp)
+            yn_f = beta * yn_f + (1.0 - beta) * 0.5 * (yn_prev + yn)
+            y, tau_reg = a * (yp - yp_f) + yn_f, tau_f
+            filt = (tau_f, yp_f, yn_f, yp, yn)
+        pred_error = jnp.linalg.norm(tau_reg - y @ theta_hat)
+        est = estimator.update(carry.est, y, tau_reg)
+
+        finite = jnp.all(jnp.isfinite(q1)) & jnp.all(jnp.isfinite(qd1)) & jnp.all(jnp.isfinite(est.theta_hat))
+        diverged = carry.diverged | ~finite | jnp.any(jnp.abs(qd1) > settings.speed_limit)
+        keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(diverged, o, n), new, old)
+        new = _Carry(q1, qd1, q_meas1, qd_meas1, est, filt, diverged)
+        new = keep(new._replace(diverged=diverged), carry._replace(diverged=diverged))
+        row = Log(t=t, q=carry.q, qd=carry.qd, q_ref=ref.q, tau=tau, theta_hat=theta_hat,
+                  theta_true=theta_true, trace_p=jnp.trace(estimator.covariance(carry.est)),
+                  pred_error=pred_error, rel_error=relative_error(truth.projector, theta_hat, theta_true),
+                  diverged=carry.diverged)
+        return new, row
+
+    return jax.lax.scan(step, carry0, jnp.arange(config.n_steps))[1]

@@ -1,0 +1,102 @@
+"""Joint-torque controllers built on the model's inverse dynamics with estimated parameters.
+
+Each controller is a pure function of the model (``Model``: the nominal leg's
+lengths and gravity plus the map theta -> inertial parameters), the estimate
+theta_hat, the gains, the measured state and the reference. Torques in N m.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from jaxleg import _inertia, _newton_euler, _regressors
+from jaxleg._params import LegParams
+from jaxleg._trajectories import Reference
+
+CONTROLLERS = ("ctc", "ctc-paper", "pd-gravity")
+PARAMETRISATIONS = ("com", "inertial")
+
+
+class Gains(NamedTuple):
+    """Diagonal feedback gains, acceleration level."""
+
+    kp: jax.Array  # (4,) 1/s^2
+    kd: jax.Array  # (4,) 1/s
+    torque_limit: jax.Array  # (4,) N m; inf for none
+
+    @classmethod
+    def default(cls, dtype=None) -> "Gains":
+        """kp = 100 1/s^2, kd = 20 1/s: a critically damped 10 rad/s error response, no torque limit."""
+        return cls(jnp.full(4, 100.0, dtype), jnp.full(4, 20.0, dtype), jnp.full(4, jnp.inf, dtype))
+
+
+class Model(NamedTuple):
+    """The controller's model: pi = basis @ theta for the parametrisation in use."""
+
+    p_nom: LegParams  # nominal leg: its lengths and gravity are taken as known
+    basis: jax.Array  # (20, n): identity for "inertial", com_basis(p_nom) for "com"
+
+
+def make_model(params: str, p_nom: LegParams) -> Model:
+    """The model for parametrisation ``params`` ("com": the paper's 5, "inertial": the 20)."""
+    if params == "com":
+        return Model(p_nom, _regressors.com_basis(p_nom))
+    if params == "inertial":
+        return Model(p_nom, jnp.eye(_inertia.N_INERTIAL, dtype=p_nom.mass.dtype))
+    raise ValueError(f"params = {params!r}; expected one of {PARAMETRISATIONS}")
+
+
+def nominal_theta(params: str, p_nom: LegParams) -> jax.Array:
+    """theta of the nominal leg: ones (5,) for "com", inertial_parameters(p_nom) (20,) for "inertial"."""
+    if params == "com":
+        return jnp.ones(_regressors.N_COM, p_nom.mass.dtype)
+    return _inertia.inertial_parameters(p_nom)
+
+
+def regressor(model: Model, q, qd, qdd) -> jax.Array:
+    """Y (4, n) with tau = Y theta under the model."""
+    return _newton_euler.inertial_regressor_ne(model.p_nom, q, qd, qdd) @ model.basis
+
+
+def model_torque(model: Model, theta, q, qd, qdd) -> jax.Array:
+    """Y(q, qd, qdd) theta, by one Newton-Euler pass (no regressor needed), (4,) N m."""
+    return _newton_euler.inverse_dynamics_pi(model.p_nom, model.basis @ theta, q, qd, qdd)
+
+
+def control(name: str, model: Model, theta_hat, gains: Gains, q, qd, ref: Reference,
+            pd_inertia=None, ref_mid: Reference | None = None, hold=None) -> jax.Array:
+    """Joint torque (4,) N m of controller ``name``, clipped to +-gains.torque_limit.
+
+    * "ctc": computed torque, tau = M_hat(q) v + C_hat qd + G_hat with
+      v = qdd_ref + kd (qd_ref - qd) + kp (q_ref - q). Given ``ref_mid``, the
+      reference at the middle of a zero-order hold of ``hold`` s, the same law
+      is evaluated at the middle of the hold instead: at the state predicted
+      there, q + qd hold/2 + v hold^2/8 and qd + v hold/2, against ref_mid.
+      Holding a torque computed for the hold's start lags the gravity and
+      Coriolis torques by half a period, which dominates the tracking error
+      at 100 Hz; the mid-point evaluation cancels that lag to first order.
+    * "ctc-paper": the paper's form as written, tau = Phi'(q + kp e, qd + kd de, qdd_ref) theta_hat,
+      e = q_ref - q: the model evaluated at a shifted state. It has no explicit
+      feedback term; see the README for when it tracks.
+    * "pd-gravity": tau = pd_inertia (kp e + kd de) + G_hat(q), pd_inertia (4,) kg m^2
+      scaling the acceleration-level gains to torques (the diagonal of the
+      nominal M at the start of the reference).
+    """
+    e, de = ref.q - q, ref.qd - qd
+    if name == "ctc":
+        v = ref.qdd + gains.kd * de + gains.kp * e
+        if ref_mid is not None:
+            q, qd = q + 0.5 * hold * qd + 0.125 * hold**2 * v, qd + 0.5 * hold * v
+            v = ref_mid.qdd + gains.kd * (ref_mid.qd - qd) + gains.kp * (ref_mid.q - q)
+        tau = model_torque(model, theta_hat, q, qd, v)
+    elif name == "ctc-paper":
+        tau = model_torque(model, theta_hat, q + gains.kp * e, qd + gains.kd * de, ref.qdd)
+    elif name == "pd-gravity":
+        zero = jnp.zeros_like(q)
+        tau = pd_inertia * (gains.kp * e + gains.kd * de) + model_torque(model, theta_hat, q, zero, zero)
+    else:
+        raise ValueError(f"controller = {name!r}; expected one of {CONTROLLERS}")
+    return jnp.clip(tau, -gains.torque_limit, gains.torque_limit)

@@ -1,0 +1,133 @@
+"""The adaptive closed loop: identification, tracking, grasping, batching, no retracing."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxleg
+from helpers import random_leg
+
+P_NOM = jaxleg.LegParams.default()
+P_TRUE = P_NOM.replace(com=P_NOM.com.at[:, 2].multiply(1.2))  # CoM distances 20% off
+REF = jaxleg.default_multisine()
+KEY = jax.random.key(0)
+
+
+def _tracking_rms(log, last_s=2.0, dt=0.01):
+    n = int(round(last_s / dt))
+    return float(np.sqrt(np.mean((np.asarray(log.q) - np.asarray(log.q_ref))[-n:] ** 2)))
+
+
+@pytest.mark.parametrize("params", jaxleg.PARAMETRISATIONS)
+@pytest.mark.parametrize("estimator", jaxleg.ESTIMATORS)
+def test_rls_identifies_com_error_to_1e6_within_10s(params, estimator):
+    config = jaxleg.LoopConfig(params=params, estimator=estimator).validate()
+    log = jaxleg.rollout(config, P_TRUE, P_NOM, REF, jaxleg.LoopSettings.default(p0=1e8), KEY)
+    assert float(log.rel_error[0]) > 0.05  # it starts visibly wrong
+    assert float(log.rel_error[-1]) <= 1e-6
+    assert not bool(log.diverged[-1])
+
+
+def test_true_theta_of_the_com_parametrisation_is_the_papers_ratio():
+    model = jaxleg.make_model("com", P_NOM)
+    theta = jax.jit(jaxleg.true_theta, static_argnums=0)(jaxleg.LoopConfig(), model, P_TRUE)
+    np.testing.assert_allclose(theta, jaxleg.com_parameters(P_TRUE) / jaxleg.com_parameters(P_NOM), rtol=1e-9)
+
+
+def test_computed_torque_tracks_and_adaptation_beats_fixed_wrong_parameters():
+    config = jaxleg.LoopConfig()
+    fixed = jaxleg.LoopSettings.default(p0=0.0)  # P = 0: the estimate never moves
+    exact = _tracking_rms(jaxleg.rollout(config, P_NOM, P_NOM, REF, fixed, KEY))
+    wrong = _tracking_rms(jaxleg.rollout(config, P_TRUE, P_NOM, REF, fixed, KEY))
+    adaptive = _tracking_rms(jaxleg.rollout(config, P_TRUE, P_NOM, REF, jaxleg.LoopSettings.default(p0=1e4), KEY))
+    assert exact < 2e-3  # rad: the 100 Hz hold is all that is left
+    assert adaptive * 5 <= wrong, (exact, wrong, adaptive)
+
+
+def test_grasped_payload_is_relearned_with_forgetting_only():
+    config = jaxleg.LoopConfig(params="inertial", n_steps=1500)
+    common = dict(p0=1e4, payload_mass=1.0, payload_time=5.0)
+    forget = jaxleg.rollout(config, P_TRUE, P_NOM, REF, jaxleg.LoopSettings.default(forgetting=0.98, **common), KEY)
+    keep = jaxleg.rollout(config, P_TRUE, P_NOM, REF, jaxleg.LoopSettings.default(**common), KEY)
+    before = int(4.99 / 0.01)
+    np.testing.assert_allclose(forget.theta_true[-1], jaxleg.inertial_parameters(
+        jaxleg.attach_payload(P_TRUE, 1.0)))
+    assert float(forget.rel_error[before]) < 1e-6 and float(keep.rel_error[before]) < 1e-6
+    assert float(forget.rel_error[before + 2]) > 0.1  # the grasp makes the estimate wrong
+    assert float(forget.rel_error[-1]) < 1e-6  # ...and forgetting relearns the new leg
+    assert float(keep.rel_error[-1]) > 1e-2  # without forgetting the old data hold it back
+
+
+def test_attach_payload_adds_a_point_mass_at_the_tip():
+    p = random_leg(3)
+    pi = jaxleg.inertial_parameters(jaxleg.attach_payload(p, 0.7))
+    length = float(p.lower_length)
+    point = 0.7 * np.array([1, 0, 0, length, length**2, 0, length**2, 0, 0, 0])  # about the knee
+    np.testing.assert_allclose(pi[10:], jaxleg.inertial_parameters(p)[10:] + point, atol=1e-12)
+    np.testing.assert_allclose(pi[:10], jaxleg.inertial_parameters(p)[:10])
+
+
+# Both acceleration-free modes are biased by the 100 Hz sampling (README): they must cut the
+# initial error at least fivefold, not reach the ideal mode's 1e-6.
+@pytest.mark.parametrize("accel", ["difference", "filtered"])
+def test_acceleration_free_modes_converge_near_the_truth(accel, tol=0.2):
+    config = jaxleg.LoopConfig(accel=accel)
+    log = jaxleg.rollout(config, P_TRUE, P_NOM, REF, jaxleg.LoopSettings.default(p0=1e4), KEY)
+    assert float(log.rel_error[-1]) < tol * float(log.rel_error[0])
+
+
+def test_vmaps_over_legs_and_initial_estimates_and_does_not_retrace():
+    config = jaxleg.LoopConfig(n_steps=50)
+    settings = jaxleg.LoopSettings.default(p0=1e4)
+    legs = [P_TRUE, P_NOM.replace(com=P_NOM.com.at[:, 2].multiply(0.9))]
+    batch = jax.tree.map(lambda *x: jnp.stack(x), *legs)
+    theta0 = jnp.stack([jnp.ones(5), jnp.full(5, 1.1)])
+    before = jaxleg.rollout._cache_size()
+    logs = jax.vmap(lambda p, th: jaxleg.rollout(config, p, P_NOM, REF, settings, KEY, th))(batch, theta0)
+    singles = [jaxleg.rollout(config, legs[i], P_NOM, REF, settings, KEY, theta0[i]) for i in range(2)]
+    for i in range(2):
+        np.testing.assert_allclose(logs.theta_hat[i], singles[i].theta_hat, rtol=1e-10)
+    after_first = jaxleg.rollout._cache_size()
+    # new values, same shapes: no new compilation
+    jaxleg.rollout(config, legs[1], P_NOM, REF, settings._replace(forgetting=jnp.asarray(0.99)), KEY, theta0[0])
+    jaxleg.rollout(config, legs[0], P_NOM.replace(upper_length=0.45), REF, settings, jax.random.key(3), theta0[1])
+    assert jaxleg.rollout._cache_size() == after_first <= before + 2
+
+
+def test_measurement_noise_is_seeded():
+    config = jaxleg.LoopConfig(n_steps=100)
+    settings = jaxleg.LoopSettings.default(p0=1e4, q_noise=1e-3, qd_noise=1e-2)
+    a = jaxleg.rollout(config, P_TRUE, P_NOM, REF, settings, jax.random.key(1))
+    b = jaxleg.rollout(config, P_TRUE, P_NOM, REF, settings, jax.random.key(1))
+    c = jaxleg.rollout(config, P_TRUE, P_NOM, REF, settings, jax.random.key(2))
+    np.testing.assert_array_equal(a.tau, b.tau)
+    assert np.abs(np.asarray(a.tau) - np.asarray(c.tau)).max() > 0
+
+
+def test_divergent_leg_is_flagged_and_frozen():
+    config = jaxleg.LoopConfig(controller="ctc-paper", n_steps=300)
+    log = jaxleg.rollout(config, P_TRUE, P_NOM, REF, jaxleg.LoopSettings.default(p0=1e4), KEY)
+    assert bool(log.diverged[-1])
+    assert np.all(np.isfinite(np.asarray(log.q))) and np.all(np.isfinite(np.asarray(log.theta_hat)))
+    first = int(np.argmax(np.asarray(log.diverged)))
+    np.testing.assert_array_equal(log.q[first:], np.broadcast_to(log.q[first], log.q[first:].shape))
+
+
+@pytest.mark.parametrize("field, value", [("params", "cm"), ("controller", "lqr"), ("estimator", "kf"),
+                                          ("accel", "measured"), ("integrator", "midpoint"),
+                                          ("control_dt", 0.0), ("substeps", 0), ("n_steps", 1.5)])
+def test_loop_config_rejects_bad_fields(field, value):
+    with pytest.raises(ValueError, match=f"LoopConfig.{field}"):
+        jaxleg.LoopConfig(**{field: value}).validate()
+
+
+def test_float32_closed_loop_stays_finite_and_identifies():
+    p_nom = jax.tree.map(lambda x: x.astype(jnp.float32), P_NOM)
+    p_true = jax.tree.map(lambda x: x.astype(jnp.float32), P_TRUE)
+    ref = jaxleg.default_multisine(dtype=jnp.float32)
+    log = jaxleg.rollout(jaxleg.LoopConfig(), p_true, p_nom, ref,
+                         jaxleg.LoopSettings.default(jnp.float32, p0=1e4), KEY)
+    assert log.theta_hat.dtype == jnp.float32
+    assert np.all(np.isfinite(np.asarray(log.theta_hat))) and not bool(log.diverged[-1])
+    assert float(log.rel_error[-1]) < 1e-3

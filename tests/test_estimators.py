@@ -1,0 +1,74 @@
+"""RLS: agrees with batch least squares; the square-root form stays definite in float32."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxleg
+from helpers import random_leg
+
+
+def _leg_regressors(n, seed, dtype=jnp.float64, params="com"):
+    p = random_leg(seed)
+    model = jaxleg.make_model(params, p)
+    q, qd, qdd = jaxleg.random_states(jax.random.key(seed), n, jnp.float64)
+    y = jax.jit(jax.vmap(lambda q, qd, qdd: jaxleg.model_regressor(model, q, qd, qdd)))(q, qd, qdd)
+    theta = jnp.asarray(np.random.default_rng(seed).uniform(0.5, 1.5, y.shape[-1]))
+    return y.astype(dtype), (y @ theta).astype(dtype), theta
+
+
+@pytest.mark.parametrize("name", jaxleg.ESTIMATORS)
+def test_rls_equals_regularised_batch_least_squares(name):
+    y, tau, _ = _leg_regressors(60, 0)
+    tau = tau + 0.05 * jnp.asarray(np.random.default_rng(1).normal(size=tau.shape))  # noisy: no exact fit
+    p0, r = 3.0, 0.5
+    est = jaxleg.make_estimator(name, p0=p0, noise=r)
+    theta0 = jnp.full(5, 0.9)
+    state = jax.lax.scan(lambda s, yt: (est.update(s, *yt), None), est.init(theta0), (y, tau))[0]
+    # oracle: argmin |theta - theta0|^2 / p0 + sum |tau - Y theta|^2 / r, solved in one go
+    a = np.eye(5) / p0 + np.einsum("kij,kil->jl", y, y) / r
+    b = np.asarray(theta0) / p0 + np.einsum("kij,ki->j", y, tau) / r
+    np.testing.assert_allclose(state.theta_hat, np.linalg.solve(a, b), rtol=1e-9)
+    np.testing.assert_allclose(est.covariance(state), np.linalg.inv(a), rtol=1e-8, atol=1e-14)
+
+
+@pytest.mark.parametrize("name", jaxleg.ESTIMATORS)
+def test_forgetting_weights_old_data_down(name):
+    y, tau, _ = _leg_regressors(40, 1)
+    lam, p0 = 0.9, 2.0
+    est = jaxleg.make_estimator(name, p0=p0, forgetting=lam)
+    state = jax.lax.scan(lambda s, yt: (est.update(s, *yt), None), est.init(jnp.zeros(5)), (y, tau + 0.1))[0]
+    k = len(y)
+    w = lam ** np.arange(k - 1, -1, -1)  # weight of measurement i after the last update
+    a = lam**k * np.eye(5) / p0 + np.einsum("k,kij,kil->jl", w, y, y)
+    b = np.einsum("k,kij,ki->j", w, y, tau + 0.1)
+    np.testing.assert_allclose(state.theta_hat, np.linalg.solve(a, b), rtol=1e-8)
+
+
+def test_sqrt_rls_stays_definite_in_float32_over_1e5_updates():
+    n = 100_000
+    y64, tau64, theta = _leg_regressors(1000, 2)
+    idx = jnp.asarray(np.random.default_rng(0).integers(0, 1000, n))
+    y, tau = y64.astype(jnp.float32)[idx], tau64.astype(jnp.float32)[idx]
+    est = jaxleg.rls_sqrt(forgetting=jnp.float32(0.995), p0=jnp.float32(1e3))
+
+    @jax.jit
+    def run(y, tau):
+        return jax.lax.scan(lambda s, yt: (est.update(s, *yt), None), est.init(jnp.ones(5, jnp.float32)), (y, tau))[0]
+    state = run(y, tau)
+    p = np.asarray(est.covariance(state), np.float64)
+    assert state.theta_hat.dtype == jnp.float32 and int(state.count) == n
+    assert np.all(np.isfinite(state.theta_hat)) and np.all(np.isfinite(p))
+    np.testing.assert_array_equal(p, p.T)  # S S^T is symmetric by construction
+    assert np.linalg.eigvalsh(p).min() > 0
+    np.testing.assert_allclose(state.theta_hat, theta, rtol=1e-3)
+
+
+def test_covariance_cap_bounds_windup():
+    y, tau, _ = _leg_regressors(20, 3, params="inertial")  # rank deficient: P winds up in the null space
+    for name in jaxleg.ESTIMATORS:
+        est = jaxleg.make_estimator(name, p0=1.0, forgetting=0.9, max_trace=50.0)
+        state = jax.lax.scan(lambda s, yt: (est.update(s, *yt), None), est.init(jnp.zeros(20)),
+                             (jnp.tile(y, (20, 1, 1)), jnp.tile(tau, (20, 1))))[0]
+        assert float(jnp.trace(est.covariance(state))) <= 50.0 * (1 + 1e-9)
