@@ -1,0 +1,5 @@
+import sys
+
+from jaxleg._cli import main
+
+sys.exit(main())

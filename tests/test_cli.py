@@ -1,0 +1,54 @@
+"""The simulate command: files, keys, and one-line errors naming the option."""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from jaxleg import _cli
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["--duration", "-1"], "--duration"),
+    (["--duration", "abc"], "--duration"),
+    (["--trajectory", "circle"], "--trajectory"),
+    (["--controller", "lqr"], "--controller"),
+    (["--params", "cm"], "--params"),
+    (["--estimator", "kalman"], "--estimator"),
+    (["--forgetting", "1.5"], "--forgetting"),
+    (["--accel", "measured"], "--accel"),
+    (["--com-error", "-2"], "--com-error"),
+    (["--payload", "-1"], "--payload"),
+    (["--plant", "bullet"], "--plant"),
+    (["--dtype", "float16"], "--dtype"),
+    (["--seed", "x"], "--seed"),
+])
+def test_bad_options_exit_nonzero_with_one_line_naming_the_option(argv, option, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        _cli.main(["simulate", *argv])
+    assert exit_info.value.code != 0
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and option in err, err
+
+
+def test_simulate_writes_log_and_summary(tmp_path):
+    out = tmp_path / "run"
+    # a subprocess, as a user runs it (and so the CLI's x64 switch stays out of this test process)
+    done = subprocess.run([sys.executable, "-m", "jaxleg", "simulate", "--duration", "1.0", "--params", "inertial",
+                           "--dtype", "float32", "--out", str(out)], capture_output=True, text=True, timeout=600,
+                          env={"JAXLEG_CACHE_DIR": str(tmp_path / "cache"), "PATH": "/usr/bin:/bin"})
+    assert done.returncode == 0, done.stderr
+    assert "tracking RMS" in done.stdout
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("config", "final_rel_error", "tracking_rms", "compile_s", "run_s", "plant_steps_per_s",
+                "versions", "device", "dtype"):
+        assert key in summary
+    assert summary["dtype"] == "float32" and summary["config"]["params"] == "inertial"
+    assert set(summary["versions"]) >= {"jax", "mujoco", "jaxleg"}
+    log = np.load(out / "log.npz")
+    assert log["t"].shape == (100,) and log["q"].shape == (100, 4) and log["theta_hat"].shape == (100, 20)
+    assert log["q"].dtype == np.float32
+    np.testing.assert_allclose(log["t"][1] - log["t"][0], 0.01, rtol=1e-5)
+    assert (out / "simulate.png").stat().st_size > 10_000
