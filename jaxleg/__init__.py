@@ -4,7 +4,9 @@ from jaxleg._closed_loop import ACCELERATIONS as ACCELERATIONS
 from jaxleg._closed_loop import Log as Log
 from jaxleg._closed_loop import LoopConfig as LoopConfig
 from jaxleg._closed_loop import LoopSettings as LoopSettings
+from jaxleg._closed_loop import PLANTS as PLANTS
 from jaxleg._closed_loop import attach_payload as attach_payload
+from jaxleg._closed_loop import mjx_base_model as mjx_base_model
 from jaxleg._closed_loop import relative_error as relative_error
 from jaxleg._closed_loop import rollout as rollout
 from jaxleg._closed_loop import true_theta as true_theta
@@ -38,12 +40,14 @@ from jaxleg._kinematics import forward_kinematics as forward_kinematics
 from jaxleg._kinematics import tip_jacobian as tip_jacobian
 from jaxleg._mjcf import JOINT_NAMES as JOINT_NAMES
 from jaxleg._mjcf import to_mjcf as to_mjcf
+from jaxleg._mjx_plant import leg_model as mjx_leg_model
 from jaxleg._newton_euler import bias_torque_ne as bias_torque_ne
 from jaxleg._newton_euler import forward_dynamics_ne as forward_dynamics_ne
 from jaxleg._newton_euler import inertial_regressor_ne as inertial_regressor_ne
 from jaxleg._newton_euler import inverse_dynamics_ne as inverse_dynamics_ne
 from jaxleg._newton_euler import mass_matrix_ne as mass_matrix_ne
 from jaxleg._params import LegParams as LegParams
+from jaxleg._perturb import perturb as perturb
 from jaxleg._plant import integrate_step as integrate_step
 from jaxleg._plant import plant_step as plant_step
 from jaxleg._regressors import COM_NAMES as COM_NAMES
@@ -61,6 +65,7 @@ from jaxleg._trajectories import default_multisine as default_multisine
 from jaxleg._trajectories import default_quintic as default_quintic
 from jaxleg._trajectories import multisine as multisine
 from jaxleg._trajectories import quintic as quintic
+
 
 
 

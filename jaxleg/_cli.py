@@ -142,8 +142,6 @@ def simulate(args) -> dict:
 
     import jaxleg
 
-    if args.plant == "mjx":
-        raise SystemExit("jaxleg simulate: error: argument --plant: mjx is not available yet; use --plant jax")
     dtype = jnp.dtype(args.dtype)
     p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
     p_true = p_nom.replace(com=p_nom.com.at[:, 2].multiply(1.0 + args.com_error))
@@ -151,12 +149,13 @@ def simulate(args) -> dict:
            else jaxleg.default_quintic(args.duration, dtype=dtype))
     n_steps = max(1, int(round(args.duration / 0.01)))
     config = jaxleg.LoopConfig(params=args.params, controller=args.controller, estimator=args.estimator,
-                               accel=args.accel, n_steps=n_steps).validate()
+                               accel=args.accel, n_steps=n_steps, plant=args.plant).validate()
     settings = jaxleg.LoopSettings.default(
         dtype, p0=1e6, forgetting=args.forgetting, payload_mass=args.payload,
         payload_time=args.payload_time if args.payload > 0 else np.inf)
     key = jax.random.key(args.seed)
-    operands = (p_true, p_nom, ref, settings, key)
+    mjx_model = jaxleg.mjx_base_model(p_nom, config) if args.plant == "mjx" else None
+    operands = (p_true, p_nom, ref, settings, key, None, mjx_model)
 
     start = time.perf_counter()
     compiled = jaxleg.rollout.lower(config, *operands).compile()
@@ -196,7 +195,8 @@ def simulate(args) -> dict:
     fig = plotting.summary_figure(log, names)
     _write_atomic(out / "simulate.png", lambda f: fig.savefig(f, format="png", dpi=100))
 
-    print(f"jaxleg simulate: {args.controller} + {args.estimator} ({args.params}, accel={args.accel}), "
+    print(f"jaxleg simulate: {args.controller} + {args.estimator} ({args.params}, accel={args.accel}, "
+          f"{args.plant} plant), "
           f"{args.trajectory}, {args.duration:g} s, CoM error {args.com_error:+.0%}, {args.dtype} on "
           f"{summary['device']}")
     print(f"  final relative parameter error {final:.3e} (identifiable {summary['final_rel_error_identifiable']:.3e})")

@@ -14,11 +14,12 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxleg import _controllers, _estimators, _inertia, _newton_euler, _plant, _regressors
+from jaxleg import _controllers, _estimators, _inertia, _mjx_plant, _newton_euler, _plant, _regressors
 from jaxleg._controllers import Gains, Model
 from jaxleg._params import LegParams, replace_unchecked
 
 ACCELERATIONS = ("true", "difference", "filtered")
+PLANTS = ("jax", "mjx")
 _N_FIT_STATES = 32  # random states whose stacked regressor defines identifiability and fitted truths
 _FIT_KEY = 20240601
 
@@ -35,11 +36,13 @@ class LoopConfig(NamedTuple):
     substeps: int = 10  # plant steps per control period (1 kHz by default)
     n_steps: int = 1000  # control steps (10 s by default)
     hold_compensation: bool = True  # "ctc" evaluated at the middle of each hold (see jaxleg.control)
+    plant: str = "jax"  # "jax" (forward_dynamics_ne integrated here) or "mjx" (MuJoCo MJX steps)
 
     def validate(self) -> "LoopConfig":
         """Raise ValueError naming the first bad field; return self."""
         choices = dict(params=_controllers.PARAMETRISATIONS, controller=_controllers.CONTROLLERS,
-                       estimator=_estimators.ESTIMATORS, accel=ACCELERATIONS, integrator=_plant.INTEGRATORS)
+                       estimator=_estimators.ESTIMATORS, accel=ACCELERATIONS, integrator=_plant.INTEGRATORS,
+                       plant=PLANTS)
         for field, allowed in choices.items():
             if getattr(self, field) not in allowed:
                 raise ValueError(f"LoopConfig.{field} = {getattr(self, field)!r}; expected one of {allowed}")
@@ -95,6 +98,11 @@ class Log(NamedTuple):
     pred_error: jax.Array  # (K,) N m, |tau - Y theta_hat| of step k's regression pair, before its update
     rel_error: jax.Array  # (K,) |theta_hat - theta_true| / |theta_true| on the identifiable combinations
     diverged: jax.Array  # (K,) bool, set from the first non-finite or too-fast state on
+
+
+def mjx_base_model(p_nom: LegParams, config: LoopConfig):
+    """The MJX model template for ``rollout(..., mjx_model=...)``: ``to_mjcf(p_nom)`` at config's plant rate."""
+    return _mjx_plant.base_model(p_nom, config.plant_dt, config.integrator)
 
 
 def attach_payload(p: LegParams, mass) -> LegParams:
@@ -173,7 +181,7 @@ def _filter_regressors(model: Model, q, qd):
 
 @functools.partial(jax.jit, static_argnames="config")
 def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, settings: LoopSettings,
-            key: jax.Array, theta_hat0: jax.Array | None = None) -> Log:
+            key: jax.Array, theta_hat0: jax.Array | None = None, mjx_model=None) -> Log:
     """Run the adaptive closed loop once; returns its Log.
 
     Args:
@@ -186,6 +194,8 @@ def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, 
       settings: traced settings (``LoopSettings``): gains, estimator, noise, payload.
       key: PRNG key for the measurement noise.
       theta_hat0: (n,) initial estimate; default the nominal leg's.
+      mjx_model: for ``config.plant == "mjx"``, the template from
+        ``mjx_base_model(p_nom, config)``; each leg's inertials are written into it.
 
     Everything runs in one ``lax.scan``; vmap over p_true, theta_hat0 or
     settings for batches. A leg whose state turns non-finite or faster than
@@ -202,6 +212,12 @@ def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, 
     p_payload = attach_payload(p_true, settings.payload_mass)
     theta_before = true_theta(config, model, p_true, truth)
     theta_after = true_theta(config, model, p_payload, truth)
+    if config.plant == "mjx":
+        if mjx_model is None:
+            raise ValueError("config.plant = 'mjx' needs mjx_model=jaxleg.mjx_base_model(p_nom, config)")
+        from mujoco import mjx
+        plant_models = [_mjx_plant.leg_model(mjx_model, p) for p in (p_true, p_payload)]
+        mjx_data = mjx.make_data(mjx_model)
     ref0 = reference(jnp.zeros((), dtype))
     pd_inertia = (jnp.diagonal(_newton_euler.mass_matrix_ne(p_nom, ref0.q))
                   if config.controller == "pd-gravity" else None)
@@ -229,11 +245,16 @@ def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, 
         tau = _controllers.control(config.controller, model, theta_hat, settings.gains, carry.q_meas,
                                    carry.qd_meas, ref, pd_inertia, ref_mid, dt)
 
-        def substep(state, _):
-            q, qd, qdd = _plant.plant_step(p_plant, state[0], state[1], tau, config.plant_dt, config.integrator)
-            return (q, qd), qdd
-        (q1, qd1), qdds = jax.lax.scan(substep, (carry.q, carry.qd), None, length=config.substeps)
-        qdd_true = qdds[0]  # the plant's acceleration at t_k
+        if config.plant == "mjx":
+            plant_model = jax.tree.map(lambda x, y: jnp.where(grasped, y, x), *plant_models)
+            q1, qd1, qdd_true = _mjx_plant.plant_steps(plant_model, mjx_data, carry.q, carry.qd, tau, config.substeps)
+        else:
+            def substep(state, _):
+                q, qd, qdd = _plant.plant_step(p_plant, state[0], state[1], tau, config.plant_dt,
+                                               config.integrator)
+                return (q, qd), qdd
+            (q1, qd1), qdds = jax.lax.scan(substep, (carry.q, carry.qd), None, length=config.substeps)
+            qdd_true = qdds[0]  # the plant's acceleration at t_k
         q_meas1, qd_meas1 = _measure(settings, jax.random.fold_in(key, k + 1), q1, qd1)
 
         filt = carry.filt

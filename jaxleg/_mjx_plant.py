@@ -1,0 +1,96 @@
+"""The MuJoCo MJX plant: the ``to_mjcf`` leg stepped by MJX, one model per leg.
+
+``leg_model(base, p)`` writes a leg's inertials into an MJX model so that its
+dynamics are those of ``p``. MuJoCo stores each body's inertia in its principal
+frame (``body_inertia`` diagonal, ``body_iquat`` the frame), so the tensor is
+diagonalised here; the constants MuJoCo derives from masses at compile time
+(``body_subtreemass``, ``dof_invweight0``, ``dof_M0``) are recomputed from ``p`` as well,
+because writing masses or inertias into a batched model leaves them stale
+(mujoco#1607). MJX of this release recomputes subtree masses every step, and
+``dof_invweight0`` only matters for constraints (friction loss), but a model
+whose every field describes the same leg is the only one that stays right.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jaxleg import _mjcf, _newton_euler
+from jaxleg._params import LegParams
+
+MJX_INTEGRATORS = {"rk4": "RK4", "euler": "Euler"}
+
+
+def _quat_from_matrix(r: jax.Array) -> jax.Array:
+    """Unit quaternion (w, x, y, z) of a rotation matrix (3, 3), by Shepperd's branches."""
+    t = jnp.trace(r)
+    cands = jnp.stack([
+        jnp.stack([1.0 + t, r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]),
+        jnp.stack([r[2, 1] - r[1, 2], 1.0 + r[0, 0] - r[1, 1] - r[2, 2], r[0, 1] + r[1, 0], r[0, 2] + r[2, 0]]),
+        jnp.stack([r[0, 2] - r[2, 0], r[0, 1] + r[1, 0], 1.0 - r[0, 0] + r[1, 1] - r[2, 2], r[1, 2] + r[2, 1]]),
+        jnp.stack([r[1, 0] - r[0, 1], r[0, 2] + r[2, 0], r[1, 2] + r[2, 1], 1.0 - r[0, 0] - r[1, 1] + r[2, 2]]),
+    ])
+    best = jnp.argmax(jnp.stack([t, r[0, 0], r[1, 1], r[2, 2]]))
+    q = cands[best]
+    return q / jnp.linalg.norm(q)
+
+
+def principal_inertia(inertia: jax.Array):
+    """Principal moments (3,) kg m^2 and the principal frame as a quaternion (4,), w first."""
+    moments, axes = jnp.linalg.eigh(0.5 * (inertia + inertia.T))
+    axes = axes * jnp.where(jnp.linalg.det(axes) < 0, -1.0, 1.0)  # a proper rotation
+    return moments, _quat_from_matrix(axes)
+
+
+def base_model(p: LegParams, plant_dt: float, integrator: str = "rk4"):
+    """The MJX model of leg p (concrete, single), stepped at plant_dt s; a template for leg_model."""
+    import mujoco
+    from mujoco import mjx
+    if integrator not in MJX_INTEGRATORS:
+        raise ValueError(f"integrator = {integrator!r}; expected one of {tuple(MJX_INTEGRATORS)}")
+    mj = mujoco.MjModel.from_xml_string(_mjcf.to_mjcf(p, timestep=plant_dt, integrator=MJX_INTEGRATORS[integrator]))
+    return mjx.put_model(mj)
+
+
+def leg_model(base, p: LegParams):
+    """``base`` with the inertials, upper length, gravity and derived constants of leg p (traceable, vmappable).
+
+    Left as in ``base``: the lower link's length lives only in cosmetic geoms and the tip site,
+    and ``body_invweight0`` only scales contact constraints, which this model has none of.
+    """
+    dtype = base.body_mass.dtype
+    moments, quats = jax.vmap(principal_inertia)(p.inertia.astype(dtype))
+    mass = p.mass.astype(dtype)
+    q0 = jnp.zeros(4, dtype)
+    m0 = _newton_euler.mass_matrix_ne(jax.tree.map(lambda x: x.astype(dtype), p), q0)
+    return base.replace(
+        body_pos=base.body_pos.at[2, 2].set(p.upper_length.astype(dtype)),
+        body_mass=base.body_mass.at[1:3].set(mass),
+        body_ipos=base.body_ipos.at[1:3].set(p.com.astype(dtype)),
+        body_inertia=base.body_inertia.at[1:3].set(moments),
+        body_iquat=base.body_iquat.at[1:3].set(quats),
+        body_subtreemass=base.body_subtreemass.at[0].set(mass.sum()).at[1].set(mass.sum()).at[2].set(mass[1]),
+        dof_invweight0=jnp.diagonal(jnp.linalg.inv(m0)),
+        dof_M0=jnp.diagonal(m0),
+        opt=base.opt.replace(gravity=p.gravity.astype(dtype)),
+    )
+
+
+def acceleration(model, data, q, qd, tau):
+    """MJX's forward-dynamics acceleration (4,) rad/s^2 at (q, qd) under motor torques tau."""
+    from mujoco import mjx
+    return mjx.forward(model, data.replace(qpos=q, qvel=qd, ctrl=tau)).qacc
+
+
+def plant_steps(model, data, q, qd, tau, n: int):
+    """n MJX steps under constant tau; returns (q, qd, qacc at the start).
+
+    The start's acceleration comes from its own ``mjx.forward``: after an RK4
+    step MJX's ``qacc`` holds the stages' weighted mean, not the acceleration at
+    the step's start.
+    """
+    from mujoco import mjx
+    d0 = mjx.forward(model, data.replace(qpos=q, qvel=qd, ctrl=tau))
+    d1 = jax.lax.fori_loop(0, n, lambda _, d: mjx.step(model, d), d0)
+    return d1.qpos, d1.qvel, d0.qacc

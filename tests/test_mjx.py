@@ -1,0 +1,72 @@
+"""The MJX plant: per-leg models whose dynamics are those of their LegParams."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from mujoco import mjx
+
+import jaxleg
+from helpers import random_leg, states
+
+RTOL = 1e-8  # float64, relative to the acceleration's size (the issue's bound)
+P_NOM = jaxleg.LegParams.default()
+
+
+def _batch(legs):
+    return jax.tree.map(lambda *x: jnp.stack(x), *legs)
+
+
+@pytest.fixture(scope="module")
+def base():
+    return jaxleg.mjx_base_model(P_NOM, jaxleg.LoopConfig())
+
+
+def test_perturbed_legs_are_physical_and_spread_as_asked():
+    legs = jaxleg.perturb(jax.random.key(0), P_NOM, 512, com_spread=0.3, mass_spread=0.2, inertia_spread=0.2)
+    assert legs.batch_shape == (512,)
+    jaxleg.LegParams(**legs._asdict())  # concrete construction validates every leg
+    ratio = np.asarray(legs.com[:, :, 2] / P_NOM.com[:, 2])
+    assert 0.69 < ratio.min() < 0.75 and 1.25 < ratio.max() < 1.31
+    np.testing.assert_array_equal(legs.upper_length, P_NOM.upper_length)
+    again = jaxleg.perturb(jax.random.key(0), P_NOM, 512, com_spread=0.3, mass_spread=0.2, inertia_spread=0.2)
+    np.testing.assert_array_equal(legs.com, again.com)  # reproducible from the key
+    with pytest.raises(ValueError, match="distribution"):
+        jaxleg.perturb(jax.random.key(0), P_NOM, 4, distribution="cauchy")
+
+
+def test_mjx_acceleration_matches_forward_dynamics_per_perturbed_leg(base):
+    legs = jaxleg.perturb(jax.random.key(1), P_NOM, 8, com_spread=0.3, mass_spread=0.3, inertia_spread=0.3)
+    legs = jaxleg._params.replace_unchecked(legs, upper_length=jnp.linspace(0.3, 0.5, 8))
+    q, qd, _ = states(3, 8)
+    tau = np.random.default_rng(0).uniform(-15, 15, (8, 4))
+    models = jax.vmap(jaxleg.mjx_leg_model, (None, 0))(base, legs)
+    data = mjx.make_data(base)
+    qacc = jax.jit(jax.vmap(lambda m, q, qd, t: mjx.forward(m, data.replace(qpos=q, qvel=qd, ctrl=t)).qacc))(
+        models, q, qd, tau)
+    ref = jax.vmap(jaxleg.forward_dynamics)(legs, q, qd, tau)
+    scale = np.abs(np.asarray(ref)).max(axis=1, keepdims=True)
+    assert np.all(np.abs(np.asarray(qacc) - np.asarray(ref)) <= RTOL * scale)
+
+
+def test_derived_constants_match_mujocos_own_compiler(base):
+    leg = random_leg(2).replace(upper_length=P_NOM.upper_length, lower_length=P_NOM.lower_length)
+    ours = jaxleg.mjx_leg_model(base, leg)
+    compiled = mujoco.MjModel.from_xml_string(jaxleg.to_mjcf(leg))
+    for field in ("body_mass", "body_ipos", "body_subtreemass", "dof_M0", "dof_invweight0"):
+        np.testing.assert_allclose(getattr(ours, field), getattr(compiled, field), rtol=1e-10, atol=1e-14,
+                                   err_msg=field)
+
+
+def test_closed_loop_on_mjx_matches_the_jax_plant(base):
+    config = jaxleg.LoopConfig(n_steps=300)
+    p_true = P_NOM.replace(com=P_NOM.com.at[:, 2].multiply(1.2))
+    settings = jaxleg.LoopSettings.default(p0=1e4, payload_mass=0.5, payload_time=1.5)
+    ref, key = jaxleg.default_multisine(), jax.random.key(0)
+    on_jax = jaxleg.rollout(config, p_true, P_NOM, ref, settings, key)
+    on_mjx = jaxleg.rollout(config._replace(plant="mjx"), p_true, P_NOM, ref, settings, key, mjx_model=base)
+    np.testing.assert_allclose(on_mjx.q, on_jax.q, atol=1e-9)
+    np.testing.assert_allclose(on_mjx.theta_hat, on_jax.theta_hat, rtol=1e-7, atol=1e-9)
+    with pytest.raises(ValueError, match="mjx_model"):
+        jaxleg.rollout(config._replace(plant="mjx"), p_true, P_NOM, ref, settings, key)
