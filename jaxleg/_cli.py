@@ -83,22 +83,35 @@ def _parser() -> argparse.ArgumentParser:
 
     parser = _Parser(prog="jaxleg", description="Differentiable adaptive control of a 4-DoF robot leg.")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    def loop_options(sub, duration, out):
+        sub.add_argument("--duration", type=_positive(float, "--duration"), default=duration, help="simulated s")
+        sub.add_argument("--trajectory", choices=("quintic", "multisine"), default="multisine")
+        sub.add_argument("--controller", choices=CONTROLLERS, default="ctc")
+        sub.add_argument("--params", choices=PARAMETRISATIONS, default="com")
+        sub.add_argument("--estimator", choices=ESTIMATORS, default="rls-sqrt")
+        sub.add_argument("--forgetting", type=_forgetting, default=1.0, metavar="LAMBDA")
+        sub.add_argument("--accel", choices=ACCELERATIONS, default="true")
+        sub.add_argument("--plant", choices=("jax", "mjx"), default="jax")
+        sub.add_argument("--dtype", choices=("float32", "float64"), default="float64")
+        sub.add_argument("--seed", type=_seed, default=0)
+        sub.add_argument("--out", type=Path, default=Path(out), metavar="DIR")
+
     sim = commands.add_parser("simulate", help="the paper's experiment: adaptive computed torque + RLS on one leg")
-    sim.add_argument("--duration", type=_positive(float, "--duration"), default=10.0, help="simulated s")
-    sim.add_argument("--trajectory", choices=("quintic", "multisine"), default="multisine")
-    sim.add_argument("--controller", choices=CONTROLLERS, default="ctc")
-    sim.add_argument("--params", choices=PARAMETRISATIONS, default="com")
-    sim.add_argument("--estimator", choices=ESTIMATORS, default="rls-sqrt")
-    sim.add_argument("--forgetting", type=_forgetting, default=1.0, metavar="LAMBDA")
-    sim.add_argument("--accel", choices=ACCELERATIONS, default="true")
+    loop_options(sim, 10.0, "runs/simulate")
     sim.add_argument("--com-error", type=_fraction("--com-error", -0.9, 2.0), default=0.2, metavar="F",
                      help="the true leg's CoM distances are off by this fraction")
     sim.add_argument("--payload", type=_non_negative("--payload"), default=0.0, metavar="KG")
     sim.add_argument("--payload-time", type=_non_negative("--payload-time"), default=5.0, metavar="S")
-    sim.add_argument("--plant", choices=("jax", "mjx"), default="jax")
-    sim.add_argument("--dtype", choices=("float32", "float64"), default="float64")
-    sim.add_argument("--seed", type=_seed, default=0)
-    sim.add_argument("--out", type=Path, default=Path("runs/simulate"), metavar="DIR")
+
+    mc = commands.add_parser("montecarlo", help="the adaptive loop over many perturbed legs: convergence statistics")
+    loop_options(mc, 5.0, "runs/montecarlo")
+    mc.add_argument("--legs", type=_positive(int, "--legs"), default=256, metavar="N")
+    mc.add_argument("--spread", type=_fraction("--spread", 0.0, 0.95), default=0.2, metavar="F",
+                    help="CoM distances drawn uniformly within +-F of the nominal leg's")
+    mc.add_argument("--tol", type=_fraction("--tol", 0.0, 1.0), default=0.05, metavar="F",
+                    help="relative error under which a leg counts as converged")
+    mc.add_argument("--chunk", type=_positive(int, "--chunk"), default=128, metavar="N", help="legs per chunk")
     return parser
 
 
@@ -145,8 +158,7 @@ def simulate(args) -> dict:
     dtype = jnp.dtype(args.dtype)
     p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
     p_true = p_nom.replace(com=p_nom.com.at[:, 2].multiply(1.0 + args.com_error))
-    ref = (jaxleg.default_multisine(dtype=dtype) if args.trajectory == "multisine"
-           else jaxleg.default_quintic(args.duration, dtype=dtype))
+    ref = _reference(jaxleg, args.trajectory, args.duration, dtype)
     n_steps = max(1, int(round(args.duration / 0.01)))
     config = jaxleg.LoopConfig(params=args.params, controller=args.controller, estimator=args.estimator,
                                accel=args.accel, n_steps=n_steps, plant=args.plant).validate()
@@ -206,10 +218,60 @@ def simulate(args) -> dict:
     return summary
 
 
+def _reference(jaxleg, name, duration, dtype):
+    return (jaxleg.default_multisine(dtype=dtype) if name == "multisine"
+            else jaxleg.default_quintic(duration, dtype=dtype))
+
+
+def montecarlo(args) -> dict:
+    jax = _setup_jax(args.dtype)
+    import jax.numpy as jnp
+
+    import jaxleg
+    from jaxleg import _monte_carlo
+
+    dtype = jnp.dtype(args.dtype)
+    p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
+    loop = jaxleg.LoopConfig(params=args.params, controller=args.controller, estimator=args.estimator,
+                             accel=args.accel, n_steps=max(1, int(round(args.duration / 0.01))),
+                             plant=args.plant).validate()
+    config = _monte_carlo.MonteCarloConfig(loop=loop, trajectory=args.trajectory, legs=args.legs, spread=args.spread,
+                                           forgetting=args.forgetting, tol=args.tol, chunk=args.chunk,
+                                           dtype=args.dtype, seed=args.seed)
+    settings = jaxleg.LoopSettings.default(dtype, p0=1e6, forgetting=args.forgetting)
+    ref = _reference(jaxleg, args.trajectory, args.duration, dtype)
+    try:
+        stats, timing = _monte_carlo.run_monte_carlo(config, p_nom, ref, settings, args.out)
+    except ValueError as error:
+        raise SystemExit(f"jaxleg montecarlo: error: argument --out: {error}") from None
+    summary = _monte_carlo.summarise(stats, config, timing, _versions())
+    _write_atomic(args.out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
+    _monte_carlo.plot_summary(stats, config, args.out)
+    rate = summary["plant_steps_per_s"]
+    print(f"jaxleg montecarlo: {args.legs} legs, CoM spread +-{args.spread:.0%}, {args.duration:g} s, "
+          f"{args.controller} + {args.estimator} ({args.params}, accel={args.accel}, {args.plant} plant), "
+          f"{args.dtype} on {', '.join(summary['devices'])}")
+    print(f"  throughput {rate:.3g} leg plant steps/s, compile {timing['compile_s']:.1f} s, "
+          f"run {timing['run_s']:.1f} s" if rate else "  (all chunks were already done)")
+    ct, fe = summary["convergence_time_s"], summary["final_rel_error"]
+    fmt = lambda x: "-" if x is None else f"{x:.3g}"
+    print(f"  {'converged fraction':26s} {summary['converged_fraction']:.3f} (tol {args.tol:g})")
+    print(f"  {'convergence time s':26s} p5 {fmt(ct['p5'])}  p50 {fmt(ct['p50'])}  p95 {fmt(ct['p95'])}")
+    print(f"  {'final relative error':26s} p5 {fmt(fe['p5'])}  p50 {fmt(fe['p50'])}  p95 {fmt(fe['p95'])}  "
+          f"max {fmt(fe['max'])}")
+    print(f"  {'tracking RMS rad':26s} p50 {fmt(summary['tracking_rms']['p50'])}  "
+          f"p95 {fmt(summary['tracking_rms']['p95'])}")
+    print(f"  {'diverged legs':26s} {summary['diverged']}")
+    print(f"  wrote {args.out}/summary.json, montecarlo.png and {-(-args.legs // args.chunk)} chunk files")
+    return summary
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     if args.command == "simulate":
         simulate(args)
+    elif args.command == "montecarlo":
+        montecarlo(args)
     return 0
 
 
