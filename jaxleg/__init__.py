@@ -41,6 +41,12 @@ from jaxleg._kinematics import tip_jacobian as tip_jacobian
 from jaxleg._mjcf import JOINT_NAMES as JOINT_NAMES
 from jaxleg._mjcf import to_mjcf as to_mjcf
 from jaxleg._mjx_plant import leg_model as mjx_leg_model
+from jaxleg._monte_carlo import LegStats as LegStats
+from jaxleg._monte_carlo import MonteCarloConfig as MonteCarloConfig
+from jaxleg._monte_carlo import leg_stats as leg_stats
+from jaxleg._monte_carlo import plot_summary as plot_monte_carlo
+from jaxleg._monte_carlo import run_monte_carlo as run_monte_carlo
+from jaxleg._monte_carlo import summarise as monte_carlo_summary
 from jaxleg._newton_euler import bias_torque_ne as bias_torque_ne
 from jaxleg._newton_euler import forward_dynamics_ne as forward_dynamics_ne
 from jaxleg._newton_euler import inertial_regressor_ne as inertial_regressor_ne
@@ -65,6 +71,7 @@ from jaxleg._trajectories import default_multisine as default_multisine
 from jaxleg._trajectories import default_quintic as default_quintic
 from jaxleg._trajectories import multisine as multisine
 from jaxleg._trajectories import quintic as quintic
+
 
 
 
