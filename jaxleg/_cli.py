@@ -6,11 +6,12 @@ import argparse
 import json
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+
+from jaxleg._io import write_atomic
 
 
 class _Parser(argparse.ArgumentParser):
@@ -20,60 +21,22 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def _positive(kind, name):
+def _number(name, kind=float, low=None, high=None, *, closed=(False, False)):
+    """An argparse type: a finite `kind` in the interval (low, high), ends closed as `closed` says."""
+    lo_ok = (lambda v: v >= low) if closed[0] else (lambda v: v > low)
+    hi_ok = (lambda v: v <= high) if closed[1] else (lambda v: v < high)
+    interval = (("[" if closed[0] else "(") + f"{'-inf' if low is None else low}, "
+                + f"{'inf' if high is None else high}" + ("]" if closed[1] else ")"))
+
     def parse(text):
         try:
             value = kind(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} must be a {kind.__name__}, got {text!r}") from None
-        if not value > 0 or not np.isfinite(value):
-            raise argparse.ArgumentTypeError(f"{name} must be positive and finite, got {text!r}")
+        if not (np.isfinite(value) and (low is None or lo_ok(value)) and (high is None or hi_ok(value))):
+            raise argparse.ArgumentTypeError(f"{name} must lie in {interval}, got {text!r}")
         return value
     return parse
-
-
-def _forgetting(text):
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--forgetting must be a number, got {text!r}") from None
-    if not 0.0 < value <= 1.0:
-        raise argparse.ArgumentTypeError(f"--forgetting must lie in (0, 1], got {text!r}")
-    return value
-
-
-def _fraction(name, low, high):
-    def parse(text):
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not low < value < high:
-            raise argparse.ArgumentTypeError(f"{name} must lie in ({low}, {high}), got {text!r}")
-        return value
-    return parse
-
-
-def _non_negative(name):
-    def parse(text):
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not value >= 0:
-            raise argparse.ArgumentTypeError(f"{name} must be >= 0, got {text!r}")
-        return value
-    return parse
-
-
-def _seed(text):
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--seed must be an integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"--seed must be >= 0, got {text!r}")
-    return value
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -85,33 +48,33 @@ def _parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     def loop_options(sub, duration, out):
-        sub.add_argument("--duration", type=_positive(float, "--duration"), default=duration, help="simulated s")
+        sub.add_argument("--duration", type=_number("--duration", float, 0.0), default=duration, help="simulated s")
         sub.add_argument("--trajectory", choices=("quintic", "multisine"), default="multisine")
         sub.add_argument("--controller", choices=CONTROLLERS, default="ctc")
         sub.add_argument("--params", choices=PARAMETRISATIONS, default="com")
         sub.add_argument("--estimator", choices=ESTIMATORS, default="rls-sqrt")
-        sub.add_argument("--forgetting", type=_forgetting, default=1.0, metavar="LAMBDA")
+        sub.add_argument("--forgetting", type=_number("--forgetting", float, 0.0, 1.0, closed=(False, True)), default=1.0, metavar="LAMBDA")
         sub.add_argument("--accel", choices=ACCELERATIONS, default="true")
         sub.add_argument("--plant", choices=("jax", "mjx"), default="jax")
         sub.add_argument("--dtype", choices=("float32", "float64"), default="float64")
-        sub.add_argument("--seed", type=_seed, default=0)
+        sub.add_argument("--seed", type=_number("--seed", int, 0, closed=(True, False)), default=0)
         sub.add_argument("--out", type=Path, default=Path(out), metavar="DIR")
 
     sim = commands.add_parser("simulate", help="the paper's experiment: adaptive computed torque + RLS on one leg")
     loop_options(sim, 10.0, "runs/simulate")
-    sim.add_argument("--com-error", type=_fraction("--com-error", -0.9, 2.0), default=0.2, metavar="F",
+    sim.add_argument("--com-error", type=_number("--com-error", float, -0.9, 2.0), default=0.2, metavar="F",
                      help="the true leg's CoM distances are off by this fraction")
-    sim.add_argument("--payload", type=_non_negative("--payload"), default=0.0, metavar="KG")
-    sim.add_argument("--payload-time", type=_non_negative("--payload-time"), default=5.0, metavar="S")
+    sim.add_argument("--payload", type=_number("--payload", float, 0.0, closed=(True, False)), default=0.0, metavar="KG")
+    sim.add_argument("--payload-time", type=_number("--payload-time", float, 0.0, closed=(True, False)), default=5.0, metavar="S")
 
     mc = commands.add_parser("montecarlo", help="the adaptive loop over many perturbed legs: convergence statistics")
     loop_options(mc, 5.0, "runs/montecarlo")
-    mc.add_argument("--legs", type=_positive(int, "--legs"), default=256, metavar="N")
-    mc.add_argument("--spread", type=_fraction("--spread", 0.0, 0.95), default=0.2, metavar="F",
+    mc.add_argument("--legs", type=_number("--legs", int, 0), default=256, metavar="N")
+    mc.add_argument("--spread", type=_number("--spread", float, 0.0, 0.95, closed=(True, False)), default=0.2, metavar="F",
                     help="CoM distances drawn uniformly within +-F of the nominal leg's")
-    mc.add_argument("--tol", type=_fraction("--tol", 0.0, 1.0), default=0.05, metavar="F",
+    mc.add_argument("--tol", type=_number("--tol", float, 0.0, 1.0), default=0.05, metavar="F",
                     help="relative error under which a leg counts as converged")
-    mc.add_argument("--chunk", type=_positive(int, "--chunk"), default=128, metavar="N", help="legs per chunk")
+    mc.add_argument("--chunk", type=_number("--chunk", int, 0), default=128, metavar="N", help="legs per chunk")
     return parser
 
 
@@ -134,19 +97,6 @@ def _setup_jax(dtype: str):
     jax.config.update("jax_compilation_cache_dir", str(cache))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
     return jax
-
-
-def _write_atomic(path: Path, write) -> None:
-    """Write through a temporary file in the same folder and rename it into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
 
 
 def simulate(args) -> dict:
@@ -197,15 +147,15 @@ def simulate(args) -> dict:
     arrays = dict(t=log.t, q=log.q, qd=log.qd, q_ref=log.q_ref, tau=log.tau, theta_hat=log.theta_hat,
                   theta_true=log.theta_true, rel_error=log.rel_error, trace_p=log.trace_p,
                   pred_error=log.pred_error, diverged=log.diverged)
-    _write_atomic(out / "log.npz", lambda f: np.savez(f, **arrays))
-    _write_atomic(out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
+    write_atomic(out / "log.npz", lambda f: np.savez(f, **arrays))
+    write_atomic(out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
 
     import matplotlib
     matplotlib.use("Agg")
     from jaxleg import plotting
     names = list(jaxleg.COM_NAMES) if args.params == "com" else None
     fig = plotting.summary_figure(log, names)
-    _write_atomic(out / "simulate.png", lambda f: fig.savefig(f, format="png", dpi=100))
+    write_atomic(out / "simulate.png", lambda f: fig.savefig(f, format="png", dpi=100))
 
     print(f"jaxleg simulate: {args.controller} + {args.estimator} ({args.params}, accel={args.accel}, "
           f"{args.plant} plant), "
@@ -245,7 +195,7 @@ def montecarlo(args) -> dict:
     except ValueError as error:
         raise SystemExit(f"jaxleg montecarlo: error: argument --out: {error}") from None
     summary = _monte_carlo.summarise(stats, config, timing, _versions())
-    _write_atomic(args.out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
+    write_atomic(args.out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
     _monte_carlo.plot_summary(stats, config, args.out)
     rate = summary["plant_steps_per_s"]
     print(f"jaxleg montecarlo: {args.legs} legs, CoM spread +-{args.spread:.0%}, {args.duration:g} s, "

@@ -11,18 +11,17 @@ pins the configuration: a folder written under another one is refused.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import time
 from pathlib import Path
-from typing import Any, Callable, NamedTuple
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import _closed_loop, _controllers, _perturb
+from jaxleg import _closed_loop, _perturb
 from jaxleg._closed_loop import LoopConfig, LoopSettings
+from jaxleg._io import write_atomic
 from jaxleg._params import LegParams
 
 
@@ -85,17 +84,6 @@ def _chunk_fn(config: MonteCarloConfig, p_nom, reference, settings, mjx_model):
     return batched, legs_sharding
 
 
-def _write_atomic(path: Path, write: Callable[[Any], None]) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
 def _check_folder(out: Path, config: MonteCarloConfig) -> None:
     out.mkdir(parents=True, exist_ok=True)
     pinned = out / "config.json"
@@ -107,7 +95,7 @@ def _check_folder(out: Path, config: MonteCarloConfig) -> None:
             raise ValueError(f"{out} holds a Monte Carlo run with another configuration (differs in {diff}); "
                              "use a new --out folder or delete this one")
     else:
-        _write_atomic(pinned, lambda f: f.write(json.dumps(wanted, indent=2).encode()))
+        write_atomic(pinned, lambda f: f.write(json.dumps(wanted, indent=2).encode()))
 
 
 def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, settings: LoopSettings,
@@ -120,7 +108,6 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
 
     out = Path(out)
     _check_folder(out, config)
-    dtype = p_nom.mass.dtype
     legs_all = _perturb.perturb(jax.random.key(config.seed), p_nom, config.legs, com_spread=config.spread)
     noise_key = jax.random.fold_in(jax.random.key(config.seed), 1)
     mjx_model = _closed_loop.mjx_base_model(p_nom, config.loop) if config.loop.plant == "mjx" else None
@@ -146,7 +133,7 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
         run_s += time.perf_counter() - start
         steps += size * config.loop.n_steps * config.loop.substeps
         arrays = {k: np.asarray(v)[:size] for k, v in stats._asdict().items()}
-        _write_atomic(path, lambda f: np.savez(f, legs=np.arange(lo, hi), **arrays))
+        write_atomic(path, lambda f: np.savez(f, legs=np.arange(lo, hi), **arrays))
         if after_chunk is not None:
             after_chunk(i)
     chunks = [np.load(out / f"chunk_{i:05d}.npz") for i in range(n_chunks)]
@@ -213,5 +200,5 @@ def plot_summary(stats: LegStats, config: MonteCarloConfig, out: Path) -> None:
     axes[2].set(xlabel="t (s)", ylabel="relative parameter error", title="Error over time")
     axes[2].legend()
     fig.tight_layout()
-    _write_atomic(out / "montecarlo.png", lambda f: fig.savefig(f, format="png", dpi=100))
+    write_atomic(out / "montecarlo.png", lambda f: fig.savefig(f, format="png", dpi=100))
     plt.close(fig)

@@ -10,7 +10,11 @@ import pytest
 from jaxleg import _cli
 
 
-@pytest.mark.parametrize("argv, option", [
+@pytest.mark.parametrize("command, argv, option", [
+    ("montecarlo", ["--legs", "0"], "--legs"), ("montecarlo", ["--spread", "1.5"], "--spread"),
+    ("montecarlo", ["--tol", "0"], "--tol"), ("montecarlo", ["--chunk", "-3"], "--chunk"),
+    ("montecarlo", ["--plant", "ode"], "--plant"), ("montecarlo", ["--estimator", "ekf"], "--estimator"),
+] + [("simulate", argv, option) for argv, option in [
     (["--duration", "-1"], "--duration"),
     (["--duration", "abc"], "--duration"),
     (["--trajectory", "circle"], "--trajectory"),
@@ -24,10 +28,11 @@ from jaxleg import _cli
     (["--plant", "bullet"], "--plant"),
     (["--dtype", "float16"], "--dtype"),
     (["--seed", "x"], "--seed"),
-])
-def test_bad_options_exit_nonzero_with_one_line_naming_the_option(argv, option, capsys):
+    (["--seed", "-1"], "--seed"),
+]])
+def test_bad_options_exit_nonzero_with_one_line_naming_the_option(command, argv, option, capsys):
     with pytest.raises(SystemExit) as exit_info:
-        _cli.main(["simulate", *argv])
+        _cli.main([command, *argv])
     assert exit_info.value.code != 0
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and option in err, err

@@ -4,7 +4,6 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -12,7 +11,7 @@ import numpy as np
 import pytest
 
 import jaxleg
-from jaxleg import _cli, _monte_carlo
+from jaxleg import _monte_carlo
 
 P_NOM = jaxleg.LegParams.default()
 REF = jaxleg.default_multisine()
@@ -137,15 +136,3 @@ def test_sharded_over_4_cpu_devices_equals_one_device(tmp_path):
     assert [r["devices"] for r in results] == [1, 4]
     # equal to rounding, not bit for bit: 2 legs a device vectorise differently from 8 on one
     np.testing.assert_allclose(results[0]["theta"], results[1]["theta"], rtol=1e-9, atol=1e-15)
-
-
-@pytest.mark.parametrize("argv, option", [
-    (["--legs", "0"], "--legs"), (["--spread", "1.5"], "--spread"), (["--tol", "0"], "--tol"),
-    (["--chunk", "-3"], "--chunk"), (["--plant", "ode"], "--plant"), (["--estimator", "ekf"], "--estimator"),
-])
-def test_montecarlo_bad_options_are_refused(argv, option, capsys):
-    with pytest.raises(SystemExit) as exit_info:
-        _cli.main(["montecarlo", *argv])
-    assert exit_info.value.code != 0
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and option in err, err
