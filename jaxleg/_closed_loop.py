@@ -120,7 +120,7 @@ def attach_payload(p: LegParams, mass) -> LegParams:
 class _Truth(NamedTuple):
     projector: jax.Array  # (n, n) onto the identifiable combinations of theta
     stacked: jax.Array  # (S, 20) stacked inertial regressor at the fit states
-    model_stacked: jax.Array  # (S, n) the same under the model's parametrisation
+    pinv: jax.Array  # (n, S) pseudo-inverse of the same under the model's parametrisation
 
 
 def _truth(config: LoopConfig, model: Model) -> _Truth:
@@ -128,10 +128,11 @@ def _truth(config: LoopConfig, model: Model) -> _Truth:
     y = jax.vmap(_newton_euler.inertial_regressor_ne, (None, 0, 0, 0))(model.p_nom, q, qd, qdd)
     y = y.reshape(-1, _inertia.N_INERTIAL)
     ym = y @ model.basis
-    _, s, vt = jnp.linalg.svd(ym, full_matrices=False)
+    u, s, vt = jnp.linalg.svd(ym, full_matrices=False)
     keep = s > max(ym.shape) * jnp.finfo(ym.dtype).eps * s[0] * 10.0
     basis = vt * keep[:, None]
-    return _Truth(basis.T @ basis, y, ym)
+    pinv = (vt.T * jnp.where(keep, 1.0 / jnp.where(keep, s, 1.0), 0.0)) @ u.T
+    return _Truth(basis.T @ basis, y, pinv)
 
 
 def true_theta(config: LoopConfig, model: Model, p: LegParams, truth: _Truth | None = None) -> jax.Array:
@@ -145,7 +146,7 @@ def true_theta(config: LoopConfig, model: Model, p: LegParams, truth: _Truth | N
     if config.params == "inertial":
         return _inertia.inertial_parameters(p)
     truth = _truth(config, model) if truth is None else truth
-    return jnp.linalg.lstsq(truth.model_stacked, truth.stacked @ _inertia.inertial_parameters(p))[0]
+    return truth.pinv @ (truth.stacked @ _inertia.inertial_parameters(p))
 
 
 def relative_error(projector, theta_hat, theta_true):
@@ -246,8 +247,9 @@ def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, 
                                    carry.qd_meas, ref, pd_inertia, ref_mid, dt)
 
         if config.plant == "mjx":
-            plant_model = jax.tree.map(lambda x, y: jnp.where(grasped, y, x), *plant_models)
-            q1, qd1, qdd_true = _mjx_plant.plant_steps(plant_model, mjx_data, carry.q, carry.qd, tau, config.substeps)
+            plant_model = _mjx_plant.choose(grasped, *plant_models)
+            q1, qd1, qdd_true = _mjx_plant.plant_steps(plant_model, mjx_data, carry.q, carry.qd, tau,
+                                                       config.substeps)
         else:
             def substep(state, _):
                 q, qd, qdd = _plant.plant_step(p_plant, state[0], state[1], tau, config.plant_dt,

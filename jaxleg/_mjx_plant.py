@@ -77,6 +77,17 @@ def leg_model(base, p: LegParams):
     )
 
 
+LEG_FIELDS = ("body_pos", "body_mass", "body_ipos", "body_inertia", "body_iquat", "body_subtreemass",
+              "dof_invweight0", "dof_M0")
+
+
+def choose(pred, model_false, model_true):
+    """model_true where pred else model_false, for two ``leg_model`` outputs of one base."""
+    fields = {f: jnp.where(pred, getattr(model_true, f), getattr(model_false, f)) for f in LEG_FIELDS}
+    gravity = jnp.where(pred, model_true.opt.gravity, model_false.opt.gravity)
+    return model_false.replace(opt=model_false.opt.replace(gravity=gravity), **fields)
+
+
 def acceleration(model, data, q, qd, tau):
     """MJX's forward-dynamics acceleration (4,) rad/s^2 at (q, qd) under motor torques tau."""
     from mujoco import mjx
