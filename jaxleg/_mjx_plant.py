@@ -88,12 +88,6 @@ def choose(pred, model_false, model_true):
     return model_false.replace(opt=model_false.opt.replace(gravity=gravity), **fields)
 
 
-def acceleration(model, data, q, qd, tau):
-    """MJX's forward-dynamics acceleration (4,) rad/s^2 at (q, qd) under motor torques tau."""
-    from mujoco import mjx
-    return mjx.forward(model, data.replace(qpos=q, qvel=qd, ctrl=tau)).qacc
-
-
 def plant_steps(model, data, q, qd, tau, n: int):
     """n MJX steps under constant tau; returns (q, qd, qacc at the start).
 
