@@ -123,7 +123,7 @@ class _Truth(NamedTuple):
     pinv: jax.Array  # (n, S) pseudo-inverse of the same under the model's parametrisation
 
 
-def _truth(config: LoopConfig, model: Model) -> _Truth:
+def _truth(model: Model) -> _Truth:
     q, qd, qdd = _regressors.random_states(jax.random.key(_FIT_KEY), _N_FIT_STATES, model.p_nom.mass.dtype)
     y = jax.vmap(_newton_euler.inertial_regressor_ne, (None, 0, 0, 0))(model.p_nom, q, qd, qdd)
     y = y.reshape(-1, _inertia.N_INERTIAL)
@@ -145,7 +145,7 @@ def true_theta(config: LoopConfig, model: Model, p: LegParams, truth: _Truth | N
     """
     if config.params == "inertial":
         return _inertia.inertial_parameters(p)
-    truth = _truth(config, model) if truth is None else truth
+    truth = _truth(model) if truth is None else truth
     return truth.pinv @ (truth.stacked @ _inertia.inertial_parameters(p))
 
 
@@ -205,7 +205,7 @@ def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, 
     dtype = p_nom.mass.dtype
     dt, a = jnp.asarray(config.control_dt, dtype), settings.filter_bandwidth
     model = _controllers.make_model(config.params, p_nom)
-    truth = _truth(config, model)
+    truth = _truth(model)
     theta0 = _controllers.nominal_theta(config.params, p_nom) if theta_hat0 is None else theta_hat0
     estimator = _estimators.make_estimator(config.estimator, forgetting=settings.forgetting,
                                            noise=settings.noise_weight, p0=settings.p0,

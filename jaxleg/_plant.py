@@ -32,14 +32,14 @@ def integrate_step(accel: Accel, q: jax.Array, qd: jax.Array, dt, method: str = 
     weights = jnp.array([1.0, 2.0, 2.0, 1.0], qd.dtype) * (dt / 6.0)
 
     def stage(carry, coef):
-        k_q, k_qd, sum_q, sum_qd, _ = carry
+        k_q, k_qd, sum_q, sum_qd = carry
         offset, weight = coef
         q_i, qd_i = q + offset * k_q, qd + offset * k_qd
         qdd_i = accel(q_i, qd_i)
-        return (qd_i, qdd_i, sum_q + weight * qd_i, sum_qd + weight * qdd_i, qdd_i), qdd_i
+        return (qd_i, qdd_i, sum_q + weight * qd_i, sum_qd + weight * qdd_i), qdd_i
 
     zero = jnp.zeros_like(qd)
-    (_, _, dq, dqd, _), stages = jax.lax.scan(stage, (zero, zero, zero, zero, zero), (offsets, weights))
+    (_, _, dq, dqd), stages = jax.lax.scan(stage, (zero, zero, zero, zero), (offsets, weights))
     return q + dq, qd + dqd, stages[0]
 
 
