@@ -2,13 +2,16 @@
 
 from jaxleg._closed_loop import ACCELERATIONS as ACCELERATIONS
 from jaxleg._closed_loop import Log as Log
+from jaxleg._closed_loop import LoopState as LoopState
 from jaxleg._closed_loop import LoopConfig as LoopConfig
 from jaxleg._closed_loop import LoopSettings as LoopSettings
 from jaxleg._closed_loop import PLANTS as PLANTS
 from jaxleg._closed_loop import attach_payload as attach_payload
 from jaxleg._closed_loop import mjx_base_model as mjx_base_model
 from jaxleg._closed_loop import relative_error as relative_error
+from jaxleg._closed_loop import initial_state as initial_state
 from jaxleg._closed_loop import rollout as rollout
+from jaxleg._closed_loop import rollout_segment as rollout_segment
 from jaxleg._closed_loop import true_theta as true_theta
 from jaxleg._controllers import CONTROLLERS as CONTROLLERS
 from jaxleg._controllers import Gains as Gains
@@ -54,6 +57,7 @@ from jaxleg._newton_euler import inverse_dynamics_ne as inverse_dynamics_ne
 from jaxleg._newton_euler import mass_matrix_ne as mass_matrix_ne
 from jaxleg._params import LegParams as LegParams
 from jaxleg._perturb import perturb as perturb
+from jaxleg._plant import PlantEffects as PlantEffects
 from jaxleg._plant import integrate_step as integrate_step
 from jaxleg._plant import plant_step as plant_step
 from jaxleg._regressors import COM_NAMES as COM_NAMES
@@ -71,10 +75,6 @@ from jaxleg._trajectories import default_multisine as default_multisine
 from jaxleg._trajectories import default_quintic as default_quintic
 from jaxleg._trajectories import multisine as multisine
 from jaxleg._trajectories import quintic as quintic
-
-
-
-
 
 __version__ = "0.1.0"
 
@@ -94,11 +94,13 @@ __all__ = [
     "Log",
     "LoopConfig",
     "LoopSettings",
+    "LoopState",
     "Model",
     "MonteCarloConfig",
     "MultiSine",
     "PARAMETRISATIONS",
     "PLANTS",
+    "PlantEffects",
     "Quintic",
     "RLSState",
     "Reference",
@@ -117,6 +119,7 @@ __all__ = [
     "forward_kinematics",
     "gravity_torque",
     "identifiability",
+    "initial_state",
     "inertial_parameters",
     "inertial_regressor",
     "inertial_regressor_ne",
@@ -146,6 +149,7 @@ __all__ = [
     "rls",
     "rls_sqrt",
     "rollout",
+    "rollout_segment",
     "run_monte_carlo",
     "tip_jacobian",
     "to_mjcf",

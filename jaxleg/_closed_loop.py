@@ -17,6 +17,7 @@ import jax.numpy as jnp
 from jaxleg import _controllers, _estimators, _inertia, _mjx_plant, _newton_euler, _plant, _regressors
 from jaxleg._controllers import Gains, Model
 from jaxleg._params import LegParams, replace_unchecked
+from jaxleg._plant import PlantEffects
 
 ACCELERATIONS = ("true", "difference", "filtered")
 PLANTS = ("jax", "mjx")
@@ -72,15 +73,17 @@ class LoopSettings(NamedTuple):
     payload_mass: jax.Array  # () kg, a point mass grasped at the tip ...
     payload_time: jax.Array  # () s ... from this time on (inf: never)
     speed_limit: jax.Array  # () rad/s; a joint faster than this marks the leg diverged
+    effects: PlantEffects  # damping, friction, armature, torque-sensor bias: the plant's alone
 
     @classmethod
     def default(cls, dtype=None, **overrides) -> "LoopSettings":
-        """No forgetting, r = 1, p0 = 1, no cap, a = 20 rad/s, no noise, no payload, 50 rad/s."""
+        """No forgetting, r = 1, p0 = 1, no cap, a = 20 rad/s, no noise, no payload, 50 rad/s, no effects."""
         f = lambda x: jnp.asarray(x, dtype)
         values = dict(gains=Gains.default(dtype), forgetting=f(1.0), noise_weight=f(1.0), p0=f(1.0),
                       max_trace=f(jnp.inf), filter_bandwidth=f(20.0), q_noise=f(0.0), qd_noise=f(0.0),
-                      payload_mass=f(0.0), payload_time=f(jnp.inf), speed_limit=f(50.0))
-        values.update({k: v if k == "gains" else f(v) for k, v in overrides.items()})
+                      payload_mass=f(0.0), payload_time=f(jnp.inf), speed_limit=f(50.0),
+                      effects=PlantEffects.none(dtype))
+        values.update({k: v if k in ("gains", "effects") else f(v) for k, v in overrides.items()})
         return cls(**values)
 
 
@@ -155,14 +158,16 @@ def relative_error(projector, theta_hat, theta_true):
             / jnp.linalg.norm(projector @ theta_true, axis=-1))
 
 
-class _Carry(NamedTuple):
-    q: jax.Array
-    qd: jax.Array
-    q_meas: jax.Array
-    qd_meas: jax.Array
+class LoopState(NamedTuple):
+    """What one control step hands the next: a run can stop and resume between any two steps."""
+
+    q: jax.Array  # (4,) rad, the plant's true state
+    qd: jax.Array  # (4,) rad/s
+    q_meas: jax.Array  # (4,) rad, as measured
+    qd_meas: jax.Array  # (4,) rad/s
     est: _estimators.RLSState
-    filt: tuple  # (tau_f, yp_f, yn_f, yp_prev, yn_prev) for "filtered", else ()
-    diverged: jax.Array
+    filt: tuple  # (tau_f, yp_f, yn_f, yp_prev, yn_prev) for accel="filtered", else ()
+    diverged: jax.Array  # () bool
 
 
 def _measure(settings: LoopSettings, key, q, qd):
@@ -180,6 +185,130 @@ def _filter_regressors(model: Model, q, qd):
     return yp @ model.basis, yn @ model.basis
 
 
+class _Setup(NamedTuple):
+    """What every control step needs, derived from the inputs once per program."""
+
+    model: Model
+    truth: _Truth
+    estimator: _estimators.Estimator
+    theta_before: jax.Array  # (n,) the plant's parameters before the grasp ...
+    theta_after: jax.Array  # ... and after it
+    p_payload: LegParams
+    pd_inertia: jax.Array | None
+    plant_models: tuple  # MJX models before and after the grasp, or ()
+
+
+def _setup(config: LoopConfig, p_true, p_nom, reference, settings: LoopSettings, mjx_model) -> _Setup:
+    model = _controllers.make_model(config.params, p_nom)
+    truth = _truth(model)
+    estimator = _estimators.make_estimator(config.estimator, forgetting=settings.forgetting,
+                                           noise=settings.noise_weight, p0=settings.p0,
+                                           max_trace=settings.max_trace)
+    p_payload = attach_payload(p_true, settings.payload_mass)
+    plant_models = ()
+    if config.plant == "mjx":
+        if mjx_model is None:
+            raise ValueError("config.plant = 'mjx' needs mjx_model=jaxleg.mjx_base_model(p_nom, config)")
+        plant_models = tuple(_mjx_plant.leg_model(mjx_model, p, settings.effects) for p in (p_true, p_payload))
+    pd_inertia = None
+    if config.controller == "pd-gravity":
+        q_start = reference(jnp.zeros((), p_nom.mass.dtype)).q
+        pd_inertia = jnp.diagonal(_newton_euler.mass_matrix_ne(p_nom, q_start))
+    return _Setup(model, truth, estimator, true_theta(config, model, p_true, truth),
+                  true_theta(config, model, p_payload, truth), p_payload, pd_inertia, plant_models)
+
+
+def initial_state(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, settings: LoopSettings,
+                  key: jax.Array, theta_hat0: jax.Array | None = None) -> LoopState:
+    """The loop's state at t = 0: the plant at reference(0), the estimate at theta_hat0 (default nominal)."""
+    dtype = p_nom.mass.dtype
+    setup = _setup(config._replace(plant="jax"), p_true, p_nom, reference, settings, None)
+    theta0 = _controllers.nominal_theta(config.params, p_nom) if theta_hat0 is None else theta_hat0
+    ref0 = reference(jnp.zeros((), dtype))
+    q_meas0, qd_meas0 = _measure(settings, jax.random.fold_in(key, 0), ref0.q, ref0.qd)
+    filt = ()
+    if config.accel == "filtered":
+        yp0, yn0 = _filter_regressors(setup.model, q_meas0, qd_meas0)
+        filt = (jnp.zeros(4, dtype), yp0, jnp.zeros_like(yn0), yp0, yn0)
+    # The prior covers the identifiable combinations only, so forgetting cannot wind P up elsewhere.
+    est0 = setup.estimator.init(theta0, setup.truth.projector)
+    return LoopState(ref0.q, ref0.qd, q_meas0, qd_meas0, est0, filt, jnp.zeros((), bool))
+
+
+@functools.partial(jax.jit, static_argnames="config")
+def rollout_segment(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, settings: LoopSettings,
+                    key: jax.Array, state: LoopState, k0, mjx_model=None) -> tuple[LoopState, Log]:
+    """``config.n_steps`` control steps from ``state`` at step k0 (t = k0 control_dt); returns (state, Log).
+
+    Segments chain exactly: ``rollout`` is ``initial_state`` followed by one
+    segment, and splitting it into several gives the same numbers (the noise is
+    keyed by the global step index). Arguments as in ``rollout``.
+    """
+    dtype = p_nom.mass.dtype
+    dt, a = jnp.asarray(config.control_dt, dtype), settings.filter_bandwidth
+    setup = _setup(config, p_true, p_nom, reference, settings, mjx_model)
+    model, truth, estimator, effects = setup.model, setup.truth, setup.estimator, settings.effects
+    if config.plant == "mjx":
+        from mujoco import mjx
+        mjx_data = mjx.make_data(mjx_model)
+    beta = jnp.exp(-a * dt)
+
+    def step(carry: LoopState, k):
+        t = k.astype(dtype) * dt
+        ref = reference(t)
+        grasped = t >= settings.payload_time
+        p_plant = jax.tree.map(lambda x, y: jnp.where(grasped, y, x), p_true, setup.p_payload)
+        theta_true = jnp.where(grasped, setup.theta_after, setup.theta_before)
+        theta_hat = carry.est.theta_hat
+        ref_mid = reference(t + 0.5 * dt) if config.hold_compensation else None
+        tau = _controllers.control(config.controller, model, theta_hat, settings.gains, carry.q_meas,
+                                   carry.qd_meas, ref, setup.pd_inertia, ref_mid, dt)
+
+        if config.plant == "mjx":
+            plant_model = _mjx_plant.choose(grasped, *setup.plant_models)
+            q1, qd1, qdd_true = _mjx_plant.plant_steps(plant_model, mjx_data, carry.q, carry.qd, tau,
+                                                       config.substeps, effects)
+        else:
+            def substep(state, _):
+                q, qd, qdd = _plant.plant_step(p_plant, state[0], state[1], tau, config.plant_dt,
+                                               config.integrator, effects)
+                return (q, qd), qdd
+            (q1, qd1), qdds = jax.lax.scan(substep, (carry.q, carry.qd), None, length=config.substeps)
+            qdd_true = qdds[0]  # the plant's acceleration at t_k
+        q_meas1, qd_meas1 = _measure(settings, jax.random.fold_in(key, k + 1), q1, qd1)
+        tau_meas = tau + effects.sensor_bias
+
+        filt = carry.filt
+        if config.accel == "true":
+            y, tau_reg = _controllers.regressor(model, carry.q_meas, carry.qd_meas, qdd_true), tau_meas
+        elif config.accel == "difference":
+            mid_q, mid_qd = 0.5 * (carry.q_meas + q_meas1), 0.5 * (carry.qd_meas + qd_meas1)
+            y, tau_reg = _controllers.regressor(model, mid_q, mid_qd, (qd_meas1 - carry.qd_meas) / dt), tau_meas
+        else:
+            tau_f, yp_f, yn_f, yp_prev, yn_prev = filt
+            yp, yn = _filter_regressors(model, q_meas1, qd_meas1)
+            tau_f = beta * tau_f + (1.0 - beta) * tau_meas
+            yp_f = beta * yp_f + (1.0 - beta) * 0.5 * (yp_prev + yp)
+            yn_f = beta * yn_f + (1.0 - beta) * 0.5 * (yn_prev + yn)
+            y, tau_reg = a * (yp - yp_f) + yn_f, tau_f
+            filt = (tau_f, yp_f, yn_f, yp, yn)
+        pred_error = jnp.linalg.norm(tau_reg - y @ theta_hat)
+        est = estimator.update(carry.est, y, tau_reg)
+
+        finite = jnp.all(jnp.isfinite(q1)) & jnp.all(jnp.isfinite(qd1)) & jnp.all(jnp.isfinite(est.theta_hat))
+        diverged = carry.diverged | ~finite | jnp.any(jnp.abs(qd1) > settings.speed_limit)
+        keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(diverged, o, n), new, old)
+        new = LoopState(q1, qd1, q_meas1, qd_meas1, est, filt, diverged)
+        new = keep(new._replace(diverged=diverged), carry._replace(diverged=diverged))
+        row = Log(t=t, q=carry.q, qd=carry.qd, q_ref=ref.q, tau=tau, theta_hat=theta_hat,
+                  theta_true=theta_true, trace_p=jnp.trace(estimator.covariance(carry.est)),
+                  pred_error=pred_error, rel_error=relative_error(truth.projector, theta_hat, theta_true),
+                  diverged=carry.diverged)
+        return new, row
+
+    return jax.lax.scan(step, state, k0 + jnp.arange(config.n_steps))
+
+
 @functools.partial(jax.jit, static_argnames="config")
 def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, settings: LoopSettings,
             key: jax.Array, theta_hat0: jax.Array | None = None, mjx_model=None) -> Log:
@@ -192,7 +321,8 @@ def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, 
         known, and the parameters start from it unless theta_hat0 is given.
       reference: a trajectory (``Quintic``, ``MultiSine`` or any pytree with
         ``__call__(t) -> Reference``); the plant starts at reference(0).
-      settings: traced settings (``LoopSettings``): gains, estimator, noise, payload.
+      settings: traced settings (``LoopSettings``): gains, estimator, noise,
+        payload, plant-only effects.
       key: PRNG key for the measurement noise.
       theta_hat0: (n,) initial estimate; default the nominal leg's.
       mjx_model: for ``config.plant == "mjx"``, the template from
@@ -200,91 +330,8 @@ def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, 
 
     Everything runs in one ``lax.scan``; vmap over p_true, theta_hat0 or
     settings for batches. A leg whose state turns non-finite or faster than
-    settings.speed_limit is frozen and flagged in ``Log.diverged``.
+    settings.speed_limit is frozen and flagged in ``Log.diverged``. For runs in
+    pieces, see ``initial_state`` and ``rollout_segment``.
     """
-    dtype = p_nom.mass.dtype
-    dt, a = jnp.asarray(config.control_dt, dtype), settings.filter_bandwidth
-    model = _controllers.make_model(config.params, p_nom)
-    truth = _truth(model)
-    theta0 = _controllers.nominal_theta(config.params, p_nom) if theta_hat0 is None else theta_hat0
-    estimator = _estimators.make_estimator(config.estimator, forgetting=settings.forgetting,
-                                           noise=settings.noise_weight, p0=settings.p0,
-                                           max_trace=settings.max_trace)
-    p_payload = attach_payload(p_true, settings.payload_mass)
-    theta_before = true_theta(config, model, p_true, truth)
-    theta_after = true_theta(config, model, p_payload, truth)
-    if config.plant == "mjx":
-        if mjx_model is None:
-            raise ValueError("config.plant = 'mjx' needs mjx_model=jaxleg.mjx_base_model(p_nom, config)")
-        from mujoco import mjx
-        plant_models = [_mjx_plant.leg_model(mjx_model, p) for p in (p_true, p_payload)]
-        mjx_data = mjx.make_data(mjx_model)
-    ref0 = reference(jnp.zeros((), dtype))
-    pd_inertia = (jnp.diagonal(_newton_euler.mass_matrix_ne(p_nom, ref0.q))
-                  if config.controller == "pd-gravity" else None)
-    beta = jnp.exp(-a * dt)
-
-    q0, qd0 = ref0.q, ref0.qd
-    q_meas0, qd_meas0 = _measure(settings, jax.random.fold_in(key, 0), q0, qd0)
-    if config.accel == "filtered":
-        yp0, yn0 = _filter_regressors(model, q_meas0, qd_meas0)
-        filt = (jnp.zeros(4, dtype), yp0, jnp.zeros_like(yn0), yp0, yn0)
-    else:
-        filt = ()
-    # The prior covers the identifiable combinations only, so forgetting cannot wind P up elsewhere.
-    est0 = estimator.init(theta0, truth.projector)
-    carry0 = _Carry(q0, qd0, q_meas0, qd_meas0, est0, filt, jnp.zeros((), bool))
-
-    def step(carry: _Carry, k):
-        t = k.astype(dtype) * dt
-        ref = reference(t)
-        grasped = t >= settings.payload_time
-        p_plant = jax.tree.map(lambda x, y: jnp.where(grasped, y, x), p_true, p_payload)
-        theta_true = jnp.where(grasped, theta_after, theta_before)
-        theta_hat = carry.est.theta_hat
-        ref_mid = reference(t + 0.5 * dt) if config.hold_compensation else None
-        tau = _controllers.control(config.controller, model, theta_hat, settings.gains, carry.q_meas,
-                                   carry.qd_meas, ref, pd_inertia, ref_mid, dt)
-
-        if config.plant == "mjx":
-            plant_model = _mjx_plant.choose(grasped, *plant_models)
-            q1, qd1, qdd_true = _mjx_plant.plant_steps(plant_model, mjx_data, carry.q, carry.qd, tau,
-                                                       config.substeps)
-        else:
-            def substep(state, _):
-                q, qd, qdd = _plant.plant_step(p_plant, state[0], state[1], tau, config.plant_dt,
-                                               config.integrator)
-                return (q, qd), qdd
-            (q1, qd1), qdds = jax.lax.scan(substep, (carry.q, carry.qd), None, length=config.substeps)
-            qdd_true = qdds[0]  # the plant's acceleration at t_k
-        q_meas1, qd_meas1 = _measure(settings, jax.random.fold_in(key, k + 1), q1, qd1)
-
-        filt = carry.filt
-        if config.accel == "true":
-            y, tau_reg = _controllers.regressor(model, carry.q_meas, carry.qd_meas, qdd_true), tau
-        elif config.accel == "difference":
-            mid_q, mid_qd = 0.5 * (carry.q_meas + q_meas1), 0.5 * (carry.qd_meas + qd_meas1)
-            y, tau_reg = _controllers.regressor(model, mid_q, mid_qd, (qd_meas1 - carry.qd_meas) / dt), tau
-        else:
-            tau_f, yp_f, yn_f, yp_prev, yn_prev = filt
-            yp, yn = _filter_regressors(model, q_meas1, qd_meas1)
-            tau_f = beta * tau_f + (1.0 - beta) * tau
-            yp_f = beta * yp_f + (1.0 - beta) * 0.5 * (yp_prev + yp)
-            yn_f = beta * yn_f + (1.0 - beta) * 0.5 * (yn_prev + yn)
-            y, tau_reg = a * (yp - yp_f) + yn_f, tau_f
-            filt = (tau_f, yp_f, yn_f, yp, yn)
-        pred_error = jnp.linalg.norm(tau_reg - y @ theta_hat)
-        est = estimator.update(carry.est, y, tau_reg)
-
-        finite = jnp.all(jnp.isfinite(q1)) & jnp.all(jnp.isfinite(qd1)) & jnp.all(jnp.isfinite(est.theta_hat))
-        diverged = carry.diverged | ~finite | jnp.any(jnp.abs(qd1) > settings.speed_limit)
-        keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(diverged, o, n), new, old)
-        new = _Carry(q1, qd1, q_meas1, qd_meas1, est, filt, diverged)
-        new = keep(new._replace(diverged=diverged), carry._replace(diverged=diverged))
-        row = Log(t=t, q=carry.q, qd=carry.qd, q_ref=ref.q, tau=tau, theta_hat=theta_hat,
-                  theta_true=theta_true, trace_p=jnp.trace(estimator.covariance(carry.est)),
-                  pred_error=pred_error, rel_error=relative_error(truth.projector, theta_hat, theta_true),
-                  diverged=carry.diverged)
-        return new, row
-
-    return jax.lax.scan(step, carry0, jnp.arange(config.n_steps))[1]
+    state = initial_state(config, p_true, p_nom, reference, settings, key, theta_hat0)
+    return rollout_segment(config, p_true, p_nom, reference, settings, key, state, 0, mjx_model)[1]

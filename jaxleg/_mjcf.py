@@ -29,6 +29,7 @@ def to_mjcf(p: LegParams, timestep: float = 0.001, integrator: str = "RK4") -> s
     holds the knee hinge about y. Inertials come from p; each joint has a motor
     of unit gear (ctrl is joint torque, N m); no damping, armature, limits or
     contacts. ``timestep`` is in s; ``integrator`` is a MuJoCo integrator name.
+    Euler treats joint damping explicitly (``eulerdamp`` off), as the JAX plant does.
     """
     if p.batch_shape:
         raise ValueError(f"to_mjcf takes a single leg; got LegParams with batch shape {p.batch_shape}")
@@ -41,7 +42,7 @@ def to_mjcf(p: LegParams, timestep: float = 0.001, integrator: str = "RK4") -> s
     return f"""<mujoco model="jaxleg">
   <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>
   <option timestep="{timestep!r}" integrator="{integrator}" gravity="{_vec(p.gravity)}">
-    <flag contact="disable"/>
+    <flag contact="disable" eulerdamp="disable"/>
   </option>
   <worldbody>
     <body name="upper" pos="0 0 0">

@@ -18,6 +18,7 @@ import jax.numpy as jnp
 
 from jaxleg import _mjcf, _newton_euler
 from jaxleg._params import LegParams
+from jaxleg._plant import PlantEffects
 
 MJX_INTEGRATORS = {"rk4": "RK4", "euler": "Euler"}
 
@@ -53,17 +54,22 @@ def base_model(p: LegParams, plant_dt: float, integrator: str = "rk4"):
     return mjx.put_model(mj)
 
 
-def leg_model(base, p: LegParams):
+def leg_model(base, p: LegParams, effects: PlantEffects | None = None):
     """``base`` with the inertials, upper length, gravity and derived constants of leg p (traceable, vmappable).
 
-    Left as in ``base``: the lower link's length lives only in cosmetic geoms and the tip site,
-    and ``body_invweight0`` only scales contact constraints, which this model has none of.
+    ``effects``, if given, sets the joints' damping and armature (its friction is
+    applied per step by ``plant_steps``). Left as in ``base``: the lower link's length
+    lives only in cosmetic geoms and the tip site, and ``body_invweight0`` only scales
+    contact constraints, which this model has none of.
     """
     dtype = base.body_mass.dtype
     moments, quats = jax.vmap(principal_inertia)(p.inertia.astype(dtype))
     mass = p.mass.astype(dtype)
     q0 = jnp.zeros(4, dtype)
     m0 = _newton_euler.mass_matrix_ne(jax.tree.map(lambda x: x.astype(dtype), p), q0)
+    if effects is not None:
+        m0 = m0 + jnp.diag(effects.armature.astype(dtype))
+        base = base.replace(dof_damping=effects.damping.astype(dtype), dof_armature=effects.armature.astype(dtype))
     return base.replace(
         body_pos=base.body_pos.at[2, 2].set(p.upper_length.astype(dtype)),
         body_mass=base.body_mass.at[1:3].set(mass),
@@ -78,7 +84,7 @@ def leg_model(base, p: LegParams):
 
 
 LEG_FIELDS = ("body_pos", "body_mass", "body_ipos", "body_inertia", "body_iquat", "body_subtreemass",
-              "dof_invweight0", "dof_M0")
+              "dof_invweight0", "dof_M0", "dof_damping", "dof_armature")
 
 
 def choose(pred, model_false, model_true):
@@ -88,14 +94,17 @@ def choose(pred, model_false, model_true):
     return model_false.replace(opt=model_false.opt.replace(gravity=gravity), **fields)
 
 
-def plant_steps(model, data, q, qd, tau, n: int):
-    """n MJX steps under constant tau; returns (q, qd, qacc at the start).
+def plant_steps(model, data, q, qd, tau, n: int, effects: PlantEffects | None = None):
+    """n MJX steps under constant motor torque tau; returns (q, qd, qacc at the start).
 
     The start's acceleration comes from its own ``mjx.forward``: after an RK4
     step MJX's ``qacc`` holds the stages' weighted mean, not the acceleration at
-    the step's start.
+    the step's start. ``effects``' Coulomb friction enters as ``qfrc_applied``,
+    set from the velocity at each step's start.
     """
     from mujoco import mjx
-    d0 = mjx.forward(model, data.replace(qpos=q, qvel=qd, ctrl=tau))
-    d1 = jax.lax.fori_loop(0, n, lambda _, d: mjx.step(model, d), d0)
+    friction = (lambda qd: -effects.friction_torque(qd)) if effects is not None else jnp.zeros_like
+    step = lambda _, d: mjx.step(model, d.replace(qfrc_applied=friction(d.qvel)))
+    d0 = mjx.forward(model, data.replace(qpos=q, qvel=qd, ctrl=tau, qfrc_applied=friction(qd)))
+    d1 = jax.lax.fori_loop(0, n, step, d0)
     return d1.qpos, d1.qvel, d0.qacc

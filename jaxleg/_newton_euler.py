@@ -194,10 +194,16 @@ def cholesky_solve_4(m: jax.Array, b: jax.Array):
     return jnp.stack(x), pivot
 
 
-def forward_dynamics_ne(p: LegParams, q: jax.Array, qd: jax.Array, tau: jax.Array) -> jax.Array:
-    """Fast ``forward_dynamics``: qdd (4,) rad/s^2, NaN where M is singular (gimbal lock)."""
+def forward_dynamics_ne(p: LegParams, q: jax.Array, qd: jax.Array, tau: jax.Array,
+                        armature: jax.Array | None = None) -> jax.Array:
+    """Fast ``forward_dynamics``: qdd (4,) rad/s^2, NaN where M is singular (gimbal lock).
+
+    ``armature`` (4,) kg m^2, if given, is added to M's diagonal (rotor inertia).
+    """
     fr, links = _frames(p, q), _links(_inertia.inertial_parameters(p))
     m = _mass_matrix(fr, links)
+    if armature is not None:
+        m = m + jnp.diag(armature)
     qdd, pivot = cholesky_solve_4(m, tau - _rnea(fr, links, p.gravity, qd, jnp.zeros_like(qd)))
     return jnp.where(pivot > _dynamics.singular_pivot_threshold(m), qdd, jnp.nan)
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -12,6 +12,34 @@ from jaxleg._params import LegParams
 
 INTEGRATORS = ("rk4", "euler")
 Accel = Callable[[jax.Array, jax.Array], jax.Array]
+
+
+class PlantEffects(NamedTuple):
+    """What the plant has and the controller's model does not; zeros (the default) turn each off.
+
+    Coulomb friction is smoothed, ``friction * tanh(qd / friction_velocity)``, and
+    held over each plant step (as MuJoCo holds ``qfrc_applied`` over its RK4 stages);
+    damping and armature act at every stage. The sensor bias offsets the torque the
+    estimator is fed, not the torque the motors apply.
+    """
+
+    damping: jax.Array  # (4,) N m s/rad, viscous joint damping
+    friction: jax.Array  # (4,) N m, Coulomb friction torque
+    friction_velocity: jax.Array  # () rad/s, the tanh smoothing speed
+    armature: jax.Array  # (4,) kg m^2, rotor inertia added to M's diagonal
+    sensor_bias: jax.Array  # (4,) N m, offset of the measured torque
+
+    @classmethod
+    def none(cls, dtype=None, **overrides) -> "PlantEffects":
+        """All effects off (friction_velocity 0.01 rad/s); overrides are scalars or (4,) values."""
+        values = dict(damping=0.0, friction=0.0, armature=0.0, sensor_bias=0.0)
+        values.update(overrides)
+        vec = {k: jnp.broadcast_to(jnp.asarray(v, dtype), (4,)) for k, v in values.items() if k != "friction_velocity"}
+        return cls(friction_velocity=jnp.asarray(values.get("friction_velocity", 0.01), dtype), **vec)
+
+    def friction_torque(self, qd: jax.Array) -> jax.Array:
+        """The Coulomb friction torque (4,) N m opposing joint velocity qd."""
+        return self.friction * jnp.tanh(qd / self.friction_velocity)
 
 
 def integrate_step(accel: Accel, q: jax.Array, qd: jax.Array, dt, method: str = "rk4"):
@@ -43,11 +71,18 @@ def integrate_step(accel: Accel, q: jax.Array, qd: jax.Array, dt, method: str = 
     return q + dq, qd + dqd, stages[0]
 
 
-def plant_step(p: LegParams, q: jax.Array, qd: jax.Array, tau: jax.Array, dt, method: str = "rk4"):
-    """Advance the leg p by dt s under constant torque tau (4,) N m.
+def plant_step(p: LegParams, q: jax.Array, qd: jax.Array, tau: jax.Array, dt, method: str = "rk4",
+               effects: PlantEffects | None = None):
+    """Advance the leg p by dt s under constant motor torque tau (4,) N m.
 
-    Uses the fast Newton-Euler forward dynamics (``forward_dynamics_ne``).
+    Uses the fast Newton-Euler forward dynamics (``forward_dynamics_ne``), with
+    the plant-only ``effects`` (damping, friction, armature) where given.
 
     Returns (q, qd, qdd at the step's start).
     """
-    return integrate_step(lambda q, qd: _newton_euler.forward_dynamics_ne(p, q, qd, tau), q, qd, dt, method)
+    if effects is None:
+        return integrate_step(lambda q, qd: _newton_euler.forward_dynamics_ne(p, q, qd, tau), q, qd, dt, method)
+    tau = tau - effects.friction_torque(qd)
+    return integrate_step(
+        lambda q, qd: _newton_euler.forward_dynamics_ne(p, q, qd, tau - effects.damping * qd, effects.armature),
+        q, qd, dt, method)

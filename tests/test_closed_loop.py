@@ -131,3 +131,33 @@ def test_float32_closed_loop_stays_finite_and_identifies():
     assert log.theta_hat.dtype == jnp.float32
     assert np.all(np.isfinite(np.asarray(log.theta_hat))) and not bool(log.diverged[-1])
     assert float(log.rel_error[-1]) < 1e-3
+
+
+@pytest.mark.parametrize("accel", ["true", "filtered"])
+def test_segments_chain_into_the_whole_rollout(accel):
+    config = jaxleg.LoopConfig(n_steps=120, accel=accel)
+    p_true = P_NOM.replace(com=P_NOM.com.at[:, 2].multiply(1.2))
+    settings = jaxleg.LoopSettings.default(p0=1e4, q_noise=1e-4, qd_noise=1e-3, payload_mass=0.5, payload_time=0.7)
+    ref, key = jaxleg.default_multisine(), jax.random.key(3)
+    whole = jaxleg.rollout(config, p_true, P_NOM, ref, settings, key)
+    state = jaxleg.initial_state(config, p_true, P_NOM, ref, settings, key)
+    pieces = []
+    for k0, n in ((0, 50), (50, 30), (80, 40)):
+        state, log = jaxleg.rollout_segment(config._replace(n_steps=n), p_true, P_NOM, ref, settings, key, state, k0)
+        pieces.append(log)
+    # Equal to rounding: the pieces are other XLA programs, and RLS (p0 = 1e4) amplifies last bits.
+    for field in ("q", "theta_hat", "rel_error", "trace_p"):
+        joined = np.concatenate([getattr(log, field) for log in pieces])
+        np.testing.assert_allclose(joined, getattr(whole, field), rtol=1e-8, atol=1e-12, err_msg=field)
+
+
+def test_sensor_bias_biases_the_estimate_but_not_the_motion():
+    config = jaxleg.LoopConfig(n_steps=300)
+    p_true = P_NOM.replace(com=P_NOM.com.at[:, 2].multiply(1.2))
+    ref, key = jaxleg.default_multisine(), jax.random.key(0)
+    clean = jaxleg.LoopSettings.default(p0=1e6)
+    biased = clean._replace(effects=jaxleg.PlantEffects.none(sensor_bias=0.5))
+    a = jaxleg.rollout(config, p_true, P_NOM, ref, clean, key)
+    b = jaxleg.rollout(config, p_true, P_NOM, ref, biased, key)
+    assert a.rel_error[-1] < 1e-4 and b.rel_error[-1] > 1e-2
+    np.testing.assert_allclose(b.q[:1], a.q[:1])  # the first step's motion is the same torque's

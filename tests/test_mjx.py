@@ -70,3 +70,52 @@ def test_closed_loop_on_mjx_matches_the_jax_plant(base):
     np.testing.assert_allclose(on_mjx.theta_hat, on_jax.theta_hat, rtol=1e-7, atol=1e-9)
     with pytest.raises(ValueError, match="mjx_model"):
         jaxleg.rollout(config._replace(plant="mjx"), p_true, P_NOM, ref, settings, key)
+
+
+def _effects(seed):
+    rng = np.random.default_rng(seed)
+    return jaxleg.PlantEffects.none(damping=rng.uniform(0.1, 2.0, 4), friction=rng.uniform(0.1, 2.0, 4),
+                                    armature=rng.uniform(0.01, 0.2, 4), sensor_bias=rng.uniform(-1, 1, 4),
+                                    friction_velocity=0.05)
+
+
+@pytest.mark.parametrize("integrator", ["rk4", "euler"])
+def test_plant_effects_match_mujoco_c_per_step(integrator):
+    """One plant step with damping, armature and held Coulomb friction against mj_step."""
+    leg, effects = random_leg(4), _effects(4)
+    q, qd, _ = states(5, 20)
+    tau = np.random.default_rng(1).uniform(-10, 10, (20, 4))
+    mj = mujoco.MjModel.from_xml_string(jaxleg.to_mjcf(leg, integrator={"rk4": "RK4", "euler": "Euler"}[integrator]))
+    mj.dof_damping[:] = effects.damping
+    mj.dof_armature[:] = effects.armature
+    data = mujoco.MjData(mj)
+    step = jax.jit(jax.vmap(lambda q, qd, t: jaxleg.plant_step(leg, q, qd, t, mj.opt.timestep, integrator, effects)))
+    q1, qd1, qdd0 = map(np.asarray, step(q, qd, tau))
+    for i in range(len(q)):
+        data.qpos[:], data.qvel[:], data.ctrl[:] = q[i], qd[i], tau[i]
+        data.qfrc_applied[:] = -np.asarray(effects.friction_torque(qd[i]))
+        mujoco.mj_forward(mj, data)
+        np.testing.assert_allclose(qdd0[i], data.qacc, rtol=1e-9, atol=1e-9)
+        mujoco.mj_step(mj, data)
+        np.testing.assert_allclose(q1[i], data.qpos, rtol=1e-11, atol=1e-12)
+        np.testing.assert_allclose(qd1[i], data.qvel, rtol=1e-10, atol=1e-10)
+
+
+def test_mjx_model_with_effects_matches_mujocos_constants_and_jax_plant(base):
+    leg, effects = random_leg(6).replace(lower_length=P_NOM.lower_length), _effects(6)
+    ours = jaxleg.mjx_leg_model(base, leg, effects)
+    compiled = mujoco.MjModel.from_xml_string(jaxleg.to_mjcf(leg))
+    compiled.dof_damping[:], compiled.dof_armature[:] = effects.damping, effects.armature
+    mujoco.mj_setConst(compiled, mujoco.MjData(compiled))
+    for field in ("dof_M0", "dof_invweight0", "dof_damping", "dof_armature"):
+        np.testing.assert_allclose(getattr(ours, field), getattr(compiled, field), rtol=1e-10, err_msg=field)
+
+    config = jaxleg.LoopConfig(n_steps=200)
+    settings = jaxleg.LoopSettings.default(p0=1e4, effects=effects)
+    ref, key = jaxleg.default_multisine(), jax.random.key(0)
+    on_jax = jaxleg.rollout(config, leg, P_NOM, ref, settings, key)
+    on_mjx = jaxleg.rollout(config._replace(plant="mjx"), leg, P_NOM, ref, settings, key, mjx_model=base)
+    np.testing.assert_allclose(on_mjx.q, on_jax.q, atol=1e-9)
+    np.testing.assert_allclose(on_mjx.theta_hat, on_jax.theta_hat, rtol=1e-7, atol=1e-9)
+    clean = jaxleg.rollout(config, leg, P_NOM, ref, settings._replace(effects=jaxleg.PlantEffects.none()), key)
+    assert np.abs(np.asarray(clean.q) - np.asarray(on_jax.q)).max() > 1e-3  # the effects act
