@@ -21,6 +21,12 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
+def _fail(command: str, option: str, message: str):
+    """Exit as argparse does on a bad option: one line on stderr naming it, status 2."""
+    print(f"jaxleg {command}: error: argument {option}: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
 def _number(name, kind=float, low=None, high=None, *, closed=(False, False)):
     """An argparse type: a finite `kind` in the interval (low, high), ends closed as `closed` says."""
     lo_ok = (lambda v: v >= low) if closed[0] else (lambda v: v > low)
@@ -59,6 +65,14 @@ def _parser() -> argparse.ArgumentParser:
         sub.add_argument("--dtype", choices=("float32", "float64"), default="float64")
         sub.add_argument("--seed", type=_number("--seed", int, 0, closed=(True, False)), default=0)
         sub.add_argument("--out", type=Path, default=Path(out), metavar="DIR")
+        effects = sub.add_argument_group("plant-only effects (all joints; each off by default)")
+        for flag, unit in (("--damping", "N m s/rad"), ("--friction", "N m, Coulomb"), ("--armature", "kg m^2"),
+                           ("--sensor-bias", "N m, on the torque the estimator sees"),
+                           ("--q-noise", "rad, position measurement noise std"),
+                           ("--qd-noise", "rad/s, velocity measurement noise std")):
+            low = None if flag == "--sensor-bias" else 0.0
+            effects.add_argument(flag, type=_number(flag, float, low, closed=(True, False)), default=0.0,
+                                 metavar="X", help=unit)
 
     sim = commands.add_parser("simulate", help="the paper's experiment: adaptive computed torque + RLS on one leg")
     loop_options(sim, 10.0, "runs/simulate")
@@ -75,6 +89,15 @@ def _parser() -> argparse.ArgumentParser:
     mc.add_argument("--tol", type=_number("--tol", float, 0.0, 1.0), default=0.05, metavar="F",
                     help="relative error under which a leg counts as converged")
     mc.add_argument("--chunk", type=_number("--chunk", int, 0), default=128, metavar="N", help="legs per chunk")
+    mc.add_argument("--time-chunk", type=_number("--time-chunk", float, 0.0, closed=(True, False)), default=0.0,
+                    metavar="S", help="simulated s per written piece, a multiple of 0.1 s (0: the whole run)")
+    mc.add_argument("--block", type=_number("--block", int, 0, closed=(True, False)), default=0, metavar="N",
+                    help="legs per vectorised block, a divisor of --chunk (0: chunk / devices); fix it for "
+                         "bit-identical results on any number of devices")
+    mc.add_argument("--mass-spread", type=_number("--mass-spread", float, 0.0, 0.95, closed=(True, False)),
+                    default=0.0, metavar="F")
+    mc.add_argument("--inertia-spread", type=_number("--inertia-spread", float, 0.0, 0.95, closed=(True, False)),
+                    default=0.0, metavar="F")
     return parser
 
 
@@ -99,6 +122,15 @@ def _setup_jax(dtype: str):
     return jax
 
 
+def _settings(jaxleg, args, dtype):
+    effects = jaxleg.PlantEffects.none(dtype, damping=args.damping, friction=args.friction,
+                                       armature=args.armature, sensor_bias=args.sensor_bias)
+    extra = dict(payload_mass=args.payload, payload_time=args.payload_time if args.payload > 0 else np.inf) \
+        if args.command == "simulate" else {}
+    return jaxleg.LoopSettings.default(dtype, p0=1e6, forgetting=args.forgetting, q_noise=args.q_noise,
+                                       qd_noise=args.qd_noise, effects=effects, **extra)
+
+
 def simulate(args) -> dict:
     jax = _setup_jax(args.dtype)
     import jax.numpy as jnp
@@ -112,9 +144,7 @@ def simulate(args) -> dict:
     n_steps = max(1, int(round(args.duration / 0.01)))
     config = jaxleg.LoopConfig(params=args.params, controller=args.controller, estimator=args.estimator,
                                accel=args.accel, n_steps=n_steps, plant=args.plant).validate()
-    settings = jaxleg.LoopSettings.default(
-        dtype, p0=1e6, forgetting=args.forgetting, payload_mass=args.payload,
-        payload_time=args.payload_time if args.payload > 0 else np.inf)
+    settings = _settings(jaxleg, args, dtype)
     key = jax.random.key(args.seed)
     mjx_model = jaxleg.mjx_base_model(p_nom, config) if args.plant == "mjx" else None
     operands = (p_true, p_nom, ref, settings, key, None, mjx_model)
@@ -185,16 +215,23 @@ def montecarlo(args) -> dict:
     loop = jaxleg.LoopConfig(params=args.params, controller=args.controller, estimator=args.estimator,
                              accel=args.accel, n_steps=max(1, int(round(args.duration / 0.01))),
                              plant=args.plant).validate()
-    config = _monte_carlo.MonteCarloConfig(loop=loop, trajectory=args.trajectory, legs=args.legs, spread=args.spread,
-                                           forgetting=args.forgetting, tol=args.tol, chunk=args.chunk,
-                                           dtype=args.dtype, seed=args.seed)
-    settings = jaxleg.LoopSettings.default(dtype, p0=1e6, forgetting=args.forgetting)
+    config = _monte_carlo.MonteCarloConfig(
+        loop=loop, trajectory=args.trajectory, legs=args.legs, spread=args.spread, forgetting=args.forgetting,
+        tol=args.tol, chunk=args.chunk, dtype=args.dtype, seed=args.seed,
+        time_chunk=int(round(args.time_chunk / loop.control_dt)), block=args.block,
+        mass_spread=args.mass_spread, inertia_spread=args.inertia_spread)
+    for flag, field in (("--time-chunk", "time_chunk"), ("--block", "block")):
+        try:
+            config._replace(**{f: 0 for f in ("time_chunk", "block") if f != field}).validate()
+        except ValueError as error:
+            _fail("montecarlo", flag, str(error))
+    settings = _settings(jaxleg, args, dtype)
     ref = _reference(jaxleg, args.trajectory, args.duration, dtype)
     try:
         stats, timing = _monte_carlo.run_monte_carlo(config, p_nom, ref, settings, args.out)
     except ValueError as error:
-        raise SystemExit(f"jaxleg montecarlo: error: argument --out: {error}") from None
-    summary = _monte_carlo.summarise(stats, config, timing, _versions())
+        _fail("montecarlo", "--out", str(error))
+    summary = _monte_carlo.summarise(stats, config, settings, timing, _versions())
     write_atomic(args.out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
     _monte_carlo.plot_summary(stats, config, args.out)
     rate = summary["plant_steps_per_s"]

@@ -78,9 +78,22 @@ class _Frames(NamedTuple):
     knee: tuple  # m
 
 
+def _sin_cos(q: jax.Array):
+    """(sin q, cos q), computed once.
+
+    On CPU, XLA would fuse (and so recompute) the sines and cosines into each of the
+    dozens of kernels that read them, unvectorised: forward dynamics ran 3.9x slower.
+    The optimisation barrier keeps them one vectorised kernel there; GPUs fuse freely.
+    """
+    def once(q):
+        return jax.lax.optimization_barrier((jnp.sin(q), jnp.cos(q)))
+    return jax.lax.platform_dependent(q, cpu=once, default=lambda q: (jnp.sin(q), jnp.cos(q)))
+
+
 def _frames(p: LegParams, q: jax.Array) -> _Frames:
-    c1, c2, c3, c4 = (jnp.cos(q[i]) for i in range(4))
-    s1, s2, s3, s4 = (jnp.sin(q[i]) for i in range(4))
+    sin, cos = _sin_cos(q)
+    c1, c2, c3, c4 = (cos[i] for i in range(4))
+    s1, s2, s3, s4 = (sin[i] for i in range(4))
     zero, one = jnp.zeros_like(c1), jnp.ones_like(c1)
     a3 = (c1 * c2, s1 * c2, s2)  # column 0 of Rz(q1) Ry(-q2)
     r1y = (-s1 * c3 - c1 * s2 * s3, c1 * c3 - s1 * s2 * s3, c2 * s3)

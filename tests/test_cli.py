@@ -14,6 +14,8 @@ from jaxleg import _cli
     ("montecarlo", ["--legs", "0"], "--legs"), ("montecarlo", ["--spread", "1.5"], "--spread"),
     ("montecarlo", ["--tol", "0"], "--tol"), ("montecarlo", ["--chunk", "-3"], "--chunk"),
     ("montecarlo", ["--plant", "ode"], "--plant"), ("montecarlo", ["--estimator", "ekf"], "--estimator"),
+    ("montecarlo", ["--time-chunk", "0.25"], "--time-chunk"), ("montecarlo", ["--block", "7"], "--block"),
+    ("montecarlo", ["--mass-spread", "-0.1"], "--mass-spread"), ("montecarlo", ["--friction", "-1"], "--friction"),
 ] + [("simulate", argv, option) for argv, option in [
     (["--duration", "-1"], "--duration"),
     (["--duration", "abc"], "--duration"),
@@ -29,6 +31,9 @@ from jaxleg import _cli
     (["--dtype", "float16"], "--dtype"),
     (["--seed", "x"], "--seed"),
     (["--seed", "-1"], "--seed"),
+    (["--damping", "-0.5"], "--damping"),
+    (["--armature", "nan"], "--armature"),
+    (["--q-noise", "-1"], "--q-noise"),
 ]])
 def test_bad_options_exit_nonzero_with_one_line_naming_the_option(command, argv, option, capsys):
     with pytest.raises(SystemExit) as exit_info:

@@ -55,8 +55,8 @@ def test_summary_keeps_diverged_legs_apart():
         final_rel_error=np.array([1e-6, 2e-6, 3e-6, 4e-6, np.nan]),
         convergence_time=np.array([0.1, 0.2, 0.3, np.inf, np.inf]), tracking_rms=np.full(n, 1e-3),
         diverged=np.array([False, False, False, False, True]))
-    summary = _monte_carlo.summarise(stats, _config(legs=n), {"compile_s": 1.0, "run_s": 2.0, "plant_steps": 10},
-                                     {"jax": jax.__version__})
+    summary = _monte_carlo.summarise(stats, _config(legs=n), jaxleg.LoopSettings.default(),
+                                     {"compile_s": 1.0, "run_s": 2.0, "plant_steps": 10}, {"jax": jax.__version__})
     assert summary["diverged"] == 1 and summary["legs"] == n
     assert summary["converged_fraction"] == 0.75  # 3 of the 4 legs that did not diverge
     assert summary["final_rel_error"]["max"] == 4e-6
@@ -70,28 +70,60 @@ class _Interrupt(Exception):
     pass
 
 
-def test_resume_after_interruption_equals_an_uninterrupted_run(tmp_path):
-    config = _config()
+@pytest.mark.parametrize("time_chunk", [0, 20])
+def test_resume_after_interruption_equals_an_uninterrupted_run(tmp_path, time_chunk):
+    config = _config(time_chunk=time_chunk)
     settings = jaxleg.LoopSettings.default(p0=1e4, q_noise=1e-4)
+    stop_at = (1, 0)  # legs chunk 1 after its first time chunk (with time_chunk 0: the whole chunk)
 
-    def interrupt(i):
-        if i == 1:
+    def interrupt(i, j):
+        if (i, j) == stop_at:
             raise _Interrupt
     with pytest.raises(_Interrupt):
         _monte_carlo.run_monte_carlo(config, P_NOM, REF, settings, tmp_path / "a", progress=False,
-                                     after_chunk=interrupt)
-    done = sorted(p.name for p in (tmp_path / "a").glob("chunk_*.npz"))
-    assert done == ["chunk_00000.npz", "chunk_00001.npz"]  # the chunk in flight was lost, nothing else
+                                     after_write=interrupt)
+    written = sorted(p.name for p in (tmp_path / "a").glob("*.npz"))
+    expected = ["chunk_00000.npz", "piece_00001_000.npz"] if time_chunk else ["chunk_00000.npz", "chunk_00001.npz"]
+    assert written == expected  # only the piece in flight was lost
     assert not list((tmp_path / "a").glob(".*tmp"))  # no half-written files
     resumed, timing = _monte_carlo.run_monte_carlo(config, P_NOM, REF, settings, tmp_path / "a", progress=False)
-    assert timing["plant_steps"] == 2 * 40 * 10  # only the missing chunk ran
+    remaining = 2 * 40 + 2 * 20 if time_chunk else 2 * 40  # legs x control steps still to run
+    assert timing["plant_steps"] == remaining * 10
     whole, _ = _monte_carlo.run_monte_carlo(config, P_NOM, REF, settings, tmp_path / "b", progress=False)
     for field in _monte_carlo.LegStats._fields:
         np.testing.assert_array_equal(getattr(resumed, field), getattr(whole, field), err_msg=field)
     assert np.all(whole.final_rel_error < whole.rel_error[:, 0])  # the statistics say something
+    assert sorted(p.name for p in (tmp_path / "a").glob("*.npz")) == [f"chunk_0000{i}.npz" for i in range(3)]
     with pytest.raises(ValueError, match="another configuration"):
         _monte_carlo.run_monte_carlo(config._replace(spread=0.3), P_NOM, REF, settings, tmp_path / "a",
                                      progress=False)
+    with pytest.raises(ValueError, match=r"settings\['p0'\]|p0"):
+        _monte_carlo.run_monte_carlo(config, P_NOM, REF, settings._replace(p0=jnp.asarray(1e5)), tmp_path / "a",
+                                     progress=False)
+
+
+def test_time_chunks_give_the_statistics_of_the_whole_run(tmp_path):
+    settings = jaxleg.LoopSettings.default(p0=1e4, q_noise=1e-4)
+    pieces, _ = _monte_carlo.run_monte_carlo(_config(time_chunk=10), P_NOM, REF, settings, tmp_path / "a",
+                                             progress=False)
+    whole, _ = _monte_carlo.run_monte_carlo(_config(), P_NOM, REF, settings, tmp_path / "b", progress=False)
+    for field in _monte_carlo.LegStats._fields:
+        np.testing.assert_allclose(getattr(pieces, field), getattr(whole, field), rtol=1e-8, err_msg=field)
+    # and both agree with leg_stats of the leg's own full rollout
+    legs = jaxleg.perturb(jax.random.key(3), P_NOM, 6, com_spread=0.2)
+    leg = jax.tree.map(lambda x: x[4], legs)
+    key = jax.random.fold_in(jax.random.fold_in(jax.random.key(3), 1), 4)
+    log = jaxleg.rollout(jaxleg.LoopConfig(n_steps=40), leg, P_NOM, REF, settings, key)
+    alone = _monte_carlo.leg_stats(log, 0.05, 0.01)
+    for field in _monte_carlo.LegStats._fields:
+        np.testing.assert_allclose(getattr(whole, field)[4], getattr(alone, field), rtol=1e-8, err_msg=field)
+
+
+def test_bad_monte_carlo_config_is_refused_naming_the_field(tmp_path):
+    for field, value in (("time_chunk", 15), ("block", 3), ("legs", 0), ("distribution", "cauchy")):
+        with pytest.raises(ValueError, match=f"MonteCarloConfig.{field}"):
+            _monte_carlo.run_monte_carlo(_config(**{field: value}), P_NOM, REF, jaxleg.LoopSettings.default(),
+                                         tmp_path, progress=False)
 
 
 def test_divergent_legs_do_not_spoil_the_batch(tmp_path):
@@ -118,7 +150,7 @@ jax.config.update("jax_enable_x64", True)
 import jaxleg
 from jaxleg import _monte_carlo
 config = _monte_carlo.MonteCarloConfig(loop=jaxleg.LoopConfig(n_steps=30), trajectory="multisine", legs=10,
-    spread=0.2, forgetting=1.0, tol=0.05, chunk=8, dtype="float64", seed=5)
+    spread=0.2, forgetting=1.0, tol=0.05, chunk=8, dtype="float64", seed=5, block=2)
 stats, _ = _monte_carlo.run_monte_carlo(config, jaxleg.LegParams.default(), jaxleg.default_multisine(),
     jaxleg.LoopSettings.default(p0=1e4), sys.argv[1], progress=False)
 print(json.dumps({"devices": jax.device_count(), "theta": np.asarray(stats.rel_error).tolist()}))
@@ -134,5 +166,5 @@ def test_sharded_over_4_cpu_devices_equals_one_device(tmp_path):
         assert done.returncode == 0, done.stderr[-2000:]
         results.append(json.loads(done.stdout.strip().splitlines()[-1]))
     assert [r["devices"] for r in results] == [1, 4]
-    # equal to rounding, not bit for bit: 2 legs a device vectorise differently from 8 on one
-    np.testing.assert_allclose(results[0]["theta"], results[1]["theta"], rtol=1e-9, atol=1e-15)
+    # blocks of 2 legs: the same program per leg on one device or four, so bit for bit
+    np.testing.assert_array_equal(results[0]["theta"], results[1]["theta"])
