@@ -57,8 +57,13 @@ def nominal_theta(params: str, p_nom: LegParams) -> jax.Array:
 
 
 def regressor(model: Model, q, qd, qdd) -> jax.Array:
-    """Y (4, n) with tau = Y theta under the model."""
-    return _newton_euler.inertial_regressor_ne(model.p_nom, q, qd, qdd) @ model.basis
+    """Y (4, n) with tau = Y theta under the model.
+
+    Forward-mode derivative in theta's n directions (5 for "com", not the 20 of pi):
+    exact, since the torque is linear in theta.
+    """
+    zero = jnp.zeros(model.basis.shape[1], q.dtype)
+    return jax.jacfwd(lambda theta: model_torque(model, theta, q, qd, qdd))(zero)
 
 
 def model_torque(model: Model, theta, q, qd, qdd) -> jax.Array:

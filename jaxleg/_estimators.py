@@ -28,7 +28,7 @@ class RLSState(NamedTuple):
     """State of either RLS form."""
 
     theta_hat: jax.Array  # (n,) current estimate
-    cov: jax.Array  # (n, n): P for "rls"; its lower-triangular square root S (P = S S^T) for "rls-sqrt"
+    cov: jax.Array  # (n, n): P for "rls"; a square root S (P = S S^T) for "rls-sqrt"
     count: jax.Array  # () int32, updates so far
 
 
@@ -90,39 +90,41 @@ def rls(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
 
 
 def rls_sqrt(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
-    """Square-root RLS by QR (the array algorithm): numerically robust in float32.
+    """Square-root RLS (Potter's form): numerically robust in float32.
 
-    Keeps S with P = S S^T. One update triangularises the pre-array
+    Keeps a square root S with P = S S^T and takes the m torques of one update
+    one after another, which equals the multi-output update because their noise
+    is independent (r I). Per torque i, with regressor row y_i:
 
     .. math::
-        A = \\begin{bmatrix} \\sqrt{r} I & Y S / \\sqrt\\lambda \\\\ 0 & S / \\sqrt\\lambda \\end{bmatrix}
-        = L Q^T,\\quad L = \\begin{bmatrix} L_{11} & 0 \\\\ L_{21} & S' \\end{bmatrix}
+        \\varphi = S^T y_i,\\quad \\beta = \\varphi^T\\varphi + r,\\quad
+        K = S\\varphi / \\beta,\\quad
+        S \\leftarrow S - \\frac{(S\\varphi)\\,\\varphi^T}{\\beta + \\sqrt{r\\beta}}
 
-    by a QR factorisation of A^T. Then L11 L11^T is the innovation covariance,
-    K = L21 L11^-1 and S' is the new square root. Why this form: P = S' S'^T is
-    symmetric positive semi-definite by construction, whatever the rounding, and
-    the QR is backward stable, so the factor carries half the dynamic range of P
-    (cond(S) = sqrt(cond(P))); the covariance form's P - K Y P subtraction (and
-    Joseph's form, which is symmetric but still not definite under rounding)
-    can lose definiteness in float32. Same arguments as ``rls``.
+    after S is divided by sqrt(lambda) for the forgetting. Why this form:
+    P = S S^T is symmetric positive semi-definite by construction, whatever the
+    rounding, and S carries half of P's dynamic range (cond(S) = sqrt(cond(P))),
+    while the covariance form's P - K Y P subtraction can lose definiteness in
+    float32. It is all products and sums (no LAPACK call), so it fuses into the
+    loop's kernels on CPU and GPU alike, and it has no matrix product whose
+    float32 precision a GPU's TF32 default could lower. Same arguments as ``rls``.
     """
     def init(theta0, shape=None):
         shape = jnp.eye(theta0.shape[0], dtype=theta0.dtype) if shape is None else shape
         return RLSState(theta0, jnp.sqrt(jnp.asarray(p0, theta0.dtype)) * shape, jnp.zeros((), jnp.int32))
 
     def update(state, y, tau):
-        m, n = y.shape
-        dtype = y.dtype
+        sqrt_r = jnp.sqrt(jnp.asarray(noise, y.dtype))
         s = state.cov / jnp.sqrt(forgetting)
-        top = jnp.concatenate([jnp.sqrt(noise) * jnp.eye(m, dtype=dtype), _mm(y, s)], axis=1)
-        bottom = jnp.concatenate([jnp.zeros((n, m), dtype), s], axis=1)
-        r = jnp.linalg.qr(jnp.concatenate([top, bottom], axis=0).T, mode="r")
-        low = r.T  # A Q = L, lower triangular
-        l11, l21, s_new = low[:m, :m], low[m:, :m], low[m:, m:]
-        innovation = tau - _mm(y, state.theta_hat)
-        theta = state.theta_hat + _mm(l21, jax.scipy.linalg.solve_triangular(l11, innovation, lower=True))
-        s_new = s_new * jnp.sqrt(_cap(jnp.sum(s_new**2), max_trace))
-        return RLSState(theta, s_new, state.count + 1)
+        theta = state.theta_hat
+        for i in range(y.shape[0]):
+            phi = jnp.sum(s * y[i][:, None], axis=0)  # S^T y_i
+            s_phi = jnp.sum(s * phi[None, :], axis=1)  # S phi = P y_i
+            beta = jnp.sum(phi * phi) + sqrt_r**2
+            theta = theta + s_phi * ((tau[i] - jnp.sum(y[i] * theta)) / beta)
+            s = s - s_phi[:, None] * phi[None, :] / (beta + sqrt_r * jnp.sqrt(beta))
+        s = s * jnp.sqrt(_cap(jnp.sum(s**2), max_trace))
+        return RLSState(theta, s, state.count + 1)
 
     return Estimator(init, update, lambda state: _mm(state.cov, state.cov.T))
 

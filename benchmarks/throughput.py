@@ -1,0 +1,202 @@
+"""Closed-loop throughput: the JAX plant, the MJX plant (closed and open loop) and mujoco.rollout, one process.
+
+    python benchmarks/throughput.py --legs 256 1024 --duration 1            # this CPU
+    python benchmarks/throughput.py --legs 16384 65536 --duration 10 --threads 16   # a GPU host
+
+Rows (leg plant steps per second = legs x control steps x substeps / wall s, best of --repeat):
+  jax closed   jaxleg's rollout (computed torque + square-root RLS at 100 Hz, RK4 at 1 kHz)
+               vmapped over perturbed legs, reduced to per-leg statistics on the device
+  mjx closed   the same rollout with the MJX plant (LoopConfig(plant="mjx"))
+  mjx open     MJX alone: a PD torque (the CTC gains times M's diagonal) per 10 ms hold, then 10
+               mjx.step; no model, no estimator
+  mj.rollout   MuJoCo C's threaded mujoco.rollout, RK4, open loop, constant torque (CPU only)
+Every leg must stay finite; the table says how many did. Also prints the operation count of one
+plant step and the resulting fraction of --peak-flops.
+"""
+
+import argparse
+import json
+import time
+
+import jax
+
+parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+parser.add_argument("--legs", type=int, nargs="+", default=[256, 1024])
+parser.add_argument("--duration", type=float, default=1.0, help="simulated s per episode")
+parser.add_argument("--dtype", choices=("float32", "float64"), default="float32")
+parser.add_argument("--threads", type=int, default=2, help="mujoco.rollout threads")
+parser.add_argument("--repeat", type=int, default=2)
+parser.add_argument("--skip", nargs="*", default=[], choices=("jax", "mjx-closed", "mjx-open", "rollout"))
+parser.add_argument("--peak-flops", type=float, default=None,
+                    help="the device's peak float32/64 (non-tensor) FLOP/s, for the %% of limit column")
+parser.add_argument("--out", default=None, help="write the rows as JSON here")
+args = parser.parse_args()
+jax.config.update("jax_enable_x64", args.dtype == "float64")
+
+import jax.numpy as jnp  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from mujoco import mjx  # noqa: E402
+
+import jaxleg  # noqa: E402
+from _common import banner  # noqa: E402
+
+dtype = jnp.dtype(args.dtype)
+p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
+ref = jaxleg.default_multisine(dtype=dtype)
+settings = jaxleg.LoopSettings.default(dtype, p0=1e6)
+config = jaxleg.LoopConfig(n_steps=int(round(args.duration / 0.01)))
+steps_per_leg = config.n_steps * config.substeps
+
+
+def timed(fn, *operands):
+    """(compile s, best run s, output) of jit(fn) on operands."""
+    start = time.perf_counter()
+    compiled = jax.jit(fn).lower(*operands).compile()
+    compile_s = time.perf_counter() - start
+    best, out = np.inf, None
+    for _ in range(args.repeat):
+        start = time.perf_counter()
+        out = jax.block_until_ready(compiled(*operands))
+        best = min(best, time.perf_counter() - start)
+    return compile_s, best, out
+
+
+def closed_loop(loop, mjx_model=None):
+    def run(legs):
+        def one(p, key):
+            log = jaxleg.rollout(loop, p, p_nom, ref, settings, key, None, mjx_model)
+            ok = ~log.diverged[-1] & jnp.all(jnp.isfinite(log.q[-1]))
+            return ok, log.rel_error[-1]
+        keys = jax.random.split(jax.random.key(1), legs.mass.shape[0])
+        return jax.vmap(one)(legs, keys)
+    return run
+
+
+def mjx_open(base):
+    r0 = ref(jnp.zeros((), dtype))
+    inertia = jnp.diagonal(jaxleg.mass_matrix_ne(p_nom, r0.q))  # PD in acceleration units, as the CTC gains
+    kp, kd = inertia * settings.gains.kp, inertia * settings.gains.kd
+
+    def run(legs):
+        def one(p):
+            model = jaxleg.mjx_leg_model(base, p)
+            data = mjx.make_data(base).replace(qpos=r0.q, qvel=r0.qd)
+
+            def hold(k, d):
+                d = d.replace(ctrl=kp * (ref(k * config.control_dt).q - d.qpos) - kd * d.qvel)
+                return jax.lax.fori_loop(0, config.substeps, lambda _, d: mjx.step(model, d), d)
+            d = jax.lax.fori_loop(0, config.n_steps, hold, data)
+            return jnp.all(jnp.isfinite(d.qpos)), jnp.zeros((), dtype)
+        return jax.vmap(one)(legs)
+    return run
+
+
+def mj_rollout(n_legs):
+    """mujoco.rollout of n_legs RK4 legs from reference(0), constant gravity-holding torque."""
+    from mujoco import rollout
+    model = mujoco.MjModel.from_xml_string(jaxleg.to_mjcf(jaxleg.LegParams.default(), timestep=config.plant_dt))
+    data = [mujoco.MjData(model) for _ in range(args.threads)]
+    r0 = ref(0.0)
+    data[0].qpos[:], data[0].qvel[:] = np.asarray(r0.q), np.asarray(r0.qd)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    state = np.empty(mujoco.mj_stateSize(model, spec))
+    mujoco.mj_getState(model, data[0], state, spec)
+    hold = np.asarray(jaxleg.gravity_torque(jaxleg.LegParams.default(), np.asarray(r0.q, np.float64)))
+    initial = np.tile(state, (n_legs, 1))
+    control = np.tile(hold, (n_legs, 1, 1))
+    rollout.rollout(model, data, initial[:2], control[:2], nstep=10)  # warm the thread pool
+    best = np.inf
+    for _ in range(args.repeat):
+        start = time.perf_counter()
+        states, _ = rollout.rollout(model, data, initial, control, nstep=steps_per_leg)
+        best = min(best, time.perf_counter() - start)
+    return best, int(np.sum(np.all(np.isfinite(states[:, -1]), axis=-1)))
+
+
+def plant_step_flops() -> dict:
+    """Arithmetic operations of one leg's RK4 plant step and of one control period's controller + RLS."""
+    weights = {"sin": 20, "cos": 20, "sqrt": 10, "div": 10, "tanh": 20, "exp": 20}
+    arith = {"add", "sub", "mul", "neg", "max", "min", "abs", "select_n", "dot_general"}
+
+    def inner(value):
+        if hasattr(value, "jaxpr") and hasattr(value, "consts"):  # a ClosedJaxpr
+            return [value.jaxpr]
+        if hasattr(value, "eqns"):
+            return [value]
+        if isinstance(value, (tuple, list)):
+            return [j for v in value for j in inner(v)]
+        return []
+
+    def count(jaxpr):
+        total = 0
+        for eqn in jaxpr.eqns:
+            subs = [count(j) for v in eqn.params.values() for j in inner(v)]
+            if subs:  # a cond runs one branch; a scan its body `length` times
+                reps = eqn.params.get("length", 1) if eqn.primitive.name == "scan" else 1
+                total += reps * (max(subs) if eqn.primitive.name == "cond" else sum(subs))
+            name = eqn.primitive.name
+            size = int(np.prod(eqn.outvars[0].aval.shape)) if eqn.outvars and hasattr(eqn.outvars[0].aval, "shape") else 1
+            if name == "dot_general":
+                (lc, _), _ = eqn.params["dimension_numbers"]
+                size *= 2 * int(np.prod([eqn.invars[0].aval.shape[d] for d in lc]))
+                total += size
+            elif name in weights:
+                total += weights[name] * size
+            elif name in arith:
+                total += size
+        return total
+    q = jnp.zeros(4, dtype)
+    step = jax.make_jaxpr(lambda q, qd, t: jaxleg.plant_step(p_nom, q, qd, t, config.plant_dt))(q, q, q)
+    model = jaxleg.make_model("com", p_nom)
+    est = jaxleg.rls_sqrt().init(jnp.ones(5, dtype))
+
+    def control(est, q, qd, qdd):
+        tau = jaxleg.control("ctc", model, est.theta_hat, settings.gains, q, qd, ref(0.1), None, ref(0.105), 0.01)
+        return jaxleg.rls_sqrt().update(est, jaxleg.model_regressor(model, q, qd, qdd), tau)
+    ctrl = jax.make_jaxpr(control)(est, q, q, q)
+    plant, period = count(step.jaxpr), count(ctrl.jaxpr)
+    return {"plant_step": plant, "control_period": period, "per_plant_step": plant + period / config.substeps}
+
+
+print(banner(args.dtype))
+print(f"episodes of {args.duration:g} s: {config.n_steps} control steps x {config.substeps} RK4 substeps per leg")
+flops = plant_step_flops()
+print(f"operations per leg plant step (jaxpr count, sin/cos as 20): plant {flops['plant_step']}, controller + RLS "
+      f"{flops['control_period']} per period, {flops['per_plant_step']:.0f} per plant step in all")
+rows = []
+base = jaxleg.mjx_base_model(p_nom, config)
+for n in args.legs:
+    legs = jaxleg.perturb(jax.random.key(0), p_nom, n, com_spread=0.2)
+    variants = {"jax": ("jax closed", closed_loop(config)),
+                "mjx-closed": ("mjx closed", closed_loop(config._replace(plant="mjx"), base)),
+                "mjx-open": ("mjx open", mjx_open(base))}
+    for key, (name, fn) in variants.items():
+        if key in args.skip:
+            continue
+        compile_s, run_s, (ok, _) = timed(fn, legs)
+        rows.append(dict(variant=name, legs=n, steps_per_s=n * steps_per_leg / run_s, compile_s=compile_s,
+                         run_s=run_s, finite=int(np.sum(np.asarray(ok)))))
+        print(f"  {name:11s} {n:7d} legs: {rows[-1]['steps_per_s']:.3g} leg steps/s, compile {compile_s:.1f} s, "
+              f"run {run_s:.2f} s, {rows[-1]['finite']}/{n} finite", flush=True)
+    if "rollout" not in args.skip:
+        run_s, finite = mj_rollout(n)
+        rows.append(dict(variant=f"mj.rollout x{args.threads}", legs=n, steps_per_s=n * steps_per_leg / run_s,
+                         compile_s=0.0, run_s=run_s, finite=finite))
+        print(f"  mj.rollout  {n:7d} legs: {rows[-1]['steps_per_s']:.3g} leg steps/s, run {run_s:.2f} s", flush=True)
+
+print(f"\n{'variant':16s} {'legs':>7s} {'leg steps/s':>12s} {'compile s':>10s} {'finite':>9s} "
+      f"{'vs mjx closed':>13s} {'vs mj.rollout':>13s} {'% of limit':>10s}")
+for r in rows:
+    same = {x["variant"]: x["steps_per_s"] for x in rows if x["legs"] == r["legs"]}
+    mjx_c = same.get("mjx closed")
+    roll = next((v for k, v in same.items() if k.startswith("mj.rollout")), None)
+    ratio = lambda b: f"{r['steps_per_s'] / b:.2f}x" if b else "-"
+    limit = (f"{100 * r['steps_per_s'] * flops['per_plant_step'] / args.peak_flops:.2f}"
+             if args.peak_flops and r["variant"] == "jax closed" else "-")
+    print(f"{r['variant']:16s} {r['legs']:7d} {r['steps_per_s']:12.3g} {r['compile_s']:10.1f} "
+          f"{r['finite']:>5d}/{r['legs']:<3d} {ratio(mjx_c):>13s} {ratio(roll):>13s} {limit:>10s}")
+if args.out:
+    with open(args.out, "w") as f:
+        json.dump({"banner": banner(args.dtype), "flops": flops, "rows": rows, "duration_s": args.duration}, f,
+                  indent=2)
