@@ -69,6 +69,17 @@ from jaxleg._regressors import identifiability as identifiability
 from jaxleg._regressors import inertial_regressor as inertial_regressor
 from jaxleg._regressors import random_states as random_states
 from jaxleg._trajectories import MultiSine as MultiSine
+from jaxleg._tuning import LOSSES as TUNING_LOSSES
+from jaxleg._tuning import TuneConfig as TuneConfig
+from jaxleg._tuning import TuneResult as TuneResult
+from jaxleg._tuning import Tunable as Tunable
+from jaxleg._tuning import apply as apply_tunable
+from jaxleg._tuning import grad_check as grad_check
+from jaxleg._tuning import information_loss as information_loss
+from jaxleg._tuning import loss as tuning_loss
+from jaxleg._tuning import training_legs as tuning_legs
+from jaxleg._tuning import tunable_from as tunable_from
+from jaxleg._tuning import tune as tune
 from jaxleg._trajectories import Quintic as Quintic
 from jaxleg._trajectories import Reference as Reference
 from jaxleg._trajectories import default_multisine as default_multisine
@@ -104,6 +115,11 @@ __all__ = [
     "Quintic",
     "RLSState",
     "Reference",
+    "TUNING_LOSSES",
+    "Tunable",
+    "TuneConfig",
+    "TuneResult",
+    "apply_tunable",
     "attach_payload",
     "bias_torque",
     "bias_torque_ne",
@@ -117,12 +133,14 @@ __all__ = [
     "forward_dynamics",
     "forward_dynamics_ne",
     "forward_kinematics",
+    "grad_check",
     "gravity_torque",
     "identifiability",
-    "initial_state",
     "inertial_parameters",
     "inertial_regressor",
     "inertial_regressor_ne",
+    "information_loss",
+    "initial_state",
     "integrate_step",
     "inverse_dynamics",
     "inverse_dynamics_ne",
@@ -154,4 +172,8 @@ __all__ = [
     "tip_jacobian",
     "to_mjcf",
     "true_theta",
+    "tunable_from",
+    "tune",
+    "tuning_legs",
+    "tuning_loss",
 ]

@@ -98,6 +98,22 @@ def _parser() -> argparse.ArgumentParser:
                     default=0.0, metavar="F")
     mc.add_argument("--inertia-spread", type=_number("--inertia-spread", float, 0.0, 0.95, closed=(True, False)),
                     default=0.0, metavar="F")
+    tune = commands.add_parser("tune", help="tune excitation, gains and estimator by gradient descent (optax)")
+    tune.add_argument("--legs", type=_number("--legs", int, 0), default=8, metavar="N", help="training legs")
+    tune.add_argument("--iters", type=_number("--iters", int, 0, closed=(True, False)), default=30, metavar="K")
+    tune.add_argument("--seed", type=_number("--seed", int, 0, closed=(True, False)), default=0)
+    tune.add_argument("--out", type=Path, default=Path("runs/tune"), metavar="DIR")
+    tune.add_argument("--duration", type=_number("--duration", float, 0.0), default=2.0, metavar="S",
+                      help="training episode, simulated s")
+    tune.add_argument("--heldout", type=_number("--heldout", int, 0), default=64, metavar="N",
+                      help="held-out legs for the before/after evaluation")
+    tune.add_argument("--eval-duration", type=_number("--eval-duration", float, 0.0), default=5.0, metavar="S")
+    tune.add_argument("--lr", type=_number("--lr", float, 0.0), default=0.02, help="Adam's learning rate")
+    tune.add_argument("--spread", type=_number("--spread", float, 0.0, 0.95, closed=(True, False)), default=0.3,
+                      metavar="F")
+    tune.add_argument("--tol", type=_number("--tol", float, 0.0, 1.0), default=0.01, metavar="F",
+                      help="relative error under which a held-out leg counts as converged")
+    tune.add_argument("--dtype", choices=("float32", "float64"), default="float64")
     return parser
 
 
@@ -253,12 +269,90 @@ def montecarlo(args) -> dict:
     return summary
 
 
+def tune(args) -> dict:
+    jax = _setup_jax(args.dtype)
+    import shutil
+
+    import jax.numpy as jnp
+
+    import jaxleg
+    from jaxleg import _monte_carlo
+
+    dtype = jnp.dtype(args.dtype)
+    p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
+    ref0 = jaxleg.default_multisine(dtype=dtype)
+    settings0 = jaxleg.LoopSettings.default(dtype, p0=1e6, q_noise=1e-4, qd_noise=1e-3)  # rad, rad/s
+    config = jaxleg.TuneConfig(loop=jaxleg.LoopConfig(n_steps=max(1, int(round(args.duration / 0.01)))))
+    legs, keys = jaxleg.tuning_legs(p_nom, args.legs, args.spread, args.seed)
+    start = time.perf_counter()
+    print(f"jaxleg tune: {args.legs} training legs, {args.duration:g} s episodes, {args.iters} Adam steps, "
+          f"{args.dtype} on {jax.devices()[0].device_kind}")
+    result = jaxleg.tune(config, p_nom, ref0, settings0, legs, keys, iters=args.iters, learning_rate=args.lr)
+    grad_error = jaxleg.grad_check(config, p_nom, ref0, settings0, legs, keys)
+    info_config = config._replace(loss="information")
+    info = jaxleg.tune(info_config, p_nom, ref0, settings0, legs, keys, iters=args.iters, learning_rate=args.lr)
+    tune_s = time.perf_counter() - start
+
+    eval_loop = jaxleg.LoopConfig(n_steps=max(1, int(round(args.eval_duration / 0.01))))
+    variants = {
+        "before": ("multisine", ref0, settings0),
+        "after": ("multisine-tuned", result.reference, result.settings),
+        "quintic": ("quintic", jaxleg.default_quintic(args.eval_duration, dtype=dtype), settings0),
+        "information": ("multisine-information", info.reference, settings0),
+    }
+    heldout = {}
+    for name, (label, ref, settings) in variants.items():
+        folder = args.out / f"heldout_{name}"
+        shutil.rmtree(folder, ignore_errors=True)  # the settings change from run to run: start afresh
+        mc = _monte_carlo.MonteCarloConfig(loop=eval_loop, trajectory=label, legs=args.heldout, spread=args.spread,
+                                           forgetting=float(settings.forgetting), tol=args.tol, chunk=args.heldout,
+                                           dtype=args.dtype, seed=args.seed + 1)
+        stats, _ = _monte_carlo.run_monte_carlo(mc, p_nom, ref, settings, folder, progress=False)
+        ok = ~stats.diverged
+        conv = stats.convergence_time[ok]
+        heldout[name] = {"converged_fraction": float(np.mean(np.isfinite(conv))) if ok.any() else 0.0,
+                         "median_convergence_time_s": float(np.median(conv)) if ok.any() else None,
+                         "final_rel_error_p50": float(np.median(stats.final_rel_error[ok])) if ok.any() else None,
+                         "diverged": int(np.sum(stats.diverged))}
+        heldout[name]["_convergence"] = conv
+
+    as_list = lambda x: np.asarray(x).tolist()
+    describe = lambda ref, st: {"sin_coef": as_list(ref.sin_coef), "cos_coef": as_list(ref.cos_coef),
+                                "kp": as_list(st.gains.kp), "kd": as_list(st.gains.kd),
+                                "forgetting": float(st.forgetting), "p0": float(st.p0)}
+    summary = {
+        "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+        "loss_initial": float(result.losses[0]), "loss_final": float(result.losses[-1]),
+        "loss_history": as_list(result.losses), "grad_check_rel_error": grad_error,
+        "tuned": describe(result.reference, result.settings),
+        "information": {"loss_initial": float(info.losses[0]), "loss_final": float(info.losses[-1]),
+                        "reference": describe(info.reference, settings0)},
+        "heldout": {k: {f: v for f, v in h.items() if not f.startswith("_")} for k, h in heldout.items()},
+        "heldout_seed": args.seed + 1, "training_seed": args.seed, "tune_s": tune_s,
+        "versions": _versions(), "device": str(jax.devices()[0].device_kind), "dtype": args.dtype,
+    }
+    write_atomic(args.out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
+    import matplotlib
+    matplotlib.use("Agg")
+    from jaxleg import plotting
+    fig = plotting.tuning_figure(result.losses, info.losses, {k: h["_convergence"] for k, h in heldout.items()})
+    write_atomic(args.out / "tune.png", lambda f: fig.savefig(f, format="png", dpi=100))
+
+    print(f"  loss {summary['loss_initial']:.4g} -> {summary['loss_final']:.4g}; gradient vs central difference "
+          f"{grad_error:.2e}; {tune_s:.1f} s")
+    print(f"  held-out legs (seed {args.seed + 1}, {args.heldout} legs, {args.eval_duration:g} s):")
+    for name, h in summary["heldout"].items():
+        med = h["median_convergence_time_s"]
+        print(f"    {name:12s} converged {h['converged_fraction']:.3f}, median convergence "
+              f"{'-' if med is None or not np.isfinite(med) else f'{med:.2f} s'}, median final error "
+              f"{h['final_rel_error_p50']:.2e}")
+    print(f"  wrote {args.out}/summary.json, tune.png")
+    return summary
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
-    if args.command == "simulate":
-        simulate(args)
-    elif args.command == "montecarlo":
-        montecarlo(args)
+    {"simulate": simulate, "montecarlo": montecarlo, "tune": tune}[args.command](args)
     return 0
 
 

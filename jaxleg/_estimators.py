@@ -48,8 +48,12 @@ class Estimator(NamedTuple):
 
 
 def _cap(p_trace, max_trace):
-    """Factor (<= 1) that brings trace(P) down to max_trace: guards covariance wind-up under forgetting."""
-    return jnp.minimum(1.0, max_trace / jnp.maximum(p_trace, jnp.finfo(p_trace.dtype).tiny))
+    """Factor (<= 1) that brings trace(P) down to max_trace: guards covariance wind-up under forgetting.
+
+    A safeguard, not differentiated: with no cap (max_trace = inf) its derivative would
+    be 0 * inf = NaN in every gradient through the estimator.
+    """
+    return jax.lax.stop_gradient(jnp.minimum(1.0, max_trace / jnp.maximum(p_trace, jnp.finfo(p_trace.dtype).tiny)))
 
 
 def rls(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:

@@ -82,3 +82,27 @@ def summary_figure(log, names=None):
     plot_estimation_error(log, axes[2], names)
     fig.tight_layout()
     return fig
+
+
+def tuning_figure(losses, information_losses=None, convergence: dict | None = None):
+    """Loss history of a tuning run (and of the information-based design), and held-out CDFs.
+
+    ``convergence`` maps a variant's name to its held-out legs' convergence times (s, inf for
+    legs that did not converge).
+    """
+    plt = _plt()
+    fig, axes = plt.subplots(1, 3 if convergence else 2, figsize=(15 if convergence else 10, 4))
+    axes[0].plot(np.asarray(losses), "-o", ms=3)
+    axes[0].set(xlabel="Adam step", ylabel="loss", title="Tuning through the closed loop")
+    if information_losses is not None:
+        axes[1].plot(np.asarray(information_losses), "-o", ms=3, color="tab:orange")
+    axes[1].set(xlabel="Adam step", ylabel="-mean log eig(information)", title="Information-based design")
+    if convergence:
+        for name, conv in convergence.items():
+            conv = np.sort(np.asarray(conv, float))
+            axes[2].step(conv, np.arange(1, conv.size + 1) / max(1, conv.size), where="post", label=name)
+        axes[2].set(xlabel="convergence time (s)", ylabel="fraction of held-out legs", ylim=(0, 1.02),
+                    title="Held-out legs")
+        axes[2].legend()
+    fig.tight_layout()
+    return fig

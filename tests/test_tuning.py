@@ -1,0 +1,86 @@
+"""Differentiable tuning: gradients against finite differences, tuning lowers the loss, held-out legs, limits."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxleg
+from jaxleg import _cli
+
+P_NOM = jaxleg.LegParams.default()
+REF = jaxleg.default_multisine()
+SETTINGS = jaxleg.LoopSettings.default(p0=1e6, q_noise=1e-4, qd_noise=1e-3)
+CONFIG = jaxleg.TuneConfig(loop=jaxleg.LoopConfig(n_steps=30))  # what `tune --duration 0.3` trains on
+LEGS, KEYS = jaxleg.tuning_legs(P_NOM, 2, 0.3, 0)
+
+
+def test_gradient_through_the_closed_loop_matches_central_differences():
+    error = jaxleg.grad_check(CONFIG, P_NOM, REF, SETTINGS, LEGS, KEYS)
+    assert error <= 1e-4, error
+    _, grad = jaxleg._tuning._value_and_grad(jaxleg.tunable_from(REF, SETTINGS), CONFIG, P_NOM, REF, SETTINGS,
+                                             LEGS, KEYS)
+    leaves = jax.tree.leaves(grad)
+    assert all(np.all(np.isfinite(g)) for g in leaves)
+    assert all(np.any(g != 0) for g in leaves)  # every tuned quantity moves the loss
+
+
+def test_information_gradient_and_tuning_lowers_the_loss():
+    config = CONFIG._replace(loss="information")
+    assert jaxleg.grad_check(config, P_NOM, REF, SETTINGS, LEGS, KEYS) <= 1e-4
+    result = jaxleg.tune(config, P_NOM, REF, SETTINGS, LEGS, KEYS, iters=8, learning_rate=0.01, progress=False)
+    assert result.losses.shape == (9,)
+    assert result.losses.min() < result.losses[0] - 0.05
+    best = jaxleg.information_loss(config, P_NOM, result.reference) + config.limit_weight * \
+        jaxleg._tuning.limit_penalty(config, result.reference)
+    np.testing.assert_allclose(best, result.losses.min(), rtol=1e-9)  # it returns the best iterate
+
+
+def test_information_loss_is_the_regressors_log_det():
+    """Against an independent computation: numpy's eigenvalues of the stacked regressor's Gram matrix."""
+    config = CONFIG._replace(loss="information")
+    model = jaxleg.make_model("com", P_NOM)
+    t = np.arange(30) * 0.01
+    y = np.concatenate([np.asarray(jaxleg.model_regressor(model, *REF(ti))) for ti in t])
+    eig = np.linalg.eigvalsh(y.T @ y / len(t))
+    rank = np.sum(eig > eig.max() * 1e-10)
+    expected = -np.mean(np.log(np.sort(eig)[-rank:]))
+    np.testing.assert_allclose(jaxleg.information_loss(config, P_NOM, REF), expected, rtol=1e-8)
+
+
+def test_limits_hold_for_a_tuned_reference():
+    wild = jaxleg.tunable_from(REF, SETTINGS)._replace(sin_coef=REF.sin_coef * 40.0)
+    ref, settings = jaxleg.apply_tunable(wild, REF, SETTINGS)
+    t = jnp.linspace(0.0, 4.0, 801)
+    q = np.asarray(jax.vmap(ref)(t).q)
+    assert np.all(q >= np.asarray(REF.lower) - 1e-12) and np.all(q <= np.asarray(REF.upper) + 1e-12)
+    assert jaxleg._tuning.limit_penalty(CONFIG, ref) > 0  # too fast: the loss is told
+    assert 0.95 < float(settings.forgetting) <= 1.0 and float(settings.p0) > 0
+
+
+def test_tune_command_evaluates_on_held_out_legs(tmp_path):
+    out = tmp_path / "tune"
+    _cli.main(["tune", "--legs", "2", "--iters", "2", "--duration", "0.3", "--heldout", "4", "--eval-duration",
+               "0.5", "--out", str(out)])
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("loss_initial", "loss_final", "grad_check_rel_error", "tuned", "heldout", "versions"):
+        assert key in summary
+    assert summary["grad_check_rel_error"] <= 1e-4
+    assert summary["loss_final"] <= summary["loss_initial"]
+    for variant in ("before", "after", "quintic", "information"):
+        assert {"converged_fraction", "median_convergence_time_s"} <= set(summary["heldout"][variant])
+    train = jaxleg.tuning_legs(P_NOM, 2, 0.3, summary["training_seed"])[0]
+    held = jaxleg.perturb(jax.random.key(summary["heldout_seed"]), P_NOM, 4, com_spread=0.3)
+    assert not np.any(np.isclose(np.asarray(train.com)[:, None], np.asarray(held.com)[None]).all(axis=(2, 3)))
+    assert (out / "tune.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("argv, option", [(["--iters", "-1"], "--iters"), (["--legs", "0"], "--legs"),
+                                          (["--lr", "0"], "--lr"), (["--heldout", "x"], "--heldout")])
+def test_bad_tune_options_are_refused(argv, option, capsys):
+    with pytest.raises(SystemExit):
+        _cli.main(["tune", *argv])
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and option in err
