@@ -310,8 +310,9 @@ def tune(args) -> dict:
         stats, _ = _monte_carlo.run_monte_carlo(mc, p_nom, ref, settings, folder, progress=False)
         ok = ~stats.diverged
         conv = stats.convergence_time[ok]
+        median = float(np.median(conv)) if ok.any() else np.inf
         heldout[name] = {"converged_fraction": float(np.mean(np.isfinite(conv))) if ok.any() else 0.0,
-                         "median_convergence_time_s": float(np.median(conv)) if ok.any() else None,
+                         "median_convergence_time_s": median if np.isfinite(median) else None,  # None: not reached
                          "final_rel_error_p50": float(np.median(stats.final_rel_error[ok])) if ok.any() else None,
                          "diverged": int(np.sum(stats.diverged))}
         heldout[name]["_convergence"] = conv
@@ -322,10 +323,10 @@ def tune(args) -> dict:
                                 "forgetting": float(st.forgetting), "p0": float(st.p0)}
     summary = {
         "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
-        "loss_initial": float(result.losses[0]), "loss_final": float(result.losses[-1]),
+        "loss_initial": float(result.losses[0]), "loss_final": float(np.min(result.losses)),  # the returned iterate
         "loss_history": as_list(result.losses), "grad_check_rel_error": grad_error,
         "tuned": describe(result.reference, result.settings),
-        "information": {"loss_initial": float(info.losses[0]), "loss_final": float(info.losses[-1]),
+        "information": {"loss_initial": float(info.losses[0]), "loss_final": float(np.min(info.losses)),
                         "reference": describe(info.reference, settings0)},
         "heldout": {k: {f: v for f, v in h.items() if not f.startswith("_")} for k, h in heldout.items()},
         "heldout_seed": args.seed + 1, "training_seed": args.seed, "tune_s": tune_s,
@@ -344,8 +345,8 @@ def tune(args) -> dict:
     for name, h in summary["heldout"].items():
         med = h["median_convergence_time_s"]
         print(f"    {name:12s} converged {h['converged_fraction']:.3f}, median convergence "
-              f"{'-' if med is None or not np.isfinite(med) else f'{med:.2f} s'}, median final error "
-              f"{h['final_rel_error_p50']:.2e}")
+              f"{'-' if med is None else f'{med:.2f} s'}, median final error "
+              f"{'-' if h['final_rel_error_p50'] is None else format(h['final_rel_error_p50'], '.2e')}")
     print(f"  wrote {args.out}/summary.json, tune.png")
     return summary
 

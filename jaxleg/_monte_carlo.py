@@ -266,13 +266,13 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
             part = _Partial(**{f: saved[f"part_{f}"] for f in _Partial._fields})
         for j in range(j0, len(times)):
             k0, n = times[j]
-            start = time.perf_counter()
+            start, compiling = time.perf_counter(), compile_s
             results = [call(("segment", n), programs.segment(n), jnp.asarray(k0), l, k, st)
                        for l, k, st in zip(legs, keys, states)]
             states = [r[0] for r in results]
             piece = jax.tree.map(lambda *x: np.concatenate([np.asarray(v) for v in x])[:size],
                                  *[r[1] for r in results])
-            run_s += time.perf_counter() - start
+            run_s += time.perf_counter() - start - (compile_s - compiling)  # the run alone, not its compile
             steps += size * n * loop.substeps
             part = _join(part, piece)
             if j + 1 < len(times):

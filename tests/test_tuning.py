@@ -68,7 +68,7 @@ def test_tune_command_evaluates_on_held_out_legs(tmp_path):
     for key in ("loss_initial", "loss_final", "grad_check_rel_error", "tuned", "heldout", "versions"):
         assert key in summary
     assert summary["grad_check_rel_error"] <= 1e-4
-    assert summary["loss_final"] <= summary["loss_initial"]
+    assert summary["loss_final"] < summary["loss_initial"]  # tuning through the closed loop lowers its loss
     for variant in ("before", "after", "quintic", "information"):
         assert {"converged_fraction", "median_convergence_time_s"} <= set(summary["heldout"][variant])
     train = jaxleg.tuning_legs(P_NOM, 2, 0.3, summary["training_seed"])[0]
