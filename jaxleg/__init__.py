@@ -36,6 +36,10 @@ from jaxleg._estimators import RLSState as RLSState
 from jaxleg._estimators import make_estimator as make_estimator
 from jaxleg._estimators import rls as rls
 from jaxleg._estimators import rls_sqrt as rls_sqrt
+from jaxleg._identification import Fit as Fit
+from jaxleg._identification import friction_regressor as friction_regressor
+from jaxleg._identification import least_squares as offline_least_squares
+from jaxleg._identification import stacked_regressor as stacked_regressor
 from jaxleg._inertia import INERTIAL_NAMES as INERTIAL_NAMES
 from jaxleg._inertia import inertial_parameters as inertial_parameters
 from jaxleg._kinematics import Kinematics as Kinematics
@@ -95,6 +99,7 @@ __all__ = [
     "CONTROLLERS",
     "ESTIMATORS",
     "Estimator",
+    "Fit",
     "Gains",
     "INERTIAL_NAMES",
     "Identifiability",
@@ -133,6 +138,7 @@ __all__ = [
     "forward_dynamics",
     "forward_dynamics_ne",
     "forward_kinematics",
+    "friction_regressor",
     "grad_check",
     "gravity_torque",
     "identifiability",
@@ -157,6 +163,7 @@ __all__ = [
     "monte_carlo_summary",
     "multisine",
     "nominal_theta",
+    "offline_least_squares",
     "perturb",
     "plant_step",
     "plot_monte_carlo",
@@ -169,6 +176,7 @@ __all__ = [
     "rollout",
     "rollout_segment",
     "run_monte_carlo",
+    "stacked_regressor",
     "tip_jacobian",
     "to_mjcf",
     "true_theta",

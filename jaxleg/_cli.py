@@ -190,7 +190,7 @@ def simulate(args) -> dict:
         "dtype": args.dtype,
     }
     out = args.out
-    arrays = dict(t=log.t, q=log.q, qd=log.qd, q_ref=log.q_ref, tau=log.tau, theta_hat=log.theta_hat,
+    arrays = dict(t=log.t, q=log.q, qd=log.qd, qdd=log.qdd, q_ref=log.q_ref, tau=log.tau, theta_hat=log.theta_hat,
                   theta_true=log.theta_true, rel_error=log.rel_error, trace_p=log.trace_p,
                   pred_error=log.pred_error, diverged=log.diverged)
     write_atomic(out / "log.npz", lambda f: np.savez(f, **arrays))

@@ -93,6 +93,7 @@ class Log(NamedTuple):
     t: jax.Array  # (K,) s
     q: jax.Array  # (K, 4) rad, true state at t[k]
     qd: jax.Array  # (K, 4) rad/s
+    qdd: jax.Array  # (K, 4) rad/s^2, the plant's true acceleration at t[k]
     q_ref: jax.Array  # (K, 4) rad
     tau: jax.Array  # (K, 4) N m, held over [t[k], t[k+1])
     theta_hat: jax.Array  # (K, n) the estimate tau[k] was computed with
@@ -300,7 +301,7 @@ def rollout_segment(config: LoopConfig, p_true: LegParams, p_nom: LegParams, ref
         keep = lambda new, old: jax.tree.map(lambda n, o: jnp.where(diverged, o, n), new, old)
         new = LoopState(q1, qd1, q_meas1, qd_meas1, est, filt, diverged)
         new = keep(new._replace(diverged=diverged), carry._replace(diverged=diverged))
-        row = Log(t=t, q=carry.q, qd=carry.qd, q_ref=ref.q, tau=tau, theta_hat=theta_hat,
+        row = Log(t=t, q=carry.q, qd=carry.qd, qdd=qdd_true, q_ref=ref.q, tau=tau, theta_hat=theta_hat,
                   theta_true=theta_true, trace_p=jnp.trace(estimator.covariance(carry.est)),
                   pred_error=pred_error, rel_error=relative_error(truth.projector, theta_hat, theta_true),
                   diverged=carry.diverged)

@@ -28,7 +28,7 @@ def _synthetic_log(rel_error, diverged=False):
     k = len(rel_error)
     t = jnp.arange(k) * 0.01
     q = jnp.zeros((k, 4))
-    return jaxleg.Log(t=t, q=q + 0.1, qd=q, q_ref=q, tau=q, theta_hat=jnp.full((k, 2), 1.1),
+    return jaxleg.Log(t=t, q=q + 0.1, qd=q, qdd=q, q_ref=q, tau=q, theta_hat=jnp.full((k, 2), 1.1),
                       theta_true=jnp.ones((k, 2)), trace_p=t, pred_error=t, rel_error=jnp.asarray(rel_error),
                       diverged=jnp.full(k, diverged))
 

@@ -1,0 +1,56 @@
+"""Offline least squares: exact on noiseless runs, friction columns, weighting."""
+
+import jax
+import numpy as np
+import pytest
+
+import jaxleg
+
+P_NOM = jaxleg.LegParams.default()
+P_TRUE = P_NOM.replace(com=P_NOM.com.at[:, 2].multiply(1.2))
+REF = jaxleg.default_multisine()
+CONFIG = jaxleg.LoopConfig(n_steps=200)
+FRICTION = jaxleg.PlantEffects.none(damping=[0.3, 0.5, 0.2, 0.4], friction=[0.8, 0.5, 0.6, 0.3],
+                                    friction_velocity=0.05)
+
+
+def _rel(fit, theta):
+    return float(np.linalg.norm(fit.projector @ (fit.theta - theta)) / np.linalg.norm(fit.projector @ theta))
+
+
+@pytest.mark.parametrize("params", jaxleg.PARAMETRISATIONS)
+def test_offline_least_squares_recovers_the_identifiable_parameters_exactly(params):
+    config = CONFIG._replace(params=params)
+    log = jaxleg.rollout(config, P_TRUE, P_NOM, REF, jaxleg.LoopSettings.default(p0=1e4), jax.random.key(0))
+    fit = jaxleg.offline_least_squares(jaxleg.make_model(params, P_NOM), log.q, log.qd, log.qdd, log.tau)
+    assert int(fit.rank) == {"com": 5, "inertial": 16}[params]  # the identifiability analysis' rank
+    assert _rel(fit, log.theta_true[-1]) < 1e-9
+    assert np.all(np.asarray(fit.residual_std) < 1e-9)
+    # the online estimate on the same data is close but not exact after 2 s; offline is exact
+    assert _rel(fit, log.theta_true[-1]) < float(log.rel_error[-1])
+
+
+@pytest.mark.parametrize("plant", jaxleg.PLANTS)
+def test_friction_is_identified_on_a_plant_with_friction(plant):
+    config = CONFIG._replace(plant=plant, n_steps=150)
+    base = jaxleg.mjx_base_model(P_NOM, config) if plant == "mjx" else None
+    settings = jaxleg.LoopSettings.default(p0=1e4, effects=FRICTION)
+    log = jaxleg.rollout(config, P_TRUE, P_NOM, REF, settings, jax.random.key(0), mjx_model=base)
+    model = jaxleg.make_model("com", P_NOM)
+    fit = jaxleg.offline_least_squares(model, log.q, log.qd, log.qdd, log.tau, friction_velocity=0.05)
+    truth = np.concatenate([FRICTION.damping, FRICTION.friction])
+    np.testing.assert_allclose(fit.friction, truth, rtol=1e-7)
+    assert _rel(fit, log.theta_true[-1]) < 1e-7
+    without = jaxleg.offline_least_squares(model, log.q, log.qd, log.qdd, log.tau)
+    assert _rel(without, log.theta_true[-1]) > 1e-2  # unmodelled friction biases the fit
+
+
+def test_weighting_discounts_a_noisy_joint():
+    log = jaxleg.rollout(CONFIG, P_TRUE, P_NOM, REF, jaxleg.LoopSettings.default(p0=1e4), jax.random.key(0))
+    noise = np.random.default_rng(0).normal(size=log.tau.shape) * np.array([1e-3, 1e-3, 1.0, 1e-3])
+    model = jaxleg.make_model("com", P_NOM)
+    args = (model, log.q, log.qd, log.qdd, np.asarray(log.tau) + noise)
+    weighted = jaxleg.offline_least_squares(*args)
+    plain = jaxleg.offline_least_squares(*args, weighted=False)
+    np.testing.assert_allclose(weighted.residual_std, [1e-3, 1e-3, 1.0, 1e-3], rtol=0.2)
+    assert _rel(weighted, log.theta_true[-1]) < 0.2 * _rel(plain, log.theta_true[-1])
