@@ -138,6 +138,15 @@ def _setup_jax(dtype: str):
     return jax
 
 
+def _loop_config(jaxleg, args, n_steps: int):
+    config = jaxleg.LoopConfig(params=args.params, controller=args.controller, estimator=args.estimator,
+                               accel=args.accel, n_steps=n_steps, plant=args.plant)
+    try:
+        return config.validate()
+    except ValueError as error:
+        _fail(args.command, "--estimator", str(error))
+
+
 def _settings(jaxleg, args, dtype):
     effects = jaxleg.PlantEffects.none(dtype, damping=args.damping, friction=args.friction,
                                        armature=args.armature, sensor_bias=args.sensor_bias)
@@ -158,8 +167,7 @@ def simulate(args) -> dict:
     p_true = p_nom.replace(com=p_nom.com.at[:, 2].multiply(1.0 + args.com_error))
     ref = _reference(jaxleg, args.trajectory, args.duration, dtype)
     n_steps = max(1, int(round(args.duration / 0.01)))
-    config = jaxleg.LoopConfig(params=args.params, controller=args.controller, estimator=args.estimator,
-                               accel=args.accel, n_steps=n_steps, plant=args.plant).validate()
+    config = _loop_config(jaxleg, args, n_steps)
     settings = _settings(jaxleg, args, dtype)
     key = jax.random.key(args.seed)
     mjx_model = jaxleg.mjx_base_model(p_nom, config) if args.plant == "mjx" else None
@@ -228,9 +236,7 @@ def montecarlo(args) -> dict:
 
     dtype = jnp.dtype(args.dtype)
     p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
-    loop = jaxleg.LoopConfig(params=args.params, controller=args.controller, estimator=args.estimator,
-                             accel=args.accel, n_steps=max(1, int(round(args.duration / 0.01))),
-                             plant=args.plant).validate()
+    loop = _loop_config(jaxleg, args, max(1, int(round(args.duration / 0.01))))
     config = _monte_carlo.MonteCarloConfig(
         loop=loop, trajectory=args.trajectory, legs=args.legs, spread=args.spread, forgetting=args.forgetting,
         tol=args.tol, chunk=args.chunk, dtype=args.dtype, seed=args.seed,

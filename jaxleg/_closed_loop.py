@@ -47,6 +47,9 @@ class LoopConfig(NamedTuple):
         for field, allowed in choices.items():
             if getattr(self, field) not in allowed:
                 raise ValueError(f"LoopConfig.{field} = {getattr(self, field)!r}; expected one of {allowed}")
+        if (self.controller == "slotine-li") != (self.estimator == "slotine-li"):
+            raise ValueError(f"LoopConfig.estimator = {self.estimator!r} with controller = {self.controller!r}; "
+                             "expected the controller 'slotine-li' and the estimator 'slotine-li' together")
         if not self.control_dt > 0:
             raise ValueError(f"LoopConfig.control_dt = {self.control_dt!r}; expected > 0 s")
         for field in ("substeps", "n_steps"):
@@ -212,7 +215,7 @@ def _setup(config: LoopConfig, p_true, p_nom, reference, settings: LoopSettings,
             raise ValueError("config.plant = 'mjx' needs mjx_model=jaxleg.mjx_base_model(p_nom, config)")
         plant_models = tuple(_mjx_plant.leg_model(mjx_model, p, settings.effects) for p in (p_true, p_payload))
     pd_inertia = None
-    if config.controller == "pd-gravity":
+    if config.controller in ("pd-gravity", "slotine-li"):
         q_start = reference(jnp.zeros((), p_nom.mass.dtype)).q
         pd_inertia = jnp.diagonal(_newton_euler.mass_matrix_ne(p_nom, q_start))
     return _Setup(model, truth, estimator, true_theta(config, model, p_true, truth),
@@ -294,7 +297,12 @@ def rollout_segment(config: LoopConfig, p_true: LegParams, p_nom: LegParams, ref
             y, tau_reg = a * (yp - yp_f) + yn_f, tau_f
             filt = (tau_f, yp_f, yn_f, yp, yn)
         pred_error = jnp.linalg.norm(tau_reg - y @ theta_hat)
-        est = estimator.update(carry.est, y, tau_reg)
+        if config.controller == "slotine-li":  # its adaptation law: the measured state, not a regression pair
+            qd_r, qdd_r, s = _controllers.slotine_li_signals(settings.gains, carry.q_meas, carry.qd_meas, ref)
+            y_sl = _controllers.slotine_li_regressor(model, carry.q_meas, carry.qd_meas, qd_r, qdd_r)
+            est = estimator.update(carry.est, y_sl, dt * s)
+        else:
+            est = estimator.update(carry.est, y, tau_reg)
 
         finite = jnp.all(jnp.isfinite(q1)) & jnp.all(jnp.isfinite(qd1)) & jnp.all(jnp.isfinite(est.theta_hat))
         diverged = carry.diverged | ~finite | jnp.any(jnp.abs(qd1) > settings.speed_limit)

@@ -16,7 +16,7 @@ from jaxleg import _inertia, _newton_euler, _regressors
 from jaxleg._params import LegParams
 from jaxleg._trajectories import Reference
 
-CONTROLLERS = ("ctc", "ctc-paper", "pd-gravity")
+CONTROLLERS = ("ctc", "ctc-paper", "pd-gravity", "slotine-li")
 PARAMETRISATIONS = ("com", "inertial")
 
 
@@ -71,6 +71,36 @@ def model_torque(model: Model, theta, q, qd, qdd) -> jax.Array:
     return _newton_euler.inverse_dynamics_pi(model.p_nom, model.basis @ theta, q, qd, qdd)
 
 
+def slotine_li_signals(gains: Gains, q, qd, ref: Reference):
+    """(qd_r, qdd_r, s) of Slotine and Li: s = de + Lambda e with e = q - q_ref, Lambda = kp / kd (1/s).
+
+    qd_r = qd_ref - Lambda e and qdd_r = qdd_ref - Lambda de are the reference
+    velocity and acceleration, s = qd - qd_r the sliding variable (rad/s).
+    """
+    lam = gains.kp / gains.kd
+    e, de = q - ref.q, qd - ref.qd
+    return ref.qd - lam * e, ref.qdd - lam * de, de + lam * e
+
+
+def slotine_li_torque(model: Model, theta, q, qd, qd_r, qdd_r) -> jax.Array:
+    """M(q) qdd_r + C(q, qd) qd_r + G(q) under theta, with C in the Christoffel form, (4,) N m.
+
+    Three Newton-Euler passes: the Christoffel C(q, x) y is symmetric in x and y,
+    so C(q, qd) qd_r = [c(qd + qd_r) - c(qd - qd_r)] / 4 with c(v) = C(q, v) v, the
+    velocity torque Newton-Euler computes (the polarization identity).
+    """
+    pi = model.basis @ theta
+    rnea = lambda v, a: _newton_euler.inverse_dynamics_pi(model.p_nom, pi, q, v, a)
+    zero = jnp.zeros_like(q)
+    return rnea(zero, qdd_r) + 0.25 * (rnea(qd + qd_r, zero) - rnea(qd - qd_r, zero))
+
+
+def slotine_li_regressor(model: Model, q, qd, qd_r, qdd_r) -> jax.Array:
+    """Y (4, n) with Y theta = slotine_li_torque(theta, ...), exact (linear in theta)."""
+    zero = jnp.zeros(model.basis.shape[1], q.dtype)
+    return jax.jacfwd(lambda theta: slotine_li_torque(model, theta, q, qd, qd_r, qdd_r))(zero)
+
+
 def control(name: str, model: Model, theta_hat, gains: Gains, q, qd, ref: Reference,
             pd_inertia=None, ref_mid: Reference | None = None, hold=None) -> jax.Array:
     """Joint torque (4,) N m of controller ``name``, clipped to +-gains.torque_limit.
@@ -89,6 +119,9 @@ def control(name: str, model: Model, theta_hat, gains: Gains, q, qd, ref: Refere
     * "pd-gravity": tau = pd_inertia (kp e + kd de) + G_hat(q), pd_inertia (4,) kg m^2
       scaling the acceleration-level gains to torques (the diagonal of the
       nominal M at the start of the reference).
+    * "slotine-li": tau = Y(q, qd, qd_r, qdd_r) theta_hat - K_D s (see
+      ``slotine_li_signals``), K_D = pd_inertia kd (N m s/rad); its adaptation
+      law is the "slotine-li" estimator.
     """
     e, de = ref.q - q, ref.qd - qd
     if name == "ctc":
@@ -99,6 +132,9 @@ def control(name: str, model: Model, theta_hat, gains: Gains, q, qd, ref: Refere
         tau = model_torque(model, theta_hat, q, qd, v)
     elif name == "ctc-paper":
         tau = model_torque(model, theta_hat, q + gains.kp * e, qd + gains.kd * de, ref.qdd)
+    elif name == "slotine-li":
+        qd_r, qdd_r, s = slotine_li_signals(gains, q, qd, ref)
+        tau = slotine_li_torque(model, theta_hat, q, qd, qd_r, qdd_r) - pd_inertia * gains.kd * s
     elif name == "pd-gravity":
         zero = jnp.zeros_like(q)
         tau = pd_inertia * (gains.kp * e + gains.kd * de) + model_torque(model, theta_hat, q, zero, zero)

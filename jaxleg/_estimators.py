@@ -16,7 +16,7 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-ESTIMATORS = ("rls", "rls-sqrt")
+ESTIMATORS = ("rls", "rls-sqrt", "slotine-li")
 _HI = jax.lax.Precision.HIGHEST
 
 
@@ -133,10 +133,31 @@ def rls_sqrt(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
     return Estimator(init, update, lambda state: _mm(state.cov, state.cov.T))
 
 
+def slotine_li(p0=1.0, **_) -> Estimator:
+    """Slotine and Li's adaptation law, theta_hat_dot = -Gamma Y^T s, one explicit Euler step per update.
+
+    ``update(state, y, error)`` takes the controller's regressor Y(q, qd, qd_r, qdd_r)
+    (m, n) and error = dt s (m,), the sliding variable times the control period,
+    and steps theta_hat by -Gamma Y^T error. Gamma = P stays at its initial
+    value p0 shape shape^T: a gradient law, no covariance update. The other RLS
+    settings do not apply.
+    """
+    def init(theta0, shape=None):
+        shape = jnp.eye(theta0.shape[0], dtype=theta0.dtype) if shape is None else shape
+        return RLSState(theta0, p0 * _mm(shape, shape.T), jnp.zeros((), jnp.int32))
+
+    def update(state, y, error):
+        return RLSState(state.theta_hat - _mm(state.cov, _mm(y.T, error)), state.cov, state.count + 1)
+
+    return Estimator(init, update, lambda state: state.cov)
+
+
 def make_estimator(name: str, **settings) -> Estimator:
     """The estimator called ``name`` (one of ESTIMATORS) with the given hyperparameters."""
     if name == "rls":
         return rls(**settings)
     if name == "rls-sqrt":
         return rls_sqrt(**settings)
+    if name == "slotine-li":
+        return slotine_li(**settings)
     raise ValueError(f"estimator = {name!r}; expected one of {ESTIMATORS}")

@@ -34,6 +34,7 @@ from jaxleg import _cli
     (["--damping", "-0.5"], "--damping"),
     (["--armature", "nan"], "--armature"),
     (["--q-noise", "-1"], "--q-noise"),
+    (["--controller", "slotine-li"], "--estimator"),
 ]])
 def test_bad_options_exit_nonzero_with_one_line_naming_the_option(command, argv, option, capsys):
     with pytest.raises(SystemExit) as exit_info:
