@@ -31,6 +31,7 @@ from jaxleg._dynamics import lagrangian as lagrangian
 from jaxleg._dynamics import mass_matrix as mass_matrix
 from jaxleg._dynamics import potential_energy as potential_energy
 from jaxleg._estimators import ESTIMATORS as ESTIMATORS
+from jaxleg._estimators import RLS_ESTIMATORS as RLS_ESTIMATORS
 from jaxleg._estimators import Estimator as Estimator
 from jaxleg._estimators import RLSState as RLSState
 from jaxleg._estimators import make_estimator as make_estimator
@@ -119,6 +120,7 @@ __all__ = [
     "PlantEffects",
     "Quintic",
     "RLSState",
+    "RLS_ESTIMATORS",
     "Reference",
     "TUNING_LOSSES",
     "Tunable",

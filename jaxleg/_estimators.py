@@ -16,7 +16,8 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-ESTIMATORS = ("rls", "rls-sqrt", "slotine-li")
+RLS_ESTIMATORS = ("rls", "rls-sqrt")  # least squares on regression pairs (y, tau)
+ESTIMATORS = RLS_ESTIMATORS + ("slotine-li",)
 _HI = jax.lax.Precision.HIGHEST
 
 

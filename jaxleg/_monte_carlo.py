@@ -164,8 +164,9 @@ def _programs(config: MonteCarloConfig, p_nom, reference, settings, mjx_model) -
         return state, _segment_stats(log, k0, loop.n_steps, config.tol, loop.control_dt)
 
     def on_devices(fn, specs):
+        # check_vma off: MJX's step loops carry fields (qacc_warmstart) that start device-invariant
         return jax.jit(jax.shard_map(jax.vmap(fn, in_axes=tuple(None if s == shared_spec else 0 for s in specs)),
-                                     mesh=mesh, in_specs=specs, out_specs=legs_spec))
+                                     mesh=mesh, in_specs=specs, out_specs=legs_spec, check_vma=False))
 
     segments = {}
 

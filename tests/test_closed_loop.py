@@ -20,7 +20,7 @@ def _tracking_rms(log, last_s=2.0, dt=0.01):
 
 
 @pytest.mark.parametrize("params", jaxleg.PARAMETRISATIONS)
-@pytest.mark.parametrize("estimator", jaxleg.ESTIMATORS)
+@pytest.mark.parametrize("estimator", jaxleg.RLS_ESTIMATORS)
 def test_rls_identifies_com_error_to_1e6_within_10s(params, estimator):
     config = jaxleg.LoopConfig(params=params, estimator=estimator).validate()
     log = jaxleg.rollout(config, P_TRUE, P_NOM, REF, jaxleg.LoopSettings.default(p0=1e8), KEY)

@@ -18,7 +18,7 @@ def _leg_regressors(n, seed, dtype=jnp.float64, params="com"):
     return y.astype(dtype), (y @ theta).astype(dtype), theta
 
 
-@pytest.mark.parametrize("name", jaxleg.ESTIMATORS)
+@pytest.mark.parametrize("name", jaxleg.RLS_ESTIMATORS)
 def test_rls_equals_regularised_batch_least_squares(name):
     y, tau, _ = _leg_regressors(60, 0)
     tau = tau + 0.05 * jnp.asarray(np.random.default_rng(1).normal(size=tau.shape))  # noisy: no exact fit
@@ -33,7 +33,7 @@ def test_rls_equals_regularised_batch_least_squares(name):
     np.testing.assert_allclose(est.covariance(state), np.linalg.inv(a), rtol=1e-8, atol=1e-14)
 
 
-@pytest.mark.parametrize("name", jaxleg.ESTIMATORS)
+@pytest.mark.parametrize("name", jaxleg.RLS_ESTIMATORS)
 def test_forgetting_weights_old_data_down(name):
     y, tau, _ = _leg_regressors(40, 1)
     lam, p0 = 0.9, 2.0
@@ -67,7 +67,7 @@ def test_sqrt_rls_stays_definite_in_float32_over_1e5_updates():
 
 def test_covariance_cap_bounds_windup():
     y, tau, _ = _leg_regressors(20, 3, params="inertial")  # rank deficient: P winds up in the null space
-    for name in jaxleg.ESTIMATORS:
+    for name in jaxleg.RLS_ESTIMATORS:
         est = jaxleg.make_estimator(name, p0=1.0, forgetting=0.9, max_trace=50.0)
         state = jax.lax.scan(lambda s, yt: (est.update(s, *yt), None), est.init(jnp.zeros(20)),
                              (jnp.tile(y, (20, 1, 1)), jnp.tile(tau, (20, 1))))[0]
