@@ -119,6 +119,16 @@ def test_time_chunks_give_the_statistics_of_the_whole_run(tmp_path):
         np.testing.assert_allclose(getattr(whole, field)[4], getattr(alone, field), rtol=1e-8, err_msg=field)
 
 
+def test_mjx_plant_monte_carlo_equals_the_jax_plants(tmp_path):
+    settings = jaxleg.LoopSettings.default(p0=1e4)
+    config = _config(loop=jaxleg.LoopConfig(n_steps=20), legs=2, chunk=2)
+    on_jax, _ = _monte_carlo.run_monte_carlo(config, P_NOM, REF, settings, tmp_path / "jax", progress=False)
+    mjx_config = config._replace(loop=config.loop._replace(plant="mjx"))
+    on_mjx, _ = _monte_carlo.run_monte_carlo(mjx_config, P_NOM, REF, settings, tmp_path / "mjx", progress=False)
+    for field in ("rel_error", "final_rel_error", "tracking_rms"):
+        np.testing.assert_allclose(getattr(on_mjx, field), getattr(on_jax, field), rtol=1e-6, err_msg=field)
+
+
 def test_bad_monte_carlo_config_is_refused_naming_the_field(tmp_path):
     for field, value in (("time_chunk", 15), ("block", 3), ("legs", 0), ("distribution", "cauchy")):
         with pytest.raises(ValueError, match=f"MonteCarloConfig.{field}"):
