@@ -160,4 +160,4 @@ def test_sensor_bias_biases_the_estimate_but_not_the_motion():
     a = jaxleg.rollout(config, p_true, P_NOM, ref, clean, key)
     b = jaxleg.rollout(config, p_true, P_NOM, ref, biased, key)
     assert a.rel_error[-1] < 1e-4 and b.rel_error[-1] > 1e-2
-    np.testing.assert_allclose(b.q[:1], a.q[:1])  # the first step's motion is the same torque's
+    np.testing.assert_allclose(b.q[:2], a.q[:2])  # row 1: after the first hold, under the same torque
