@@ -14,7 +14,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxleg import _controllers, _estimators, _inertia, _mjx_plant, _newton_euler, _plant, _regressors
+from jaxleg import _controllers, _estimators, _inertia, _mjx_plant, _newton_euler, _physical, _plant, _regressors
 from jaxleg._controllers import Gains, Model
 from jaxleg._params import LegParams, replace_unchecked
 from jaxleg._plant import PlantEffects
@@ -47,9 +47,13 @@ class LoopConfig(NamedTuple):
         for field, allowed in choices.items():
             if getattr(self, field) not in allowed:
                 raise ValueError(f"LoopConfig.{field} = {getattr(self, field)!r}; expected one of {allowed}")
-        if (self.controller == "slotine-li") != (self.estimator == "slotine-li"):
+        tracking = _estimators.TRACKING_ESTIMATORS
+        if (self.controller == "slotine-li") != (self.estimator in tracking):
             raise ValueError(f"LoopConfig.estimator = {self.estimator!r} with controller = {self.controller!r}; "
-                             "expected the controller 'slotine-li' and the estimator 'slotine-li' together")
+                             f"expected the controller 'slotine-li' with an estimator of {tracking}, and only then")
+        if self.estimator == "rls-physical" and self.params != "inertial":
+            raise ValueError(f"LoopConfig.params = {self.params!r} with estimator = 'rls-physical'; expected "
+                             "'inertial' (the projection acts on the 20 inertial parameters)")
         if not self.control_dt > 0:
             raise ValueError(f"LoopConfig.control_dt = {self.control_dt!r}; expected > 0 s")
         for field in ("substeps", "n_steps"):
@@ -104,6 +108,7 @@ class Log(NamedTuple):
     trace_p: jax.Array  # (K,) trace of the estimator's covariance
     pred_error: jax.Array  # (K,) N m, |tau - Y theta_hat| of step k's regression pair, before its update
     rel_error: jax.Array  # (K,) |theta_hat - theta_true| / |theta_true| on the identifiable combinations
+    physical: jax.Array  # (K,) bool, theta_hat is a physical leg (see jaxleg.is_physical)
     diverged: jax.Array  # (K,) bool, set from the first non-finite or too-fast state on
 
 
@@ -215,7 +220,7 @@ def _setup(config: LoopConfig, p_true, p_nom, reference, settings: LoopSettings,
             raise ValueError("config.plant = 'mjx' needs mjx_model=jaxleg.mjx_base_model(p_nom, config)")
         plant_models = tuple(_mjx_plant.leg_model(mjx_model, p, settings.effects) for p in (p_true, p_payload))
     pd_inertia = None
-    if config.controller in ("pd-gravity", "slotine-li"):
+    if config.controller == "pd-gravity":
         q_start = reference(jnp.zeros((), p_nom.mass.dtype)).q
         pd_inertia = jnp.diagonal(_newton_euler.mass_matrix_ne(p_nom, q_start))
     return _Setup(model, truth, estimator, true_theta(config, model, p_true, truth),
@@ -297,10 +302,13 @@ def rollout_segment(config: LoopConfig, p_true: LegParams, p_nom: LegParams, ref
             y, tau_reg = a * (yp - yp_f) + yn_f, tau_f
             filt = (tau_f, yp_f, yn_f, yp, yn)
         pred_error = jnp.linalg.norm(tau_reg - y @ theta_hat)
-        if config.controller == "slotine-li":  # its adaptation law: the measured state, not a regression pair
+        if config.controller == "slotine-li":  # its adaptation law: the measured state (and the pair, if composite)
             qd_r, qdd_r, s = _controllers.slotine_li_signals(settings.gains, carry.q_meas, carry.qd_meas, ref)
             y_sl = _controllers.slotine_li_regressor(model, carry.q_meas, carry.qd_meas, qd_r, qdd_r)
-            est = estimator.update(carry.est, y_sl, dt * s)
+            if config.estimator == "composite":
+                est = estimator.update(carry.est, jnp.concatenate([y, y_sl]), jnp.concatenate([tau_reg, dt * s]))
+            else:
+                est = estimator.update(carry.est, y_sl, dt * s)
         else:
             est = estimator.update(carry.est, y, tau_reg)
 
@@ -312,7 +320,7 @@ def rollout_segment(config: LoopConfig, p_true: LegParams, p_nom: LegParams, ref
         row = Log(t=t, q=carry.q, qd=carry.qd, qdd=qdd_true, q_ref=ref.q, tau=tau, theta_hat=theta_hat,
                   theta_true=theta_true, trace_p=jnp.trace(estimator.covariance(carry.est)),
                   pred_error=pred_error, rel_error=relative_error(truth.projector, theta_hat, theta_true),
-                  diverged=carry.diverged)
+                  physical=_physical.is_physical(model.basis @ theta_hat), diverged=carry.diverged)
         return new, row
 
     return jax.lax.scan(step, state, k0 + jnp.arange(config.n_steps))

@@ -16,8 +16,17 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from jaxleg import _physical
+
 RLS_ESTIMATORS = ("rls", "rls-sqrt")  # least squares on regression pairs (y, tau)
-ESTIMATORS = RLS_ESTIMATORS + ("slotine-li",)
+PAIR_ESTIMATORS = RLS_ESTIMATORS + ("rls-physical", "gradient")  # every estimator of regression pairs alone
+TRACKING_ESTIMATORS = ("slotine-li", "composite")  # adaptation laws driven by Slotine-Li's sliding variable
+ESTIMATORS = PAIR_ESTIMATORS + TRACKING_ESTIMATORS
+MAX_LOG_STEP = 1.0  # "rls-physical": the largest change of a log-Cholesky coordinate in one update (an e-fold)
+# Initial covariance (or gain) scale each estimator works with on the default leg: RLS's is a vague prior in
+# theta's units, "rls-physical"'s is in log-Cholesky units, the gradient laws' a gain.
+DEFAULT_P0 = {"rls": 1e6, "rls-sqrt": 1e6, "rls-physical": 1.0, "gradient": 1.0, "slotine-li": 0.5,
+              "composite": 1e6}
 _HI = jax.lax.Precision.HIGHEST
 
 
@@ -31,6 +40,7 @@ class RLSState(NamedTuple):
     theta_hat: jax.Array  # (n,) current estimate
     cov: jax.Array  # (n, n): P for "rls"; a square root S (P = S S^T) for "rls-sqrt"
     count: jax.Array  # () int32, updates so far
+    coords: jax.Array | tuple = ()  # "rls-physical": (20,) the log-Cholesky coordinates theta_hat comes from
 
 
 class Estimator(NamedTuple):
@@ -134,6 +144,68 @@ def rls_sqrt(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
     return Estimator(init, update, lambda state: _mm(state.cov, state.cov.T))
 
 
+def rls_physical(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
+    """RLS in log-Cholesky coordinates (an extended Kalman filter): every estimate is a physical leg.
+
+    theta, the 20 inertial parameters (``params="inertial"``), is estimated as
+    theta = from_log_cholesky(phi), each link's pseudo-inertia J = U U^T with U
+    upper triangular and exp'd diagonal, so every phi is a rigid body with
+    positive density. The torque Y theta(phi) is linearised at the current
+    phi, H = Y d theta / d phi, and the square-root RLS step (``rls_sqrt``)
+    is taken on phi with the regression pair (H, tau - Y theta(phi) + H phi).
+    A step is cut to at most MAX_LOG_STEP in every coordinate (a trust region:
+    the linearisation holds only nearby, and exp must not overflow when the
+    noise weight understates the noise). The linearisation's early errors stay
+    in P, so on exact data it approaches the truth as about 1 / updates rather
+    than exactly; forgetting < 1 lets them go.
+    P is phi's covariance: p0 is in log-Cholesky units (about 1: a change of
+    one e-fold in a principal direction), not in theta's; ``init`` ignores
+    ``shape``, since directions the torques cannot see are harmless here:
+    they stay physical whatever they do.
+    """
+    base = rls_sqrt(forgetting, noise, p0, max_trace)
+    to_theta = _physical.from_log_cholesky
+
+    def init(theta0, shape=None):
+        del shape
+        phi = _physical.to_log_cholesky(theta0)
+        return base.init(phi)._replace(theta_hat=theta0, coords=phi)
+
+    def update(state, y, tau):
+        phi = state.coords
+        theta, h = to_theta(phi), _mm(y, jax.jacfwd(to_theta)(phi))
+        linear = base.update(RLSState(phi, state.cov, state.count), h, tau - _mm(y, theta) + _mm(h, phi))
+        step = linear.theta_hat - phi
+        phi = phi + step * jnp.minimum(1.0, MAX_LOG_STEP / jnp.maximum(jnp.max(jnp.abs(step)), 1e-30))
+        return RLSState(to_theta(phi), linear.cov, linear.count, phi)
+
+    return Estimator(init, update, base.covariance)
+
+
+def gradient(p0=1.0, noise=1.0, **_) -> Estimator:
+    """The normalised gradient estimator on regression pairs, with a constant gain Gamma = p0 shape shape^T.
+
+    .. math::
+        \\hat\\theta \\mathrel{+}= \\frac{\\Gamma Y^T (\\tau - Y\\hat\\theta)}{r + \\operatorname{tr}(Y \\Gamma Y^T)}
+
+    The normalisation keeps each step inside the prediction error (stable for
+    any Gamma and any size of Y); without a covariance to shrink, it keeps
+    following the data as RLS with forgetting does, but converges more slowly
+    along weakly excited directions. r = noise (N^2 m^2); forgetting and the
+    trace cap do not apply.
+    """
+    def init(theta0, shape=None):
+        shape = jnp.eye(theta0.shape[0], dtype=theta0.dtype) if shape is None else shape
+        return RLSState(theta0, p0 * _mm(shape, shape.T), jnp.zeros((), jnp.int32))
+
+    def update(state, y, tau):
+        gy = _mm(state.cov, y.T)
+        step = _mm(gy, tau - _mm(y, state.theta_hat)) / (noise + jnp.sum(y * gy.T))
+        return RLSState(state.theta_hat + step, state.cov, state.count + 1)
+
+    return Estimator(init, update, lambda state: state.cov)
+
+
 def slotine_li(p0=1.0, **_) -> Estimator:
     """Slotine and Li's adaptation law, theta_hat_dot = -Gamma Y^T s, one explicit Euler step per update.
 
@@ -153,12 +225,43 @@ def slotine_li(p0=1.0, **_) -> Estimator:
     return Estimator(init, update, lambda state: state.cov)
 
 
+def composite(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
+    """Slotine and Li's composite adaptation: tracking error and prediction error drive one estimate.
+
+    .. math::
+        \\hat\\theta \\mathrel{+}= \\underbrace{P W^T (\\tau - W \\hat\\theta)}_{\\text{RLS}}
+        - P Y^T s \\, dt
+
+    with P the square-root RLS covariance of the prediction term (forgetting,
+    trace cap and noise weight as ``rls_sqrt``: bounded-gain forgetting keeps P,
+    and with it the tracking term's gain, from vanishing). ``update(state, y, target)``
+    takes both measurements stacked: y (2m, n) is the regression pair's W over
+    Slotine-Li's regressor Y(q, qd, qd_r, qdd_r), target (2m,) the torque over dt s.
+    """
+    base = rls_sqrt(forgetting, noise, p0, max_trace)
+
+    def update(state, y, target):
+        m = y.shape[0] // 2
+        state = base.update(state, y[:m], target[:m])
+        s = state.cov
+        step = _mm(s, _mm(s.T, _mm(y[m:].T, target[m:])))
+        return state._replace(theta_hat=state.theta_hat - step)
+
+    return Estimator(base.init, update, base.covariance)
+
+
 def make_estimator(name: str, **settings) -> Estimator:
     """The estimator called ``name`` (one of ESTIMATORS) with the given hyperparameters."""
     if name == "rls":
         return rls(**settings)
     if name == "rls-sqrt":
         return rls_sqrt(**settings)
+    if name == "rls-physical":
+        return rls_physical(**settings)
+    if name == "gradient":
+        return gradient(**settings)
     if name == "slotine-li":
         return slotine_li(**settings)
+    if name == "composite":
+        return composite(**settings)
     raise ValueError(f"estimator = {name!r}; expected one of {ESTIMATORS}")

@@ -41,6 +41,7 @@ class LegStats(NamedTuple):
     final_rel_error: jax.Array  # ()
     convergence_time: jax.Array  # () s; inf if the error does not stay below tol to the end
     tracking_rms: jax.Array  # () rad over the last 2 s
+    nonphysical_fraction: jax.Array  # () of the control steps whose estimate was not a physical leg
     diverged: jax.Array  # () bool
 
 
@@ -52,6 +53,7 @@ class _Partial(NamedTuple):
     tracking_sq: jax.Array  # () rad^2, sum of squared tracking errors inside the final window
     final_error_per_param: jax.Array  # (n,) as of the last step run
     final_rel_error: jax.Array  # ()
+    nonphysical_steps: jax.Array  # () int32, steps so far whose estimate was not a physical leg
     diverged: jax.Array  # () bool
 
 
@@ -68,7 +70,7 @@ def _segment_stats(log: _closed_loop.Log, k0, total_steps: int, tol, control_dt:
     per_param = jnp.abs(theta_hat - theta) / jnp.maximum(jnp.abs(theta), jnp.finfo(theta.dtype).tiny)
     return _Partial(log.rel_error[::ERROR_STRIDE], jnp.max(jnp.where(above, k, -1)).astype(jnp.int32),
                     jnp.sum(jnp.where(in_window, (log.q - log.q_ref) ** 2, 0.0)), per_param,
-                    log.rel_error[-1], log.diverged[-1])
+                    log.rel_error[-1], jnp.sum(~log.physical).astype(jnp.int32), log.diverged[-1])
 
 
 def _join(before: _Partial | None, after: _Partial) -> _Partial:
@@ -77,7 +79,8 @@ def _join(before: _Partial | None, after: _Partial) -> _Partial:
         return after
     return after._replace(rel_error=np.concatenate([before.rel_error, after.rel_error], axis=-1),
                           last_above=np.maximum(before.last_above, after.last_above),
-                          tracking_sq=before.tracking_sq + after.tracking_sq)
+                          tracking_sq=before.tracking_sq + after.tracking_sq,
+                          nonphysical_steps=before.nonphysical_steps + after.nonphysical_steps)
 
 
 def _finish(part: _Partial, total_steps: int, tol, control_dt: float) -> LegStats:
@@ -86,7 +89,9 @@ def _finish(part: _Partial, total_steps: int, tol, control_dt: float) -> LegStat
     ok = (part.last_above < total_steps - 1) & ~part.diverged
     conv = xp.where(ok, (part.last_above + 1) * control_dt, xp.inf).astype(part.final_rel_error.dtype)
     rms = xp.sqrt(part.tracking_sq / (4 * _window(total_steps, control_dt)))
-    return LegStats(part.rel_error, part.final_error_per_param, part.final_rel_error, conv, rms, part.diverged)
+    nonphysical = (part.nonphysical_steps / total_steps).astype(part.final_rel_error.dtype)
+    return LegStats(part.rel_error, part.final_error_per_param, part.final_rel_error, conv, rms, nonphysical,
+                    part.diverged)
 
 
 def leg_stats(log: _closed_loop.Log, tol, control_dt: float) -> LegStats:
@@ -317,6 +322,8 @@ def summarise(stats: LegStats, config: MonteCarloConfig, settings: LoopSettings,
             "p50": np.median(stats.final_error_per_param[ok], axis=0).tolist() if ok.any() else None,
             "p95": np.percentile(stats.final_error_per_param[ok], 95, axis=0).tolist() if ok.any() else None},
         "tracking_rms": _pct(stats.tracking_rms[ok], (50, 95)),
+        "nonphysical": {"legs_fraction": float(np.mean(stats.nonphysical_fraction[ok] > 0)) if ok.any() else None,
+                        "steps_fraction": float(np.mean(stats.nonphysical_fraction[ok])) if ok.any() else None},
         "diverged": int(np.sum(stats.diverged)),
         "plant_steps_per_s": timing["plant_steps"] / timing["run_s"] if timing["run_s"] > 0 else None,
         "compile_s": timing["compile_s"],

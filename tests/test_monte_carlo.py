@@ -30,7 +30,7 @@ def _synthetic_log(rel_error, diverged=False):
     q = jnp.zeros((k, 4))
     return jaxleg.Log(t=t, q=q + 0.1, qd=q, qdd=q, q_ref=q, tau=q, theta_hat=jnp.full((k, 2), 1.1),
                       theta_true=jnp.ones((k, 2)), trace_p=t, pred_error=t, rel_error=jnp.asarray(rel_error),
-                      diverged=jnp.full(k, diverged))
+                      physical=jnp.arange(k) >= 10, diverged=jnp.full(k, diverged))
 
 
 def test_leg_stats_on_a_synthetic_log_with_known_answers():
@@ -40,6 +40,7 @@ def test_leg_stats_on_a_synthetic_log_with_known_answers():
     np.testing.assert_allclose(stats.convergence_time, 0.04)
     np.testing.assert_allclose(stats.tracking_rms, 0.1)
     np.testing.assert_allclose(stats.final_error_per_param, [0.1, 0.1])
+    np.testing.assert_allclose(stats.nonphysical_fraction, 10 / 200)
     never = _monte_carlo.leg_stats(_synthetic_log([0.5] * 10 + [0.01] * 189 + [0.06]), 0.05, 0.01)
     assert np.isinf(never.convergence_time)
     always = _monte_carlo.leg_stats(_synthetic_log([0.01] * 200), 0.05, 0.01)
@@ -54,13 +55,14 @@ def test_summary_keeps_diverged_legs_apart():
         rel_error=np.ones((n, 3)), final_error_per_param=np.ones((n, 2)),
         final_rel_error=np.array([1e-6, 2e-6, 3e-6, 4e-6, np.nan]),
         convergence_time=np.array([0.1, 0.2, 0.3, np.inf, np.inf]), tracking_rms=np.full(n, 1e-3),
-        diverged=np.array([False, False, False, False, True]))
+        nonphysical_fraction=np.array([0.0, 0.5, 0.0, 0.0, 1.0]), diverged=np.array([False, False, False, False, True]))
     summary = _monte_carlo.summarise(stats, _config(legs=n), jaxleg.LoopSettings.default(),
                                      {"compile_s": 1.0, "run_s": 2.0, "plant_steps": 10}, {"jax": jax.__version__})
     assert summary["diverged"] == 1 and summary["legs"] == n
     assert summary["converged_fraction"] == 0.75  # 3 of the 4 legs that did not diverge
     assert summary["final_rel_error"]["max"] == 4e-6
     np.testing.assert_allclose(summary["convergence_time_s"]["p50"], 0.2)
+    assert summary["nonphysical"] == {"legs_fraction": 0.25, "steps_fraction": 0.125}  # of the 4 that did not diverge
     for key in ("config", "convergence_time_s", "final_rel_error_per_param", "tracking_rms", "plant_steps_per_s",
                 "compile_s", "run_s", "devices", "dtype", "seed", "versions"):
         assert key in summary

@@ -1,0 +1,130 @@
+"""Physical consistency of the 20 inertial parameters: pseudo-inertia, projection and log-Cholesky.
+
+A link's (10,) parameters pi (``_inertia`` order) are those of a rigid body
+with a positive mass density exactly when its pseudo-inertia
+
+.. math::
+    J = \\begin{pmatrix} \\Sigma & h \\\\ h^T & m \\end{pmatrix},\\quad
+    \\Sigma = \\tfrac12 \\operatorname{tr}(I_o)\\,1 - I_o = \\int r r^T \\, dm,\\quad h = m c
+
+is positive definite (Wensing, Kim and Slotine, 2017): this holds the mass
+positive, the inertia about the CoM positive definite and its triangle
+inequalities strict. J is linear in pi, so the physical parameters form a
+convex cone; ``project_physical`` maps any pi into it and
+``from_log_cholesky`` parametrises it without constraints (Rucker and Wensing,
+2022: J = U U^T with U upper triangular, its diagonal the exponentials of
+four free numbers).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from jaxleg import _inertia
+from jaxleg._params import LegParams, replace_unchecked
+
+N_LOG_CHOLESKY = 20  # 10 per link: 4 log-diagonal and 6 off-diagonal entries of U
+_UPPER = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))
+MIN_EIGENVALUE = 1e-5  # ``project_physical``'s floor, relative to J's largest eigenvalue
+
+
+def pseudo_inertia(pi_link: jax.Array) -> jax.Array:
+    """J (4, 4) of one link's (10,) parameters, in kg m^2 (Sigma), kg m (h) and kg (m)."""
+    mass, first, i_origin = _inertia.unpack_link(pi_link)
+    sigma = 0.5 * jnp.trace(i_origin) * jnp.eye(3, dtype=pi_link.dtype) - i_origin
+    top = jnp.concatenate([sigma, first[:, None]], axis=1)
+    return jnp.concatenate([top, jnp.concatenate([first, mass[None]])[None, :]], axis=0)
+
+
+def link_from_pseudo_inertia(j: jax.Array) -> jax.Array:
+    """The (10,) parameters of pseudo-inertia J (4, 4), the inverse of ``pseudo_inertia``."""
+    sigma = j[:3, :3]
+    i_origin = jnp.trace(sigma) * jnp.eye(3, dtype=j.dtype) - sigma
+    second = jnp.stack([i_origin[i, k] for i, k in _inertia._TRIU])
+    return jnp.concatenate([j[3, 3][None], j[:3, 3], second])
+
+
+def _pivots(j: jax.Array) -> jax.Array:
+    """The pivots (4,) of J's LDL^T elimination without pivoting: all > 0 iff J is positive definite."""
+    out = []
+    for k in range(4):
+        out.append(j[k, k])
+        j = j - jnp.outer(j[:, k], j[k, :]) / j[k, k]
+    return jnp.stack(out)
+
+
+def is_physical(pi: jax.Array) -> jax.Array:
+    """Whether the 20 parameters pi (..., 20) are a physical leg: both pseudo-inertias positive definite, (...) bool.
+
+    Closed form (four elimination pivots per link, no LAPACK call), so it fuses
+    into a batched loop; a non-finite pi is not physical.
+    """
+    def one(pi):
+        pivots = jnp.stack([_pivots(pseudo_inertia(pi[10 * i:10 * i + 10])) for i in range(2)])
+        return jnp.all(pivots > 0) & jnp.all(jnp.isfinite(pi))
+    flat = pi.reshape(-1, _inertia.N_INERTIAL)
+    return jax.vmap(one)(flat).reshape(pi.shape[:-1])
+
+
+def project_physical(pi: jax.Array, min_eigenvalue=MIN_EIGENVALUE) -> jax.Array:
+    """pi (20,) moved to the nearest physical leg: each J's eigenvalues raised to >= min_eigenvalue max|lambda|.
+
+    Nearest in the Frobenius norm of J, per link; a physical pi whose pseudo-
+    inertias are no worse conditioned than 1 / min_eigenvalue comes back
+    unchanged (to rounding). The default floor keeps the leg's slenderest
+    direction (its links' r^2 / 4 against their mass, about 6e-4 for
+    ``LegParams.default``) untouched and leaves every output physical in float32.
+    """
+    def link(pi_link):
+        j = pseudo_inertia(pi_link)
+        lam, vec = jnp.linalg.eigh(j)
+        floor = min_eigenvalue * jnp.max(jnp.abs(lam))
+        clamped = jnp.maximum(lam, floor)
+        j_new = jnp.einsum("ik,k,jk->ij", vec, clamped, vec, precision=jax.lax.Precision.HIGHEST)
+        # An already physical link passes through exactly, not through eigh's rounding.
+        return jnp.where(jnp.all(lam >= floor), pi_link, link_from_pseudo_inertia(0.5 * (j_new + j_new.T)))
+    return jnp.concatenate([link(pi[10 * i:10 * i + 10]) for i in range(2)])
+
+
+def from_log_cholesky(phi: jax.Array) -> jax.Array:
+    """The 20 inertial parameters of log-Cholesky coordinates phi (20,): physical for every finite phi.
+
+    Per link, phi[0:4] are the logarithms of U's diagonal and phi[4:10] its
+    upper off-diagonal entries (0,1), (0,2), (0,3), (1,2), (1,3), (2,3); J = U U^T.
+    """
+    def link(phi_link):
+        u = jnp.diag(jnp.exp(phi_link[:4]))
+        for value, (i, k) in zip(phi_link[4:], _UPPER):
+            u = u.at[i, k].set(value)
+        return link_from_pseudo_inertia(jnp.matmul(u, u.T, precision=jax.lax.Precision.HIGHEST))
+    return jnp.concatenate([link(phi[10 * i:10 * i + 10]) for i in range(2)])
+
+
+def to_log_cholesky(pi: jax.Array) -> jax.Array:
+    """The log-Cholesky coordinates (20,) of a physical pi (20,); the inverse of ``from_log_cholesky``.
+
+    U = R L R with L L^T = R J R the Cholesky factor of J with rows and columns
+    reversed (R), so that U is upper triangular with J = U U^T. NaN if pi is not physical.
+    """
+    def link(pi_link):
+        j = pseudo_inertia(pi_link)
+        u = jnp.linalg.cholesky(j[::-1, ::-1])[::-1, ::-1]
+        return jnp.concatenate([jnp.log(jnp.diagonal(u)), jnp.stack([u[i, k] for i, k in _UPPER])])
+    return jnp.concatenate([link(pi[10 * i:10 * i + 10]) for i in range(2)])
+
+
+def params_from_inertial(p: LegParams, pi: jax.Array) -> LegParams:
+    """The leg with p's lengths and gravity and the inertial parameters pi (20,), unchecked (traceable).
+
+    Per link: mass m, CoM c = h / m, inertia about the CoM I_o - m (c.c 1 - c c^T).
+    """
+    masses, coms, inertias = [], [], []
+    for i in range(2):
+        mass, first, i_origin = _inertia.unpack_link(pi[10 * i:10 * i + 10])
+        com = first / mass
+        shift = mass * (jnp.dot(com, com) * jnp.eye(3, dtype=pi.dtype) - jnp.outer(com, com))
+        masses.append(mass)
+        coms.append(com)
+        inertias.append(i_origin - shift)
+    return replace_unchecked(p, mass=jnp.stack(masses), com=jnp.stack(coms), inertia=jnp.stack(inertias))
