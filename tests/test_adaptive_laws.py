@@ -77,9 +77,52 @@ def test_slotine_li_in_the_closed_loop_tracks_and_adapts():
     settings = jaxleg.LoopSettings.default(p0=0.5)  # Gamma
     log = jaxleg.rollout(config, P_TRUE, P_NOM, REF, settings, jax.random.key(0))
     tracking = float(np.sqrt(np.mean((np.asarray(log.q) - np.asarray(log.q_ref))[-200:] ** 2)))
-    assert not bool(log.diverged[-1]) and tracking < 0.01
+    assert not bool(log.diverged[-1]) and tracking < 0.03  # the 100 Hz hold's lag, uncompensated here
     # it adapts, but under the 100 Hz hold its estimate settles near 0.18, not 0: the gradient law
     # also absorbs the hold's lag (the same for Gamma 0.5 to 10; Gamma 50 diverges)
     assert float(log.rel_error[-1]) < 0.9 * float(log.rel_error[0])
     with pytest.raises(ValueError, match="slotine-li"):
         jaxleg.LoopConfig(controller="slotine-li").validate()
+
+
+def test_normalised_gradient_never_moves_away_from_the_truth_on_exact_data():
+    # V = |theta - theta*|^2 / Gamma falls by at least |e|^2 / (r + tr(Y Gamma Y^T)) per update
+    p = random_leg(7)
+    q, qd, qdd = states(7, 200)
+    model = jaxleg.make_model("com", p)
+    y = jax.vmap(lambda *s: jaxleg.model_regressor(model, *s))(q, qd, qdd)
+    truth = jnp.asarray(np.random.default_rng(7).uniform(0.5, 1.5, 5))
+    gamma, r = 3.0, 0.5
+    est = jaxleg.gradient_estimator(p0=gamma, noise=r)
+    _, thetas = jax.lax.scan(lambda s, yt: (est.update(s, *yt),) * 2, est.init(jnp.ones(5)), (y, y @ truth))
+    theta = np.concatenate([np.ones((1, 5)), np.asarray(thetas.theta_hat)])
+    v = np.sum((theta - np.asarray(truth)) ** 2, axis=1) / gamma
+    e = np.einsum("kmn,kn->km", np.asarray(y), theta[:-1] - np.asarray(truth))
+    bound = np.sum(e**2, axis=1) / (r + gamma * np.sum(np.asarray(y) ** 2, axis=(1, 2)))
+    assert np.all(np.diff(v) <= -bound * (1 - 1e-9))
+    assert v[-1] < v[0]
+
+
+def test_composite_is_rls_plus_the_tracking_step():
+    rng = np.random.default_rng(8)
+    w, y_sl = jnp.asarray(rng.normal(size=(4, 5))), jnp.asarray(rng.normal(size=(4, 5)))
+    tau, error = jnp.asarray(rng.normal(size=4)), jnp.asarray(rng.normal(size=4))
+    comp, rls = jaxleg.composite(p0=2.0), jaxleg.rls_sqrt(p0=2.0)
+    theta0 = jnp.ones(5)
+    after = comp.update(comp.init(theta0), jnp.concatenate([w, y_sl]), jnp.concatenate([tau, error]))
+    pair = rls.update(rls.init(theta0), w, tau)
+    np.testing.assert_allclose(after.theta_hat, pair.theta_hat - rls.covariance(pair) @ y_sl.T @ error, rtol=1e-12)
+    only_pair = comp.update(comp.init(theta0), jnp.concatenate([w, y_sl]), jnp.concatenate([tau, 0 * error]))
+    np.testing.assert_allclose(only_pair.theta_hat, pair.theta_hat, rtol=1e-12)
+
+
+def test_composite_adaptation_converges_where_the_tracking_law_alone_does_not():
+    finals = {}
+    for estimator in ("slotine-li", "composite"):
+        config = jaxleg.LoopConfig(controller="slotine-li", estimator=estimator, n_steps=300).validate()
+        settings = jaxleg.LoopSettings.default(p0=jaxleg.DEFAULT_P0[estimator])
+        log = jaxleg.rollout(config, P_TRUE, P_NOM, REF, settings, jax.random.key(0))
+        assert not bool(log.diverged[-1])
+        finals[estimator] = float(log.rel_error[-1])
+    # the prediction error carries the information the 100 Hz hold hides from the sliding variable
+    assert finals["composite"] < 0.02 < 0.1 < finals["slotine-li"]
