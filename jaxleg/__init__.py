@@ -30,17 +30,26 @@ from jaxleg._dynamics import kinetic_energy as kinetic_energy
 from jaxleg._dynamics import lagrangian as lagrangian
 from jaxleg._dynamics import mass_matrix as mass_matrix
 from jaxleg._dynamics import potential_energy as potential_energy
+from jaxleg._estimators import DEFAULT_P0 as DEFAULT_P0
 from jaxleg._estimators import ESTIMATORS as ESTIMATORS
 from jaxleg._estimators import RLS_ESTIMATORS as RLS_ESTIMATORS
+from jaxleg._estimators import PAIR_ESTIMATORS as PAIR_ESTIMATORS
+from jaxleg._estimators import TRACKING_ESTIMATORS as TRACKING_ESTIMATORS
 from jaxleg._estimators import Estimator as Estimator
 from jaxleg._estimators import RLSState as RLSState
 from jaxleg._estimators import make_estimator as make_estimator
 from jaxleg._estimators import rls as rls
 from jaxleg._estimators import rls_sqrt as rls_sqrt
+from jaxleg._estimators import composite as composite
+from jaxleg._estimators import gradient as gradient_estimator
+from jaxleg._estimators import rls_physical as rls_physical
+from jaxleg._estimators import slotine_li as slotine_li
 from jaxleg._identification import Fit as Fit
 from jaxleg._identification import friction_regressor as friction_regressor
 from jaxleg._identification import least_squares as offline_least_squares
 from jaxleg._identification import stacked_regressor as stacked_regressor
+from jaxleg._identification import TrajectoryFit as TrajectoryFit
+from jaxleg._identification import trajectory_fit as trajectory_fit
 from jaxleg._inertia import INERTIAL_NAMES as INERTIAL_NAMES
 from jaxleg._inertia import inertial_parameters as inertial_parameters
 from jaxleg._kinematics import Kinematics as Kinematics
@@ -61,6 +70,12 @@ from jaxleg._newton_euler import inertial_regressor_ne as inertial_regressor_ne
 from jaxleg._newton_euler import inverse_dynamics_ne as inverse_dynamics_ne
 from jaxleg._newton_euler import mass_matrix_ne as mass_matrix_ne
 from jaxleg._params import LegParams as LegParams
+from jaxleg._physical import from_log_cholesky as from_log_cholesky
+from jaxleg._physical import is_physical as is_physical
+from jaxleg._physical import params_from_inertial as params_from_inertial
+from jaxleg._physical import project_physical as project_physical
+from jaxleg._physical import pseudo_inertia as pseudo_inertia
+from jaxleg._physical import to_log_cholesky as to_log_cholesky
 from jaxleg._perturb import perturb as perturb
 from jaxleg._plant import PlantEffects as PlantEffects
 from jaxleg._plant import integrate_step as integrate_step
@@ -98,6 +113,7 @@ __all__ = [
     "ACCELERATIONS",
     "COM_NAMES",
     "CONTROLLERS",
+    "DEFAULT_P0",
     "ESTIMATORS",
     "Estimator",
     "Fit",
@@ -115,6 +131,7 @@ __all__ = [
     "Model",
     "MonteCarloConfig",
     "MultiSine",
+    "PAIR_ESTIMATORS",
     "PARAMETRISATIONS",
     "PLANTS",
     "PlantEffects",
@@ -122,7 +139,9 @@ __all__ = [
     "RLSState",
     "RLS_ESTIMATORS",
     "Reference",
+    "TRACKING_ESTIMATORS",
     "TUNING_LOSSES",
+    "TrajectoryFit",
     "Tunable",
     "TuneConfig",
     "TuneResult",
@@ -133,6 +152,7 @@ __all__ = [
     "com_basis",
     "com_parameters",
     "com_regressor",
+    "composite",
     "control",
     "coriolis_matrix",
     "default_multisine",
@@ -141,7 +161,9 @@ __all__ = [
     "forward_dynamics_ne",
     "forward_kinematics",
     "friction_regressor",
+    "from_log_cholesky",
     "grad_check",
+    "gradient_estimator",
     "gravity_torque",
     "identifiability",
     "inertial_parameters",
@@ -152,6 +174,7 @@ __all__ = [
     "integrate_step",
     "inverse_dynamics",
     "inverse_dynamics_ne",
+    "is_physical",
     "kinetic_energy",
     "lagrangian",
     "leg_stats",
@@ -166,21 +189,28 @@ __all__ = [
     "multisine",
     "nominal_theta",
     "offline_least_squares",
+    "params_from_inertial",
     "perturb",
     "plant_step",
     "plot_monte_carlo",
     "potential_energy",
+    "project_physical",
+    "pseudo_inertia",
     "quintic",
     "random_states",
     "relative_error",
     "rls",
+    "rls_physical",
     "rls_sqrt",
     "rollout",
     "rollout_segment",
     "run_monte_carlo",
+    "slotine_li",
     "stacked_regressor",
     "tip_jacobian",
+    "to_log_cholesky",
     "to_mjcf",
+    "trajectory_fit",
     "true_theta",
     "tunable_from",
     "tune",
