@@ -53,6 +53,13 @@ def _parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="jaxleg", description="Differentiable adaptive control of a 4-DoF robot leg.")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
+    def estimator_options(sub):
+        sub.add_argument("--p0", type=_number("--p0", float, 0.0), default=None, metavar="X",
+                         help="initial covariance scale, or the gain of the gradient laws (default: the "
+                              "estimator's, see jaxleg.DEFAULT_P0)")
+        sub.add_argument("--max-trace", type=_number("--max-trace", float, 0.0), default=np.inf, metavar="X",
+                         help="cap on the covariance's trace (bounded-gain forgetting; default none)")
+
     def loop_options(sub, duration, out):
         sub.add_argument("--duration", type=_number("--duration", float, 0.0), default=duration, help="simulated s")
         sub.add_argument("--trajectory", choices=("quintic", "multisine"), default="multisine")
@@ -60,6 +67,7 @@ def _parser() -> argparse.ArgumentParser:
         sub.add_argument("--params", choices=PARAMETRISATIONS, default="com")
         sub.add_argument("--estimator", choices=ESTIMATORS, default="rls-sqrt")
         sub.add_argument("--forgetting", type=_number("--forgetting", float, 0.0, 1.0, closed=(False, True)), default=1.0, metavar="LAMBDA")
+        estimator_options(sub)
         sub.add_argument("--accel", choices=ACCELERATIONS, default="true")
         sub.add_argument("--plant", choices=("jax", "mjx"), default="jax")
         sub.add_argument("--dtype", choices=("float32", "float64"), default="float64")
@@ -114,6 +122,10 @@ def _parser() -> argparse.ArgumentParser:
     tune.add_argument("--tol", type=_number("--tol", float, 0.0, 1.0), default=0.01, metavar="F",
                       help="relative error under which a held-out leg counts as converged")
     tune.add_argument("--dtype", choices=("float32", "float64"), default="float64")
+    tune.add_argument("--controller", choices=CONTROLLERS, default="ctc")
+    tune.add_argument("--params", choices=PARAMETRISATIONS, default="com")
+    tune.add_argument("--estimator", choices=ESTIMATORS, default="rls-sqrt")
+    estimator_options(tune)
     return parser
 
 
@@ -140,7 +152,8 @@ def _setup_jax(dtype: str):
 
 def _loop_config(jaxleg, args, n_steps: int):
     config = jaxleg.LoopConfig(params=args.params, controller=args.controller, estimator=args.estimator,
-                               accel=args.accel, n_steps=n_steps, plant=args.plant)
+                               accel=getattr(args, "accel", "true"), n_steps=n_steps,
+                               plant=getattr(args, "plant", "jax"))
     try:
         return config.validate()
     except ValueError as error:
@@ -152,8 +165,13 @@ def _settings(jaxleg, args, dtype):
                                        armature=args.armature, sensor_bias=args.sensor_bias)
     extra = dict(payload_mass=args.payload, payload_time=args.payload_time if args.payload > 0 else np.inf) \
         if args.command == "simulate" else {}
-    return jaxleg.LoopSettings.default(dtype, p0=1e6, forgetting=args.forgetting, q_noise=args.q_noise,
+    return jaxleg.LoopSettings.default(dtype, p0=_p0(jaxleg, args), max_trace=args.max_trace,
+                                       forgetting=args.forgetting, q_noise=args.q_noise,
                                        qd_noise=args.qd_noise, effects=effects, **extra)
+
+
+def _p0(jaxleg, args) -> float:
+    return jaxleg.DEFAULT_P0[args.estimator] if args.p0 is None else args.p0
 
 
 def simulate(args) -> dict:
@@ -190,6 +208,7 @@ def simulate(args) -> dict:
         "final_rel_error_identifiable": float(log.rel_error[-1]),
         "tracking_rms": tracking,
         "diverged": bool(log.diverged[-1]),
+        "nonphysical_steps_fraction": float(np.mean(~log.physical)),
         "compile_s": compile_s,
         "run_s": run_s,
         "plant_steps_per_s": config.n_steps * config.substeps / run_s,
@@ -198,10 +217,7 @@ def simulate(args) -> dict:
         "dtype": args.dtype,
     }
     out = args.out
-    arrays = dict(t=log.t, q=log.q, qd=log.qd, qdd=log.qdd, q_ref=log.q_ref, tau=log.tau, theta_hat=log.theta_hat,
-                  theta_true=log.theta_true, rel_error=log.rel_error, trace_p=log.trace_p,
-                  pred_error=log.pred_error, diverged=log.diverged)
-    write_atomic(out / "log.npz", lambda f: np.savez(f, **arrays))
+    write_atomic(out / "log.npz", lambda f: np.savez(f, **log._asdict()))
     write_atomic(out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
 
     import matplotlib
@@ -270,6 +286,10 @@ def montecarlo(args) -> dict:
           f"max {fmt(fe['max'])}")
     print(f"  {'tracking RMS rad':26s} p50 {fmt(summary['tracking_rms']['p50'])}  "
           f"p95 {fmt(summary['tracking_rms']['p95'])}")
+    nonphysical = summary["nonphysical"]
+    if nonphysical["legs_fraction"] is not None:
+        print(f"  {'non-physical estimates':26s} in {nonphysical['legs_fraction']:.3f} of the legs, "
+              f"{nonphysical['steps_fraction']:.3f} of the steps")
     print(f"  {'diverged legs':26s} {summary['diverged']}")
     print(f"  wrote {args.out}/summary.json, montecarlo.png and {-(-args.legs // args.chunk)} chunk files")
     return summary
@@ -287,11 +307,14 @@ def tune(args) -> dict:
     dtype = jnp.dtype(args.dtype)
     p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
     ref0 = jaxleg.default_multisine(dtype=dtype)
-    settings0 = jaxleg.LoopSettings.default(dtype, p0=1e6, q_noise=1e-4, qd_noise=1e-3)  # rad, rad/s
-    config = jaxleg.TuneConfig(loop=jaxleg.LoopConfig(n_steps=max(1, int(round(args.duration / 0.01)))))
+    settings0 = jaxleg.LoopSettings.default(dtype, p0=_p0(jaxleg, args), max_trace=args.max_trace,
+                                            q_noise=1e-4, qd_noise=1e-3)  # rad, rad/s
+    eval_loop = _loop_config(jaxleg, args, max(1, int(round(args.eval_duration / 0.01))))
+    config = jaxleg.TuneConfig(loop=eval_loop._replace(n_steps=max(1, int(round(args.duration / 0.01)))))
     legs, keys = jaxleg.tuning_legs(p_nom, args.legs, args.spread, args.seed)
     start = time.perf_counter()
-    print(f"jaxleg tune: {args.legs} training legs, {args.duration:g} s episodes, {args.iters} Adam steps, "
+    print(f"jaxleg tune: {args.controller} + {args.estimator} ({args.params}), {args.legs} training legs, "
+          f"{args.duration:g} s episodes, {args.iters} Adam steps, "
           f"{args.dtype} on {jax.devices()[0].device_kind}")
     result = jaxleg.tune(config, p_nom, ref0, settings0, legs, keys, iters=args.iters, learning_rate=args.lr)
     grad_error = jaxleg.grad_check(config, p_nom, ref0, settings0, legs, keys)
@@ -299,7 +322,6 @@ def tune(args) -> dict:
     info = jaxleg.tune(info_config, p_nom, ref0, settings0, legs, keys, iters=args.iters, learning_rate=args.lr)
     tune_s = time.perf_counter() - start
 
-    eval_loop = jaxleg.LoopConfig(n_steps=max(1, int(round(args.eval_duration / 0.01))))
     variants = {
         "before": ("multisine", ref0, settings0),
         "after": ("multisine-tuned", result.reference, result.settings),

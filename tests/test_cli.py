@@ -35,7 +35,10 @@ from jaxleg import _cli
     (["--armature", "nan"], "--armature"),
     (["--q-noise", "-1"], "--q-noise"),
     (["--controller", "slotine-li"], "--estimator"),
-]])
+    (["--estimator", "rls-physical"], "--estimator"),  # needs --params inertial
+    (["--p0", "0"], "--p0"),
+    (["--max-trace", "-1"], "--max-trace"),
+]] + [("tune", ["--estimator", "composite"], "--estimator"), ("tune", ["--p0", "-1"], "--p0")])
 def test_bad_options_exit_nonzero_with_one_line_naming_the_option(command, argv, option, capsys):
     with pytest.raises(SystemExit) as exit_info:
         _cli.main([command, *argv])
@@ -48,7 +51,7 @@ def test_simulate_writes_log_and_summary(tmp_path):
     out = tmp_path / "run"
     # a subprocess, as a user runs it (and so the CLI's x64 switch stays out of this test process)
     done = subprocess.run([sys.executable, "-m", "jaxleg", "simulate", "--duration", "1.0", "--params", "inertial",
-                           "--dtype", "float32", "--out", str(out)], capture_output=True, text=True, timeout=600,
+                           "--estimator", "rls-physical", "--dtype", "float32", "--out", str(out)], capture_output=True, text=True, timeout=600,
                           env={"JAXLEG_CACHE_DIR": str(tmp_path / "cache"), "PATH": "/usr/bin:/bin"})
     assert done.returncode == 0, done.stderr
     assert "tracking RMS" in done.stdout
@@ -61,5 +64,6 @@ def test_simulate_writes_log_and_summary(tmp_path):
     log = np.load(out / "log.npz")
     assert log["t"].shape == (100,) and log["q"].shape == (100, 4) and log["theta_hat"].shape == (100, 20)
     assert log["q"].dtype == np.float32
+    assert log["physical"].all() and not log["diverged"].any()  # the consistent estimator, in float32
     np.testing.assert_allclose(log["t"][1] - log["t"][0], 0.01, rtol=1e-5)
     assert (out / "simulate.png").stat().st_size > 10_000
