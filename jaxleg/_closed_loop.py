@@ -53,7 +53,7 @@ class LoopConfig(NamedTuple):
                              f"expected the controller 'slotine-li' with an estimator of {tracking}, and only then")
         if self.estimator == "rls-physical" and self.params != "inertial":
             raise ValueError(f"LoopConfig.params = {self.params!r} with estimator = 'rls-physical'; expected "
-                             "'inertial' (the projection acts on the 20 inertial parameters)")
+                             "'inertial' (it estimates the 20 inertial parameters in log-Cholesky coordinates)")
         if not self.control_dt > 0:
             raise ValueError(f"LoopConfig.control_dt = {self.control_dt!r}; expected > 0 s")
         for field in ("substeps", "n_steps"):

@@ -45,13 +45,20 @@ def link_from_pseudo_inertia(j: jax.Array) -> jax.Array:
     return jnp.concatenate([j[3, 3][None], j[:3, 3], second])
 
 
-def _pivots(j: jax.Array) -> jax.Array:
-    """The pivots (4,) of J's LDL^T elimination without pivoting: all > 0 iff J is positive definite."""
-    out = []
+def _link_pivots(pi_link: jax.Array) -> list:
+    """The 4 pivots of the LDL^T elimination of one link's J, without pivoting: all > 0 iff J is positive definite.
+
+    Scalar arithmetic on J's entries (no scatter, no matrix op), so it compiles
+    and fuses like the Newton-Euler code.
+    """
+    m, hx, hy, hz, ixx, ixy, iyy, ixz, iyz, izz = (pi_link[i] for i in range(10))
+    half = 0.5 * (ixx + iyy + izz)
+    j = [[half - ixx, -ixy, -ixz, hx], [-ixy, half - iyy, -iyz, hy], [-ixz, -iyz, half - izz, hz], [hx, hy, hz, m]]
+    pivots = []
     for k in range(4):
-        out.append(j[k, k])
-        j = j - jnp.outer(j[:, k], j[k, :]) / j[k, k]
-    return jnp.stack(out)
+        pivots.append(j[k][k])
+        j = [[j[r][c] - j[r][k] * j[k][c] / j[k][k] for c in range(4)] for r in range(4)]
+    return pivots
 
 
 def is_physical(pi: jax.Array) -> jax.Array:
@@ -60,11 +67,9 @@ def is_physical(pi: jax.Array) -> jax.Array:
     Closed form (four elimination pivots per link, no LAPACK call), so it fuses
     into a batched loop; a non-finite pi is not physical.
     """
-    def one(pi):
-        pivots = jnp.stack([_pivots(pseudo_inertia(pi[10 * i:10 * i + 10])) for i in range(2)])
-        return jnp.all(pivots > 0) & jnp.all(jnp.isfinite(pi))
-    flat = pi.reshape(-1, _inertia.N_INERTIAL)
-    return jax.vmap(one)(flat).reshape(pi.shape[:-1])
+    links = [jnp.moveaxis(pi[..., 10 * i:10 * i + 10], -1, 0) for i in range(2)]
+    pivots = jnp.stack(_link_pivots(links[0]) + _link_pivots(links[1]), axis=-1)
+    return jnp.all(pivots > 0, axis=-1) & jnp.all(jnp.isfinite(pi), axis=-1)
 
 
 def project_physical(pi: jax.Array, min_eigenvalue=MIN_EIGENVALUE) -> jax.Array:
