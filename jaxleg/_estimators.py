@@ -67,6 +67,14 @@ def _cap(p_trace, max_trace):
     return jax.lax.stop_gradient(jnp.minimum(1.0, max_trace / jnp.maximum(p_trace, jnp.finfo(p_trace.dtype).tiny)))
 
 
+def _full_init(p0):
+    """``init(theta0, shape=None)`` that starts the matrix state at p0 shape shape^T (default p0 I)."""
+    def init(theta0, shape=None):
+        shape = jnp.eye(theta0.shape[0], dtype=theta0.dtype) if shape is None else shape
+        return RLSState(theta0, p0 * _mm(shape, shape.T), jnp.zeros((), jnp.int32))
+    return init
+
+
 def rls(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
     """The paper's multi-output recursive least squares, covariance form.
 
@@ -85,9 +93,7 @@ def rls(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
       p0: initial covariance scale.
       max_trace: trace(P) is scaled down to at most this (inf: never).
     """
-    def init(theta0, shape=None):
-        shape = jnp.eye(theta0.shape[0], dtype=theta0.dtype) if shape is None else shape
-        return RLSState(theta0, p0 * _mm(shape, shape.T), jnp.zeros((), jnp.int32))
+    init = _full_init(p0)
 
     def update(state, y, tau):
         m = y.shape[0]
@@ -194,9 +200,7 @@ def gradient(p0=1.0, noise=1.0, **_) -> Estimator:
     along weakly excited directions. r = noise (N^2 m^2); forgetting and the
     trace cap do not apply.
     """
-    def init(theta0, shape=None):
-        shape = jnp.eye(theta0.shape[0], dtype=theta0.dtype) if shape is None else shape
-        return RLSState(theta0, p0 * _mm(shape, shape.T), jnp.zeros((), jnp.int32))
+    init = _full_init(p0)
 
     def update(state, y, tau):
         gy = _mm(state.cov, y.T)
@@ -215,9 +219,7 @@ def slotine_li(p0=1.0, **_) -> Estimator:
     value p0 shape shape^T: a gradient law, no covariance update. The other RLS
     settings do not apply.
     """
-    def init(theta0, shape=None):
-        shape = jnp.eye(theta0.shape[0], dtype=theta0.dtype) if shape is None else shape
-        return RLSState(theta0, p0 * _mm(shape, shape.T), jnp.zeros((), jnp.int32))
+    init = _full_init(p0)
 
     def update(state, y, error):
         return RLSState(state.theta_hat - _mm(state.cov, _mm(y.T, error)), state.cov, state.count + 1)
@@ -252,16 +254,8 @@ def composite(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator
 
 def make_estimator(name: str, **settings) -> Estimator:
     """The estimator called ``name`` (one of ESTIMATORS) with the given hyperparameters."""
-    if name == "rls":
-        return rls(**settings)
-    if name == "rls-sqrt":
-        return rls_sqrt(**settings)
-    if name == "rls-physical":
-        return rls_physical(**settings)
-    if name == "gradient":
-        return gradient(**settings)
-    if name == "slotine-li":
-        return slotine_li(**settings)
-    if name == "composite":
-        return composite(**settings)
+    factories = {"rls": rls, "rls-sqrt": rls_sqrt, "rls-physical": rls_physical, "gradient": gradient,
+                 "slotine-li": slotine_li, "composite": composite}
+    if name in factories:
+        return factories[name](**settings)
     raise ValueError(f"estimator = {name!r}; expected one of {ESTIMATORS}")
