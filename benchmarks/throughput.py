@@ -6,6 +6,7 @@
 Rows (leg plant steps per second = legs x control steps x substeps / wall s, best of --repeat):
   jax closed   jaxleg's rollout (computed torque + square-root RLS at 100 Hz, RK4 at 1 kHz)
                vmapped over perturbed legs, reduced to per-leg statistics on the device
+  jax unrolled the same with LoopConfig(unroll=True): substeps and RK4 stages written out
   mjx closed   the same rollout with the MJX plant (LoopConfig(plant="mjx"))
   mjx open     MJX alone: a PD torque (the CTC gains times M's diagonal) per 10 ms hold, then 10
                mjx.step; no model, no estimator
@@ -26,7 +27,7 @@ parser.add_argument("--duration", type=float, default=1.0, help="simulated s per
 parser.add_argument("--dtype", choices=("float32", "float64"), default="float32")
 parser.add_argument("--threads", type=int, default=2, help="mujoco.rollout threads")
 parser.add_argument("--repeat", type=int, default=2)
-parser.add_argument("--skip", nargs="*", default=[], choices=("jax", "mjx-closed", "mjx-open", "rollout"))
+parser.add_argument("--skip", nargs="*", default=[], choices=("jax", "jax-unrolled", "mjx-closed", "mjx-open", "rollout"))
 parser.add_argument("--peak-flops", type=float, default=None,
                     help="the device's peak float32/64 (non-tensor) FLOP/s, for the %% of limit column")
 parser.add_argument("--out", default=None, help="write the rows as JSON here")
@@ -169,6 +170,7 @@ base = jaxleg.mjx_base_model(p_nom, config)
 for n in args.legs:
     legs = jaxleg.perturb(jax.random.key(0), p_nom, n, com_spread=0.2)
     variants = {"jax": ("jax closed", closed_loop(config)),
+                "jax-unrolled": ("jax unrolled", closed_loop(config._replace(unroll=True))),
                 "mjx-closed": ("mjx closed", closed_loop(config._replace(plant="mjx"), base)),
                 "mjx-open": ("mjx open", mjx_open(base))}
     for key, (name, fn) in variants.items():
@@ -193,7 +195,7 @@ for r in rows:
     roll = next((v for k, v in same.items() if k.startswith("mj.rollout")), None)
     ratio = lambda b: f"{r['steps_per_s'] / b:.2f}x" if b else "-"
     limit = (f"{100 * r['steps_per_s'] * flops['per_plant_step'] / args.peak_flops:.2f}"
-             if args.peak_flops and r["variant"] == "jax closed" else "-")
+             if args.peak_flops and r["variant"].startswith("jax") else "-")
     print(f"{r['variant']:16s} {r['legs']:7d} {r['steps_per_s']:12.3g} {r['compile_s']:10.1f} "
           f"{r['finite']:>5d}/{r['legs']:<3d} {ratio(mjx_c):>13s} {ratio(roll):>13s} {limit:>10s}")
 if args.out:

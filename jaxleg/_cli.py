@@ -102,6 +102,9 @@ def _parser() -> argparse.ArgumentParser:
     mc.add_argument("--block", type=_number("--block", int, 0, closed=(True, False)), default=0, metavar="N",
                     help="legs per vectorised block, a divisor of --chunk (0: chunk / devices); fix it for "
                          "bit-identical results on any number of devices")
+    mc.add_argument("--kernel", choices=("xla", "pallas"), default="xla",
+                    help="'pallas': each control step of a block of legs is one Pallas kernel (GPU; no noise, "
+                         "jax plant)")
     mc.add_argument("--mass-spread", type=_number("--mass-spread", float, 0.0, 0.95, closed=(True, False)),
                     default=0.0, metavar="F")
     mc.add_argument("--inertia-spread", type=_number("--inertia-spread", float, 0.0, 0.95, closed=(True, False)),
@@ -257,13 +260,20 @@ def montecarlo(args) -> dict:
         loop=loop, trajectory=args.trajectory, legs=args.legs, spread=args.spread, forgetting=args.forgetting,
         tol=args.tol, chunk=args.chunk, dtype=args.dtype, seed=args.seed,
         time_chunk=int(round(args.time_chunk / loop.control_dt)), block=args.block,
-        mass_spread=args.mass_spread, inertia_spread=args.inertia_spread)
+        mass_spread=args.mass_spread, inertia_spread=args.inertia_spread, kernel=args.kernel)
     for flag, field in (("--time-chunk", "time_chunk"), ("--block", "block")):
         try:
             config._replace(**{f: 0 for f in ("time_chunk", "block") if f != field}).validate()
         except ValueError as error:
             _fail("montecarlo", flag, str(error))
+    try:
+        config.validate()
+    except ValueError as error:
+        _fail("montecarlo", "--kernel", str(error))
     settings = _settings(jaxleg, args, dtype)
+    if args.kernel == "pallas" and (args.q_noise or args.qd_noise):
+        _fail("montecarlo", "--kernel", f"'pallas' with --q-noise {args.q_noise:g} --qd-noise {args.qd_noise:g}; "
+              "expected no measurement noise (the kernel draws no random numbers: use --kernel xla)")
     ref = _reference(jaxleg, args.trajectory, args.duration, dtype)
     try:
         stats, timing = _monte_carlo.run_monte_carlo(config, p_nom, ref, settings, args.out)

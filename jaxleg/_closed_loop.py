@@ -13,6 +13,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxleg import _controllers, _estimators, _inertia, _mjx_plant, _newton_euler, _physical, _plant, _regressors
 from jaxleg._controllers import Gains, Model
@@ -38,6 +39,7 @@ class LoopConfig(NamedTuple):
     n_steps: int = 1000  # control steps (10 s by default)
     hold_compensation: bool = True  # "ctc" evaluated at the middle of each hold (see jaxleg.control)
     plant: str = "jax"  # "jax" (forward_dynamics_ne integrated here) or "mjx" (MuJoCo MJX steps)
+    unroll: bool = False  # write the period's substeps (and RK4 stages) out: GPUs run faster, compiles slow
 
     def validate(self) -> "LoopConfig":
         """Raise ValueError naming the first bad field; return self."""
@@ -56,6 +58,8 @@ class LoopConfig(NamedTuple):
                              "'inertial' (it estimates the 20 inertial parameters in log-Cholesky coordinates)")
         if not self.control_dt > 0:
             raise ValueError(f"LoopConfig.control_dt = {self.control_dt!r}; expected > 0 s")
+        if not isinstance(self.unroll, bool):
+            raise ValueError(f"LoopConfig.unroll = {self.unroll!r}; expected True or False")
         for field in ("substeps", "n_steps"):
             if not (isinstance(getattr(self, field), int) and getattr(self, field) >= 1):
                 raise ValueError(f"LoopConfig.{field} = {getattr(self, field)!r}; expected an integer >= 1")
@@ -179,8 +183,16 @@ class LoopState(NamedTuple):
     diverged: jax.Array  # () bool
 
 
-def _measure(settings: LoopSettings, key, q, qd):
-    kq, kqd = jax.random.split(key)
+def _known_zero(x) -> bool:
+    """x is a concrete array of zeros (not a tracer): work it would scale can be skipped, exactly."""
+    return not isinstance(x, jax.core.Tracer) and not np.any(np.asarray(x))
+
+
+def _measure(settings: LoopSettings, key, k, q, qd):
+    """The state q, qd as measured after control step k - 1 (noise keyed by key and k)."""
+    if _known_zero(settings.q_noise) and _known_zero(settings.qd_noise):
+        return q, qd
+    kq, kqd = jax.random.split(jax.random.fold_in(key, k))
     return (q + settings.q_noise * jax.random.normal(kq, q.shape, q.dtype),
             qd + settings.qd_noise * jax.random.normal(kqd, qd.shape, qd.dtype))
 
@@ -234,7 +246,7 @@ def initial_state(config: LoopConfig, p_true: LegParams, p_nom: LegParams, refer
     setup = _setup(config._replace(plant="jax"), p_true, p_nom, reference, settings, None)
     theta0 = _controllers.nominal_theta(config.params, p_nom) if theta_hat0 is None else theta_hat0
     ref0 = reference(jnp.zeros((), dtype))
-    q_meas0, qd_meas0 = _measure(settings, jax.random.fold_in(key, 0), ref0.q, ref0.qd)
+    q_meas0, qd_meas0 = _measure(settings, key, 0, ref0.q, ref0.qd)
     filt = ()
     if config.accel == "filtered":
         yp0, yn0 = _filter_regressors(setup.model, q_meas0, qd_meas0)
@@ -244,22 +256,12 @@ def initial_state(config: LoopConfig, p_true: LegParams, p_nom: LegParams, refer
     return LoopState(ref0.q, ref0.qd, q_meas0, qd_meas0, est0, filt, jnp.zeros((), bool))
 
 
-@functools.partial(jax.jit, static_argnames="config")
-def rollout_segment(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, settings: LoopSettings,
-                    key: jax.Array, state: LoopState, k0, mjx_model=None) -> tuple[LoopState, Log]:
-    """``config.n_steps`` control steps from ``state`` at step k0 (t = k0 control_dt); returns (state, Log).
-
-    Segments chain exactly: ``rollout`` is ``initial_state`` followed by one
-    segment, and splitting it into several gives the same numbers (the noise is
-    keyed by the global step index). Arguments as in ``rollout``.
-    """
+def _step_function(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, settings: LoopSettings,
+                   key: jax.Array, setup: _Setup, mjx_data=None):
+    """One leg's control step ``step(state, k) -> (state, Log row)``: ``rollout_segment``'s scan body."""
     dtype = p_nom.mass.dtype
     dt, a = jnp.asarray(config.control_dt, dtype), settings.filter_bandwidth
-    setup = _setup(config, p_true, p_nom, reference, settings, mjx_model)
     model, truth, estimator, effects = setup.model, setup.truth, setup.estimator, settings.effects
-    if config.plant == "mjx":
-        from mujoco import mjx
-        mjx_data = mjx.make_data(mjx_model)
     beta = jnp.exp(-a * dt)
 
     def step(carry: LoopState, k):
@@ -276,15 +278,16 @@ def rollout_segment(config: LoopConfig, p_true: LegParams, p_nom: LegParams, ref
         if config.plant == "mjx":
             plant_model = _mjx_plant.choose(grasped, *setup.plant_models)
             q1, qd1, qdd_true = _mjx_plant.plant_steps(plant_model, mjx_data, carry.q, carry.qd, tau,
-                                                       config.substeps, effects)
+                                                       config.substeps, effects, config.unroll)
         else:
             def substep(state, _):
                 q, qd, qdd = _plant.plant_step(p_plant, state[0], state[1], tau, config.plant_dt,
-                                               config.integrator, effects)
+                                               config.integrator, effects, config.unroll)
                 return (q, qd), qdd
-            (q1, qd1), qdds = jax.lax.scan(substep, (carry.q, carry.qd), None, length=config.substeps)
+            (q1, qd1), qdds = jax.lax.scan(substep, (carry.q, carry.qd), None, length=config.substeps,
+                                           unroll=config.unroll)
             qdd_true = qdds[0]  # the plant's acceleration at t_k
-        q_meas1, qd_meas1 = _measure(settings, jax.random.fold_in(key, k + 1), q1, qd1)
+        q_meas1, qd_meas1 = _measure(settings, key, k + 1, q1, qd1)
         tau_meas = tau + effects.sensor_bias
 
         filt = carry.filt
@@ -323,6 +326,24 @@ def rollout_segment(config: LoopConfig, p_true: LegParams, p_nom: LegParams, ref
                   physical=_physical.is_physical(model.basis @ theta_hat), diverged=carry.diverged)
         return new, row
 
+    return step
+
+
+@functools.partial(jax.jit, static_argnames="config")
+def rollout_segment(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, settings: LoopSettings,
+                    key: jax.Array, state: LoopState, k0, mjx_model=None) -> tuple[LoopState, Log]:
+    """``config.n_steps`` control steps from ``state`` at step k0 (t = k0 control_dt); returns (state, Log).
+
+    Segments chain exactly: ``rollout`` is ``initial_state`` followed by one
+    segment, and splitting it into several gives the same numbers (the noise is
+    keyed by the global step index). Arguments as in ``rollout``.
+    """
+    setup = _setup(config, p_true, p_nom, reference, settings, mjx_model)
+    mjx_data = None
+    if config.plant == "mjx":
+        from mujoco import mjx
+        mjx_data = mjx.make_data(mjx_model)
+    step = _step_function(config, p_true, p_nom, reference, settings, key, setup, mjx_data)
     return jax.lax.scan(step, state, k0 + jnp.arange(config.n_steps))
 
 

@@ -23,12 +23,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import _closed_loop, _perturb
+from jaxleg import _closed_loop, _kernel, _perturb
 from jaxleg._closed_loop import LoopConfig, LoopSettings
 from jaxleg._io import write_atomic
 from jaxleg._params import LegParams
 
 
+KERNELS = ("xla", "pallas")
+PALLAS_BLOCK = 128  # legs per Pallas program
 ERROR_STRIDE = 10  # control steps between the stored samples of the error history (0.1 s at 100 Hz)
 TRACKING_WINDOW_S = 2.0  # tracking RMS over the run's last 2 s
 
@@ -117,6 +119,7 @@ class MonteCarloConfig(NamedTuple):
     mass_spread: float = 0.0
     inertia_spread: float = 0.0
     distribution: str = "uniform"
+    kernel: str = "xla"  # "xla": the rollout vmapped; "pallas": each control step one Pallas kernel (GPU)
 
     def validate(self) -> "MonteCarloConfig":
         """Raise ValueError naming the first bad field; return self."""
@@ -130,6 +133,11 @@ class MonteCarloConfig(NamedTuple):
                              f"{ERROR_STRIDE} control steps ({ERROR_STRIDE * self.loop.control_dt:g} s)")
         if not (isinstance(self.block, int) and self.block >= 0 and (self.block == 0 or self.chunk % self.block == 0)):
             raise ValueError(f"MonteCarloConfig.block = {self.block!r}; expected 0 or a divisor of chunk = {self.chunk}")
+        if self.kernel not in KERNELS:
+            raise ValueError(f"MonteCarloConfig.kernel = {self.kernel!r}; expected one of {KERNELS}")
+        if self.kernel == "pallas" and self.loop.plant != "jax":
+            raise ValueError(f"MonteCarloConfig.kernel = 'pallas' with loop.plant = {self.loop.plant!r}; "
+                             "expected the 'jax' plant (the kernel evaluates jaxleg's own dynamics)")
         if self.distribution not in _perturb.DISTRIBUTIONS:
             raise ValueError(f"MonteCarloConfig.distribution = {self.distribution!r}; "
                              f"expected one of {_perturb.DISTRIBUTIONS}")
@@ -163,6 +171,29 @@ def _programs(config: MonteCarloConfig, p_nom, reference, settings, mjx_model) -
     def init_leg(p_true, key):
         return _closed_loop.initial_state(loop, p_true, p_nom, reference, settings, key)
 
+    if config.kernel == "pallas":  # what all legs share, concrete: the kernel folds it into its code
+        shared = _closed_loop._setup(loop, p_nom, p_nom, reference, settings, None)
+
+    def segment_kernel(n, k0, p_true, key, state):
+        """The block's legs (leading axis) through n control steps, each one Pallas kernel of leg_map."""
+        del key  # no measurement noise (checked by run_monte_carlo)
+        per_leg = jax.vmap(lambda p: _closed_loop._setup(loop, p, p_nom, reference, settings, None)[3:6])(p_true)
+
+        def one(k, p, theta_before, theta_after, p_payload, st):
+            setup = shared._replace(theta_before=theta_before, theta_after=theta_after, p_payload=p_payload)
+            st, row = _closed_loop._step_function(loop, p, p_nom, reference, settings, None, setup)(st, k)
+            return st, row._replace(t=(), qd=(), qdd=(), tau=(), trace_p=(), pred_error=())
+
+        legs = p_true.mass.shape[0]
+        interpret = jax.devices()[0].platform == "cpu"
+
+        def body(st, k):
+            return _kernel.leg_map(one, jnp.full((legs,), k, jnp.int32), p_true, *per_leg, st,
+                                   block=min(PALLAS_BLOCK, legs), interpret=interpret)
+        state, rows = jax.lax.scan(body, state, k0 + jnp.arange(n))
+        log = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), rows)
+        return state, jax.vmap(lambda lg: _segment_stats(lg, k0, loop.n_steps, config.tol, loop.control_dt))(log)
+
     def segment_leg(n, k0, p_true, key, state):
         state, log = _closed_loop.rollout_segment(loop._replace(n_steps=n), p_true, p_nom, reference, settings,
                                                   key, state, k0, mjx_model)
@@ -177,7 +208,12 @@ def _programs(config: MonteCarloConfig, p_nom, reference, settings, mjx_model) -
 
     def segment(n):
         if n not in segments:
-            segments[n] = on_devices(lambda k0, *leg: segment_leg(n, k0, *leg), (shared_spec,) + (legs_spec,) * 3)
+            specs = (shared_spec,) + (legs_spec,) * 3
+            if config.kernel == "pallas":
+                segments[n] = jax.jit(jax.shard_map(lambda k0, *leg: segment_kernel(n, k0, *leg), mesh=mesh,
+                                                    in_specs=specs, out_specs=legs_spec, check_vma=False))
+            else:
+                segments[n] = on_devices(lambda k0, *leg: segment_leg(n, k0, *leg), specs)
         return segments[n]
     return _Programs(on_devices(init_leg, (legs_spec,) * 2), segment, jax.sharding.NamedSharding(mesh, legs_spec))
 
@@ -220,6 +256,10 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
     from tqdm.auto import tqdm
 
     config.validate()
+    if config.kernel == "pallas" and not (_closed_loop._known_zero(settings.q_noise)
+                                          and _closed_loop._known_zero(settings.qd_noise)):
+        raise ValueError(f"settings.q_noise = {settings.q_noise}, qd_noise = {settings.qd_noise} with kernel "
+                         "'pallas'; expected 0 (the kernel draws no random numbers: use kernel 'xla')")
     out = Path(out)
     _check_folder(out, config, settings)
     loop, devices = config.loop, jax.device_count()
@@ -231,6 +271,9 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
     programs = _programs(config, p_nom, reference, settings, mjx_model)
     block = config.block or -(-config.chunk // devices)
     width = block * devices  # legs per round: one block on each device
+    if config.kernel == "pallas" and block % PALLAS_BLOCK and block & (block - 1):
+        raise ValueError(f"MonteCarloConfig.block = {block} legs per device with kernel 'pallas'; expected a "
+                         f"multiple of {PALLAS_BLOCK} or a power of 2 (set chunk or block)")
     span = config.time_chunk or loop.n_steps
     times = [(k0, min(span, loop.n_steps - k0)) for k0 in range(0, loop.n_steps, span)]
     n_chunks = -(-config.legs // config.chunk)

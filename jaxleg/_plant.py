@@ -42,11 +42,13 @@ class PlantEffects(NamedTuple):
         return self.friction * jnp.tanh(qd / self.friction_velocity)
 
 
-def integrate_step(accel: Accel, q: jax.Array, qd: jax.Array, dt, method: str = "rk4"):
+def integrate_step(accel: Accel, q: jax.Array, qd: jax.Array, dt, method: str = "rk4", unroll: bool = False):
     """One step of qdd = accel(q, qd) over dt s.
 
     ``method`` is "rk4" (classic fourth order) or "euler" (semi-implicit:
-    qd += dt qdd, then q += dt qd). Returns (q, qd, qdd at the step's start).
+    qd += dt qdd, then q += dt qd). ``unroll`` writes RK4's four stages out
+    instead of looping over them: the same numbers, fewer kernel launches on a
+    GPU, a longer compile. Returns (q, qd, qdd at the step's start).
     """
     if method == "euler":
         qdd = accel(q, qd)
@@ -54,8 +56,8 @@ def integrate_step(accel: Accel, q: jax.Array, qd: jax.Array, dt, method: str = 
         return q + dt * qd_new, qd_new, qdd
     if method != "rk4":
         raise ValueError(f"method = {method!r}; expected one of {INTEGRATORS}")
-    # The four stages run as a loop over the tableau, so the program holds one copy of the
-    # dynamics instead of four: a quarter of the compile time, at the same arithmetic.
+    # By default the four stages run as a loop over the tableau, so the program holds one copy
+    # of the dynamics instead of four: a quarter of the compile time, at the same arithmetic.
     offsets = jnp.array([0.0, 0.5, 0.5, 1.0], qd.dtype) * dt
     weights = jnp.array([1.0, 2.0, 2.0, 1.0], qd.dtype) * (dt / 6.0)
 
@@ -67,22 +69,25 @@ def integrate_step(accel: Accel, q: jax.Array, qd: jax.Array, dt, method: str = 
         return (qd_i, qdd_i, sum_q + weight * qd_i, sum_qd + weight * qdd_i), qdd_i
 
     zero = jnp.zeros_like(qd)
-    (_, _, dq, dqd), stages = jax.lax.scan(stage, (zero, zero, zero, zero), (offsets, weights))
+    (_, _, dq, dqd), stages = jax.lax.scan(stage, (zero, zero, zero, zero), (offsets, weights),
+                                               unroll=unroll)
     return q + dq, qd + dqd, stages[0]
 
 
 def plant_step(p: LegParams, q: jax.Array, qd: jax.Array, tau: jax.Array, dt, method: str = "rk4",
-               effects: PlantEffects | None = None):
+               effects: PlantEffects | None = None, unroll: bool = False):
     """Advance the leg p by dt s under constant motor torque tau (4,) N m.
 
     Uses the fast Newton-Euler forward dynamics (``forward_dynamics_ne``), with
-    the plant-only ``effects`` (damping, friction, armature) where given.
+    the plant-only ``effects`` (damping, friction, armature) where given;
+    ``unroll`` as in ``integrate_step``.
 
     Returns (q, qd, qdd at the step's start).
     """
     if effects is None:
-        return integrate_step(lambda q, qd: _newton_euler.forward_dynamics_ne(p, q, qd, tau), q, qd, dt, method)
+        return integrate_step(lambda q, qd: _newton_euler.forward_dynamics_ne(p, q, qd, tau), q, qd, dt, method,
+                              unroll)
     tau = tau - effects.friction_torque(qd)
     return integrate_step(
         lambda q, qd: _newton_euler.forward_dynamics_ne(p, q, qd, tau - effects.damping * qd, effects.armature),
-        q, qd, dt, method)
+        q, qd, dt, method, unroll)

@@ -105,6 +105,15 @@ def test_measurement_noise_is_seeded():
     assert np.abs(np.asarray(a.tau) - np.asarray(c.tau)).max() > 0
 
 
+def test_unrolled_substeps_give_the_looped_numbers():
+    config = jaxleg.LoopConfig(n_steps=20, substeps=3)
+    settings = jaxleg.LoopSettings.default(p0=1e4)
+    looped = jaxleg.rollout(config, P_TRUE, P_NOM, REF, settings, KEY)
+    unrolled = jaxleg.rollout(config._replace(unroll=True), P_TRUE, P_NOM, REF, settings, KEY)
+    for field in ("q", "qd", "qdd", "theta_hat"):
+        np.testing.assert_allclose(getattr(unrolled, field), getattr(looped, field), rtol=1e-12, atol=1e-14)
+
+
 def test_divergent_leg_is_flagged_and_frozen():
     config = jaxleg.LoopConfig(controller="ctc-paper", n_steps=300)
     log = jaxleg.rollout(config, P_TRUE, P_NOM, REF, jaxleg.LoopSettings.default(p0=1e4), KEY)
@@ -116,7 +125,8 @@ def test_divergent_leg_is_flagged_and_frozen():
 
 @pytest.mark.parametrize("field, value", [("params", "cm"), ("controller", "lqr"), ("estimator", "kf"),
                                           ("accel", "measured"), ("integrator", "midpoint"),
-                                          ("control_dt", 0.0), ("substeps", 0), ("n_steps", 1.5)])
+                                          ("control_dt", 0.0), ("substeps", 0), ("n_steps", 1.5),
+                                          ("unroll", 1)])
 def test_loop_config_rejects_bad_fields(field, value):
     with pytest.raises(ValueError, match=f"LoopConfig.{field}"):
         jaxleg.LoopConfig(**{field: value}).validate()

@@ -1,0 +1,121 @@
+"""leg_map (one-leg functions evaluated element by element over legs) against jax.vmap of the same function."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxleg
+from jaxleg import _closed_loop, _kernel, _monte_carlo
+
+
+def _assert_trees_close(a, b, rtol, atol=0.0):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        assert x.shape == y.shape and x.dtype == y.dtype
+        np.testing.assert_allclose(np.asarray(x, float), np.asarray(y, float), rtol=rtol, atol=atol)
+
+
+def _mixed(m, v, k):
+    """Products, reductions, a gather, a cond, transposes and a scan with xs and ys: what the leg's code uses."""
+    w = m @ v + jnp.sum(m * m.T, axis=0) + jnp.diagonal(m)
+    w = jnp.where(w > 0.5, jnp.sin(w), w ** 2) / (1.0 + jnp.abs(w))
+    w = jax.lax.cond(k > 2, lambda x: x * 2.0, lambda x: -x, w)
+    pad = jnp.pad(v[:2], (1, 0)) + jnp.concatenate([v[1:], v[:1]])
+
+    def body(c, x):
+        c = c * 0.5 + x * w[0] + jnp.tanh(c)
+        return c, c.sum() + x
+
+    c, ys = jax.lax.scan(body, pad, jnp.arange(4, dtype=v.dtype) * k.astype(v.dtype))
+    return {"w": w, "c": c, "ys": ys, "flag": jnp.all(jnp.isfinite(c)), "k": k + 1, "eye": jnp.eye(3, dtype=v.dtype) @ v}
+
+
+def _mixed_args(legs, dtype):
+    key = jax.random.key(0)
+    return (jax.random.normal(key, (legs, 3, 3), dtype), jax.random.normal(jax.random.fold_in(key, 1), (legs, 3), dtype),
+            jnp.arange(legs, dtype=jnp.int32))
+
+
+@pytest.mark.parametrize("backend", ["xla", "pallas"])
+def test_leg_map_equals_vmap_on_every_primitive_the_leg_uses(backend):
+    args = _mixed_args(8, jnp.float64)
+    expected = jax.vmap(_mixed)(*args)
+    got = _kernel.leg_map(_mixed, *args, backend=backend, block=4, interpret=True)
+    _assert_trees_close(got, expected, rtol=1e-12, atol=1e-14)
+
+
+def test_leg_map_in_float32_keeps_dtypes_and_values():
+    args = _mixed_args(8, jnp.float32)
+    _assert_trees_close(_kernel.leg_map(_mixed, *args, backend="xla"), jax.vmap(_mixed)(*args), rtol=2e-5, atol=1e-6)
+
+
+def test_leg_map_refuses_what_it_cannot_evaluate():
+    x = jnp.ones((4, 3))
+    with pytest.raises(NotImplementedError, match="cumsum"):
+        _kernel.leg_map(jnp.cumsum, x, backend="xla")
+    with pytest.raises(ValueError, match="backend = 'cuda'"):
+        _kernel.leg_map(jnp.sin, x, backend="cuda")
+    with pytest.raises(ValueError, match="multiple of block"):
+        _kernel.leg_map(jnp.sin, x, backend="pallas", block=3, interpret=True)
+    with pytest.raises(ValueError, match="legs axis"):
+        _kernel.leg_map(jnp.add, x, jnp.ones((5, 3)), backend="xla")
+
+
+def _step_case(dtype):
+    p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
+    ref = jaxleg.default_multisine(dtype=dtype)
+    settings = jaxleg.LoopSettings.default(dtype, p0=1e6)
+    config = jaxleg.LoopConfig()
+    legs = jaxleg.perturb(jax.random.key(0), p_nom, 8, com_spread=0.2, mass_spread=0.1)
+    keys = jax.random.split(jax.random.key(1), 8)
+    shared = _closed_loop._setup(config, p_nom, p_nom, ref, settings, None)
+    per_leg = jax.vmap(lambda p: _closed_loop._setup(config, p, p_nom, ref, settings, None)[3:6])(legs)
+    states = jax.vmap(lambda p, k: _closed_loop.initial_state(config, p, p_nom, ref, settings, k))(legs, keys)
+
+    def one(k, p, theta_before, theta_after, p_payload, state):
+        setup = shared._replace(theta_before=theta_before, theta_after=theta_after, p_payload=p_payload)
+        return _closed_loop._step_function(config, p, p_nom, ref, settings, None, setup)(state, k)
+    return one, (jnp.full(8, 7, jnp.int32), legs, *per_leg, states)
+
+
+def test_a_float32_control_step_by_leg_map_equals_the_vmapped_step():
+    # float64, through the Pallas kernel, is the Monte Carlo test below
+    one, args = _step_case(jnp.float32)
+    rtol = 1e-3
+    expected = jax.jit(jax.vmap(one))(*args)
+    got = jax.jit(lambda *a: _kernel.leg_map(one, *a, backend="xla"))(*args)
+    scale = jax.tree.map(lambda x: float(jnp.max(jnp.abs(x.astype(float)))) if x.size else 0.0, expected)
+    for x, y, s in zip(jax.tree.leaves(got), jax.tree.leaves(expected), jax.tree.leaves(scale), strict=True):
+        assert x.dtype == y.dtype
+        np.testing.assert_allclose(np.asarray(x, float), np.asarray(y, float), rtol=rtol, atol=rtol * s)
+
+
+def _mc_config(**overrides):
+    values = dict(loop=jaxleg.LoopConfig(n_steps=20), trajectory="multisine", legs=8, spread=0.2, forgetting=1.0,
+                  tol=0.05, chunk=8, dtype="float64", seed=0, mass_spread=0.1)
+    values.update(overrides)
+    return _monte_carlo.MonteCarloConfig(**values)
+
+
+def test_monte_carlo_with_the_pallas_kernel_equals_the_vmapped_run(tmp_path):
+    settings = jaxleg.LoopSettings.default(p0=1e6)
+    p_nom, ref = jaxleg.LegParams.default(), jaxleg.default_multisine()
+    xla, _ = _monte_carlo.run_monte_carlo(_mc_config(), p_nom, ref, settings, tmp_path / "xla", progress=False)
+    kernel, _ = _monte_carlo.run_monte_carlo(_mc_config(kernel="pallas"), p_nom, ref, settings, tmp_path / "pallas",
+                                             progress=False)
+    for field in _monte_carlo.LegStats._fields:
+        np.testing.assert_allclose(getattr(kernel, field), getattr(xla, field), rtol=1e-9, atol=1e-14, err_msg=field)
+
+
+def test_pallas_kernel_refuses_noise_and_the_mjx_plant(tmp_path):
+    p_nom, ref = jaxleg.LegParams.default(), jaxleg.default_multisine()
+    with pytest.raises(ValueError, match="q_noise"):
+        _monte_carlo.run_monte_carlo(_mc_config(kernel="pallas"), p_nom, ref,
+                                     jaxleg.LoopSettings.default(q_noise=1e-4), tmp_path, progress=False)
+    with pytest.raises(ValueError, match="MonteCarloConfig.kernel = 'pallas' with loop.plant = 'mjx'"):
+        _mc_config(kernel="pallas", loop=jaxleg.LoopConfig(plant="mjx")).validate()
+    with pytest.raises(ValueError, match="MonteCarloConfig.kernel = 'triton'"):
+        _mc_config(kernel="triton").validate()
+    with pytest.raises(ValueError, match="MonteCarloConfig.block = 6"):
+        _monte_carlo.run_monte_carlo(_mc_config(kernel="pallas", legs=6, chunk=6), p_nom, ref,
+                                     jaxleg.LoopSettings.default(), tmp_path, progress=False)
