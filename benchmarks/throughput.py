@@ -7,6 +7,8 @@ Rows (leg plant steps per second = legs x control steps x substeps / wall s, bes
   jax closed   jaxleg's rollout (computed torque + square-root RLS at 100 Hz, RK4 at 1 kHz)
                vmapped over perturbed legs, reduced to per-leg statistics on the device
   jax unrolled the same with LoopConfig(unroll=True): substeps and RK4 stages written out
+  jax pallas   the same loop by jaxleg.rollout_legs: each control step of a block of 128 legs is one
+               Pallas kernel (GPU only; legs a multiple of 128)
   mjx closed   the same rollout with the MJX plant (LoopConfig(plant="mjx"))
   mjx open     MJX alone: a PD torque (the CTC gains times M's diagonal) per 10 ms hold, then 10
                mjx.step; no model, no estimator
@@ -27,7 +29,7 @@ parser.add_argument("--duration", type=float, default=1.0, help="simulated s per
 parser.add_argument("--dtype", choices=("float32", "float64"), default="float32")
 parser.add_argument("--threads", type=int, default=2, help="mujoco.rollout threads")
 parser.add_argument("--repeat", type=int, default=2)
-parser.add_argument("--skip", nargs="*", default=[], choices=("jax", "jax-unrolled", "mjx-closed", "mjx-open", "rollout"))
+parser.add_argument("--skip", nargs="*", default=[], choices=("jax", "jax-unrolled", "jax-pallas", "mjx-closed", "mjx-open", "rollout"))
 parser.add_argument("--peak-flops", type=float, default=None,
                     help="the device's peak float32/64 (non-tensor) FLOP/s, for the %% of limit column")
 parser.add_argument("--out", default=None, help="write the rows as JSON here")
@@ -72,6 +74,13 @@ def closed_loop(loop, mjx_model=None):
         keys = jax.random.split(jax.random.key(1), legs.mass.shape[0])
         return jax.vmap(one)(legs, keys)
     return run
+
+
+def pallas_loop(legs):
+    keys = jax.random.split(jax.random.key(1), legs.mass.shape[0])
+    state = jax.vmap(lambda p, k: jaxleg.initial_state(config, p, p_nom, ref, settings, k))(legs, keys)
+    state, log = jaxleg.rollout_legs(config, legs, p_nom, ref, settings, state, 0)
+    return ~log.diverged[:, -1] & jnp.all(jnp.isfinite(log.q[:, -1]), axis=-1), log.rel_error[:, -1]
 
 
 def mjx_open(base):
@@ -171,16 +180,31 @@ for n in args.legs:
     legs = jaxleg.perturb(jax.random.key(0), p_nom, n, com_spread=0.2)
     variants = {"jax": ("jax closed", closed_loop(config)),
                 "jax-unrolled": ("jax unrolled", closed_loop(config._replace(unroll=True))),
+                "jax-pallas": ("jax pallas", pallas_loop),
                 "mjx-closed": ("mjx closed", closed_loop(config._replace(plant="mjx"), base)),
                 "mjx-open": ("mjx open", mjx_open(base))}
+    finals = {}
     for key, (name, fn) in variants.items():
         if key in args.skip:
             continue
-        compile_s, run_s, (ok, _) = timed(fn, legs)
+        if key == "jax-pallas" and jax.default_backend() == "cpu":
+            print("  jax pallas: skipped (a GPU kernel; on CPU it would run in Pallas' interpreter)")
+            continue
+        try:
+            compile_s, run_s, (ok, final) = timed(fn, legs)
+        except Exception as error:  # a benchmark reports a variant that cannot run and goes on
+            print(f"  {name:11s} {n:7d} legs: FAILED {type(error).__name__}: {str(error)[:2000]}", flush=True)
+            continue
+        finals[name] = np.asarray(final)
         rows.append(dict(variant=name, legs=n, steps_per_s=n * steps_per_leg / run_s, compile_s=compile_s,
                          run_s=run_s, finite=int(np.sum(np.asarray(ok)))))
         print(f"  {name:11s} {n:7d} legs: {rows[-1]['steps_per_s']:.3g} leg steps/s, compile {compile_s:.1f} s, "
-              f"run {run_s:.2f} s, {rows[-1]['finite']}/{n} finite", flush=True)
+              f"run {run_s:.2f} s, {rows[-1]['finite']}/{n} finite, final rel. error p50 "
+              f"{np.median(finals[name]):.3g}", flush=True)
+    for name in ("jax unrolled", "jax pallas", "mjx closed"):
+        if name in finals and "jax closed" in finals:
+            print(f"  final rel. error, {name} against jax closed, same legs: max |difference| "
+                  f"{np.max(np.abs(finals[name] - finals['jax closed'])):.2g}", flush=True)
     if "rollout" not in args.skip:
         run_s, finite = mj_rollout(n)
         rows.append(dict(variant=f"mj.rollout x{args.threads}", legs=n, steps_per_s=n * steps_per_leg / run_s,

@@ -11,6 +11,7 @@ from jaxleg._closed_loop import mjx_base_model as mjx_base_model
 from jaxleg._closed_loop import relative_error as relative_error
 from jaxleg._closed_loop import initial_state as initial_state
 from jaxleg._closed_loop import rollout as rollout
+from jaxleg._closed_loop import rollout_legs as rollout_legs
 from jaxleg._closed_loop import rollout_segment as rollout_segment
 from jaxleg._closed_loop import true_theta as true_theta
 from jaxleg._controllers import CONTROLLERS as CONTROLLERS
@@ -52,6 +53,7 @@ from jaxleg._identification import TrajectoryFit as TrajectoryFit
 from jaxleg._identification import trajectory_fit as trajectory_fit
 from jaxleg._inertia import INERTIAL_NAMES as INERTIAL_NAMES
 from jaxleg._inertia import inertial_parameters as inertial_parameters
+from jaxleg._kernel import leg_map as leg_map
 from jaxleg._kinematics import Kinematics as Kinematics
 from jaxleg._kinematics import forward_kinematics as forward_kinematics
 from jaxleg._kinematics import tip_jacobian as tip_jacobian
@@ -177,6 +179,7 @@ __all__ = [
     "is_physical",
     "kinetic_energy",
     "lagrangian",
+    "leg_map",
     "leg_stats",
     "make_estimator",
     "make_model",
@@ -203,6 +206,7 @@ __all__ = [
     "rls_physical",
     "rls_sqrt",
     "rollout",
+    "rollout_legs",
     "rollout_segment",
     "run_monte_carlo",
     "slotine_li",

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import _controllers, _estimators, _inertia, _mjx_plant, _newton_euler, _physical, _plant, _regressors
+from jaxleg import _controllers, _estimators, _inertia, _kernel, _mjx_plant, _newton_euler, _physical, _plant, _regressors
 from jaxleg._controllers import Gains, Model
 from jaxleg._params import LegParams, replace_unchecked
 from jaxleg._plant import PlantEffects
@@ -373,3 +373,42 @@ def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, 
     """
     state = initial_state(config, p_true, p_nom, reference, settings, key, theta_hat0)
     return rollout_segment(config, p_true, p_nom, reference, settings, key, state, 0, mjx_model)[1]
+
+
+def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, settings: LoopSettings,
+                 state: LoopState, k0, *, block: int = 128, interpret: bool = False) -> tuple[LoopState, Log]:
+    """``rollout_segment`` for a batch of legs, each control step one Pallas kernel (``jaxleg.leg_map``).
+
+    p_true and state lead with the legs axis (a multiple of block, or fewer legs
+    than block and a power of 2); so does the returned Log, whose fields t, qd,
+    qdd, tau, trace_p and pred_error are left empty (). p_nom, reference and
+    settings are shared by all legs and must be concrete: they are folded into
+    the kernel's code, so a new value compiles a new kernel. Only the "jax" plant,
+    and no measurement noise (the kernel draws no random numbers); the Monte
+    Carlo's ``--kernel pallas``. ``interpret`` runs the kernel in Pallas'
+    interpreter (CPU tests).
+    """
+    if config.plant != "jax":
+        raise ValueError(f"config.plant = {config.plant!r}; expected 'jax' for rollout_legs")
+    if not (_known_zero(settings.q_noise) and _known_zero(settings.qd_noise)):
+        raise ValueError(f"settings.q_noise = {settings.q_noise}, qd_noise = {settings.qd_noise}; expected "
+                         "concrete zeros for rollout_legs (it draws no random numbers)")
+    if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((p_nom, reference, settings))):
+        raise ValueError("p_nom, reference and settings: expected concrete arrays for rollout_legs, not traced ones "
+                         "(close over them instead of passing them into jit)")
+    with jax.ensure_compile_time_eval():
+        shared = _setup(config, p_nom, p_nom, reference, settings, None)
+    per_leg = jax.vmap(lambda p: _setup(config, p, p_nom, reference, settings, None)[3:6])(p_true)
+
+    def one(k, p, theta_before, theta_after, p_payload, st):
+        setup = shared._replace(theta_before=theta_before, theta_after=theta_after, p_payload=p_payload)
+        st, row = _step_function(config, p, p_nom, reference, settings, None, setup)(st, k)
+        return st, row._replace(t=(), qd=(), qdd=(), tau=(), trace_p=(), pred_error=())
+
+    legs = p_true.mass.shape[0]
+
+    def step(st, k):
+        return _kernel.leg_map(one, jnp.full((legs,), k, jnp.int32), p_true, *per_leg, st, block=block,
+                               interpret=interpret)
+    state, rows = jax.lax.scan(step, state, k0 + jnp.arange(config.n_steps))
+    return state, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), rows)

@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import _closed_loop, _kernel, _perturb
+from jaxleg import _closed_loop, _perturb
 from jaxleg._closed_loop import LoopConfig, LoopSettings
 from jaxleg._io import write_atomic
 from jaxleg._params import LegParams
@@ -171,27 +171,11 @@ def _programs(config: MonteCarloConfig, p_nom, reference, settings, mjx_model) -
     def init_leg(p_true, key):
         return _closed_loop.initial_state(loop, p_true, p_nom, reference, settings, key)
 
-    if config.kernel == "pallas":  # what all legs share, concrete: the kernel folds it into its code
-        shared = _closed_loop._setup(loop, p_nom, p_nom, reference, settings, None)
-
     def segment_kernel(n, k0, p_true, key, state):
-        """The block's legs (leading axis) through n control steps, each one Pallas kernel of leg_map."""
         del key  # no measurement noise (checked by run_monte_carlo)
-        per_leg = jax.vmap(lambda p: _closed_loop._setup(loop, p, p_nom, reference, settings, None)[3:6])(p_true)
-
-        def one(k, p, theta_before, theta_after, p_payload, st):
-            setup = shared._replace(theta_before=theta_before, theta_after=theta_after, p_payload=p_payload)
-            st, row = _closed_loop._step_function(loop, p, p_nom, reference, settings, None, setup)(st, k)
-            return st, row._replace(t=(), qd=(), qdd=(), tau=(), trace_p=(), pred_error=())
-
-        legs = p_true.mass.shape[0]
-        interpret = jax.devices()[0].platform == "cpu"
-
-        def body(st, k):
-            return _kernel.leg_map(one, jnp.full((legs,), k, jnp.int32), p_true, *per_leg, st,
-                                   block=min(PALLAS_BLOCK, legs), interpret=interpret)
-        state, rows = jax.lax.scan(body, state, k0 + jnp.arange(n))
-        log = jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), rows)
+        state, log = _closed_loop.rollout_legs(loop._replace(n_steps=n), p_true, p_nom, reference, settings, state,
+                                               k0, block=min(PALLAS_BLOCK, p_true.mass.shape[0]),
+                                               interpret=jax.devices()[0].platform == "cpu")
         return state, jax.vmap(lambda lg: _segment_stats(lg, k0, loop.n_steps, config.tol, loop.control_dt))(log)
 
     def segment_leg(n, k0, p_true, key, state):
@@ -256,10 +240,6 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
     from tqdm.auto import tqdm
 
     config.validate()
-    if config.kernel == "pallas" and not (_closed_loop._known_zero(settings.q_noise)
-                                          and _closed_loop._known_zero(settings.qd_noise)):
-        raise ValueError(f"settings.q_noise = {settings.q_noise}, qd_noise = {settings.qd_noise} with kernel "
-                         "'pallas'; expected 0 (the kernel draws no random numbers: use kernel 'xla')")
     out = Path(out)
     _check_folder(out, config, settings)
     loop, devices = config.loop, jax.device_count()
