@@ -6,7 +6,7 @@
 Rows (leg plant steps per second = legs x control steps x substeps / wall s, best of --repeat):
   jax closed   jaxleg's rollout (computed torque + square-root RLS at 100 Hz, RK4 at 1 kHz)
                vmapped over perturbed legs, reduced to per-leg statistics on the device
-  jax unrolled the same with LoopConfig(unroll=True): substeps and RK4 stages written out
+  jax unrolled the same with LoopConfig(unroll=True): RK4 stages written out
   jax pallas   the same loop by jaxleg.rollout_legs: each control step of a block of 128 legs is one
                Pallas kernel (GPU only; legs a multiple of 128)
   mjx closed   the same rollout with the MJX plant (LoopConfig(plant="mjx"))

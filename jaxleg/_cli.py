@@ -70,6 +70,8 @@ def _parser() -> argparse.ArgumentParser:
         estimator_options(sub)
         sub.add_argument("--accel", choices=ACCELERATIONS, default="true")
         sub.add_argument("--plant", choices=("jax", "mjx"), default="jax")
+        sub.add_argument("--unroll", action="store_true",
+                         help="write RK4's four stages out (GPU: about 1.6x faster, twice the compile time)")
         sub.add_argument("--dtype", choices=("float32", "float64"), default="float64")
         sub.add_argument("--seed", type=_number("--seed", int, 0, closed=(True, False)), default=0)
         sub.add_argument("--out", type=Path, default=Path(out), metavar="DIR")
@@ -156,7 +158,7 @@ def _setup_jax(dtype: str):
 def _loop_config(jaxleg, args, n_steps: int):
     config = jaxleg.LoopConfig(params=args.params, controller=args.controller, estimator=args.estimator,
                                accel=getattr(args, "accel", "true"), n_steps=n_steps,
-                               plant=getattr(args, "plant", "jax"))
+                               plant=getattr(args, "plant", "jax"), unroll=getattr(args, "unroll", False))
     try:
         return config.validate()
     except ValueError as error:
@@ -261,15 +263,15 @@ def montecarlo(args) -> dict:
         tol=args.tol, chunk=args.chunk, dtype=args.dtype, seed=args.seed,
         time_chunk=int(round(args.time_chunk / loop.control_dt)), block=args.block,
         mass_spread=args.mass_spread, inertia_spread=args.inertia_spread, kernel=args.kernel)
+    try:
+        config._replace(time_chunk=0, block=0).validate()
+    except ValueError as error:
+        _fail("montecarlo", "--kernel", str(error))
     for flag, field in (("--time-chunk", "time_chunk"), ("--block", "block")):
         try:
             config._replace(**{f: 0 for f in ("time_chunk", "block") if f != field}).validate()
         except ValueError as error:
             _fail("montecarlo", flag, str(error))
-    try:
-        config.validate()
-    except ValueError as error:
-        _fail("montecarlo", "--kernel", str(error))
     settings = _settings(jaxleg, args, dtype)
     if args.kernel == "pallas" and (args.q_noise or args.qd_noise):
         _fail("montecarlo", "--kernel", f"'pallas' with --q-noise {args.q_noise:g} --qd-noise {args.qd_noise:g}; "

@@ -39,7 +39,7 @@ class LoopConfig(NamedTuple):
     n_steps: int = 1000  # control steps (10 s by default)
     hold_compensation: bool = True  # "ctc" evaluated at the middle of each hold (see jaxleg.control)
     plant: str = "jax"  # "jax" (forward_dynamics_ne integrated here) or "mjx" (MuJoCo MJX steps)
-    unroll: bool = False  # write the period's substeps (and RK4 stages) out: GPUs run faster, compiles slow
+    unroll: bool = False  # write RK4's four stages out: 1.6x faster on an H100, 2x longer to compile
 
     def validate(self) -> "LoopConfig":
         """Raise ValueError naming the first bad field; return self."""
@@ -278,14 +278,13 @@ def _step_function(config: LoopConfig, p_true: LegParams, p_nom: LegParams, refe
         if config.plant == "mjx":
             plant_model = _mjx_plant.choose(grasped, *setup.plant_models)
             q1, qd1, qdd_true = _mjx_plant.plant_steps(plant_model, mjx_data, carry.q, carry.qd, tau,
-                                                       config.substeps, effects, config.unroll)
+                                                       config.substeps, effects)
         else:
             def substep(state, _):
                 q, qd, qdd = _plant.plant_step(p_plant, state[0], state[1], tau, config.plant_dt,
                                                config.integrator, effects, config.unroll)
                 return (q, qd), qdd
-            (q1, qd1), qdds = jax.lax.scan(substep, (carry.q, carry.qd), None, length=config.substeps,
-                                           unroll=config.unroll)
+            (q1, qd1), qdds = jax.lax.scan(substep, (carry.q, carry.qd), None, length=config.substeps)
             qdd_true = qdds[0]  # the plant's acceleration at t_k
         q_meas1, qd_meas1 = _measure(settings, key, k + 1, q1, qd1)
         tau_meas = tau + effects.sensor_bias

@@ -210,7 +210,7 @@ class _Evaluator:
 
     def scan(self, ins, params):
         closed, length = params["jaxpr"], params["length"]
-        n_consts, n_carry = params["num_consts"], params["num_carry"]
+        n_consts, n_carry = _scan_layout(params, ins, closed.jaxpr)
         consts, carry, xs = ins[:n_consts], ins[n_consts:n_consts + n_carry], ins[n_consts + n_carry:]
         body_consts = [_const_array(c) for c in closed.consts]
         n_ys = len(closed.jaxpr.outvars) - n_carry
@@ -262,6 +262,23 @@ class _Evaluator:
         state = (flat(carry, carry_avals), flat(ys0, ys_avals) if n_ys else [])
         carry_flat, ys_flat = jax.lax.fori_loop(0, length, body, state)
         return unflat(carry_flat, shapes) + unflat(ys_flat, ys_shapes)
+
+
+def _scan_layout(params, ins, body) -> tuple[int, int]:
+    """(constants, carries) among a scan's operands, which run constants, carries, xs.
+
+    From the eqn's params where it names them; otherwise (JAX versions differ) the xs are
+    the trailing operands one dimension longer than the body's matching inputs.
+    """
+    n_carry = params["num_carry"]
+    if "num_consts" in params:
+        return params["num_consts"], n_carry
+    n_xs = 0
+    for x, v in zip(reversed(ins), reversed(body.invars)):
+        if x.ndim != v.aval.ndim + 1:
+            break
+        n_xs += 1
+    return len(ins) - n_carry - n_xs, n_carry
 
 
 def _live_vars(jaxpr) -> set:
@@ -340,6 +357,8 @@ _OPS = {
     "concatenate": lambda ev, ins, p, a: [np.concatenate(ins, axis=p["dimension"])],
     "stack": lambda ev, ins, p, a: [np.stack(ins, axis=p["axis"])],
     "split": _split,
+    "unstack": lambda ev, ins, p, a: [np.take(ins[0], [i], axis=p["axis"]).reshape(aval.shape)
+                                      for i, aval in enumerate(a)],
     "pad": _pad,
     "iota": _iota,
     "gather": _gather,

@@ -94,10 +94,8 @@ def choose(pred, model_false, model_true):
     return model_false.replace(opt=model_false.opt.replace(gravity=gravity), **fields)
 
 
-def plant_steps(model, data, q, qd, tau, n: int, effects: PlantEffects | None = None, unroll: bool = False):
+def plant_steps(model, data, q, qd, tau, n: int, effects: PlantEffects | None = None):
     """n MJX steps under constant motor torque tau; returns (q, qd, qacc at the start).
-
-    ``unroll`` writes the n steps out instead of looping over them.
 
     The start's acceleration comes from its own ``mjx.forward``: after an RK4
     step MJX's ``qacc`` holds the stages' weighted mean, not the acceleration at
@@ -108,5 +106,5 @@ def plant_steps(model, data, q, qd, tau, n: int, effects: PlantEffects | None = 
     friction = (lambda qd: -effects.friction_torque(qd)) if effects is not None else jnp.zeros_like
     step = lambda _, d: mjx.step(model, d.replace(qfrc_applied=friction(d.qvel)))
     d0 = mjx.forward(model, data.replace(qpos=q, qvel=qd, ctrl=tau, qfrc_applied=friction(qd)))
-    d1 = jax.lax.fori_loop(0, n, step, d0, unroll=unroll or None)
+    d1 = jax.lax.fori_loop(0, n, step, d0)
     return d1.qpos, d1.qvel, d0.qacc

@@ -105,7 +105,7 @@ def test_measurement_noise_is_seeded():
     assert np.abs(np.asarray(a.tau) - np.asarray(c.tau)).max() > 0
 
 
-def test_unrolled_substeps_give_the_looped_numbers():
+def test_unrolled_rk4_stages_give_the_looped_numbers():
     config = jaxleg.LoopConfig(n_steps=20, substeps=3)
     settings = jaxleg.LoopSettings.default(p0=1e4)
     looped = jaxleg.rollout(config, P_TRUE, P_NOM, REF, settings, KEY)

@@ -49,6 +49,19 @@ def test_leg_map_in_float32_keeps_dtypes_and_values():
     _assert_trees_close(_kernel.leg_map(_mixed, *args, backend="xla"), jax.vmap(_mixed)(*args), rtol=2e-5, atol=1e-6)
 
 
+def test_scan_operands_are_split_without_num_consts():
+    # JAX versions differ in whether a scan's params count its constants; the fallback must agree
+    m, v, k = (x[0] for x in _mixed_args(1, jnp.float64))
+    closed = jax.make_jaxpr(_mixed)(m, v, k)
+    scans = [e for e in closed.jaxpr.eqns if e.primitive.name == "scan"]
+    assert scans
+    for eqn in scans:
+        ins = [np.empty(x.aval.shape, object) for x in eqn.invars]
+        params = {key: value for key, value in eqn.params.items() if key != "num_consts"}
+        assert _kernel._scan_layout(params, ins, eqn.params["jaxpr"].jaxpr) == (eqn.params["num_consts"],
+                                                                                eqn.params["num_carry"])
+
+
 def test_leg_map_refuses_what_it_cannot_evaluate():
     x = jnp.ones((4, 3))
     with pytest.raises(NotImplementedError, match="cumsum"):
@@ -111,11 +124,11 @@ def test_pallas_kernel_refuses_noise_and_the_mjx_plant(tmp_path):
     p_nom, ref = jaxleg.LegParams.default(), jaxleg.default_multisine()
     with pytest.raises(ValueError, match="q_noise"):
         _monte_carlo.run_monte_carlo(_mc_config(kernel="pallas"), p_nom, ref,
-                                     jaxleg.LoopSettings.default(q_noise=1e-4), tmp_path, progress=False)
+                                     jaxleg.LoopSettings.default(q_noise=1e-4), tmp_path / "noise", progress=False)
     with pytest.raises(ValueError, match="MonteCarloConfig.kernel = 'pallas' with loop.plant = 'mjx'"):
         _mc_config(kernel="pallas", loop=jaxleg.LoopConfig(plant="mjx")).validate()
     with pytest.raises(ValueError, match="MonteCarloConfig.kernel = 'triton'"):
         _mc_config(kernel="triton").validate()
     with pytest.raises(ValueError, match="MonteCarloConfig.block = 6"):
         _monte_carlo.run_monte_carlo(_mc_config(kernel="pallas", legs=6, chunk=6), p_nom, ref,
-                                     jaxleg.LoopSettings.default(), tmp_path, progress=False)
+                                     jaxleg.LoopSettings.default(), tmp_path / "block", progress=False)
