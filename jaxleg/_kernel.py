@@ -6,7 +6,9 @@ array replaced by a vector over the legs ("structure of arrays"). What a leg's
 arrays held becomes a flat program of elementwise operations on leg vectors:
 no small matrix products, reductions, gathers or transposes remain, constants
 (the nominal leg, the settings, the reference) are folded into the code, and
-work that is multiplied by a known zero disappears. Loops in fn (``lax.scan``)
+work that is multiplied by a known zero disappears (x * 0 is taken as 0, so a NaN
+times a known zero is not propagated: the loop flags a leg from its state, which this
+leaves alone). Loops in fn (``lax.scan``)
 stay loops. With ``backend="pallas"`` that program is one Pallas kernel, so a
 block of legs runs its whole call (a control period of plant steps) in
 registers; with ``backend="xla"`` it is left to XLA's fusion.
@@ -380,7 +382,7 @@ def _storage(dtype) -> np.dtype:
 
 
 def _pack(leaves, legs):
-    """Leaves (legs, ...) -> {storage dtype: (rows, legs)} and, per leaf, (dtype key, first row, shape)."""
+    """Leaves (legs, ...) -> {storage dtype: (rows, legs)} and, per leaf, (storage dtype, first row, shape, dtype)."""
     groups, where = {}, []
     for x in leaves:
         key = _storage(x.dtype)

@@ -5,3 +5,8 @@ import os
 import jax
 
 jax.config.update("jax_enable_x64", os.environ.get("JAXLEG_X64", "1") == "1")
+
+
+def pytest_collection_modifyitems(items):
+    # The notebooks take longest: start them first, so that the two xdist workers finish together.
+    items.sort(key=lambda item: "test_notebooks" not in item.nodeid)

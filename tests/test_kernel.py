@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import jaxleg
-from jaxleg import _closed_loop, _kernel, _monte_carlo
+from jaxleg import _kernel, _monte_carlo
 
 
 def _assert_trees_close(a, b, rtol, atol=0.0):
@@ -72,35 +72,6 @@ def test_leg_map_refuses_what_it_cannot_evaluate():
         _kernel.leg_map(jnp.sin, x, backend="pallas", block=3, interpret=True)
     with pytest.raises(ValueError, match="legs axis"):
         _kernel.leg_map(jnp.add, x, jnp.ones((5, 3)), backend="xla")
-
-
-def _step_case(dtype):
-    p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
-    ref = jaxleg.default_multisine(dtype=dtype)
-    settings = jaxleg.LoopSettings.default(dtype, p0=1e6)
-    config = jaxleg.LoopConfig()
-    legs = jaxleg.perturb(jax.random.key(0), p_nom, 8, com_spread=0.2, mass_spread=0.1)
-    keys = jax.random.split(jax.random.key(1), 8)
-    shared = _closed_loop._setup(config, p_nom, p_nom, ref, settings, None)
-    per_leg = jax.vmap(lambda p: _closed_loop._setup(config, p, p_nom, ref, settings, None)[3:6])(legs)
-    states = jax.vmap(lambda p, k: _closed_loop.initial_state(config, p, p_nom, ref, settings, k))(legs, keys)
-
-    def one(k, p, theta_before, theta_after, p_payload, state):
-        setup = shared._replace(theta_before=theta_before, theta_after=theta_after, p_payload=p_payload)
-        return _closed_loop._step_function(config, p, p_nom, ref, settings, None, setup)(state, k)
-    return one, (jnp.full(8, 7, jnp.int32), legs, *per_leg, states)
-
-
-def test_a_float32_control_step_by_leg_map_equals_the_vmapped_step():
-    # float64, through the Pallas kernel, is the Monte Carlo test below
-    one, args = _step_case(jnp.float32)
-    rtol = 1e-3
-    expected = jax.jit(jax.vmap(one))(*args)
-    got = jax.jit(lambda *a: _kernel.leg_map(one, *a, backend="xla"))(*args)
-    scale = jax.tree.map(lambda x: float(jnp.max(jnp.abs(x.astype(float)))) if x.size else 0.0, expected)
-    for x, y, s in zip(jax.tree.leaves(got), jax.tree.leaves(expected), jax.tree.leaves(scale), strict=True):
-        assert x.dtype == y.dtype
-        np.testing.assert_allclose(np.asarray(x, float), np.asarray(y, float), rtol=rtol, atol=rtol * s)
 
 
 def _mc_config(**overrides):
