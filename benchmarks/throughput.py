@@ -29,7 +29,8 @@ parser.add_argument("--duration", type=float, default=1.0, help="simulated s per
 parser.add_argument("--dtype", choices=("float32", "float64"), default="float32")
 parser.add_argument("--threads", type=int, default=2, help="mujoco.rollout threads")
 parser.add_argument("--repeat", type=int, default=2)
-parser.add_argument("--skip", nargs="*", default=[], choices=("jax", "jax-unrolled", "jax-pallas", "mjx-closed", "mjx-open", "rollout"))
+parser.add_argument("--skip", nargs="*", default=[],
+                    choices=("jax", "jax-unrolled", "jax-pallas", "mjx-closed", "mjx-open", "rollout"))
 parser.add_argument("--peak-flops", type=float, default=None,
                     help="the device's peak float32/64 (non-tensor) FLOP/s, for the %% of limit column")
 parser.add_argument("--out", default=None, help="write the rows as JSON here")

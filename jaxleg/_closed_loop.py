@@ -15,7 +15,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import _controllers, _estimators, _inertia, _kernel, _mjx_plant, _newton_euler, _physical, _plant, _regressors
+from jaxleg import (_controllers, _estimators, _inertia, _kernel, _mjx_plant, _newton_euler, _physical, _plant,
+                    _regressors)
 from jaxleg._controllers import Gains, Model
 from jaxleg._params import LegParams, replace_unchecked
 from jaxleg._plant import PlantEffects

@@ -172,7 +172,7 @@ def _programs(config: MonteCarloConfig, p_nom, reference, settings, mjx_model) -
         return _closed_loop.initial_state(loop, p_true, p_nom, reference, settings, key)
 
     def segment_kernel(n, k0, p_true, key, state):
-        del key  # no measurement noise (checked by run_monte_carlo)
+        del key  # no measurement noise (rollout_legs refuses it)
         state, log = _closed_loop.rollout_legs(loop._replace(n_steps=n), p_true, p_nom, reference, settings, state,
                                                k0, block=min(PALLAS_BLOCK, p_true.mass.shape[0]),
                                                interpret=jax.devices()[0].platform == "cpu")

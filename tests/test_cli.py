@@ -17,7 +17,8 @@ from jaxleg import _cli
     ("montecarlo", ["--time-chunk", "0.25"], "--time-chunk"), ("montecarlo", ["--block", "7"], "--block"),
     ("montecarlo", ["--mass-spread", "-0.1"], "--mass-spread"), ("montecarlo", ["--friction", "-1"], "--friction"),
     ("montecarlo", ["--kernel", "pallas", "--q-noise", "1e-3"], "--kernel"),
-    ("montecarlo", ["--kernel", "pallas", "--plant", "mjx"], "--kernel"), ("montecarlo", ["--kernel", "cuda"], "--kernel"),
+    ("montecarlo", ["--kernel", "pallas", "--plant", "mjx"], "--kernel"),
+    ("montecarlo", ["--kernel", "cuda"], "--kernel"),
 ] + [("simulate", argv, option) for argv, option in [
     (["--duration", "-1"], "--duration"),
     (["--duration", "abc"], "--duration"),

@@ -32,8 +32,8 @@ def _mixed(m, v, k):
 
 def _mixed_args(legs, dtype):
     key = jax.random.key(0)
-    return (jax.random.normal(key, (legs, 3, 3), dtype), jax.random.normal(jax.random.fold_in(key, 1), (legs, 3), dtype),
-            jnp.arange(legs, dtype=jnp.int32))
+    return (jax.random.normal(key, (legs, 3, 3), dtype),
+            jax.random.normal(jax.random.fold_in(key, 1), (legs, 3), dtype), jnp.arange(legs, dtype=jnp.int32))
 
 
 @pytest.mark.parametrize("backend", ["xla", "pallas"])
@@ -46,7 +46,8 @@ def test_leg_map_equals_vmap_on_every_primitive_the_leg_uses(backend):
 
 def test_leg_map_in_float32_keeps_dtypes_and_values():
     args = _mixed_args(8, jnp.float32)
-    _assert_trees_close(_kernel.leg_map(_mixed, *args, backend="xla"), jax.vmap(_mixed)(*args), rtol=2e-5, atol=1e-6)
+    got = _kernel.leg_map(_mixed, *args, backend="xla")
+    _assert_trees_close(got, jax.vmap(_mixed)(*args), rtol=2e-5, atol=1e-6)
 
 
 def test_scan_operands_are_split_without_num_consts():
