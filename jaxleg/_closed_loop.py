@@ -220,13 +220,21 @@ class _Setup(NamedTuple):
     plant_models: tuple  # MJX models before and after the grasp, or ()
 
 
+def _leg_setup(config: LoopConfig, model: Model, truth: _Truth, p_true, settings: LoopSettings) -> dict:
+    """The part of ``_setup`` that depends on the plant's leg: its parameters before and after the grasp."""
+    p_payload = attach_payload(p_true, settings.payload_mass)
+    return dict(theta_before=true_theta(config, model, p_true, truth),
+                theta_after=true_theta(config, model, p_payload, truth), p_payload=p_payload)
+
+
 def _setup(config: LoopConfig, p_true, p_nom, reference, settings: LoopSettings, mjx_model) -> _Setup:
     model = _controllers.make_model(config.params, p_nom)
     truth = _truth(model)
     estimator = _estimators.make_estimator(config.estimator, forgetting=settings.forgetting,
                                            noise=settings.noise_weight, p0=settings.p0,
                                            max_trace=settings.max_trace)
-    p_payload = attach_payload(p_true, settings.payload_mass)
+    leg = _leg_setup(config, model, truth, p_true, settings)
+    p_payload = leg["p_payload"]
     plant_models = ()
     if config.plant == "mjx":
         if mjx_model is None:
@@ -236,8 +244,7 @@ def _setup(config: LoopConfig, p_true, p_nom, reference, settings: LoopSettings,
     if config.controller == "pd-gravity":
         q_start = reference(jnp.zeros((), p_nom.mass.dtype)).q
         pd_inertia = jnp.diagonal(_newton_euler.mass_matrix_ne(p_nom, q_start))
-    return _Setup(model, truth, estimator, true_theta(config, model, p_true, truth),
-                  true_theta(config, model, p_payload, truth), p_payload, pd_inertia, plant_models)
+    return _Setup(model, truth, estimator, pd_inertia=pd_inertia, plant_models=plant_models, **leg)
 
 
 def initial_state(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, settings: LoopSettings,
@@ -398,17 +405,19 @@ def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams, refere
                          "(close over them instead of passing them into jit)")
     with jax.ensure_compile_time_eval():
         shared = _setup(config, p_nom, p_nom, reference, settings, None)
-    per_leg = jax.vmap(lambda p: _setup(config, p, p_nom, reference, settings, None)[3:6])(p_true)
+    # The legs' parameters come from the fit computed in the program, as rollout_segment's do, so that both
+    # paths round alike (shared.truth, computed eagerly, differs in the last bits).
+    truth = _truth(shared.model)
+    per_leg = jax.vmap(lambda p: _leg_setup(config, shared.model, truth, p, settings))(p_true)
 
-    def one(k, p, theta_before, theta_after, p_payload, st):
-        setup = shared._replace(theta_before=theta_before, theta_after=theta_after, p_payload=p_payload)
-        st, row = _step_function(config, p, p_nom, reference, settings, None, setup)(st, k)
+    def one(k, p, leg, st):
+        st, row = _step_function(config, p, p_nom, reference, settings, None, shared._replace(**leg))(st, k)
         return st, row._replace(t=(), qd=(), qdd=(), tau=(), trace_p=(), pred_error=())
 
     legs = p_true.mass.shape[0]
 
     def step(st, k):
-        return _kernel.leg_map(one, jnp.full((legs,), k, jnp.int32), p_true, *per_leg, st, block=block,
+        return _kernel.leg_map(one, jnp.full((legs,), k, jnp.int32), p_true, per_leg, st, block=block,
                                interpret=interpret)
     state, rows = jax.lax.scan(step, state, k0 + jnp.arange(config.n_steps))
     return state, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), rows)

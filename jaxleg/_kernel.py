@@ -215,7 +215,6 @@ class _Evaluator:
         n_consts, n_carry = _scan_layout(params, ins, closed.jaxpr)
         consts, carry, xs = ins[:n_consts], ins[n_consts:n_consts + n_carry], ins[n_consts + n_carry:]
         body_consts = [_const_array(c) for c in closed.consts]
-        n_ys = len(closed.jaxpr.outvars) - n_carry
         order = range(length - 1, -1, -1) if params["reverse"] else range(length)
         ys_avals = [v.aval for v in closed.jaxpr.outvars[n_carry:]]
         carry_avals = [v.aval for v in closed.jaxpr.outvars[:n_carry]]
@@ -261,7 +260,7 @@ class _Evaluator:
                         y[(j,) + idx] = self.select(i == j, y[(j,) + idx], new[idx], aval.dtype)
             return flat(outs[:n_carry], carry_avals), flat(ys, ys_avals)
 
-        state = (flat(carry, carry_avals), flat(ys0, ys_avals) if n_ys else [])
+        state = (flat(carry, carry_avals), flat(ys0, ys_avals))
         carry_flat, ys_flat = jax.lax.fori_loop(0, length, body, state)
         return unflat(carry_flat, shapes) + unflat(ys_flat, ys_shapes)
 
@@ -366,7 +365,6 @@ _OPS = {
     "gather": _gather,
     "platform_index": _platform_index,
     "copy": lambda ev, ins, p, a: ins,
-    "copy_p": lambda ev, ins, p, a: ins,
     "reduce_sum": lambda ev, ins, p, a: [ev.reduce("add", ins[0], p["axes"], a[0].dtype)],
     "reduce_max": lambda ev, ins, p, a: [ev.reduce("max", ins[0], p["axes"], a[0].dtype)],
     "reduce_min": lambda ev, ins, p, a: [ev.reduce("min", ins[0], p["axes"], a[0].dtype)],

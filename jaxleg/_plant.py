@@ -69,8 +69,7 @@ def integrate_step(accel: Accel, q: jax.Array, qd: jax.Array, dt, method: str = 
         return (qd_i, qdd_i, sum_q + weight * qd_i, sum_qd + weight * qdd_i), qdd_i
 
     zero = jnp.zeros_like(qd)
-    (_, _, dq, dqd), stages = jax.lax.scan(stage, (zero, zero, zero, zero), (offsets, weights),
-                                               unroll=unroll)
+    (_, _, dq, dqd), stages = jax.lax.scan(stage, (zero, zero, zero, zero), (offsets, weights), unroll=unroll)
     return q + dq, qd + dqd, stages[0]
 
 

@@ -120,7 +120,7 @@ def test_composite_adaptation_converges_where_the_tracking_law_alone_does_not():
     finals = {}
     for estimator in ("slotine-li", "composite"):  # the slotine-li program is the one compiled above
         config = jaxleg.LoopConfig(controller="slotine-li", estimator=estimator, n_steps=1000).validate()
-        settings = jaxleg.LoopSettings.default(p0=0.5 if estimator == "slotine-li" else 1e6)
+        settings = jaxleg.LoopSettings.default(p0=jaxleg.DEFAULT_P0[estimator])
         log = jaxleg.rollout(config, P_TRUE, P_NOM, REF, settings, jax.random.key(0))
         assert not bool(log.diverged[-1])
         finals[estimator] = float(log.rel_error[-1])
