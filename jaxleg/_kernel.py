@@ -268,13 +268,21 @@ class _Evaluator:
 def _scan_layout(params, ins, body) -> tuple[int, int]:
     """(constants, carries) among a scan's operands, which run constants, carries, xs.
 
-    From the eqn's params where it names them; otherwise (JAX versions differ) the xs are
-    the trailing operands one dimension longer than the body's matching inputs.
+    JAX versions name them differently: num_consts and num_carry (0.10), the operand groups
+    ft_in = (consts, carry, xs) (0.11), or num_carry alone, where the xs are the trailing
+    operands one dimension longer than the body's matching inputs.
     """
-    n_carry = params["num_carry"]
     if "num_consts" in params:
-        return params["num_consts"], n_carry
-    n_xs = 0
+        return params["num_consts"], params["num_carry"]
+    if "ft_in" in params:  # a FlatTree of the groups (consts, carry, xs); len(group) counts its operands
+        groups = getattr(params["ft_in"], "elts", params["ft_in"])
+        sizes = [0 if group is None else len(group) for group in groups]
+        if len(sizes) == 3 and sum(sizes) == len(ins):
+            return sizes[0], sizes[1]
+    if "num_carry" not in params:
+        raise NotImplementedError(f"leg_map: a scan with {len(ins)} operands and parameters "
+                                  f"{ {k: v for k, v in params.items() if k != 'jaxpr'} }")
+    n_carry, n_xs = params["num_carry"], 0
     for x, v in zip(reversed(ins), reversed(body.invars)):
         if x.ndim != v.aval.ndim + 1:
             break
