@@ -15,8 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import (_controllers, _estimators, _inertia, _kernel, _mjx_plant, _newton_euler, _physical, _plant,
-                    _regressors)
+from jaxleg import _controllers, _estimators, _inertia, _kernel, _mjx_plant, _newton_euler, _physical, _plant
 from jaxleg._controllers import Gains, Model
 from jaxleg._params import LegParams, replace_unchecked
 from jaxleg._plant import PlantEffects
@@ -24,7 +23,17 @@ from jaxleg._plant import PlantEffects
 ACCELERATIONS = ("true", "difference", "filtered")
 PLANTS = ("jax", "mjx")
 _N_FIT_STATES = 32  # random states whose stacked regressor defines identifiability and fitted truths
-_FIT_KEY = 20240601
+_FIT_SEED = 20240601
+
+
+@functools.cache
+def _fit_states() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The fixed fit states (q, qd, qdd), each (_N_FIT_STATES, 4) float64: constants of every program,
+    so no random-number generator is compiled for them. Ranges as ``random_states``'."""
+    rng = np.random.default_rng(_FIT_SEED)
+    limit = np.array([np.pi, 1.2, np.pi, np.pi])
+    shape = (_N_FIT_STATES, 4)
+    return rng.uniform(-1, 1, shape) * limit, rng.uniform(-3, 3, shape), rng.uniform(-10, 10, shape)
 
 
 class LoopConfig(NamedTuple):
@@ -141,7 +150,7 @@ class _Truth(NamedTuple):
 
 
 def _truth(model: Model) -> _Truth:
-    q, qd, qdd = _regressors.random_states(jax.random.key(_FIT_KEY), _N_FIT_STATES, model.p_nom.mass.dtype)
+    q, qd, qdd = (jnp.asarray(x, model.p_nom.mass.dtype) for x in _fit_states())
     y = jax.vmap(_newton_euler.inertial_regressor_ne, (None, 0, 0, 0))(model.p_nom, q, qd, qdd)
     y = y.reshape(-1, _inertia.N_INERTIAL)
     ym = y @ model.basis
@@ -250,8 +259,13 @@ def _setup(config: LoopConfig, p_true, p_nom, reference, settings: LoopSettings,
 def initial_state(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, settings: LoopSettings,
                   key: jax.Array, theta_hat0: jax.Array | None = None) -> LoopState:
     """The loop's state at t = 0: the plant at reference(0), the estimate at theta_hat0 (default nominal)."""
-    dtype = p_nom.mass.dtype
     setup = _setup(config._replace(plant="jax"), p_true, p_nom, reference, settings, None)
+    return _initial_state(config, setup, p_nom, reference, settings, key, theta_hat0)
+
+
+def _initial_state(config: LoopConfig, setup: _Setup, p_nom: LegParams, reference, settings: LoopSettings,
+                   key: jax.Array, theta_hat0: jax.Array | None) -> LoopState:
+    dtype = p_nom.mass.dtype
     theta0 = _controllers.nominal_theta(config.params, p_nom) if theta_hat0 is None else theta_hat0
     ref0 = reference(jnp.zeros((), dtype))
     q_meas0, qd_meas0 = _measure(settings, key, 0, ref0.q, ref0.qd)
@@ -346,6 +360,11 @@ def rollout_segment(config: LoopConfig, p_true: LegParams, p_nom: LegParams, ref
     keyed by the global step index). Arguments as in ``rollout``.
     """
     setup = _setup(config, p_true, p_nom, reference, settings, mjx_model)
+    return _segment(config, setup, p_true, p_nom, reference, settings, key, state, k0, mjx_model)
+
+
+def _segment(config: LoopConfig, setup: _Setup, p_true: LegParams, p_nom: LegParams, reference,
+             settings: LoopSettings, key: jax.Array, state: LoopState, k0, mjx_model) -> tuple[LoopState, Log]:
     mjx_data = None
     if config.plant == "mjx":
         from mujoco import mjx
@@ -378,8 +397,9 @@ def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, 
     settings.speed_limit is frozen and flagged in ``Log.diverged``. For runs in
     pieces, see ``initial_state`` and ``rollout_segment``.
     """
-    state = initial_state(config, p_true, p_nom, reference, settings, key, theta_hat0)
-    return rollout_segment(config, p_true, p_nom, reference, settings, key, state, 0, mjx_model)[1]
+    setup = _setup(config, p_true, p_nom, reference, settings, mjx_model)
+    state = _initial_state(config, setup, p_nom, reference, settings, key, theta_hat0)
+    return _segment(config, setup, p_true, p_nom, reference, settings, key, state, 0, mjx_model)[1]
 
 
 def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, settings: LoopSettings,

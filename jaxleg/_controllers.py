@@ -59,11 +59,10 @@ def nominal_theta(params: str, p_nom: LegParams) -> jax.Array:
 def regressor(model: Model, q, qd, qdd) -> jax.Array:
     """Y (4, n) with tau = Y theta under the model.
 
-    Forward-mode derivative in theta's n directions (5 for "com", not the 20 of pi):
-    exact, since the torque is linear in theta.
+    The torque is linear in theta, so column j is the torque of theta = e_j: one
+    Newton-Euler pass per column of the basis (5 for "com", not the 20 of pi).
     """
-    zero = jnp.zeros(model.basis.shape[1], q.dtype)
-    return jax.jacfwd(lambda theta: model_torque(model, theta, q, qd, qdd))(zero)
+    return _newton_euler.torque_columns(model.p_nom, model.basis, q, qd, qdd)
 
 
 def model_torque(model: Model, theta, q, qd, qdd) -> jax.Array:

@@ -161,10 +161,19 @@ def inverse_dynamics_ne(p: LegParams, q: jax.Array, qd: jax.Array, qdd: jax.Arra
     return inverse_dynamics_pi(p, _inertia.inertial_parameters(p), q, qd, qdd)
 
 
+def torque_columns(p: LegParams, pis: jax.Array, q: jax.Array, qd: jax.Array, qdd: jax.Array) -> jax.Array:
+    """(4, k) N m: column j the torque of the leg whose inertial parameters are pis[:, j], pis (20, k).
+
+    tau is linear in pi, so with pis = B this is the regressor of theta in pi = B theta.
+    The frames are computed once; only the wrenches are vmapped over the k columns.
+    """
+    frames = _frames(p, q)
+    return jax.vmap(lambda pi: _rnea(frames, _links(pi), p.gravity, qd, qdd), in_axes=1, out_axes=1)(pis)
+
+
 def inertial_regressor_ne(p: LegParams, q: jax.Array, qd: jax.Array, qdd: jax.Array) -> jax.Array:
     """Fast ``inertial_regressor``: Y (4, 20), exact because tau is linear in pi."""
-    zero = jnp.zeros(_inertia.N_INERTIAL, q.dtype)
-    return jax.jacfwd(lambda pi: inverse_dynamics_pi(p, pi, q, qd, qdd))(zero)
+    return torque_columns(p, jnp.eye(_inertia.N_INERTIAL, dtype=q.dtype), q, qd, qdd)
 
 
 def bias_torque_ne(p: LegParams, q: jax.Array, qd: jax.Array) -> jax.Array:

@@ -64,15 +64,16 @@ def com_basis(p_nom: LegParams) -> jax.Array:
     for every leg p that shares p_nom's masses, inertias and lateral CoM offsets.
 
     The inertial parameters are quadratic in each link's CoM distance Lc, so
-    their Taylor coefficients at Lc = 0 are exact.
+    their values at Lc = 0 and +-1 m give T exactly (to rounding).
     """
     def pi_of(lc):
         return _inertia.inertial_parameters(replace_unchecked(p_nom, com=p_nom.com.at[:, 2].set(lc)))
-    zero = jnp.zeros(2, p_nom.com.dtype)
-    const = pi_of(zero)
-    linear = jax.jacfwd(pi_of)(zero)
-    quad = 0.5 * jnp.diagonal(jax.jacfwd(jax.jacfwd(pi_of))(zero), axis1=1, axis2=2)
-    basis = jnp.stack([quad[:, 0], linear[:, 0], quad[:, 1], linear[:, 1], const], axis=1)
+    # Quadratic f: coefficients f(0), (f(1) - f(-1)) / 2, (f(1) + f(-1)) / 2 - f(0). Five evaluations
+    # compile in a third of nested jacfwd's time.
+    points = jnp.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]], p_nom.com.dtype)
+    const, plus1, minus1, plus2, minus2 = jax.vmap(pi_of)(points)
+    basis = jnp.stack([0.5 * (plus1 + minus1) - const, 0.5 * (plus1 - minus1),
+                       0.5 * (plus2 + minus2) - const, 0.5 * (plus2 - minus2), const], axis=1)
     return basis * com_parameters(p_nom)
 
 

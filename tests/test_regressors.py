@@ -60,6 +60,20 @@ def test_com_regressor_reproduces_legs_with_other_com_distances(seed):
     np.testing.assert_allclose(jaxleg.com_parameters(p_true), [lc[0]**2, lc[0], lc[1]**2, lc[1], 1.0])
 
 
+@pytest.mark.parametrize("params", jaxleg.PARAMETRISATIONS)
+def test_model_regressor_times_theta_is_the_plants_inverse_dynamics(params):
+    # the controllers' regressor: Newton-Euler once per basis column, against the Lagrangian's torque
+    p_nom = random_leg(3)
+    p_true = p_nom.replace(com=p_nom.com.at[:, 2].multiply(jnp.array([1.3, 0.8])))
+    theta = (jaxleg.com_parameters(p_true) / jaxleg.com_parameters(p_nom) if params == "com"
+             else jaxleg.inertial_parameters(p_true))
+    model = jaxleg.make_model(params, p_nom)
+    q, qd, qdd = states(7, 20)
+    y = jax.vmap(lambda *s: jaxleg.model_regressor(model, *s))(q, qd, qdd)
+    assert y.shape == (20, 4, theta.shape[0])
+    np.testing.assert_allclose(y @ theta, inverse(p_true, q, qd, qdd), atol=ATOL)
+
+
 identifiability = jax.jit(jaxleg.identifiability, static_argnums=2)
 
 
