@@ -1,7 +1,8 @@
 """One leg, 10 s of the paper's adaptive loop: jaxleg's one-scan rollout against MuJoCo C from Python.
 
 jaxleg: ``rollout`` (computed torque + square-root RLS at 100 Hz, RK4 plant at
-1 kHz, true acceleration), compile and first run timed apart from the steady run.
+1 kHz, true acceleration), compile and first run timed apart from the steady run,
+compiled with ``jaxleg.compiler_options()`` and, as the baseline, with XLA's defaults.
 MuJoCo: the same controller and RLS, jitted into one JAX call per control
 period, driving ``mj_step`` (RK4, 1 ms) on the ``to_mjcf`` model from a Python
 loop; ``mj_forward`` before each period gives the true acceleration.
@@ -40,11 +41,16 @@ n_plant = config.n_steps * config.substeps
 start = time.perf_counter()
 lowered = jaxleg.rollout.lower(config, p_true, p_nom, ref, settings, key)
 trace_s = time.perf_counter() - start
-compiled = lowered.compile()
+compiled = lowered.compile(jaxleg.compiler_options())
 compile_s = time.perf_counter() - start - trace_s
 log = jax.block_until_ready(compiled(p_true, p_nom, ref, settings, key))
 first_s = time.perf_counter() - start
 steady_s = median_time(lambda: jax.block_until_ready(compiled(p_true, p_nom, ref, settings, key)))
+# The baseline: the same lowered program under XLA's default options.
+start = time.perf_counter()
+compiled_default = lowered.compile()
+default_compile_s = time.perf_counter() - start
+default_steady_s = median_time(lambda: jax.block_until_ready(compiled_default(p_true, p_nom, ref, settings, key)))
 
 # --- the same controller + RLS driving MuJoCo C -------------------------------------------------
 model_nom = jaxleg.make_model("com", p_nom)
@@ -104,6 +110,8 @@ print("(jaxleg's first call = trace %.2f s + XLA compile %.2f s + first run; JAX
 print(f"{'':28s} {'first call s':>12s} {'compile s':>10s} {'steady s':>9s} {'plant steps/s':>14s} {'final error':>11s}")
 print(f"{'jaxleg rollout (one scan)':28s} {first_s:12.2f} {trace_s + compile_s:10.2f} {steady_s:9.3f} "
       f"{n_plant / steady_s:14.3g} {float(log.rel_error[-1]):11.2e}")
+print(f"{'  with XLA default options':28s} {'-':>12s} {trace_s + default_compile_s:10.2f} {default_steady_s:9.3f} "
+      f"{n_plant / default_steady_s:14.3g} {'':>11s}")
 print(f"{'MuJoCo C mj_step, py loop':28s} {mj_first_s:12.2f} {'-':>10s} {mj_steady_s:9.3f} "
       f"{n_plant / mj_steady_s:14.3g} {mj_error:11.2e}")
 print(f"steady-state ratio jaxleg / MuJoCo loop: {mj_steady_s / steady_s:.2f}x")

@@ -6,6 +6,8 @@
 Rows (leg plant steps per second = legs x control steps x substeps / wall s, best of --repeat):
   jax closed   jaxleg's rollout (computed torque + square-root RLS at 100 Hz, RK4 at 1 kHz)
                vmapped over perturbed legs, reduced to per-leg statistics on the device
+  jax default  the same compiled with XLA's default options instead of jaxleg.compiler_options()
+               (every other row's); only where those options are not empty
   jax unrolled the same with LoopConfig(unroll=True): RK4 stages written out
   jax pallas   the same loop by jaxleg.rollout_legs: each control step of a block of 128 legs is one
                Pallas kernel (GPU only; legs a multiple of 128)
@@ -30,7 +32,7 @@ parser.add_argument("--dtype", choices=("float32", "float64"), default="float32"
 parser.add_argument("--threads", type=int, default=2, help="mujoco.rollout threads")
 parser.add_argument("--repeat", type=int, default=2)
 parser.add_argument("--skip", nargs="*", default=[],
-                    choices=("jax", "jax-unrolled", "jax-pallas", "mjx-closed", "mjx-open", "rollout"))
+                    choices=("jax", "jax-default", "jax-unrolled", "jax-pallas", "mjx-closed", "mjx-open", "rollout"))
 parser.add_argument("--peak-flops", type=float, default=None,
                     help="the device's peak float32/64 (non-tensor) FLOP/s, for the %% of limit column")
 parser.add_argument("--out", default=None, help="write the rows as JSON here")
@@ -53,10 +55,10 @@ config = jaxleg.LoopConfig(n_steps=int(round(args.duration / 0.01)))
 steps_per_leg = config.n_steps * config.substeps
 
 
-def timed(fn, *operands):
-    """(compile s, best run s, output) of jit(fn) on operands."""
+def timed(fn, *operands, options=None):
+    """(compile s, best run s, output) of jit(fn) on operands, compiled with XLA options ``options``."""
     start = time.perf_counter()
-    compiled = jax.jit(fn).lower(*operands).compile()
+    compiled = jax.jit(fn).lower(*operands).compile(options)
     compile_s = time.perf_counter() - start
     best, out = np.inf, None
     for _ in range(args.repeat):
@@ -180,6 +182,7 @@ base = jaxleg.mjx_base_model(p_nom, config)
 for n in args.legs:
     legs = jaxleg.perturb(jax.random.key(0), p_nom, n, com_spread=0.2)
     variants = {"jax": ("jax closed", closed_loop(config)),
+                "jax-default": ("jax default", closed_loop(config)),
                 "jax-unrolled": ("jax unrolled", closed_loop(config._replace(unroll=True))),
                 "jax-pallas": ("jax pallas", pallas_loop),
                 "mjx-closed": ("mjx closed", closed_loop(config._replace(plant="mjx"), base)),
@@ -191,8 +194,11 @@ for n in args.legs:
         if key == "jax-pallas" and jax.default_backend() == "cpu":
             print("  jax pallas: skipped (a GPU kernel; on CPU it would run in Pallas' interpreter)")
             continue
+        if key == "jax-default" and not jaxleg.compiler_options():
+            continue  # the same program as jax closed
         try:
-            compile_s, run_s, (ok, final) = timed(fn, legs)
+            compile_s, run_s, (ok, final) = timed(fn, legs, options=None if key == "jax-default" else
+                                                  jaxleg.compiler_options())
         except Exception as error:  # a benchmark reports a variant that cannot run and goes on
             print(f"  {name:11s} {n:7d} legs: FAILED {type(error).__name__}: {str(error)[:2000]}", flush=True)
             continue
@@ -202,7 +208,7 @@ for n in args.legs:
         print(f"  {name:11s} {n:7d} legs: {rows[-1]['steps_per_s']:.3g} leg steps/s, compile {compile_s:.1f} s, "
               f"run {run_s:.2f} s, {rows[-1]['finite']}/{n} finite, final rel. error p50 "
               f"{np.median(finals[name]):.3g}", flush=True)
-    for name in ("jax unrolled", "jax pallas", "mjx closed"):
+    for name in ("jax default", "jax unrolled", "jax pallas", "mjx closed"):
         if name in finals and "jax closed" in finals:
             print(f"  final rel. error, {name} against jax closed, same legs: max |difference| "
                   f"{np.max(np.abs(finals[name] - finals['jax closed'])):.2g}", flush=True)

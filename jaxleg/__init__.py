@@ -102,6 +102,7 @@ from jaxleg._tuning import loss as tuning_loss
 from jaxleg._tuning import training_legs as tuning_legs
 from jaxleg._tuning import tunable_from as tunable_from
 from jaxleg._tuning import tune as tune
+from jaxleg._xla import compiler_options as compiler_options
 from jaxleg._trajectories import Quintic as Quintic
 from jaxleg._trajectories import Reference as Reference
 from jaxleg._trajectories import default_multisine as default_multisine
@@ -154,6 +155,7 @@ __all__ = [
     "com_basis",
     "com_parameters",
     "com_regressor",
+    "compiler_options",
     "composite",
     "control",
     "coriolis_matrix",

@@ -197,7 +197,7 @@ def simulate(args) -> dict:
     operands = (p_true, p_nom, ref, settings, key, None, mjx_model)
 
     start = time.perf_counter()
-    compiled = jaxleg.rollout.lower(config, *operands).compile()
+    compiled = jaxleg.rollout.lower(config, *operands).compile(jaxleg.compiler_options())
     compile_s = time.perf_counter() - start
     start = time.perf_counter()
     log = jax.block_until_ready(compiled(*operands))

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import _controllers, _inertia, _physical, _plant
+from jaxleg import _controllers, _inertia, _physical, _plant, _xla
 from jaxleg._closed_loop import LoopConfig
 from jaxleg._controllers import Model
 
@@ -167,7 +167,7 @@ def trajectory_fit(config: LoopConfig, model: Model, q, qd, tau, *, theta0=None,
                                                                                  optax.adam(learning_rate))
     value_and_grad = optax.value_and_grad_from_state(loss) if method == "lbfgs" else jax.value_and_grad(loss)
 
-    @jax.jit
+    @_xla.jit
     def step(x, opt_state):
         if method == "lbfgs":
             value, grad = value_and_grad(x, state=opt_state)

@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import _closed_loop, _perturb
+from jaxleg import _closed_loop, _perturb, _xla
 from jaxleg._closed_loop import LoopConfig, LoopSettings
 from jaxleg._io import write_atomic
 from jaxleg._params import LegParams
@@ -185,7 +185,7 @@ def _programs(config: MonteCarloConfig, p_nom, reference, settings, mjx_model) -
 
     def on_devices(fn, specs):
         # check_vma off: MJX's step loops carry fields (qacc_warmstart) that start device-invariant
-        return jax.jit(jax.shard_map(jax.vmap(fn, in_axes=tuple(None if s == shared_spec else 0 for s in specs)),
+        return _xla.jit(jax.shard_map(jax.vmap(fn, in_axes=tuple(None if s == shared_spec else 0 for s in specs)),
                                      mesh=mesh, in_specs=specs, out_specs=legs_spec, check_vma=False))
 
     segments = {}
@@ -194,7 +194,7 @@ def _programs(config: MonteCarloConfig, p_nom, reference, settings, mjx_model) -
         if n not in segments:
             specs = (shared_spec,) + (legs_spec,) * 3
             if config.kernel == "pallas":
-                segments[n] = jax.jit(jax.shard_map(lambda k0, *leg: segment_kernel(n, k0, *leg), mesh=mesh,
+                segments[n] = _xla.jit(jax.shard_map(lambda k0, *leg: segment_kernel(n, k0, *leg), mesh=mesh,
                                                     in_specs=specs, out_specs=legs_spec, check_vma=False))
             else:
                 segments[n] = on_devices(lambda k0, *leg: segment_leg(n, k0, *leg), specs)

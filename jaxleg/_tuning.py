@@ -12,14 +12,13 @@ and torque limits enter the loss as penalties.
 
 from __future__ import annotations
 
-import functools
 from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import _closed_loop, _controllers, _perturb
+from jaxleg import _closed_loop, _controllers, _perturb, _xla
 from jaxleg._closed_loop import LoopConfig, LoopSettings
 from jaxleg._params import LegParams
 from jaxleg._trajectories import MultiSine
@@ -66,7 +65,7 @@ def apply(tunable: Tunable, reference: MultiSine, settings: LoopSettings) -> tup
             settings._replace(gains=gains, forgetting=forgetting, p0=jnp.exp(tunable.log_p0)))
 
 
-@functools.partial(jax.jit, static_argnums=1)
+@_xla.jit(static_argnums=1)
 def _value_and_grad(tunable, config, p_nom, reference, settings, legs, keys):
     return jax.value_and_grad(loss)(tunable, config, p_nom, reference, settings, legs, keys)
 
@@ -159,7 +158,7 @@ def tune(config: TuneConfig, p_nom: LegParams, reference: MultiSine, settings: L
         raise ValueError(f"learning_rate = {learning_rate!r}; expected > 0")
     optimiser = optax.chain(optax.zero_nans(), optax.clip_by_global_norm(10.0), optax.adam(learning_rate))
 
-    @jax.jit
+    @_xla.jit
     def update(tunable, opt_state, grad):
         updates, opt_state = optimiser.update(grad, opt_state, tunable)
         return optax.apply_updates(tunable, updates), opt_state
