@@ -28,8 +28,8 @@ _FIT_SEED = 20240601
 
 @functools.cache
 def _fit_states() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The fixed fit states (q, qd, qdd), each (_N_FIT_STATES, 4) float64: constants of every program,
-    so no random-number generator is compiled for them. Ranges as ``random_states``'."""
+    """The fixed fit states (q, qd, qdd), each (_N_FIT_STATES, 4) float64, drawn as ``random_states``
+    draws them (|q_y_hip| <= 1.2 rad) but by NumPy: constants, so no PRNG is compiled into the loop."""
     rng = np.random.default_rng(_FIT_SEED)
     limit = np.array([np.pi, 1.2, np.pi, np.pi])
     shape = (_N_FIT_STATES, 4)

@@ -4,8 +4,8 @@ XLA's CPU backend emits its fusions through MLIR by default. This leg's
 programs are hundreds of small fusions, and for them jax 0.10's older LLVM
 emitters compile in about half the time and run faster: on the project's 2-core
 CPU the single-leg 10 s ``rollout`` compiles in 5 s instead of 11 s, and the
-batched loop (1 024 legs, float32) runs at 2.8e5 leg steps/s instead of 1.7e5
-(``benchmarks/README.md``). Later XLA releases drop the option (jax 0.11.2
+batched loop (1 024 legs, float32) runs at 3.7e5 to 4.0e5 leg steps/s instead of
+1.8e5 to 2.3e5 (``benchmarks/README.md``). Later XLA releases drop the option (jax 0.11.2
 rejects it), so it is asked for only where the running XLA accepts it.
 """
 
