@@ -52,7 +52,7 @@ def test_leg_map_in_float32_keeps_dtypes_and_values():
 
 def test_scan_operands_are_split_without_num_consts():
     # JAX versions differ in how a scan's params count its operands: num_consts and num_carry (0.10),
-    # num_carry alone, or the operand groups ft_in (0.11: one None per operand, None for an empty group)
+    # num_carry alone, or the operand groups ft_in (0.11; here as tuples of one None per operand)
     m, v, k = (x[0] for x in _mixed_args(1, jnp.float64))
     closed = jax.make_jaxpr(_mixed)(m, v, k)
     scans = [e for e in closed.jaxpr.eqns if e.primitive.name == "scan"]
@@ -65,7 +65,7 @@ def test_scan_operands_are_split_without_num_consts():
         trees = tuple((None,) * n if n else None for n in (n_consts, n_carry, len(ins) - n_consts - n_carry))
         assert _kernel._scan_layout({**without, "num_carry": n_carry}, ins, body) == (n_consts, n_carry)
         assert _kernel._scan_layout({**without, "ft_in": trees}, ins, body) == (n_consts, n_carry)
-        with pytest.raises(NotImplementedError, match="scan with parameters"):
+        with pytest.raises(NotImplementedError, match=f"a scan with {len(ins)} operands and parameters"):
             _kernel._scan_layout(without, ins, body)
 
 
