@@ -1,6 +1,6 @@
 """Closed-loop throughput: the JAX plant, the MJX plant (closed and open loop) and mujoco.rollout, one process.
 
-    python benchmarks/throughput.py --legs 256 1024 --duration 1            # this CPU
+    python benchmarks/throughput.py --legs 256 1024 --duration 1 --cpu-devices 2   # this CPU
     python benchmarks/throughput.py --legs 16384 65536 --duration 10 --threads 16   # a GPU host
 
 Rows (leg plant steps per second = legs x control steps x substeps / wall s, best of --repeat):
@@ -8,6 +8,8 @@ Rows (leg plant steps per second = legs x control steps x substeps / wall s, bes
                vmapped over perturbed legs, reduced to per-leg statistics on the device
   jax default  the same compiled with XLA's default options instead of jaxleg.compiler_options()
                (every other row's); only where those options are not empty
+  jax sharded  the same with the legs split over all JAX devices (shard_map); on CPU, with
+               --cpu-devices 2, one device per core as mujoco.rollout's 2 threads
   jax unrolled the same with LoopConfig(unroll=True): RK4 stages written out
   jax pallas   the same loop by jaxleg.rollout_legs: each control step of a block of 128 legs is one
                Pallas kernel (GPU only; legs a multiple of 128)
@@ -30,14 +32,16 @@ parser.add_argument("--legs", type=int, nargs="+", default=[256, 1024])
 parser.add_argument("--duration", type=float, default=1.0, help="simulated s per episode")
 parser.add_argument("--dtype", choices=("float32", "float64"), default="float32")
 parser.add_argument("--threads", type=int, default=2, help="mujoco.rollout threads")
+parser.add_argument("--cpu-devices", type=int, default=1, help="split the CPU into this many JAX devices")
 parser.add_argument("--repeat", type=int, default=2)
 parser.add_argument("--skip", nargs="*", default=[],
-                    choices=("jax", "jax-default", "jax-unrolled", "jax-pallas", "mjx-closed", "mjx-open", "rollout"))
+                    choices=("jax", "jax-default", "jax-sharded", "jax-unrolled", "jax-pallas", "mjx-closed", "mjx-open", "rollout"))
 parser.add_argument("--peak-flops", type=float, default=None,
                     help="the device's peak float32/64 (non-tensor) FLOP/s, for the %% of limit column")
 parser.add_argument("--out", default=None, help="write the rows as JSON here")
 args = parser.parse_args()
 jax.config.update("jax_enable_x64", args.dtype == "float64")
+jax.config.update("jax_num_cpu_devices", args.cpu_devices)
 
 import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
@@ -68,19 +72,30 @@ def timed(fn, *operands, options=None):
     return compile_s, best, out
 
 
+def leg_keys(legs):
+    return jax.random.split(jax.random.key(1), legs.mass.shape[0])
+
+
 def closed_loop(loop, mjx_model=None):
-    def run(legs):
+    def run(legs, keys=None):
         def one(p, key):
             log = jaxleg.rollout(loop, p, p_nom, ref, settings, key, None, mjx_model)
             ok = ~log.diverged[-1] & jnp.all(jnp.isfinite(log.q[-1]))
             return ok, log.rel_error[-1]
-        keys = jax.random.split(jax.random.key(1), legs.mass.shape[0])
-        return jax.vmap(one)(legs, keys)
+        return jax.vmap(one)(legs, leg_keys(legs) if keys is None else keys)
     return run
 
 
+def sharded(run):
+    """run(legs, keys) with the legs and their keys split evenly over all JAX devices."""
+    mesh = jax.sharding.Mesh(np.array(jax.devices()), ("legs",))
+    spec = jax.sharding.PartitionSpec("legs")
+    split = jax.shard_map(run, mesh=mesh, in_specs=(spec, spec), out_specs=spec, check_vma=False)
+    return lambda legs: split(legs, leg_keys(legs))
+
+
 def pallas_loop(legs):
-    keys = jax.random.split(jax.random.key(1), legs.mass.shape[0])
+    keys = leg_keys(legs)
     state = jax.vmap(lambda p, k: jaxleg.initial_state(config, p, p_nom, ref, settings, k))(legs, keys)
     state, log = jaxleg.rollout_legs(config, legs, p_nom, ref, settings, state, 0)
     return ~log.diverged[:, -1] & jnp.all(jnp.isfinite(log.q[:, -1]), axis=-1), log.rel_error[:, -1]
@@ -183,6 +198,7 @@ for n in args.legs:
     legs = jaxleg.perturb(jax.random.key(0), p_nom, n, com_spread=0.2)
     variants = {"jax": ("jax closed", closed_loop(config)),
                 "jax-default": ("jax default", closed_loop(config)),
+                "jax-sharded": ("jax sharded", sharded(closed_loop(config))),
                 "jax-unrolled": ("jax unrolled", closed_loop(config._replace(unroll=True))),
                 "jax-pallas": ("jax pallas", pallas_loop),
                 "mjx-closed": ("mjx closed", closed_loop(config._replace(plant="mjx"), base)),
@@ -196,6 +212,8 @@ for n in args.legs:
             continue
         if key == "jax-default" and not jaxleg.compiler_options():
             continue  # the same program as jax closed
+        if key == "jax-sharded" and (jax.device_count() == 1 or n % jax.device_count()):
+            continue
         try:
             compile_s, run_s, (ok, final) = timed(fn, legs, options=None if key == "jax-default" else
                                                   jaxleg.compiler_options())
@@ -208,7 +226,7 @@ for n in args.legs:
         print(f"  {name:11s} {n:7d} legs: {rows[-1]['steps_per_s']:.3g} leg steps/s, compile {compile_s:.1f} s, "
               f"run {run_s:.2f} s, {rows[-1]['finite']}/{n} finite, final rel. error p50 "
               f"{np.median(finals[name]):.3g}", flush=True)
-    for name in ("jax default", "jax unrolled", "jax pallas", "mjx closed"):
+    for name in ("jax default", "jax sharded", "jax unrolled", "jax pallas", "mjx closed"):
         if name in finals and "jax closed" in finals:
             print(f"  final rel. error, {name} against jax closed, same legs: max |difference| "
                   f"{np.max(np.abs(finals[name] - finals['jax closed'])):.2g}", flush=True)
