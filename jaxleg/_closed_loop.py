@@ -15,7 +15,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import _controllers, _estimators, _inertia, _kernel, _mjx_plant, _newton_euler, _physical, _plant
+from jaxleg import (_controllers, _estimators, _inertia, _kernel, _mjx_plant, _newton_euler, _physical, _plant,
+                    _regressors)
 from jaxleg._controllers import Gains, Model
 from jaxleg._params import LegParams, replace_unchecked
 from jaxleg._plant import PlantEffects
@@ -28,12 +29,13 @@ _FIT_SEED = 20240601
 
 @functools.cache
 def _fit_states() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The fixed fit states (q, qd, qdd), each (_N_FIT_STATES, 4) float64, drawn as ``random_states``
-    draws them (|q_y_hip| <= 1.2 rad) but by NumPy: constants, so no PRNG is compiled into the loop."""
+    """The fixed fit states (q, qd, qdd), each (_N_FIT_STATES, 4) float64, in ``random_states``' ranges
+    but drawn by NumPy: constants, so no PRNG is compiled into the loop."""
     rng = np.random.default_rng(_FIT_SEED)
-    limit = np.array([np.pi, 1.2, np.pi, np.pi])
+    limit = np.array([np.pi, _regressors.Q_Y_MAX, np.pi, np.pi])
     shape = (_N_FIT_STATES, 4)
-    return rng.uniform(-1, 1, shape) * limit, rng.uniform(-3, 3, shape), rng.uniform(-10, 10, shape)
+    return (rng.uniform(-1, 1, shape) * limit, rng.uniform(-_regressors.QD_MAX, _regressors.QD_MAX, shape),
+            rng.uniform(-_regressors.QDD_MAX, _regressors.QDD_MAX, shape))
 
 
 class LoopConfig(NamedTuple):

@@ -165,10 +165,9 @@ def torque_columns(p: LegParams, pis: jax.Array, q: jax.Array, qd: jax.Array, qd
     """(4, k) N m: column j the torque of the leg whose inertial parameters are pis[:, j], pis (20, k).
 
     tau is linear in pi, so with pis = B this is the regressor of theta in pi = B theta.
-    The frames are computed once; only the wrenches are vmapped over the k columns.
+    Only what depends on pi (the wrenches) is batched over the k columns; the frames are not.
     """
-    frames = _frames(p, q)
-    return jax.vmap(lambda pi: _rnea(frames, _links(pi), p.gravity, qd, qdd), in_axes=1, out_axes=1)(pis)
+    return jax.vmap(lambda pi: inverse_dynamics_pi(p, pi, q, qd, qdd), in_axes=1, out_axes=1)(pis)
 
 
 def inertial_regressor_ne(p: LegParams, q: jax.Array, qd: jax.Array, qdd: jax.Array) -> jax.Array:

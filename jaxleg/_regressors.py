@@ -98,14 +98,18 @@ class Identifiability(NamedTuple):
     base: jax.Array  # (20, 20) right singular vectors; rows [:rank] span the identifiable combinations
 
 
-def random_states(key: jax.Array, n: int, dtype=None, *, q_y_max: float = 1.2):
-    """n random (q, qd, qdd), each (n, 4), with |q_y_hip| <= q_y_max rad, away from gimbal lock."""
+Q_Y_MAX, QD_MAX, QDD_MAX = 1.2, 3.0, 10.0  # rad, rad/s, rad/s^2: the ranges of random_states
+
+
+def random_states(key: jax.Array, n: int, dtype=None, *, q_y_max: float = Q_Y_MAX):
+    """n random (q, qd, qdd), each (n, 4), with |q_y_hip| <= q_y_max rad, away from gimbal lock,
+    |qd| <= QD_MAX and |qdd| <= QDD_MAX."""
     dtype = jnp.zeros(()).dtype if dtype is None else dtype
     kq, kqd, kqdd = jax.random.split(key, 3)
     limit = jnp.array([jnp.pi, q_y_max, jnp.pi, jnp.pi], dtype)
     q = jax.random.uniform(kq, (n, 4), dtype, -1.0, 1.0) * limit
-    qd = jax.random.uniform(kqd, (n, 4), dtype, -3.0, 3.0)
-    qdd = jax.random.uniform(kqdd, (n, 4), dtype, -10.0, 10.0)
+    qd = jax.random.uniform(kqd, (n, 4), dtype, -QD_MAX, QD_MAX)
+    qdd = jax.random.uniform(kqdd, (n, 4), dtype, -QDD_MAX, QDD_MAX)
     return q, qd, qdd
 
 
