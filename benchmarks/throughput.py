@@ -11,8 +11,8 @@ Rows (leg plant steps per second = legs x control steps x substeps / wall s, bes
   jax sharded  the same with the legs split over all JAX devices (shard_map); on CPU, with
                --cpu-devices 2, one device per core as mujoco.rollout's 2 threads
   jax unrolled the same with LoopConfig(unroll=True): RK4 stages written out
-  jax pallas   the same loop by jaxleg.rollout_legs: each control step of a block of 128 legs is one
-               Pallas kernel (GPU only; legs a multiple of 128)
+  jax pallas   the same loop by jaxleg.rollout_legs: each control step of a block of 128 legs runs as
+               five Pallas kernels (GPU only; legs a multiple of 128)
   mjx closed   the same rollout with the MJX plant (LoopConfig(plant="mjx"))
   mjx open     MJX alone: a PD torque (the CTC gains times M's diagonal) per 10 ms hold, then 10
                mjx.step; no model, no estimator

@@ -105,7 +105,7 @@ def _parser() -> argparse.ArgumentParser:
                     help="legs per vectorised block, a divisor of --chunk (0: chunk / devices); fix it for "
                          "bit-identical results on any number of devices")
     mc.add_argument("--kernel", choices=("xla", "pallas"), default="xla",
-                    help="'pallas': each control step of a block of legs is one Pallas kernel (GPU; no noise, "
+                    help="'pallas': each control step of a block of legs runs as a few Pallas kernels (GPU; no noise, "
                          "jax plant)")
     mc.add_argument("--mass-spread", type=_number("--mass-spread", float, 0.0, 0.95, closed=(True, False)),
                     default=0.0, metavar="F")

@@ -406,7 +406,7 @@ def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, 
 
 def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, settings: LoopSettings,
                  state: LoopState, k0, *, block: int = 128, interpret: bool = False) -> tuple[LoopState, Log]:
-    """``rollout_segment`` for a batch of legs, each control step one Pallas kernel (``jaxleg.leg_map``).
+    """``rollout_segment`` for a batch of legs, each control step a few Pallas kernels (``jaxleg.leg_map``).
 
     p_true and state lead with the legs axis (a multiple of block, or fewer legs
     than block and a power of 2); so does the returned Log, whose fields t, qd,

@@ -119,7 +119,7 @@ class MonteCarloConfig(NamedTuple):
     mass_spread: float = 0.0
     inertia_spread: float = 0.0
     distribution: str = "uniform"
-    kernel: str = "xla"  # "xla": the rollout vmapped; "pallas": each control step one Pallas kernel (GPU)
+    kernel: str = "xla"  # "xla": the rollout vmapped; "pallas": each control step a few Pallas kernels (GPU)
 
     def validate(self) -> "MonteCarloConfig":
         """Raise ValueError naming the first bad field; return self."""

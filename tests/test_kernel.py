@@ -69,10 +69,52 @@ def test_scan_operands_are_split_without_num_consts():
             _kernel._scan_layout(without, ins, body)
 
 
+def _kernels(fn, *args, **kwargs) -> int:
+    jaxpr = jax.make_jaxpr(lambda *a: _kernel.leg_map(fn, *a, **kwargs))(*args).jaxpr
+    return sum(eqn.primitive.name == "pallas_call" for eqn in jaxpr.eqns)
+
+
+@pytest.mark.parametrize("max_ops", [1, 10, 40])
+def test_a_program_cut_into_several_kernels_equals_vmap(max_ops):
+    # Bools, loop carries and gathered values cross the cuts; "three" depends on no input (no kernel makes it).
+    def fn(m, v, k):
+        out = _mixed(m, v, k)
+        return {**out, "three": jnp.full(2, 3.0, v.dtype), "positive": out["c"] > 0}
+
+    args = _mixed_args(8, jnp.float64)
+    got = _kernel.leg_map(fn, *args, backend="pallas", block=4, interpret=True, max_ops=max_ops)
+    _assert_trees_close(got, jax.vmap(fn)(*args), rtol=1e-12, atol=1e-14)
+    assert _kernels(fn, *args, backend="pallas", block=4, interpret=True, max_ops=max_ops) > 1
+    assert _kernels(fn, *args, backend="pallas", block=4, interpret=True, max_ops=10**6) == 1
+
+
+def test_cuts_keep_runs_within_max_ops_and_cut_where_fewest_values_are_live():
+    def fn(x):
+        for _ in range(6):  # a chain: one value live after each step
+            x = x * 2.0
+        ys = [x + float(i) for i in range(6)]  # a fan-out: x and the ys live
+        total = ys[0]
+        for y in ys[1:]:
+            total = total + y
+        return total
+
+    jaxpr = jax.make_jaxpr(fn)(1.0).jaxpr
+    assert len(jaxpr.eqns) == 17
+    cuts = _kernel._cuts(jaxpr.eqns, jaxpr.outvars, set(), max_ops=10)
+    assert cuts[0] == 0 and cuts[-1] == 17 and all(a < b for a, b in zip(cuts, cuts[1:]))
+    assert all(b - a <= 10 for a, b in zip(cuts, cuts[1:]))
+    assert cuts[1] == 6  # the end of the chain, not the 10th equation, inside the fan-out
+
+    loop = jax.make_jaxpr(lambda x: jax.lax.fori_loop(0, 3, lambda i, c: fn(c), x) + 1.0)(1.0).jaxpr
+    assert _kernel._cuts(loop.eqns, loop.outvars, set(), max_ops=5) == list(range(len(loop.eqns) + 1))
+
+
 def test_leg_map_refuses_what_it_cannot_evaluate():
     x = jnp.ones((4, 3))
     with pytest.raises(NotImplementedError, match="cumsum"):
         _kernel.leg_map(jnp.cumsum, x, backend="xla")
+    with pytest.raises(ValueError, match="max_ops = 0; expected a positive integer"):
+        _kernel.leg_map(jnp.sin, x, backend="xla", max_ops=0)
     with pytest.raises(ValueError, match="backend = 'cuda'"):
         _kernel.leg_map(jnp.sin, x, backend="cuda")
     with pytest.raises(ValueError, match="multiple of block"):
