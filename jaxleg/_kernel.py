@@ -8,14 +8,14 @@ no small matrix products, reductions, gathers or transposes remain, constants
 (the nominal leg, the settings, the reference) are folded into the code, and
 work that is multiplied by a known zero disappears (x * 0 is taken as 0, so a NaN
 times a known zero is not propagated: the loop flags a leg from its state, which this
-leaves alone). Loops in fn (``lax.scan``)
-stay loops. With ``backend="pallas"`` that program runs as a short chain of
-Pallas kernels, each a block of legs' stretch of about ``max_ops`` operations
-held in registers, passing only the values live across each cut through memory
-(Triton's compile time grows faster than a kernel's length: on an H100 with
-jax 0.11.2 the closed loop's control step compiled in 46 s as one kernel, 6 s
-as five); with
-``backend="xla"`` it is left to XLA's fusion.
+leaves alone). Loops in fn (``lax.scan``) stay loops.
+
+With ``backend="pallas"`` that program runs as a short chain of Pallas kernels,
+each one stretch of at most ``max_ops`` operations for a block of legs, held in
+registers; only the values live across a cut go through memory. Triton's
+compile time grows faster than a kernel's length: on an H100 with jax 0.11.2
+the closed loop's control step compiled in 46 s as one kernel, 6 s as five.
+With ``backend="xla"`` the program is left to XLA's fusion.
 
 Only fixed-trip loops, elementwise primitives, shape manipulation, and gathers
 at constant indices are supported: enough for the closed loop's step (see
