@@ -13,6 +13,8 @@ import numpy as np
 
 from jaxleg._io import write_atomic
 
+CPU_CHUNK, GPU_CHUNK = 128, 16384  # the Monte Carlo's default legs per chunk (--chunk 0)
+
 
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors that name the option."""
@@ -98,7 +100,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="CoM distances drawn uniformly within +-F of the nominal leg's")
     mc.add_argument("--tol", type=_number("--tol", float, 0.0, 1.0), default=0.05, metavar="F",
                     help="relative error under which a leg counts as converged")
-    mc.add_argument("--chunk", type=_number("--chunk", int, 0), default=128, metavar="N", help="legs per chunk")
+    mc.add_argument("--chunk", type=_number("--chunk", int, 0, closed=(True, False)), default=0, metavar="N",
+                    help=f"legs per chunk (0: {CPU_CHUNK} on a CPU; on a GPU --legs rounded up to a multiple of 128, "
+                         f"at most {GPU_CHUNK})")
     mc.add_argument("--time-chunk", type=_number("--time-chunk", float, 0.0, closed=(True, False)), default=0.0,
                     metavar="S", help="simulated s per written piece, a multiple of 0.1 s (0: the whole run)")
     mc.add_argument("--block", type=_number("--block", int, 0, closed=(True, False)), default=0, metavar="N",
@@ -248,6 +252,13 @@ def _reference(jaxleg, name, duration, dtype):
             else jaxleg.default_quintic(duration, dtype=dtype))
 
 
+def _auto_chunk(legs: int, platform: str) -> int:
+    """The Monte Carlo's default legs per chunk: small on a CPU, a GPU's fill on an accelerator."""
+    if platform == "cpu":
+        return CPU_CHUNK
+    return min(GPU_CHUNK, -(-legs // 128) * 128)
+
+
 def montecarlo(args) -> dict:
     jax = _setup_jax(args.dtype)
     import jax.numpy as jnp
@@ -258,9 +269,10 @@ def montecarlo(args) -> dict:
     dtype = jnp.dtype(args.dtype)
     p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
     loop = _loop_config(jaxleg, args, max(1, int(round(args.duration / 0.01))))
+    chunk = args.chunk or _auto_chunk(args.legs, jax.default_backend())
     config = _monte_carlo.MonteCarloConfig(
         loop=loop, trajectory=args.trajectory, legs=args.legs, spread=args.spread, forgetting=args.forgetting,
-        tol=args.tol, chunk=args.chunk, dtype=args.dtype, seed=args.seed,
+        tol=args.tol, chunk=chunk, dtype=args.dtype, seed=args.seed,
         time_chunk=int(round(args.time_chunk / loop.control_dt)), block=args.block,
         mass_spread=args.mass_spread, inertia_spread=args.inertia_spread, kernel=args.kernel)
     try:
@@ -303,7 +315,7 @@ def montecarlo(args) -> dict:
         print(f"  {'non-physical estimates':26s} in {nonphysical['legs_fraction']:.3f} of the legs, "
               f"{nonphysical['steps_fraction']:.3f} of the steps")
     print(f"  {'diverged legs':26s} {summary['diverged']}")
-    print(f"  wrote {args.out}/summary.json, montecarlo.png and {-(-args.legs // args.chunk)} chunk files")
+    print(f"  wrote {args.out}/summary.json, montecarlo.png and {-(-args.legs // config.chunk)} chunk files")
     return summary
 
 

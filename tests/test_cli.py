@@ -70,3 +70,11 @@ def test_simulate_writes_log_and_summary(tmp_path):
     assert log["physical"].all() and not log["diverged"].any()  # the consistent estimator, in float32
     np.testing.assert_allclose(log["t"][1] - log["t"][0], 0.01, rtol=1e-5)
     assert (out / "simulate.png").stat().st_size > 10_000
+
+
+def test_monte_carlo_default_chunk_is_small_on_cpu_and_fills_a_gpu_without_much_padding():
+    assert _cli._auto_chunk(65536, "cpu") == _cli.CPU_CHUNK
+    for legs in (1, 256, 1000, 16384, 65536):
+        chunk = _cli._auto_chunk(legs, "gpu")
+        assert chunk % 128 == 0 and chunk <= _cli.GPU_CHUNK  # a whole number of Pallas blocks
+        assert chunk >= min(legs, _cli.GPU_CHUNK) and chunk - legs < 128  # one chunk pads fewer than 128 legs
