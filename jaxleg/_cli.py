@@ -291,8 +291,8 @@ def montecarlo(args) -> dict:
     ref = _reference(jaxleg, args.trajectory, args.duration, dtype)
     try:
         stats, timing = _monte_carlo.run_monte_carlo(config, p_nom, ref, settings, args.out)
-    except ValueError as error:
-        _fail("montecarlo", "--out", str(error))
+    except ValueError as error:  # the folder, or a block the Pallas kernels cannot take
+        _fail("montecarlo", "--block" if str(error).startswith("MonteCarloConfig.block") else "--out", str(error))
     summary = _monte_carlo.summarise(stats, config, settings, timing, _versions())
     write_atomic(args.out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
     _monte_carlo.plot_summary(stats, config, args.out)

@@ -240,20 +240,20 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
     from tqdm.auto import tqdm
 
     config.validate()
+    loop, devices = config.loop, jax.device_count()
+    block = config.block or -(-config.chunk // devices)
+    if config.kernel == "pallas" and block % PALLAS_BLOCK and block & (block - 1):
+        raise ValueError(f"MonteCarloConfig.block = {block} legs per device with kernel 'pallas'; expected a "
+                         f"multiple of {PALLAS_BLOCK} or a power of 2 (set chunk or block)")
     out = Path(out)
     _check_folder(out, config, settings)
-    loop, devices = config.loop, jax.device_count()
     legs_all = _perturb.perturb(jax.random.key(config.seed), p_nom, config.legs, com_spread=config.spread,
                                 mass_spread=config.mass_spread, inertia_spread=config.inertia_spread,
                                 distribution=config.distribution)
     noise_key = jax.random.fold_in(jax.random.key(config.seed), 1)
     mjx_model = _closed_loop.mjx_base_model(p_nom, loop) if loop.plant == "mjx" else None
     programs = _programs(config, p_nom, reference, settings, mjx_model)
-    block = config.block or -(-config.chunk // devices)
     width = block * devices  # legs per round: one block on each device
-    if config.kernel == "pallas" and block % PALLAS_BLOCK and block & (block - 1):
-        raise ValueError(f"MonteCarloConfig.block = {block} legs per device with kernel 'pallas'; expected a "
-                         f"multiple of {PALLAS_BLOCK} or a power of 2 (set chunk or block)")
     span = config.time_chunk or loop.n_steps
     times = [(k0, min(span, loop.n_steps - k0)) for k0 in range(0, loop.n_steps, span)]
     n_chunks = -(-config.legs // config.chunk)

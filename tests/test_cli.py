@@ -19,6 +19,7 @@ from jaxleg import _cli
     ("montecarlo", ["--kernel", "pallas", "--q-noise", "1e-3"], "--kernel"),
     ("montecarlo", ["--kernel", "pallas", "--plant", "mjx"], "--kernel"),
     ("montecarlo", ["--kernel", "cuda"], "--kernel"),
+    ("montecarlo", ["--kernel", "pallas", "--legs", "6", "--chunk", "6", "--duration", "0.1"], "--block"),
 ] + [("simulate", argv, option) for argv, option in [
     (["--duration", "-1"], "--duration"),
     (["--duration", "abc"], "--duration"),

@@ -152,3 +152,4 @@ def test_pallas_kernel_refuses_noise_and_the_mjx_plant(tmp_path):
     with pytest.raises(ValueError, match="MonteCarloConfig.block = 6"):
         _monte_carlo.run_monte_carlo(_mc_config(kernel="pallas", legs=6, chunk=6), p_nom, ref,
                                      jaxleg.LoopSettings.default(), tmp_path / "block", progress=False)
+    assert not (tmp_path / "block").exists()  # refused before its folder pins a configuration
