@@ -253,10 +253,11 @@ def _reference(jaxleg, name, duration, dtype):
 
 
 def _auto_chunk(legs: int, platform: str) -> int:
-    """The Monte Carlo's default legs per chunk: small on a CPU, a GPU's fill on an accelerator."""
+    """The Monte Carlo's default legs per chunk: small on a CPU, a GPU's fill of whole Pallas blocks elsewhere."""
+    from jaxleg._monte_carlo import PALLAS_BLOCK
     if platform == "cpu":
         return CPU_CHUNK
-    return min(GPU_CHUNK, -(-legs // 128) * 128)
+    return min(GPU_CHUNK, -(-legs // PALLAS_BLOCK) * PALLAS_BLOCK)
 
 
 def montecarlo(args) -> dict:

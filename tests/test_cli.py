@@ -74,8 +74,9 @@ def test_simulate_writes_log_and_summary(tmp_path):
 
 
 def test_monte_carlo_default_chunk_is_small_on_cpu_and_fills_a_gpu_without_much_padding():
+    from jaxleg._monte_carlo import PALLAS_BLOCK
     assert _cli._auto_chunk(65536, "cpu") == _cli.CPU_CHUNK
     for legs in (1, 256, 1000, 16384, 65536):
         chunk = _cli._auto_chunk(legs, "gpu")
-        assert chunk % 128 == 0 and chunk <= _cli.GPU_CHUNK  # a whole number of Pallas blocks
-        assert chunk >= min(legs, _cli.GPU_CHUNK) and chunk - legs < 128  # one chunk pads fewer than 128 legs
+        assert chunk % PALLAS_BLOCK == 0 and chunk <= _cli.GPU_CHUNK  # a whole number of Pallas blocks
+        assert chunk >= min(legs, _cli.GPU_CHUNK) and chunk - legs < PALLAS_BLOCK  # one chunk pads less than a block
