@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxleg import (_controllers, _estimators, _inertia, _kernel, _mjx_plant, _newton_euler, _physical, _plant,
-                    _regressors)
+                    _regressors, _xla)
 from jaxleg._controllers import Gains, Model
 from jaxleg._params import LegParams, replace_unchecked
 from jaxleg._plant import PlantEffects
@@ -238,12 +238,15 @@ def _leg_setup(config: LoopConfig, model: Model, truth: _Truth, p_true, settings
                 theta_after=true_theta(config, model, p_payload, truth), p_payload=p_payload)
 
 
+def _estimator(config: LoopConfig, settings: LoopSettings) -> _estimators.Estimator:
+    return _estimators.make_estimator(config.estimator, forgetting=settings.forgetting, noise=settings.noise_weight,
+                                      p0=settings.p0, max_trace=settings.max_trace)
+
+
 def _setup(config: LoopConfig, p_true, p_nom, reference, settings: LoopSettings, mjx_model) -> _Setup:
     model = _controllers.make_model(config.params, p_nom)
     truth = _truth(model)
-    estimator = _estimators.make_estimator(config.estimator, forgetting=settings.forgetting,
-                                           noise=settings.noise_weight, p0=settings.p0,
-                                           max_trace=settings.max_trace)
+    estimator = _estimator(config, settings)
     leg = _leg_setup(config, model, truth, p_true, settings)
     p_payload = leg["p_payload"]
     plant_models = ()
@@ -425,10 +428,11 @@ def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams, refere
     if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((p_nom, reference, settings))):
         raise ValueError("p_nom, reference and settings: expected concrete arrays for rollout_legs, not traced ones "
                          "(close over them instead of passing them into jit)")
-    with jax.ensure_compile_time_eval():
-        shared = _setup(config, p_nom, p_nom, reference, settings, None)
+    # One program compiled and run now (op by op it compiled some 160 small ones); the kernels fold its results in.
+    arrays = jax.jit(lambda: _setup(config, p_nom, p_nom, reference, settings, None)._replace(estimator=()))
+    shared = arrays.lower().compile(_xla.compiler_options())()._replace(estimator=_estimator(config, settings))
     # The legs' parameters come from the fit computed in the program, as rollout_segment's do, so that both
-    # paths round alike (shared.truth, computed eagerly, differs in the last bits).
+    # paths round alike (shared.truth, computed before the program, differs in the last bits).
     truth = _truth(shared.model)
     per_leg = jax.vmap(lambda p: _leg_setup(config, shared.model, truth, p, settings))(p_true)
 
