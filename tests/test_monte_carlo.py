@@ -162,19 +162,20 @@ jax.config.update("jax_enable_x64", True)
 import jaxleg
 from jaxleg import _monte_carlo
 config = _monte_carlo.MonteCarloConfig(loop=jaxleg.LoopConfig(n_steps=30), trajectory="multisine", legs=10,
-    spread=0.2, forgetting=1.0, tol=0.05, chunk=8, dtype="float64", seed=5, block=2)
+    spread=0.2, forgetting=1.0, tol=0.05, chunk=8, dtype="float64", seed=5, block=2, kernel=sys.argv[2])
 stats, _ = _monte_carlo.run_monte_carlo(config, jaxleg.LegParams.default(), jaxleg.default_multisine(),
     jaxleg.LoopSettings.default(p0=1e4), sys.argv[1], progress=False)
 print(json.dumps({"devices": jax.device_count(), "theta": np.asarray(stats.rel_error).tolist()}))
 """
 
 
-def test_sharded_over_4_cpu_devices_equals_one_device(tmp_path):
+@pytest.mark.parametrize("kernel", _monte_carlo.KERNELS)
+def test_sharded_over_4_cpu_devices_equals_one_device(tmp_path, kernel):
     results = []
     for count in (1, 4):
         env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={count}"}
-        done = subprocess.run([sys.executable, "-c", SHARDED, str(tmp_path / str(count))], capture_output=True,
-                              text=True, env=env, timeout=600)
+        done = subprocess.run([sys.executable, "-c", SHARDED, str(tmp_path / str(count)), kernel],
+                              capture_output=True, text=True, env=env, timeout=600)
         assert done.returncode == 0, done.stderr[-2000:]
         results.append(json.loads(done.stdout.strip().splitlines()[-1]))
     assert [r["devices"] for r in results] == [1, 4]
