@@ -107,7 +107,7 @@ def _parser() -> argparse.ArgumentParser:
                     metavar="S", help="simulated s per written piece, a multiple of 0.1 s (0: the whole run)")
     mc.add_argument("--block", type=_number("--block", int, 0, closed=(True, False)), default=0, metavar="N",
                     help="legs per vectorised block, a divisor of --chunk (0: chunk / devices); fix it for "
-                         "bit-identical results on any number of devices")
+                         "bit-identical results on any number of devices (float32 on a CPU: any number above one)")
     mc.add_argument("--kernel", choices=("xla", "pallas"), default="xla",
                     help="'pallas': each control step of a block of legs runs as a few Pallas kernels (GPU; no noise, "
                          "jax plant)")

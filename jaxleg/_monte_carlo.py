@@ -5,7 +5,13 @@ The legs are cut into chunks of ``chunk`` legs and the run into chunks of
 of a chunk are split into blocks of ``block`` legs, the blocks sharded over all
 ``jax.devices()`` (``shard_map``) and each block vmapped, so every leg is
 computed by the same program whatever the number of devices: results are bit
-for bit those of one device. After each piece the loop's state and the
+for bit those of one device. One exception, measured with jax 0.10.2: in float32
+on a CPU with ``compiler_options()`` (XLA's older fusion emitters), one device and
+several agree only to float32's rounding, which the adaptive loop grows to about
+1e-5 in the final relative errors. XLA compiles a one-device program unpartitioned,
+and those emitters then make slightly different code. Any two counts above one
+still agree bit for bit, as do all counts in float64 or with XLA's default options.
+After each piece the loop's state and the
 statistics so far are written to ``DIR`` atomically (temporary file, then
 rename); a rerun with the same folder and configuration resumes from there, so
 an interruption loses at most the piece in flight. ``DIR/config.json`` pins the
