@@ -11,11 +11,12 @@ several agree only to float32's rounding, which the adaptive loop grows to about
 1e-5 in the final relative errors. XLA compiles a one-device program unpartitioned,
 and those emitters then make slightly different code. Any two counts above one
 still agree bit for bit, as do all counts in float64 or with XLA's default options.
-After each piece the loop's state and the
-statistics so far are written to ``DIR`` atomically (temporary file, then
-rename); a rerun with the same folder and configuration resumes from there, so
-an interruption loses at most the piece in flight. ``DIR/config.json`` pins the
-configuration and the loop settings: a folder written under others is refused.
+
+After each piece the loop's state and the statistics so far are written to
+``DIR`` atomically (temporary file, then rename); a rerun with the same folder
+and configuration resumes from there, so an interruption loses at most the
+piece in flight. ``DIR/config.json`` pins the configuration and the loop
+settings: a folder written under others is refused.
 """
 
 from __future__ import annotations
