@@ -63,8 +63,8 @@ def main(argv=None) -> int:
     parser.add_argument("--devices", type=int, nargs="+", default=[1, 2], help="device counts, the first the baseline")
     parser.add_argument("--out", type=Path, default=Path("runs/scaling"))
     args, rest = parser.parse_known_args(argv)
-    if any(n < 1 for n in args.devices):
-        parser.error(f"argument --devices: {args.devices}; expected positive counts")
+    if any(n < 1 for n in args.devices) or len(set(args.devices)) < len(args.devices):
+        parser.error(f"argument --devices: {args.devices}; expected distinct positive counts")
     mc = _cli._parser().parse_args(["montecarlo", *rest])  # refuses a bad option as the command does
     platform, available = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True,
                                          check=True).stdout.split()

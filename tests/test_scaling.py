@@ -45,8 +45,9 @@ def test_difference_tells_equal_from_unequal_statistics():
 
 
 def test_bad_options_are_refused_naming_them(tmp_path):
-    done = _run("--devices", "0", "--out", str(tmp_path))
-    assert done.returncode == 2 and "--devices" in done.stderr
+    for counts in (["0"], ["2", "2"]):
+        done = _run("--devices", *counts, "--out", str(tmp_path))
+        assert done.returncode == 2 and "--devices" in done.stderr and "distinct positive" in done.stderr
     done = _run("--devices", "1", "3", "--out", str(tmp_path), "--legs", "8", "--chunk", "8")
     assert done.returncode == 2 and "--chunk" in done.stderr and "multiple of 3" in done.stderr
     done = _run("--out", str(tmp_path), "--legs", "-4")
