@@ -28,7 +28,7 @@ import numpy as np
 
 from jaxleg import _cli
 from jaxleg._io import write_atomic
-from jaxleg._monte_carlo import LegStats
+from jaxleg._monte_carlo import read_stats
 
 PROBE = "import jax; print(jax.default_backend(), jax.device_count())"
 
@@ -42,20 +42,14 @@ def _env(platform: str, count: int) -> dict:
     return {**os.environ, "CUDA_VISIBLE_DEVICES": ",".join(ids[:count])}
 
 
-def _stats(folder: Path) -> dict:
-    """Every per-leg statistic of a finished run, legs in order."""
-    chunks = [np.load(path) for path in sorted(folder.glob("chunk_*.npz"))]
-    return {field: np.concatenate([c[field] for c in chunks]) for field in LegStats._fields}
-
-
 def _difference(a: dict, b: dict) -> str:
     """'identical' when every field matches bit for bit (NaN where NaN), else the largest difference."""
-    unequal = [f for f in a if not np.array_equal(a[f], b[f], equal_nan=True)]
-    if not unequal:
+    gaps = {f: np.nanmax(np.abs(a[f].astype(float) - b[f].astype(float)), initial=0.0)
+            for f in a if not np.array_equal(a[f], b[f], equal_nan=True)}
+    if not gaps:
         return "identical"
-    worst = max(unequal, key=lambda f: np.nanmax(np.abs(a[f].astype(float) - b[f].astype(float)), initial=0.0))
-    gap = np.nanmax(np.abs(a[worst].astype(float) - b[worst].astype(float)), initial=0.0)
-    return f"differs: {len(unequal)} fields, largest {worst} by {gap:.3g}"
+    worst = max(gaps, key=gaps.get)
+    return f"differs: {len(gaps)} fields, largest {worst} by {gaps[worst]:.3g}"
 
 
 def main(argv=None) -> int:
@@ -95,10 +89,12 @@ def main(argv=None) -> int:
                      "compile_s": summary["compile_s"], "run_s": summary["run_s"],
                      "converged_fraction": summary["converged_fraction"],
                      "final_rel_error_p50": summary["final_rel_error"]["p50"], "diverged": summary["diverged"]})
-    first = _stats(folders[args.devices[0]])
+    n_chunks = -(-mc.legs // chunk)
+    stats = {n: read_stats(folder, n_chunks)._asdict() for n, folder in folders.items()}
     for row in rows:
         row["scaling"] = row["plant_steps_per_s"] / rows[0]["plant_steps_per_s"]
-        row["statistics"] = "baseline" if row is rows[0] else _difference(first, _stats(folders[row["devices"]]))
+        row["statistics"] = ("baseline" if row is rows[0] else
+                             _difference(stats[args.devices[0]], stats[row["devices"]]))
 
     print(f"\n{mc.legs} legs, chunk {chunk}, block {block}, kernel {mc.kernel}, {mc.dtype}, seed {mc.seed}; "
           f"{rows[0]['device_names'][0]}; versions {json.dumps(summary['versions'])}")

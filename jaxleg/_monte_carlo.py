@@ -234,6 +234,16 @@ def _piece_path(out: Path, i: int, j: int) -> Path:
     return out / f"piece_{i:05d}_{j:03d}.npz"
 
 
+def _chunk_path(out: Path, i: int) -> Path:
+    return out / f"chunk_{i:05d}.npz"
+
+
+def read_stats(out: Path, n_chunks: int) -> LegStats:
+    """The per-leg statistics of a finished run in folder out (its n_chunks chunk files), legs in order."""
+    chunks = [np.load(_chunk_path(Path(out), i)) for i in range(n_chunks)]
+    return LegStats(**{k: np.concatenate([c[k] for c in chunks]) for k in LegStats._fields})
+
+
 def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, settings: LoopSettings,
                     out: Path, *, progress: bool = True, after_write: Callable[[int, int], None] | None = None):
     """Run (or resume) the Monte Carlo in folder ``out``; returns (LegStats of all legs, timing dict).
@@ -264,7 +274,7 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
     span = config.time_chunk or loop.n_steps
     times = [(k0, min(span, loop.n_steps - k0)) for k0 in range(0, loop.n_steps, span)]
     n_chunks = -(-config.legs // config.chunk)
-    finished = lambda i: (out / f"chunk_{i:05d}.npz").exists()
+    finished = lambda i: _chunk_path(out, i).exists()
     done = lambda i: len(times) if finished(i) else max(
         (j + 1 for j in range(len(times)) if _piece_path(out, i, j).exists()), default=0)
     bar = tqdm(total=n_chunks * len(times), initial=sum(done(i) for i in range(n_chunks)),
@@ -317,16 +327,14 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
                       **{f"state_{n}": x for n, x in enumerate(leaves)})
             else:
                 stats = _finish(part, loop.n_steps, config.tol, loop.control_dt)
-                _save(out / f"chunk_{i:05d}.npz", legs=np.arange(lo, hi), **stats._asdict())
+                _save(_chunk_path(out, i), legs=np.arange(lo, hi), **stats._asdict())
             if j > 0:
                 _piece_path(out, i, j - 1).unlink(missing_ok=True)
             bar.update()
             if after_write is not None:
                 after_write(i, j)
     bar.close()
-    chunks = [np.load(out / f"chunk_{i:05d}.npz") for i in range(n_chunks)]
-    stats = LegStats(**{k: np.concatenate([c[k] for c in chunks]) for k in LegStats._fields})
-    return stats, {"compile_s": compile_s, "run_s": run_s, "plant_steps": steps}
+    return read_stats(out, n_chunks), {"compile_s": compile_s, "run_s": run_s, "plant_steps": steps}
 
 
 def _pct(x, qs):
