@@ -12,7 +12,7 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 
-from jaxleg import _kinematics
+from jaxleg import _kinematics, _linalg
 from jaxleg._params import LegParams
 
 Lagrangian = Callable[[jax.Array, jax.Array], jax.Array]
@@ -28,13 +28,13 @@ def kinetic_energy(p: LegParams, q: jax.Array, qd: jax.Array) -> jax.Array:
     v_com = jax.jvp(com, (q,), (qd,))[1]
     omega = _kinematics.link_velocities(p, q, qd)[3]
     return 0.5 * (jnp.sum(p.mass * jnp.sum(v_com**2, -1))
-                  + jnp.einsum("li,lij,lj->", omega, p.inertia, omega))
+                  + _linalg.einsum("li,lij,lj->", omega, p.inertia, omega))
 
 
 def potential_energy(p: LegParams, q: jax.Array) -> jax.Array:
     """P = -sum over links of m g.r_c, J."""
     com = _kinematics.forward_kinematics(p, q).com
-    return -jnp.sum(p.mass * (com @ p.gravity))
+    return -jnp.sum(p.mass * _linalg.matmul(com, p.gravity))
 
 
 def lagrangian(p: LegParams, q: jax.Array, qd: jax.Array) -> jax.Array:
@@ -72,8 +72,8 @@ def coriolis_matrix(p: LegParams, q: jax.Array, qd: jax.Array) -> jax.Array:
     dM/dt - 2C is skew-symmetric and C qd is the Coriolis/centripetal torque.
     """
     dm = jax.jacfwd(lambda q: mass_matrix(p, q))(q)  # dm[i, j, k] = dM_ij / dq_k
-    return 0.5 * (jnp.einsum("ijk,k->ij", dm, qd) + jnp.einsum("ikj,k->ij", dm, qd)
-                  - jnp.einsum("jki,k->ij", dm, qd))
+    return 0.5 * (_linalg.einsum("ijk,k->ij", dm, qd) + _linalg.einsum("ikj,k->ij", dm, qd)
+                  - _linalg.einsum("jki,k->ij", dm, qd))
 
 
 def bias_torque(p: LegParams, q: jax.Array, qd: jax.Array) -> jax.Array:

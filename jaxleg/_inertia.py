@@ -19,10 +19,14 @@ INERTIAL_NAMES = tuple(
 _TRIU = ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))
 
 
+def parallel_axis(mass, offset):
+    """m (|d|^2 1 - d d^T), (3, 3) kg m^2: what a point mass m at offset d (3,) m adds to an inertia tensor."""
+    return mass * (jnp.sum(offset**2) * jnp.eye(3, dtype=offset.dtype) - jnp.outer(offset, offset))
+
+
 def link_inertial(mass, com, inertia):
     """(10,) parameters of one link about its frame's origin."""
-    i_origin = inertia + mass * (jnp.dot(com, com) * jnp.eye(3, dtype=com.dtype)
-                                 - jnp.outer(com, com))
+    i_origin = inertia + parallel_axis(mass, com)
     second = jnp.stack([i_origin[i, j] for i, j in _TRIU])
     return jnp.concatenate([mass[None], mass * com, second])
 

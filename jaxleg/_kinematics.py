@@ -13,6 +13,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from jaxleg import _linalg
 from jaxleg._params import LegParams
 
 
@@ -39,8 +40,8 @@ def _rot(axis: int, angle: jax.Array) -> jax.Array:
 
 def link_frames(p: LegParams, q: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Link-to-world rotations (2, 3, 3) and link-frame origins (2, 3) in m."""
-    r1 = _rot(2, q[0]) @ _rot(1, -q[1]) @ _rot(0, q[2])
-    r2 = r1 @ _rot(1, q[3])
+    r1 = _linalg.matmul(_linalg.matmul(_rot(2, q[0]), _rot(1, -q[1])), _rot(0, q[2]))
+    r2 = _linalg.matmul(r1, _rot(1, q[3]))
     knee = r1[:, 2] * p.upper_length
     origins = jnp.stack([jnp.zeros_like(knee), knee])
     return jnp.stack([r1, r2]), origins
@@ -50,7 +51,7 @@ def forward_kinematics(p: LegParams, q: jax.Array) -> Kinematics:
     """Rotations, knee, tip and centre-of-mass positions for joint angles q (4,) rad."""
     rot, origins = link_frames(p, q)
     tip = origins[1] + rot[1, :, 2] * p.lower_length
-    com = origins + jnp.einsum("lij,lj->li", rot, p.com)
+    com = origins + _linalg.einsum("lij,lj->li", rot, p.com)
     return Kinematics(rotations=rot, knee=origins[1], tip=tip, com=com)
 
 
@@ -67,6 +68,6 @@ def link_velocities(p: LegParams, q: jax.Array, qd: jax.Array):
       frame, and angular velocities (2, 3) rad/s in each link's own frame.
     """
     (rot, origins), (rot_dot, origins_dot) = jax.jvp(lambda q: link_frames(p, q), (q,), (qd,))
-    skew = jnp.einsum("lki,lkj->lij", rot, rot_dot)  # R^T Rdot = [w_body]x
+    skew = _linalg.einsum("lki,lkj->lij", rot, rot_dot)  # R^T Rdot = [w_body]x
     omega = jnp.stack([skew[:, 2, 1], skew[:, 0, 2], skew[:, 1, 0]], axis=-1)
     return rot, origins, origins_dot, omega

@@ -105,6 +105,9 @@ def plant_steps(model, data, q, qd, tau, n: int, effects: PlantEffects | None = 
     from mujoco import mjx
     friction = (lambda qd: -effects.friction_torque(qd)) if effects is not None else jnp.zeros_like
     step = lambda _, d: mjx.step(model, d.replace(qfrc_applied=friction(d.qvel)))
-    d0 = mjx.forward(model, data.replace(qpos=q, qvel=qd, ctrl=tau, qfrc_applied=friction(qd)))
-    d1 = jax.lax.fori_loop(0, n, step, d0)
+    # MJX's own matrix products are traced here at full precision (not TF32 on GPUs); the scope
+    # ends with this function, JAX's configuration is left as it was.
+    with jax.default_matmul_precision("highest"):
+        d0 = mjx.forward(model, data.replace(qpos=q, qvel=qd, ctrl=tau, qfrc_applied=friction(qd)))
+        d1 = jax.lax.fori_loop(0, n, step, d0)
     return d1.qpos, d1.qvel, d0.qacc

@@ -26,7 +26,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxleg import _dynamics, _inertia
+from jaxleg import _dynamics, _inertia, _linalg
 from jaxleg._params import LegParams
 
 
@@ -231,7 +231,7 @@ def forward_dynamics_ne(p: LegParams, q: jax.Array, qd: jax.Array, tau: jax.Arra
 
 def momentum_pi(p: LegParams, pi: jax.Array, q: jax.Array, qd: jax.Array) -> jax.Array:
     """Generalised momentum dK/dqd = M(q) qd, (4,) N m s, for inertial parameters pi."""
-    return mass_matrix_pi(p, pi, q) @ qd
+    return _linalg.matmul(mass_matrix_pi(p, pi, q), qd)
 
 
 def momentum_free_torque_pi(p: LegParams, pi: jax.Array, q: jax.Array, qd: jax.Array) -> jax.Array:

@@ -21,7 +21,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from jaxleg import _inertia
+from jaxleg import _inertia, _linalg
 from jaxleg._params import LegParams, replace_unchecked
 
 N_LOG_CHOLESKY = 20  # 10 per link: 4 log-diagonal and 6 off-diagonal entries of U
@@ -86,7 +86,7 @@ def project_physical(pi: jax.Array, min_eigenvalue=MIN_EIGENVALUE) -> jax.Array:
         lam, vec = jnp.linalg.eigh(j)
         floor = min_eigenvalue * jnp.max(jnp.abs(lam))
         clamped = jnp.maximum(lam, floor)
-        j_new = jnp.einsum("ik,k,jk->ij", vec, clamped, vec, precision=jax.lax.Precision.HIGHEST)
+        j_new = _linalg.einsum("ik,k,jk->ij", vec, clamped, vec)
         # An already physical link passes through exactly, not through eigh's rounding.
         return jnp.where(jnp.all(lam >= floor), pi_link, link_from_pseudo_inertia(0.5 * (j_new + j_new.T)))
     return jnp.concatenate([link(pi[10 * i:10 * i + 10]) for i in range(2)])
@@ -102,7 +102,7 @@ def from_log_cholesky(phi: jax.Array) -> jax.Array:
         u = jnp.diag(jnp.exp(phi_link[:4]))
         for value, (i, k) in zip(phi_link[4:], _UPPER):
             u = u.at[i, k].set(value)
-        return link_from_pseudo_inertia(jnp.matmul(u, u.T, precision=jax.lax.Precision.HIGHEST))
+        return link_from_pseudo_inertia(_linalg.matmul(u, u.T))
     return jnp.concatenate([link(phi[10 * i:10 * i + 10]) for i in range(2)])
 
 
@@ -128,8 +128,7 @@ def params_from_inertial(p: LegParams, pi: jax.Array) -> LegParams:
     for i in range(2):
         mass, first, i_origin = _inertia.unpack_link(pi[10 * i:10 * i + 10])
         com = first / mass
-        shift = mass * (jnp.dot(com, com) * jnp.eye(3, dtype=pi.dtype) - jnp.outer(com, com))
         masses.append(mass)
         coms.append(com)
-        inertias.append(i_origin - shift)
+        inertias.append(i_origin - _inertia.parallel_axis(mass, com))
     return replace_unchecked(p, mass=jnp.stack(masses), com=jnp.stack(coms), inertia=jnp.stack(inertias))

@@ -81,9 +81,9 @@ class MultiSine(NamedTuple):
         w = 2.0 * jnp.pi * self.base_frequency * h
         s, c = jnp.sin(w * t), jnp.cos(w * t)
         a, b = self.sin_coef * self.scale()[:, None], self.cos_coef * self.scale()[:, None]
-        q = self.center + a @ s + b @ c
-        qd = (a * w) @ c - (b * w) @ s
-        qdd = -(a * w**2) @ s - (b * w**2) @ c
+        q = self.center + jnp.sum(a * s + b * c, axis=1)  # sums of products: no TF32 on GPUs
+        qd = jnp.sum(w * (a * c - b * s), axis=1)
+        qdd = -jnp.sum(w**2 * (a * s + b * c), axis=1)
         return Reference(q, qd, qdd)
 
 

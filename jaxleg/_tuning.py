@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import _closed_loop, _controllers, _perturb, _xla
+from jaxleg import _closed_loop, _controllers, _linalg, _perturb, _xla
 from jaxleg._closed_loop import LoopConfig, LoopSettings
 from jaxleg._params import LegParams
 from jaxleg._trajectories import MultiSine
@@ -116,12 +116,12 @@ def information_loss(config: TuneConfig, p_nom: LegParams, reference: MultiSine)
     model = _controllers.make_model(config.loop.params, p_nom)
     samples = _reference_samples(config, reference)
     y = jax.vmap(lambda r: _controllers.regressor(model, r.q, r.qd, r.qdd))(samples)
-    info = jnp.einsum("kmi,kmj->ij", y, y, precision=jax.lax.Precision.HIGHEST) / y.shape[0]
+    info = _linalg.einsum("kmi,kmj->ij", y, y) / y.shape[0]
     projector = _closed_loop._truth(model).projector
     rank = jnp.round(jnp.trace(projector))
     # eigenvalues of the information restricted to the identifiable subspace: the rest are
     # pushed to 1 (log 0) by adding the null-space projector
-    eig = jnp.linalg.eigvalsh(projector @ info @ projector + (jnp.eye(info.shape[0], dtype=info.dtype) - projector))
+    eig = jnp.linalg.eigvalsh(_linalg.matmul(_linalg.matmul(projector, info), projector) + (jnp.eye(info.shape[0], dtype=info.dtype) - projector))
     return -jnp.sum(jnp.log(eig)) / rank
 
 
