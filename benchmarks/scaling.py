@@ -1,7 +1,7 @@
 """Monte Carlo scaling over the devices of one host: the same run on 1, 2, ... devices, one command.
 
     python benchmarks/scaling.py --devices 1 2 --out runs/scaling --legs 65536 --duration 10 \\
-        --dtype float32 --kernel pallas                                   # a host with two GPUs
+        --dtype float32 --kernel pallas --scenario ideal                  # a host with two GPUs
     python benchmarks/scaling.py --devices 1 2 --legs 1024 --duration 1  # this CPU, one device per core
 
 Every other option is ``python -m jaxleg montecarlo``'s. JAX fixes its devices when it starts, so
@@ -50,6 +50,10 @@ def _difference(a: dict, b: dict) -> str:
         return "identical"
     worst = max(gaps, key=gaps.get)
     return f"differs: {len(gaps)} fields, largest {worst} by {gaps[worst]:.3g}"
+
+
+def _cli_value(x) -> str:
+    return "never" if x is None else f"{x:.3g}"
 
 
 def main(argv=None) -> int:
@@ -102,7 +106,7 @@ def main(argv=None) -> int:
           f"{'p50 error':>10}  statistics against {args.devices[0]} device(s)")
     for r in rows:
         print(f"{r['devices']:>7} {r['plant_steps_per_s']:>12.3g} {r['compile_s']:>10.1f} {r['run_s']:>8.2f} "
-              f"{r['scaling']:>7.2f}x {r['converged_fraction']:>9.3f} {r['final_rel_error_p50']:>10.3g}  "
+              f"{r['scaling']:>7.2f}x {r['converged_fraction']:>9.3f} {_cli_value(r['final_rel_error_p50']):>10s}  "
               f"{r['statistics']}")
     result = {"platform": platform, "chunk": chunk, "block": block, "options": rest, "versions": summary["versions"],
               "rows": rows}

@@ -1,6 +1,7 @@
 """jaxleg: differentiable adaptive control of a 4-DoF robot leg, in JAX."""
 
 from jaxleg._closed_loop import ACCELERATIONS as ACCELERATIONS
+from jaxleg._closed_loop import FRICTION_COLUMNS as FRICTION_COLUMNS
 from jaxleg._closed_loop import Log as Log
 from jaxleg._closed_loop import LoopState as LoopState
 from jaxleg._closed_loop import LoopConfig as LoopConfig
@@ -18,6 +19,7 @@ from jaxleg._controllers import CONTROLLERS as CONTROLLERS
 from jaxleg._controllers import Gains as Gains
 from jaxleg._controllers import Model as Model
 from jaxleg._controllers import PARAMETRISATIONS as PARAMETRISATIONS
+from jaxleg._controllers import com_distances as com_distances
 from jaxleg._controllers import control as control
 from jaxleg._controllers import make_model as make_model
 from jaxleg._controllers import nominal_theta as nominal_theta
@@ -46,7 +48,6 @@ from jaxleg._estimators import gradient as gradient_estimator
 from jaxleg._estimators import rls_physical as rls_physical
 from jaxleg._estimators import slotine_li as slotine_li
 from jaxleg._identification import Fit as Fit
-from jaxleg._identification import friction_regressor as friction_regressor
 from jaxleg._identification import least_squares as offline_least_squares
 from jaxleg._identification import stacked_regressor as stacked_regressor
 from jaxleg._identification import TrajectoryFit as TrajectoryFit
@@ -63,9 +64,13 @@ from jaxleg._mjx_plant import leg_model as mjx_leg_model
 from jaxleg._monte_carlo import LegStats as LegStats
 from jaxleg._monte_carlo import MonteCarloConfig as MonteCarloConfig
 from jaxleg._monte_carlo import leg_stats as leg_stats
-from jaxleg._monte_carlo import plot_summary as plot_monte_carlo
+from jaxleg._monte_carlo import leg_table as leg_table
+from jaxleg._monte_carlo import quantile_interval as quantile_interval
+from jaxleg._monte_carlo import summary_of_table as summary_of_table
+from jaxleg._monte_carlo import wilson_interval as wilson_interval
 from jaxleg._monte_carlo import run_monte_carlo as run_monte_carlo
 from jaxleg._monte_carlo import summarise as monte_carlo_summary
+from jaxleg._folder import FolderError as FolderError
 from jaxleg._newton_euler import bias_torque_ne as bias_torque_ne
 from jaxleg._newton_euler import forward_dynamics_ne as forward_dynamics_ne
 from jaxleg._newton_euler import inertial_regressor_ne as inertial_regressor_ne
@@ -80,6 +85,12 @@ from jaxleg._physical import pseudo_inertia as pseudo_inertia
 from jaxleg._physical import to_log_cholesky as to_log_cholesky
 from jaxleg._perturb import perturb as perturb
 from jaxleg._plant import PlantEffects as PlantEffects
+from jaxleg._scenarios import PRESETS as PRESETS
+from jaxleg._scenarios import Preset as Preset
+from jaxleg._scenarios import SCENARIOS as SCENARIOS
+from jaxleg._scenarios import Scenario as Scenario
+from jaxleg._scenarios import preset as preset
+from jaxleg._scenarios import scenario as scenario
 from jaxleg._plant import integrate_step as integrate_step
 from jaxleg._plant import plant_step as plant_step
 from jaxleg._regressors import COM_NAMES as COM_NAMES
@@ -87,6 +98,7 @@ from jaxleg._regressors import Identifiability as Identifiability
 from jaxleg._regressors import com_basis as com_basis
 from jaxleg._regressors import com_parameters as com_parameters
 from jaxleg._regressors import com_regressor as com_regressor
+from jaxleg._regressors import friction_regressor as friction_regressor
 from jaxleg._regressors import identifiability as identifiability
 from jaxleg._regressors import inertial_regressor as inertial_regressor
 from jaxleg._regressors import random_states as random_states
@@ -110,66 +122,44 @@ from jaxleg._trajectories import default_quintic as default_quintic
 from jaxleg._trajectories import multisine as multisine
 from jaxleg._trajectories import quintic as quintic
 
-__version__ = "0.1.0"
+from jaxleg._version import __version__ as __version__
 
 __all__ = [
     "ACCELERATIONS",
-    "COM_NAMES",
-    "CONTROLLERS",
-    "DEFAULT_P0",
-    "ESTIMATORS",
-    "Estimator",
-    "Fit",
-    "Gains",
-    "INERTIAL_NAMES",
-    "Identifiability",
-    "JOINT_NAMES",
-    "Kinematics",
-    "LegParams",
-    "LegStats",
-    "Log",
-    "LoopConfig",
-    "LoopSettings",
-    "LoopState",
-    "Model",
-    "MonteCarloConfig",
-    "MultiSine",
-    "PAIR_ESTIMATORS",
-    "PARAMETRISATIONS",
-    "PLANTS",
-    "PlantEffects",
-    "Quintic",
-    "RLSState",
-    "RLS_ESTIMATORS",
-    "Reference",
-    "TRACKING_ESTIMATORS",
-    "TUNING_LOSSES",
-    "TrajectoryFit",
-    "Tunable",
-    "TuneConfig",
-    "TuneResult",
     "apply_tunable",
     "attach_payload",
     "bias_torque",
     "bias_torque_ne",
     "com_basis",
+    "com_distances",
+    "COM_NAMES",
     "com_parameters",
     "com_regressor",
     "compiler_options",
     "composite",
     "control",
+    "CONTROLLERS",
     "coriolis_matrix",
     "default_multisine",
+    "DEFAULT_P0",
     "default_quintic",
+    "Estimator",
+    "ESTIMATORS",
+    "Fit",
+    "FolderError",
     "forward_dynamics",
     "forward_dynamics_ne",
     "forward_kinematics",
+    "FRICTION_COLUMNS",
     "friction_regressor",
     "from_log_cholesky",
+    "Gains",
     "grad_check",
     "gradient_estimator",
     "gravity_torque",
+    "Identifiability",
     "identifiability",
+    "INERTIAL_NAMES",
     "inertial_parameters",
     "inertial_regressor",
     "inertial_regressor_ne",
@@ -179,47 +169,81 @@ __all__ = [
     "inverse_dynamics",
     "inverse_dynamics_ne",
     "is_physical",
+    "JOINT_NAMES",
+    "Kinematics",
     "kinetic_energy",
     "lagrangian",
     "leg_map",
     "leg_stats",
+    "leg_table",
+    "LegParams",
+    "LegStats",
+    "Log",
+    "LoopConfig",
+    "LoopSettings",
+    "LoopState",
     "make_estimator",
     "make_model",
     "mass_matrix",
     "mass_matrix_ne",
     "mjx_base_model",
     "mjx_leg_model",
+    "Model",
     "model_regressor",
     "monte_carlo_summary",
+    "MonteCarloConfig",
+    "MultiSine",
     "multisine",
     "nominal_theta",
     "offline_least_squares",
+    "PAIR_ESTIMATORS",
+    "PARAMETRISATIONS",
     "params_from_inertial",
     "perturb",
     "plant_step",
-    "plot_monte_carlo",
+    "PlantEffects",
+    "PLANTS",
     "potential_energy",
+    "Preset",
+    "preset",
+    "PRESETS",
     "project_physical",
     "pseudo_inertia",
+    "quantile_interval",
+    "Quintic",
     "quintic",
     "random_states",
+    "Reference",
     "relative_error",
     "rls",
+    "RLS_ESTIMATORS",
     "rls_physical",
     "rls_sqrt",
+    "RLSState",
     "rollout",
     "rollout_legs",
     "rollout_segment",
     "run_monte_carlo",
+    "Scenario",
+    "scenario",
+    "SCENARIOS",
     "slotine_li",
     "stacked_regressor",
+    "summary_of_table",
     "tip_jacobian",
     "to_log_cholesky",
     "to_mjcf",
+    "TRACKING_ESTIMATORS",
     "trajectory_fit",
+    "TrajectoryFit",
     "true_theta",
+    "Tunable",
     "tunable_from",
     "tune",
+    "TuneConfig",
+    "TuneResult",
     "tuning_legs",
     "tuning_loss",
+    "TUNING_LOSSES",
+    "wilson_interval",
 ]

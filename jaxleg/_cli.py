@@ -1,4 +1,4 @@
-"""Command line: ``python -m jaxleg simulate ...``."""
+"""Command line: ``python -m jaxleg {simulate,montecarlo,tune} ...``."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import argparse
 import json
 import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -14,10 +15,20 @@ import numpy as np
 from jaxleg._io import write_atomic
 
 CPU_CHUNK, GPU_CHUNK = 128, 16384  # the Monte Carlo's default legs per chunk (--chunk 0)
+CONTROL_DT = 0.01  # s, the commands' zero-order-hold period (LoopConfig's default)
+MAX_SECONDS = 1e6  # s, the longest simulated time an option takes (1e8 control steps)
+# the options a scenario sets, and their LoopSettings / MonteCarloConfig names
+SCENARIO_OPTIONS = ("accel", "q_noise", "qd_noise", "mass_spread", "inertia_spread", "damping", "friction",
+                    "sensor_bias")
+LOOP_DEFAULTS = dict(trajectory="multisine", controller="ctc", estimator="rls-sqrt", params="com", forgetting=1.0,
+                     hold_compensation="on")
 
 
 class _Parser(argparse.ArgumentParser):
-    """argparse with one-line errors that name the option."""
+    """argparse with one-line errors that name the option, and no abbreviated options."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, allow_abbrev=False, **kwargs)
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message}\n")
@@ -25,6 +36,7 @@ class _Parser(argparse.ArgumentParser):
 
 def _fail(command: str, option: str, message: str):
     """Exit as argparse does on a bad option: one line on stderr naming it, status 2."""
+    message = " ".join(str(message).split())
     print(f"jaxleg {command}: error: argument {option}: {message}", file=sys.stderr)
     raise SystemExit(2)
 
@@ -39,7 +51,7 @@ def _number(name, kind=float, low=None, high=None, *, closed=(False, False)):
     def parse(text):
         try:
             value = kind(text)
-        except ValueError:
+        except (ValueError, OverflowError):
             raise argparse.ArgumentTypeError(f"{name} must be a {kind.__name__}, got {text!r}") from None
         if not (np.isfinite(value) and (low is None or lo_ok(value)) and (high is None or hi_ok(value))):
             raise argparse.ArgumentTypeError(f"{name} must lie in {interval}, got {text!r}")
@@ -47,13 +59,24 @@ def _number(name, kind=float, low=None, high=None, *, closed=(False, False)):
     return parse
 
 
+def _steps(command: str, option: str, seconds: float, period: float = CONTROL_DT) -> int:
+    """seconds as a whole number of control periods; refused naming the option if it is not one."""
+    steps = seconds / period
+    if abs(steps - round(steps)) > 1e-9 * max(1.0, steps):
+        _fail(command, option, f"{seconds!r} s is not a whole number of control periods ({period:g} s); "
+              f"expected a multiple of {period:g} s")
+    return int(round(steps))
+
+
 def _parser() -> argparse.ArgumentParser:
     from jaxleg._closed_loop import ACCELERATIONS
     from jaxleg._controllers import CONTROLLERS, PARAMETRISATIONS
     from jaxleg._estimators import ESTIMATORS
+    from jaxleg._scenarios import PRESETS, SCENARIOS
 
     parser = _Parser(prog="jaxleg", description="Differentiable adaptive control of a 4-DoF robot leg.")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    seconds = lambda name, low=0.0, closed=(False, True): _number(name, float, low, MAX_SECONDS, closed=closed)
 
     def estimator_options(sub):
         sub.add_argument("--p0", type=_number("--p0", float, 0.0), default=None, metavar="X",
@@ -61,73 +84,103 @@ def _parser() -> argparse.ArgumentParser:
                               "estimator's, see jaxleg.DEFAULT_P0)")
         sub.add_argument("--max-trace", type=_number("--max-trace", float, 0.0), default=np.inf, metavar="X",
                          help="cap on the covariance's trace (bounded-gain forgetting; default none)")
+        sub.add_argument("--friction-columns", action="store_true",
+                         help="the estimator also fits viscous, Coulomb and offset torques per joint (12 columns); "
+                              "computed torque compensates the estimated friction")
 
-    def loop_options(sub, duration, out):
-        sub.add_argument("--duration", type=_number("--duration", float, 0.0), default=duration, help="simulated s")
-        sub.add_argument("--trajectory", choices=("quintic", "multisine"), default="multisine")
-        sub.add_argument("--controller", choices=CONTROLLERS, default="ctc")
-        sub.add_argument("--params", choices=PARAMETRISATIONS, default="com")
-        sub.add_argument("--estimator", choices=ESTIMATORS, default="rls-sqrt")
-        sub.add_argument("--forgetting", type=_number("--forgetting", float, 0.0, 1.0, closed=(False, True)), default=1.0, metavar="LAMBDA")
-        estimator_options(sub)
-        sub.add_argument("--accel", choices=ACCELERATIONS, default="true")
-        sub.add_argument("--plant", choices=("jax", "mjx"), default="jax")
-        sub.add_argument("--unroll", action="store_true",
-                         help="write RK4's four stages out (GPU: about 1.6x faster, twice the compile time)")
-        sub.add_argument("--dtype", choices=("float32", "float64"), default="float64")
-        sub.add_argument("--seed", type=_number("--seed", int, 0, closed=(True, False)), default=0)
-        sub.add_argument("--out", type=Path, default=Path(out), metavar="DIR")
-        effects = sub.add_argument_group("plant-only effects (all joints; each off by default)")
-        for flag, unit in (("--damping", "N m s/rad"), ("--friction", "N m, Coulomb"), ("--armature", "kg m^2"),
+    def scenario_options(sub, default):
+        sub.add_argument("--scenario", choices=tuple(SCENARIOS), default=None,
+                         help=f"sensors, population and plant-only effects (default {default}, or the preset's; "
+                              "the options below override its values: see jaxleg.SCENARIOS)")
+        sub.set_defaults(scenario_default=default)
+        sub.add_argument("--accel", choices=ACCELERATIONS, default=None,
+                         help="the regressor's acceleration (default: the scenario's)")
+        effects = sub.add_argument_group("plant-only effects and sensors (all joints; default: the scenario's)")
+        for flag, unit in (("--damping", "N m s/rad"), ("--friction", "N m, Coulomb"),
                            ("--sensor-bias", "N m, on the torque the estimator sees"),
                            ("--q-noise", "rad, position measurement noise std"),
                            ("--qd-noise", "rad/s, velocity measurement noise std")):
             low = None if flag == "--sensor-bias" else 0.0
-            effects.add_argument(flag, type=_number(flag, float, low, closed=(True, False)), default=0.0,
+            effects.add_argument(flag, type=_number(flag, float, low, closed=(True, False)), default=None,
                                  metavar="X", help=unit)
+        effects.add_argument("--armature", type=_number("--armature", float, 0.0, closed=(True, False)), default=0.0,
+                             metavar="X", help="kg m^2 (default 0)")
 
-    sim = commands.add_parser("simulate", help="the paper's experiment: adaptive computed torque + RLS on one leg")
-    loop_options(sim, 10.0, "runs/simulate")
+    def spread_options(sub, what):
+        for flag in ("--mass-spread", "--inertia-spread"):
+            sub.add_argument(flag, type=_number(flag, float, 0.0, 0.95, closed=(True, False)), default=None,
+                             metavar="F", help=f"{what} (default: the scenario's)")
+
+    def loop_options(sub, duration, out, scenario):
+        sub.add_argument("--duration", type=seconds("--duration"), default=duration, metavar="S",
+                         help="simulated s, a multiple of the 0.01 s control period")
+        sub.add_argument("--preset", choices=tuple(PRESETS), default=None,
+                         help="'paper': the paper's quintic, plain RLS (r = 1), no hold compensation, the ideal "
+                              "scenario; the options below override it, and the command prints its deviations")
+        sub.add_argument("--trajectory", choices=("quintic", "multisine"), default=None)
+        sub.add_argument("--controller", choices=CONTROLLERS, default=None)
+        sub.add_argument("--params", choices=PARAMETRISATIONS, default=None)
+        sub.add_argument("--estimator", choices=ESTIMATORS, default=None)
+        sub.add_argument("--forgetting", type=_number("--forgetting", float, 0.0, 1.0, closed=(False, True)),
+                         default=None, metavar="LAMBDA")
+        sub.add_argument("--hold-compensation", choices=("on", "off"), default=None,
+                         help="'ctc' evaluated at the middle of each 10 ms hold (default on)")
+        estimator_options(sub)
+        sub.add_argument("--plant", choices=("jax", "mjx"), default="jax")
+        sub.add_argument("--unroll", action="store_true",
+                         help="write RK4's four stages out (GPU: about 1.6x faster, twice the compile time)")
+        sub.add_argument("--dtype", choices=("float32", "float64"), default="float64")
+        sub.add_argument("--seed", type=_number("--seed", int, 0, 2**31, closed=(True, False)), default=0)
+        sub.add_argument("--out", type=Path, default=Path(out), metavar="DIR")
+        scenario_options(sub, scenario)
+
+    sim = commands.add_parser("simulate", help="one leg under the adaptive loop: computed torque + RLS")
+    loop_options(sim, 10.0, "runs/simulate", "ideal")
     sim.add_argument("--com-error", type=_number("--com-error", float, -0.9, 2.0), default=0.2, metavar="F",
                      help="the true leg's CoM distances are off by this fraction")
-    sim.add_argument("--payload", type=_number("--payload", float, 0.0, closed=(True, False)), default=0.0, metavar="KG")
-    sim.add_argument("--payload-time", type=_number("--payload-time", float, 0.0, closed=(True, False)), default=5.0, metavar="S")
+    spread_options(sim, "the true leg's masses (inertias) are off by this fraction")
+    sim.add_argument("--payload", type=_number("--payload", float, 0.0, 1e3, closed=(True, False)), default=0.0,
+                     metavar="KG")
+    sim.add_argument("--payload-time", type=seconds("--payload-time", closed=(True, True)), default=5.0, metavar="S")
 
     mc = commands.add_parser("montecarlo", help="the adaptive loop over many perturbed legs: convergence statistics")
-    loop_options(mc, 5.0, "runs/montecarlo")
-    mc.add_argument("--legs", type=_number("--legs", int, 0), default=256, metavar="N")
+    loop_options(mc, 5.0, "runs/montecarlo", "realistic")
+    mc.add_argument("--legs", type=_number("--legs", int, 0, 2**40), default=256, metavar="N")
     mc.add_argument("--spread", type=_number("--spread", float, 0.0, 0.95, closed=(True, False)), default=0.2, metavar="F",
                     help="CoM distances drawn uniformly within +-F of the nominal leg's")
+    spread_options(mc, "masses (inertia tensors) drawn within +-F of the nominal leg's")
     mc.add_argument("--tol", type=_number("--tol", float, 0.0, 1.0), default=0.05, metavar="F",
                     help="relative error under which a leg counts as converged")
-    mc.add_argument("--chunk", type=_number("--chunk", int, 0, closed=(True, False)), default=0, metavar="N",
+    mc.add_argument("--hold", type=seconds("--hold", closed=(True, True)), default=1.0, metavar="S",
+                    help="a converged leg's error stays below --tol for at least the run's last S seconds (default 1)")
+    mc.add_argument("--chunk", type=_number("--chunk", int, 0, 2**31, closed=(True, False)), default=0, metavar="N",
                     help=f"legs per chunk (0: {CPU_CHUNK} on a CPU; on a GPU --legs rounded up to a multiple of 128, "
                          f"at most {GPU_CHUNK})")
-    mc.add_argument("--time-chunk", type=_number("--time-chunk", float, 0.0, closed=(True, False)), default=0.0,
-                    metavar="S", help="simulated s per written piece, a multiple of 0.1 s (0: the whole run)")
-    mc.add_argument("--block", type=_number("--block", int, 0, closed=(True, False)), default=0, metavar="N",
+    mc.add_argument("--time-chunk", type=seconds("--time-chunk", closed=(True, True)), default=0.0, metavar="S",
+                    help="simulated s per written piece, a multiple of 0.1 s (0: the whole run)")
+    mc.add_argument("--block", type=_number("--block", int, 0, 2**31, closed=(True, False)), default=0, metavar="N",
                     help="legs per vectorised block, a divisor of --chunk (0: chunk / devices); fix it for "
                          "bit-identical results on any number of devices (float32 on a CPU: any number above one)")
     mc.add_argument("--kernel", choices=("xla", "pallas"), default="xla",
                     help="'pallas': each control step of a block of legs runs as a few Pallas kernels (GPU; no noise, "
                          "jax plant)")
-    mc.add_argument("--mass-spread", type=_number("--mass-spread", float, 0.0, 0.95, closed=(True, False)),
-                    default=0.0, metavar="F")
-    mc.add_argument("--inertia-spread", type=_number("--inertia-spread", float, 0.0, 0.95, closed=(True, False)),
-                    default=0.0, metavar="F")
+
     tune = commands.add_parser("tune", help="tune excitation, gains and estimator by gradient descent (optax)")
-    tune.add_argument("--legs", type=_number("--legs", int, 0), default=8, metavar="N", help="training legs")
-    tune.add_argument("--iters", type=_number("--iters", int, 0, closed=(True, False)), default=30, metavar="K")
-    tune.add_argument("--seed", type=_number("--seed", int, 0, closed=(True, False)), default=0)
+    tune.add_argument("--legs", type=_number("--legs", int, 0, 2**20), default=8, metavar="N", help="training legs")
+    tune.add_argument("--iters", type=_number("--iters", int, 0, 10**6, closed=(True, False)), default=30, metavar="K")
+    tune.add_argument("--seed", type=_number("--seed", int, 0, 2**31 - 1, closed=(True, False)), default=0)
     tune.add_argument("--out", type=Path, default=Path("runs/tune"), metavar="DIR")
-    tune.add_argument("--duration", type=_number("--duration", float, 0.0), default=2.0, metavar="S",
+    tune.add_argument("--duration", type=seconds("--duration"), default=2.0, metavar="S",
                       help="training episode, simulated s")
-    tune.add_argument("--heldout", type=_number("--heldout", int, 0), default=64, metavar="N",
+    tune.add_argument("--heldout", type=_number("--heldout", int, 0, 2**31), default=64, metavar="N",
                       help="held-out legs for the before/after evaluation")
-    tune.add_argument("--eval-duration", type=_number("--eval-duration", float, 0.0), default=5.0, metavar="S")
+    tune.add_argument("--eval-duration", type=seconds("--eval-duration"), default=5.0, metavar="S")
+    tune.add_argument("--hold", type=seconds("--hold", closed=(True, True)), default=1.0, metavar="S",
+                      help="held-out convergence: below --tol for at least the last S seconds")
     tune.add_argument("--lr", type=_number("--lr", float, 0.0), default=0.02, help="Adam's learning rate")
     tune.add_argument("--spread", type=_number("--spread", float, 0.0, 0.95, closed=(True, False)), default=0.3,
                       metavar="F")
+    spread_options(tune, "masses (inertia tensors) of the training and held-out legs within +-F")
     tune.add_argument("--tol", type=_number("--tol", float, 0.0, 1.0), default=0.01, metavar="F",
                       help="relative error under which a held-out leg counts as converged")
     tune.add_argument("--dtype", choices=("float32", "float64"), default="float64")
@@ -135,7 +188,33 @@ def _parser() -> argparse.ArgumentParser:
     tune.add_argument("--params", choices=PARAMETRISATIONS, default="com")
     tune.add_argument("--estimator", choices=ESTIMATORS, default="rls-sqrt")
     estimator_options(tune)
+    scenario_options(tune, "sensor")
     return parser
+
+
+def _resolve(args) -> None:
+    """Fill the options left unset from the preset, the scenario and the loop's defaults (in that order)."""
+    from jaxleg._scenarios import preset, scenario
+
+    chosen = preset(args.preset) if getattr(args, "preset", None) else None
+    if chosen is not None:
+        for name in ("trajectory", "controller", "estimator", "params", "forgetting"):
+            if getattr(args, name) is None:
+                setattr(args, name, getattr(chosen, name))
+        if args.hold_compensation is None:
+            args.hold_compensation = "on" if chosen.hold_compensation else "off"
+        if args.scenario is None:
+            args.scenario = chosen.scenario
+    for name, value in LOOP_DEFAULTS.items():
+        if hasattr(args, name) and getattr(args, name) is None:
+            setattr(args, name, value)
+    if args.scenario is None:
+        args.scenario = args.scenario_default
+    values = scenario(args.scenario)
+    for name in SCENARIO_OPTIONS:
+        if hasattr(args, name) and getattr(args, name) is None:
+            setattr(args, name, getattr(values, name))
+    args.noise_weight = chosen.noise_weight if chosen is not None else 1.0
 
 
 def _versions() -> dict:
@@ -159,43 +238,93 @@ def _setup_jax(dtype: str):
     return jax
 
 
+def _check_out(command: str, out: Path) -> None:
+    """The output folder exists or can be made, and a file can be written there: before any work."""
+    if out.exists() and not out.is_dir():
+        _fail(command, "--out", f"{out} is a file; expected a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=out, prefix=".probe."):
+            pass
+    except OSError as error:
+        _fail(command, "--out", f"cannot write to {out} ({error.strerror or error})")
+
+
+def _check_memory(command: str, option: str, need: int) -> None:
+    from jaxleg._monte_carlo import available_bytes
+    have = available_bytes()
+    if need > have:
+        _fail(command, option, f"the run needs at least {need / 2**30:.3g} GiB at once, more than the "
+              f"{have / 2**30:.3g} GiB here")
+
+
 def _loop_config(jaxleg, args, n_steps: int):
     config = jaxleg.LoopConfig(params=args.params, controller=args.controller, estimator=args.estimator,
-                               accel=getattr(args, "accel", "true"), n_steps=n_steps,
-                               plant=getattr(args, "plant", "jax"), unroll=getattr(args, "unroll", False))
+                               accel=args.accel, n_steps=n_steps, plant=getattr(args, "plant", "jax"),
+                               unroll=getattr(args, "unroll", False),
+                               hold_compensation=getattr(args, "hold_compensation", "on") == "on",
+                               friction_columns=args.friction_columns)
     try:
         return config.validate()
     except ValueError as error:
-        _fail(args.command, "--estimator", str(error))
+        option = "--friction-columns" if "friction_columns" in str(error) else "--estimator"
+        _fail(args.command, option, str(error))
 
 
-def _settings(jaxleg, args, dtype):
+def _settings(jaxleg, args, dtype, **extra):
     effects = jaxleg.PlantEffects.none(dtype, damping=args.damping, friction=args.friction,
                                        armature=args.armature, sensor_bias=args.sensor_bias)
-    extra = dict(payload_mass=args.payload, payload_time=args.payload_time if args.payload > 0 else np.inf) \
-        if args.command == "simulate" else {}
     return jaxleg.LoopSettings.default(dtype, p0=_p0(jaxleg, args), max_trace=args.max_trace,
-                                       forgetting=args.forgetting, q_noise=args.q_noise,
-                                       qd_noise=args.qd_noise, effects=effects, **extra)
+                                       forgetting=getattr(args, "forgetting", 1.0), noise_weight=args.noise_weight,
+                                       q_noise=args.q_noise, qd_noise=args.qd_noise, effects=effects, **extra)
 
 
 def _p0(jaxleg, args) -> float:
     return jaxleg.DEFAULT_P0[args.estimator] if args.p0 is None else args.p0
 
 
+def _describe(args) -> str:
+    """The scenario and the values that define a run, for the line printed above its numbers."""
+    fixed = (f"scenario {args.scenario} (accel={args.accel}, noise {args.q_noise:g} rad / {args.qd_noise:g} rad/s, "
+             f"damping {args.damping:g}, friction {args.friction:g}, sensor bias {args.sensor_bias:g} N m")
+    spreads = (f", masses +-{args.mass_spread:.0%}, inertias +-{args.inertia_spread:.0%}"
+               if hasattr(args, "mass_spread") else "")
+    return fixed + spreads + ")" + (f", preset {args.preset}" if getattr(args, "preset", None) else "")
+
+
+def _print_deviations(args) -> None:
+    from jaxleg._scenarios import preset
+    if getattr(args, "preset", None):
+        print(f"  preset {args.preset}: departs from the paper in")
+        for line in preset(args.preset).deviations:
+            print(f"    - {line}")
+
+
+def _true_leg(jaxleg, p_nom, args):
+    """simulate's plant: CoM distances off by --com-error, masses and inertias by the scenario's spreads."""
+    return p_nom.replace(com=p_nom.com.at[:, 2].multiply(1.0 + args.com_error),
+                         mass=p_nom.mass * (1.0 + args.mass_spread),
+                         inertia=p_nom.inertia * (1.0 + args.inertia_spread))
+
+
 def simulate(args) -> dict:
+    _resolve(args)
+    _check_out("simulate", args.out)
+    n_steps = _steps("simulate", "--duration", args.duration)
     jax = _setup_jax(args.dtype)
     import jax.numpy as jnp
 
     import jaxleg
 
     dtype = jnp.dtype(args.dtype)
-    p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
-    p_true = p_nom.replace(com=p_nom.com.at[:, 2].multiply(1.0 + args.com_error))
-    ref = _reference(jaxleg, args.trajectory, args.duration, dtype)
-    n_steps = max(1, int(round(args.duration / 0.01)))
     config = _loop_config(jaxleg, args, n_steps)
-    settings = _settings(jaxleg, args, dtype)
+    n_params = 5 if args.params == "com" else 20
+    _check_memory("simulate", "--duration", n_steps * (40 + 4 * n_params) * dtype.itemsize)
+    p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
+    p_true = _true_leg(jaxleg, p_nom, args)
+    ref = _reference(jaxleg, args.trajectory, args.duration, dtype)
+    settings = _settings(jaxleg, args, dtype, payload_mass=args.payload,
+                         payload_time=args.payload_time if args.payload > 0 else np.inf)
     key = jax.random.key(args.seed)
     mjx_model = jaxleg.mjx_base_model(p_nom, config) if args.plant == "mjx" else None
     operands = (p_true, p_nom, ref, settings, key, None, mjx_model)
@@ -210,11 +339,16 @@ def simulate(args) -> dict:
 
     last = min(len(log.t), int(round(2.0 / config.control_dt)))
     tracking = float(np.sqrt(np.mean((log.q - log.q_ref)[-last:] ** 2)))
-    final = float(np.linalg.norm(log.theta_hat[-1] - log.theta_true[-1]) / np.linalg.norm(log.theta_true[-1]))
+    n = 5 if args.params == "com" else 20
+    final = float(np.linalg.norm(log.theta_hat[-1, :n] - log.theta_true[-1, :n]) / np.linalg.norm(log.theta_true[-1, :n]))
+    com = np.asarray(jaxleg.com_distances(args.params, p_nom, log.theta_hat[-1]))
+    com_error_mm = (1e3 * np.abs(com - np.asarray(p_true.com[:, 2]))).tolist()
     summary = {
         "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+        "scenario": args.scenario,
         "final_rel_error": final,
         "final_rel_error_identifiable": float(log.rel_error[-1]),
+        "com_distance_error_mm": com_error_mm,
         "tracking_rms": tracking,
         "diverged": bool(log.diverged[-1]),
         "nonphysical_steps_fraction": float(np.mean(~log.physical)),
@@ -236,11 +370,13 @@ def simulate(args) -> dict:
     fig = plotting.summary_figure(log, names)
     write_atomic(out / "simulate.png", lambda f: fig.savefig(f, format="png", dpi=100))
 
-    print(f"jaxleg simulate: {args.controller} + {args.estimator} ({args.params}, accel={args.accel}, "
-          f"{args.plant} plant), "
-          f"{args.trajectory}, {args.duration:g} s, CoM error {args.com_error:+.0%}, {args.dtype} on "
-          f"{summary['device']}")
+    print(f"jaxleg simulate: {args.controller} + {args.estimator} ({args.params}, {args.plant} plant"
+          f"{', friction columns' if args.friction_columns else ''}), {args.trajectory}, {args.duration:g} s, "
+          f"CoM error {args.com_error:+.0%}, {args.dtype} on {summary['device']}")
+    print(f"  {_describe(args)}")
+    _print_deviations(args)
     print(f"  final relative parameter error {final:.3e} (identifiable {summary['final_rel_error_identifiable']:.3e})")
+    print(f"  CoM distance error             {com_error_mm[0]:.3g} mm (upper), {com_error_mm[1]:.3g} mm (lower)")
     print(f"  tracking RMS over the last 2 s  {tracking:.3e} rad{'  DIVERGED' if summary['diverged'] else ''}")
     print(f"  compile {compile_s:.2f} s, run {run_s:.3f} s, {summary['plant_steps_per_s']:.3g} plant steps/s")
     print(f"  wrote {out}/log.npz, summary.json, simulate.png")
@@ -260,7 +396,41 @@ def _auto_chunk(legs: int, platform: str) -> int:
     return min(GPU_CHUNK, -(-legs // PALLAS_BLOCK) * PALLAS_BLOCK)
 
 
+_OPTIONS = {"legs": "--legs", "chunk": "--chunk", "time_chunk": "--time-chunk", "block": "--block",
+            "hold": "--hold", "kernel": "--kernel", "tol": "--tol"}
+
+
+def _monte_carlo_config(jaxleg, args, legs, chunk, tol, n_steps, trajectory, seed):
+    from jaxleg import _monte_carlo
+    loop = _loop_config(jaxleg, args, n_steps)
+    return _monte_carlo.MonteCarloConfig(
+        loop=loop, trajectory=trajectory, legs=legs, spread=args.spread, forgetting=float(getattr(args, "forgetting", 1.0)),
+        tol=tol, chunk=chunk, dtype=args.dtype, seed=seed,
+        time_chunk=_steps(args.command, "--time-chunk", getattr(args, "time_chunk", 0.0)),
+        block=getattr(args, "block", 0), mass_spread=args.mass_spread, inertia_spread=args.inertia_spread,
+        kernel=getattr(args, "kernel", "xla"), hold=_steps(args.command, "--hold", args.hold),
+        scenario=args.scenario)
+
+
+def _run(command, run, *args, **kwargs):
+    """run(...), its refusals turned into the one-line error of the option they concern."""
+    from jaxleg._folder import FolderError
+    try:
+        return run(*args, **kwargs)
+    except FolderError as error:
+        _fail(command, "--out", str(error))
+    except ValueError as error:
+        text = str(error)
+        field = text.split(" ", 1)[0].removeprefix("MonteCarloConfig.")
+        if field in _OPTIONS:
+            _fail(command, _OPTIONS[field], text)
+        raise
+
+
 def montecarlo(args) -> dict:
+    _resolve(args)
+    _check_out("montecarlo", args.out)
+    n_steps = _steps("montecarlo", "--duration", args.duration)
     jax = _setup_jax(args.dtype)
     import jax.numpy as jnp
 
@@ -269,58 +439,48 @@ def montecarlo(args) -> dict:
 
     dtype = jnp.dtype(args.dtype)
     p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
-    loop = _loop_config(jaxleg, args, max(1, int(round(args.duration / 0.01))))
     chunk = args.chunk or _auto_chunk(args.legs, jax.default_backend())
-    config = _monte_carlo.MonteCarloConfig(
-        loop=loop, trajectory=args.trajectory, legs=args.legs, spread=args.spread, forgetting=args.forgetting,
-        tol=args.tol, chunk=chunk, dtype=args.dtype, seed=args.seed,
-        time_chunk=int(round(args.time_chunk / loop.control_dt)), block=args.block,
-        mass_spread=args.mass_spread, inertia_spread=args.inertia_spread, kernel=args.kernel)
-    try:
-        config._replace(time_chunk=0, block=0).validate()
-    except ValueError as error:
-        _fail("montecarlo", "--kernel", str(error))
-    for flag, field in (("--time-chunk", "time_chunk"), ("--block", "block")):
-        try:
-            config._replace(**{f: 0 for f in ("time_chunk", "block") if f != field}).validate()
+    config = _monte_carlo_config(jaxleg, args, args.legs, chunk, args.tol, n_steps, args.trajectory, args.seed)
+    for flag, field in (("--kernel", None), ("--time-chunk", "time_chunk"), ("--block", "block"), ("--hold", "hold")):
+        try:  # each option checked alone, so that the error names the one at fault
+            config._replace(**{f: 0 for f in ("time_chunk", "block", "hold") if f != field}).validate()
         except ValueError as error:
             _fail("montecarlo", flag, str(error))
     settings = _settings(jaxleg, args, dtype)
     if args.kernel == "pallas" and (args.q_noise or args.qd_noise):
         _fail("montecarlo", "--kernel", f"'pallas' with --q-noise {args.q_noise:g} --qd-noise {args.qd_noise:g}; "
-              "expected no measurement noise (the kernel draws no random numbers: use --kernel xla)")
+              "expected no measurement noise (the kernel draws no random numbers: use --kernel xla, or "
+              "--scenario ideal)")
     ref = _reference(jaxleg, args.trajectory, args.duration, dtype)
-    try:
-        stats, timing = _monte_carlo.run_monte_carlo(config, p_nom, ref, settings, args.out)
-    except ValueError as error:  # the folder, or a block the Pallas kernels cannot take
-        _fail("montecarlo", "--block" if str(error).startswith("MonteCarloConfig.block") else "--out", str(error))
+    stats, timing = _run("montecarlo", _monte_carlo.run_monte_carlo, config, p_nom, ref, settings, args.out)
     summary = _monte_carlo.summarise(stats, config, settings, timing, _versions())
     write_atomic(args.out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
-    _monte_carlo.plot_summary(stats, config, args.out)
+    import matplotlib
+    matplotlib.use("Agg")
+    from jaxleg import plotting
+    fig = plotting.monte_carlo_figure(stats, config)
+    write_atomic(args.out / "montecarlo.png", lambda f: fig.savefig(f, format="png", dpi=100))
     rate = summary["plant_steps_per_s"]
     print(f"jaxleg montecarlo: {args.legs} legs, CoM spread +-{args.spread:.0%}, {args.duration:g} s, "
-          f"{args.controller} + {args.estimator} ({args.params}, accel={args.accel}, {args.plant} plant), "
-          f"{args.dtype} on {', '.join(summary['devices'])}")
+          f"{args.controller} + {args.estimator} ({args.params}, {args.trajectory}, {args.plant} plant"
+          f"{', friction columns' if args.friction_columns else ''}), {args.dtype} on {', '.join(summary['devices'])}")
+    print(f"  {_describe(args)}")
+    _print_deviations(args)
     print(f"  throughput {rate:.3g} leg plant steps/s, compile {timing['compile_s']:.1f} s, "
-          f"run {timing['run_s']:.1f} s" if rate else "  (all chunks were already done)")
-    ct, fe = summary["convergence_time_s"], summary["final_rel_error"]
-    fmt = lambda x: "-" if x is None else f"{x:.3g}"
-    print(f"  {'converged fraction':26s} {summary['converged_fraction']:.3f} (tol {args.tol:g})")
-    print(f"  {'convergence time s':26s} p5 {fmt(ct['p5'])}  p50 {fmt(ct['p50'])}  p95 {fmt(ct['p95'])}")
-    print(f"  {'final relative error':26s} p5 {fmt(fe['p5'])}  p50 {fmt(fe['p50'])}  p95 {fmt(fe['p95'])}  "
-          f"max {fmt(fe['max'])}")
-    print(f"  {'tracking RMS rad':26s} p50 {fmt(summary['tracking_rms']['p50'])}  "
-          f"p95 {fmt(summary['tracking_rms']['p95'])}")
-    nonphysical = summary["nonphysical"]
-    if nonphysical["legs_fraction"] is not None:
-        print(f"  {'non-physical estimates':26s} in {nonphysical['legs_fraction']:.3f} of the legs, "
-              f"{nonphysical['steps_fraction']:.3f} of the steps")
-    print(f"  {'diverged legs':26s} {summary['diverged']}")
-    print(f"  wrote {args.out}/summary.json, montecarlo.png and {-(-args.legs // config.chunk)} chunk files")
+          f"run {timing['run_s']:.1f} s" if rate else "  (no plant steps were timed)")
+    print(_monte_carlo.format_summary(summary))
+    if summary["converged_at_start"] > 0:
+        print(f"  warning: {summary['converged_at_start']:.1%} of the legs are within --tol {args.tol:g} at t = 0: "
+              "the tolerance is looser than the perturbation, so their convergence says nothing", file=sys.stderr)
+    print(f"  wrote {args.out}/summary.json, legs.npz, montecarlo.png and {-(-args.legs // config.chunk)} chunk files")
     return summary
 
 
 def tune(args) -> dict:
+    _resolve(args)
+    _check_out("tune", args.out)
+    train_steps = _steps("tune", "--duration", args.duration)
+    eval_steps = _steps("tune", "--eval-duration", args.eval_duration)
     jax = _setup_jax(args.dtype)
     import shutil
 
@@ -332,15 +492,16 @@ def tune(args) -> dict:
     dtype = jnp.dtype(args.dtype)
     p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
     ref0 = jaxleg.default_multisine(dtype=dtype)
-    settings0 = jaxleg.LoopSettings.default(dtype, p0=_p0(jaxleg, args), max_trace=args.max_trace,
-                                            q_noise=1e-4, qd_noise=1e-3)  # rad, rad/s
-    eval_loop = _loop_config(jaxleg, args, max(1, int(round(args.eval_duration / 0.01))))
-    config = jaxleg.TuneConfig(loop=eval_loop._replace(n_steps=max(1, int(round(args.duration / 0.01)))))
-    legs, keys = jaxleg.tuning_legs(p_nom, args.legs, args.spread, args.seed)
+    settings0 = _settings(jaxleg, args, dtype)
+    eval_loop = _loop_config(jaxleg, args, eval_steps)
+    config = jaxleg.TuneConfig(loop=eval_loop._replace(n_steps=train_steps))
+    legs, keys = jaxleg.tuning_legs(p_nom, args.legs, args.spread, args.seed, mass_spread=args.mass_spread,
+                                    inertia_spread=args.inertia_spread)
     start = time.perf_counter()
     print(f"jaxleg tune: {args.controller} + {args.estimator} ({args.params}), {args.legs} training legs, "
           f"{args.duration:g} s episodes, {args.iters} Adam steps, "
           f"{args.dtype} on {jax.devices()[0].device_kind}")
+    print(f"  {_describe(args)}")
     result = jaxleg.tune(config, p_nom, ref0, settings0, legs, keys, iters=args.iters, learning_rate=args.lr)
     grad_error = jaxleg.grad_check(config, p_nom, ref0, settings0, legs, keys)
     info_config = config._replace(loss="information")
@@ -353,22 +514,20 @@ def tune(args) -> dict:
         "quintic": ("quintic", jaxleg.default_quintic(args.eval_duration, dtype=dtype), settings0),
         "information": ("multisine-information", info.reference, settings0),
     }
-    heldout = {}
+    heldout, stats_of = {}, {}
     for name, (label, ref, settings) in variants.items():
         folder = args.out / f"heldout_{name}"
         shutil.rmtree(folder, ignore_errors=True)  # the settings change from run to run: start afresh
-        mc = _monte_carlo.MonteCarloConfig(loop=eval_loop, trajectory=label, legs=args.heldout, spread=args.spread,
-                                           forgetting=float(settings.forgetting), tol=args.tol, chunk=args.heldout,
-                                           dtype=args.dtype, seed=args.seed + 1)
-        stats, _ = _monte_carlo.run_monte_carlo(mc, p_nom, ref, settings, folder, progress=False)
-        ok = ~stats.diverged
-        conv = stats.convergence_time[ok]
-        median = float(np.median(conv)) if ok.any() else np.inf
-        heldout[name] = {"converged_fraction": float(np.mean(np.isfinite(conv))) if ok.any() else 0.0,
-                         "median_convergence_time_s": median if np.isfinite(median) else None,  # None: not reached
-                         "final_rel_error_p50": float(np.median(stats.final_rel_error[ok])) if ok.any() else None,
-                         "diverged": int(np.sum(stats.diverged))}
-        heldout[name]["_convergence"] = conv
+        mc = _monte_carlo_config(jaxleg, args, args.heldout, args.heldout, args.tol, eval_steps, label, args.seed + 1)
+        mc = mc._replace(forgetting=float(settings.forgetting))
+        stats, _ = _run("tune", _monte_carlo.run_monte_carlo, mc, p_nom, ref, settings, folder, progress=False)
+        table = _monte_carlo.summary_of_table(_monte_carlo.leg_table(stats), mc)
+        heldout[name] = {"converged_fraction": table["converged_fraction"],
+                         "converged_ci95": table["converged_ci95"],
+                         "median_convergence_time_s": table["convergence_time_s"]["p50"],  # None: not reached
+                         "final_rel_error_p50": table["final_rel_error"]["p50"],
+                         "diverged": table["diverged"]}
+        stats_of[name] = stats
 
     as_list = lambda x: np.asarray(x).tolist()
     describe = lambda ref, st: {"sin_coef": as_list(ref.sin_coef), "cos_coef": as_list(ref.cos_coef),
@@ -376,12 +535,13 @@ def tune(args) -> dict:
                                 "forgetting": float(st.forgetting), "p0": float(st.p0)}
     summary = {
         "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
+        "scenario": args.scenario,
         "loss_initial": float(result.losses[0]), "loss_final": float(np.min(result.losses)),  # the returned iterate
         "loss_history": as_list(result.losses), "grad_check_rel_error": grad_error,
         "tuned": describe(result.reference, result.settings),
         "information": {"loss_initial": float(info.losses[0]), "loss_final": float(np.min(info.losses)),
                         "reference": describe(info.reference, settings0)},
-        "heldout": {k: {f: v for f, v in h.items() if not f.startswith("_")} for k, h in heldout.items()},
+        "heldout": heldout,
         "heldout_seed": args.seed + 1, "training_seed": args.seed, "tune_s": tune_s,
         "versions": _versions(), "device": str(jax.devices()[0].device_kind), "dtype": args.dtype,
     }
@@ -389,16 +549,17 @@ def tune(args) -> dict:
     import matplotlib
     matplotlib.use("Agg")
     from jaxleg import plotting
-    fig = plotting.tuning_figure(result.losses, info.losses, {k: h["_convergence"] for k, h in heldout.items()})
+    fig = plotting.tuning_figure(result.losses, info.losses, {k: s.convergence_time for k, s in stats_of.items()})
     write_atomic(args.out / "tune.png", lambda f: fig.savefig(f, format="png", dpi=100))
 
     print(f"  loss {summary['loss_initial']:.4g} -> {summary['loss_final']:.4g}; gradient vs central difference "
           f"{grad_error:.2e}; {tune_s:.1f} s")
-    print(f"  held-out legs (seed {args.seed + 1}, {args.heldout} legs, {args.eval_duration:g} s):")
+    print(f"  held-out legs (seed {args.seed + 1}, {args.heldout} legs, {args.eval_duration:g} s, tol {args.tol:g}, "
+          f"hold {args.hold:g} s, scenario {args.scenario}):")
     for name, h in summary["heldout"].items():
-        med = h["median_convergence_time_s"]
-        print(f"    {name:12s} converged {h['converged_fraction']:.3f}, median convergence "
-              f"{'-' if med is None else f'{med:.2f} s'}, median final error "
+        med, lo_hi = h["median_convergence_time_s"], h["converged_ci95"]
+        print(f"    {name:12s} converged {h['converged_fraction']:.3f} [{lo_hi[0]:.3f}, {lo_hi[1]:.3f}], median "
+              f"convergence {'never' if med is None else f'{med:.2f} s'}, median final error "
               f"{'-' if h['final_rel_error_p50'] is None else format(h['final_rel_error_p50'], '.2e')}")
     print(f"  wrote {args.out}/summary.json, tune.png")
     return summary

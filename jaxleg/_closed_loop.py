@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import (_controllers, _estimators, _inertia, _kernel, _mjx_plant, _newton_euler, _physical, _plant,
+from jaxleg import (_controllers, _estimators, _inertia, _kernel, _linalg, _mjx_plant, _newton_euler, _physical, _plant,
                     _regressors, _xla)
 from jaxleg._controllers import Gains, Model
 from jaxleg._params import LegParams, replace_unchecked
@@ -23,6 +23,9 @@ from jaxleg._plant import PlantEffects
 
 ACCELERATIONS = ("true", "difference", "filtered")
 PLANTS = ("jax", "mjx")
+# LoopConfig.friction_columns: per joint j, b_j qd_j + f_j tanh(qd_j / v) + o_j appended to the regressor, with
+# the plant's own smoothing speed v (PlantEffects.friction_velocity); o_j absorbs a torque-sensor bias.
+FRICTION_COLUMNS = 12  # b_1..b_4 (N m s/rad), f_1..f_4 (N m), o_1..o_4 (N m)
 _N_FIT_STATES = 32  # random states whose stacked regressor defines identifiability and fitted truths
 _FIT_SEED = 20240601
 
@@ -52,6 +55,7 @@ class LoopConfig(NamedTuple):
     hold_compensation: bool = True  # "ctc" evaluated at the middle of each hold (see jaxleg.control)
     plant: str = "jax"  # "jax" (forward_dynamics_ne integrated here) or "mjx" (MuJoCo MJX steps)
     unroll: bool = False  # write RK4's four stages out: 1.6x faster on an H100, 2x longer to compile
+    friction_columns: bool = False  # estimate viscous, Coulomb and offset torques per joint too (FRICTION_COLUMNS)
 
     def validate(self) -> "LoopConfig":
         """Raise ValueError naming the first bad field; return self."""
@@ -70,8 +74,12 @@ class LoopConfig(NamedTuple):
                              "'inertial' (it estimates the 20 inertial parameters in log-Cholesky coordinates)")
         if not self.control_dt > 0:
             raise ValueError(f"LoopConfig.control_dt = {self.control_dt!r}; expected > 0 s")
-        if not isinstance(self.unroll, bool):
-            raise ValueError(f"LoopConfig.unroll = {self.unroll!r}; expected True or False")
+        for field in ("unroll", "friction_columns", "hold_compensation"):
+            if not isinstance(getattr(self, field), bool):
+                raise ValueError(f"LoopConfig.{field} = {getattr(self, field)!r}; expected True or False")
+        if self.friction_columns and self.estimator == "slotine-li":
+            raise ValueError("LoopConfig.friction_columns = True with estimator = 'slotine-li'; expected an estimator "
+                             "of regression pairs or 'composite' (the columns enter the torque prediction)")
         for field in ("substeps", "n_steps"):
             if not (isinstance(getattr(self, field), int) and getattr(self, field) >= 1):
                 raise ValueError(f"LoopConfig.{field} = {getattr(self, field)!r}; expected an integer >= 1")
@@ -119,11 +127,11 @@ class Log(NamedTuple):
     qdd: jax.Array  # (K, 4) rad/s^2, the plant's true acceleration at t[k]
     q_ref: jax.Array  # (K, 4) rad
     tau: jax.Array  # (K, 4) N m, held over [t[k], t[k+1])
-    theta_hat: jax.Array  # (K, n) the estimate tau[k] was computed with
-    theta_true: jax.Array  # (K, n) the plant's parameters in the same parametrisation
+    theta_hat: jax.Array  # (K, n [+ FRICTION_COLUMNS]) the estimate tau[k] was computed with
+    theta_true: jax.Array  # (K, n [+ FRICTION_COLUMNS]) the plant's parameters in the same parametrisation
     trace_p: jax.Array  # (K,) trace of the estimator's covariance
     pred_error: jax.Array  # (K,) N m, |tau - Y theta_hat| of step k's regression pair, before its update
-    rel_error: jax.Array  # (K,) |theta_hat - theta_true| / |theta_true| on the identifiable combinations
+    rel_error: jax.Array  # (K,) |theta_hat - theta_true| / |theta_true| on the model's identifiable combinations
     physical: jax.Array  # (K,) bool, theta_hat is a physical leg (see jaxleg.is_physical)
     diverged: jax.Array  # (K,) bool, set from the first non-finite or too-fast state on
 
@@ -139,8 +147,7 @@ def attach_payload(p: LegParams, mass) -> LegParams:
     m2, c2, i2 = p.mass[1], p.com[1], p.inertia[1]
     total = m2 + mass
     com = (m2 * c2 + mass * tip) / total
-    shift = lambda m, d: m * (jnp.dot(d, d) * jnp.eye(3, dtype=d.dtype) - jnp.outer(d, d))
-    inertia = i2 + shift(m2, c2 - com) + shift(mass, tip - com)
+    inertia = i2 + _inertia.parallel_axis(m2, c2 - com) + _inertia.parallel_axis(mass, tip - com)
     return replace_unchecked(p, mass=p.mass.at[1].set(total), com=p.com.at[1].set(com),
                              inertia=p.inertia.at[1].set(inertia))
 
@@ -155,12 +162,12 @@ def _truth(model: Model) -> _Truth:
     q, qd, qdd = (jnp.asarray(x, model.p_nom.mass.dtype) for x in _fit_states())
     y = jax.vmap(_newton_euler.inertial_regressor_ne, (None, 0, 0, 0))(model.p_nom, q, qd, qdd)
     y = y.reshape(-1, _inertia.N_INERTIAL)
-    ym = y @ model.basis
+    ym = _linalg.matmul(y, model.basis)
     u, s, vt = jnp.linalg.svd(ym, full_matrices=False)
     keep = s > max(ym.shape) * jnp.finfo(ym.dtype).eps * s[0] * 10.0
     basis = vt * keep[:, None]
-    pinv = (vt.T * jnp.where(keep, 1.0 / jnp.where(keep, s, 1.0), 0.0)) @ u.T
-    return _Truth(basis.T @ basis, y, pinv)
+    pinv = _linalg.matmul(vt.T * jnp.where(keep, 1.0 / jnp.where(keep, s, 1.0), 0.0), u.T)
+    return _Truth(_linalg.matmul(basis.T, basis), y, pinv)
 
 
 def true_theta(config: LoopConfig, model: Model, p: LegParams, truth: _Truth | None = None) -> jax.Array:
@@ -174,13 +181,14 @@ def true_theta(config: LoopConfig, model: Model, p: LegParams, truth: _Truth | N
     if config.params == "inertial":
         return _inertia.inertial_parameters(p)
     truth = _truth(model) if truth is None else truth
-    return truth.pinv @ (truth.stacked @ _inertia.inertial_parameters(p))
+    return _linalg.matmul(truth.pinv, _linalg.matmul(truth.stacked, _inertia.inertial_parameters(p)))
 
 
 def relative_error(projector, theta_hat, theta_true):
     """|P (theta_hat - theta_true)| / |P theta_true|, P onto the identifiable combinations."""
-    return (jnp.linalg.norm(projector @ (theta_hat - theta_true), axis=-1)
-            / jnp.linalg.norm(projector @ theta_true, axis=-1))
+    project = lambda x: jnp.sum(projector * x[..., None, :], axis=-1)  # elementwise: no matrix product
+    return (jnp.linalg.norm(project(theta_hat - theta_true), axis=-1)
+            / jnp.linalg.norm(project(theta_true), axis=-1))
 
 
 class LoopState(NamedTuple):
@@ -209,13 +217,33 @@ def _measure(settings: LoopSettings, key, k, q, qd):
             qd + settings.qd_noise * jax.random.normal(kqd, qd.shape, qd.dtype))
 
 
-def _filter_regressors(model: Model, q, qd):
-    """Momentum regressor Y_p and momentum-free regressor Y_n, each (4, n)."""
+def _friction_columns(config: LoopConfig, effects: PlantEffects, qd, offset: bool = True):
+    """(4, FRICTION_COLUMNS) [diag(qd), diag(tanh(qd / v)), I] (the offset's I zero where offset is False),
+    or (4, 0) without friction columns."""
+    if not config.friction_columns:
+        return jnp.zeros((4, 0), qd.dtype)
+    eye = jnp.eye(4, dtype=qd.dtype)
+    return jnp.concatenate([_regressors.friction_regressor(qd, effects.friction_velocity),
+                            eye if offset else 0.0 * eye], axis=1)
+
+
+def _with_friction(config: LoopConfig, effects: PlantEffects, y, qd, offset: bool = True):
+    """The regressor y (4, n) with the friction columns at velocity qd appended."""
+    return jnp.concatenate([y, _friction_columns(config, effects, qd, offset)], axis=1)
+
+
+def _filter_regressors(config: LoopConfig, model: Model, effects: PlantEffects, q, qd):
+    """Momentum regressor Y_p and momentum-free regressor Y_n, each (4, n [+ FRICTION_COLUMNS]).
+
+    Friction and offset need no acceleration: their columns join Y_n (and zeros Y_p).
+    """
     p = model.p_nom
     zero = jnp.zeros(_inertia.N_INERTIAL, q.dtype)
     yp = jax.jacfwd(lambda pi: _newton_euler.momentum_pi(p, pi, q, qd))(zero)
     yn = jax.jacfwd(lambda pi: _newton_euler.momentum_free_torque_pi(p, pi, q, qd))(zero)
-    return yp @ model.basis, yn @ model.basis
+    yp, yn = _linalg.matmul(yp, model.basis), _linalg.matmul(yn, model.basis)
+    extra = _friction_columns(config, effects, qd)
+    return jnp.concatenate([yp, jnp.zeros_like(extra)], axis=1), jnp.concatenate([yn, extra], axis=1)
 
 
 class _Setup(NamedTuple):
@@ -232,10 +260,16 @@ class _Setup(NamedTuple):
 
 
 def _leg_setup(config: LoopConfig, model: Model, truth: _Truth, p_true, settings: LoopSettings) -> dict:
-    """The part of ``_setup`` that depends on the plant's leg: its parameters before and after the grasp."""
+    """The part of ``_setup`` that depends on the plant's leg: its parameters before and after the grasp.
+
+    With friction columns the plant's damping, Coulomb friction and sensor bias follow the inertial part.
+    """
     p_payload = attach_payload(p_true, settings.payload_mass)
-    return dict(theta_before=true_theta(config, model, p_true, truth),
-                theta_after=true_theta(config, model, p_payload, truth), p_payload=p_payload)
+    effects = settings.effects
+    extra = (jnp.concatenate([effects.damping, effects.friction, effects.sensor_bias]) if config.friction_columns
+             else jnp.zeros(0, p_true.mass.dtype))
+    full = lambda p: jnp.concatenate([true_theta(config, model, p, truth), extra.astype(p_true.mass.dtype)])
+    return dict(theta_before=full(p_true), theta_after=full(p_payload), p_payload=p_payload)
 
 
 def _estimator(config: LoopConfig, settings: LoopSettings) -> _estimators.Estimator:
@@ -271,15 +305,20 @@ def initial_state(config: LoopConfig, p_true: LegParams, p_nom: LegParams, refer
 def _initial_state(config: LoopConfig, setup: _Setup, p_nom: LegParams, reference, settings: LoopSettings,
                    key: jax.Array, theta_hat0: jax.Array | None) -> LoopState:
     dtype = p_nom.mass.dtype
-    theta0 = _controllers.nominal_theta(config.params, p_nom) if theta_hat0 is None else theta_hat0
+    extra = FRICTION_COLUMNS if config.friction_columns else 0
+    theta0 = (jnp.concatenate([_controllers.nominal_theta(config.params, p_nom), jnp.zeros(extra, dtype)])
+              if theta_hat0 is None else theta_hat0)
     ref0 = reference(jnp.zeros((), dtype))
     q_meas0, qd_meas0 = _measure(settings, key, 0, ref0.q, ref0.qd)
     filt = ()
     if config.accel == "filtered":
-        yp0, yn0 = _filter_regressors(setup.model, q_meas0, qd_meas0)
+        yp0, yn0 = _filter_regressors(config, setup.model, settings.effects, q_meas0, qd_meas0)
         filt = (jnp.zeros(4, dtype), yp0, jnp.zeros_like(yn0), yp0, yn0)
-    # The prior covers the identifiable combinations only, so forgetting cannot wind P up elsewhere.
-    est0 = setup.estimator.init(theta0, setup.truth.projector)
+    # The prior covers the identifiable combinations only, so forgetting cannot wind P up elsewhere
+    # (the friction columns' coefficients are all identifiable once the joints move both ways).
+    n = setup.truth.projector.shape[0]
+    prior = jnp.zeros((n + extra, n + extra), dtype).at[:n, :n].set(setup.truth.projector)
+    est0 = setup.estimator.init(theta0, prior.at[n:, n:].set(jnp.eye(extra, dtype=dtype)))
     return LoopState(ref0.q, ref0.qd, q_meas0, qd_meas0, est0, filt, jnp.zeros((), bool))
 
 
@@ -290,6 +329,7 @@ def _step_function(config: LoopConfig, p_true: LegParams, p_nom: LegParams, refe
     dt, a = jnp.asarray(config.control_dt, dtype), settings.filter_bandwidth
     model, truth, estimator, effects = setup.model, setup.truth, setup.estimator, settings.effects
     beta = jnp.exp(-a * dt)
+    n = model.basis.shape[1]  # the model's parameters; theta_hat's entries past n are the friction columns'
 
     def step(carry: LoopState, k):
         t = k.astype(dtype) * dt
@@ -299,8 +339,11 @@ def _step_function(config: LoopConfig, p_true: LegParams, p_nom: LegParams, refe
         theta_true = jnp.where(grasped, setup.theta_after, setup.theta_before)
         theta_hat = carry.est.theta_hat
         ref_mid = reference(t + 0.5 * dt) if config.hold_compensation else None
-        tau = _controllers.control(config.controller, model, theta_hat, settings.gains, carry.q_meas,
+        tau = _controllers.control(config.controller, model, theta_hat[:n], settings.gains, carry.q_meas,
                                    carry.qd_meas, ref, setup.pd_inertia, ref_mid, dt)
+        if config.friction_columns:  # compensate the estimated viscous and Coulomb friction (not the offset)
+            friction = _linalg.matmul(_friction_columns(config, effects, carry.qd_meas, offset=False), theta_hat[n:])
+            tau = jnp.clip(tau + friction, -settings.gains.torque_limit, settings.gains.torque_limit)
 
         if config.plant == "mjx":
             plant_model = _mjx_plant.choose(grasped, *setup.plant_models)
@@ -318,22 +361,28 @@ def _step_function(config: LoopConfig, p_true: LegParams, p_nom: LegParams, refe
 
         filt = carry.filt
         if config.accel == "true":
-            y, tau_reg = _controllers.regressor(model, carry.q_meas, carry.qd_meas, qdd_true), tau_meas
+            y = _with_friction(config, effects, _controllers.regressor(model, carry.q_meas, carry.qd_meas, qdd_true),
+                               carry.qd_meas)
+            tau_reg = tau_meas
         elif config.accel == "difference":
             mid_q, mid_qd = 0.5 * (carry.q_meas + q_meas1), 0.5 * (carry.qd_meas + qd_meas1)
-            y, tau_reg = _controllers.regressor(model, mid_q, mid_qd, (qd_meas1 - carry.qd_meas) / dt), tau_meas
+            y = _with_friction(config, effects,
+                               _controllers.regressor(model, mid_q, mid_qd, (qd_meas1 - carry.qd_meas) / dt), mid_qd)
+            tau_reg = tau_meas
         else:
             tau_f, yp_f, yn_f, yp_prev, yn_prev = filt
-            yp, yn = _filter_regressors(model, q_meas1, qd_meas1)
+            yp, yn = _filter_regressors(config, model, effects, q_meas1, qd_meas1)
             tau_f = beta * tau_f + (1.0 - beta) * tau_meas
             yp_f = beta * yp_f + (1.0 - beta) * 0.5 * (yp_prev + yp)
             yn_f = beta * yn_f + (1.0 - beta) * 0.5 * (yn_prev + yn)
             y, tau_reg = a * (yp - yp_f) + yn_f, tau_f
             filt = (tau_f, yp_f, yn_f, yp, yn)
-        pred_error = jnp.linalg.norm(tau_reg - y @ theta_hat)
+        pred_error = jnp.linalg.norm(tau_reg - _linalg.matmul(y, theta_hat))
         if config.controller == "slotine-li":  # its adaptation law: the measured state (and the pair, if composite)
             qd_r, qdd_r, s = _controllers.slotine_li_signals(settings.gains, carry.q_meas, carry.qd_meas, ref)
-            y_sl = _controllers.slotine_li_regressor(model, carry.q_meas, carry.qd_meas, qd_r, qdd_r)
+            y_sl = _with_friction(config, effects,
+                                  _controllers.slotine_li_regressor(model, carry.q_meas, carry.qd_meas, qd_r, qdd_r),
+                                  carry.qd_meas, offset=False)
             if config.estimator == "composite":
                 est = estimator.update(carry.est, jnp.concatenate([y, y_sl]), jnp.concatenate([tau_reg, dt * s]))
             else:
@@ -348,8 +397,8 @@ def _step_function(config: LoopConfig, p_true: LegParams, p_nom: LegParams, refe
         new = keep(new._replace(diverged=diverged), carry._replace(diverged=diverged))
         row = Log(t=t, q=carry.q, qd=carry.qd, qdd=qdd_true, q_ref=ref.q, tau=tau, theta_hat=theta_hat,
                   theta_true=theta_true, trace_p=jnp.trace(estimator.covariance(carry.est)),
-                  pred_error=pred_error, rel_error=relative_error(truth.projector, theta_hat, theta_true),
-                  physical=_physical.is_physical(model.basis @ theta_hat), diverged=carry.diverged)
+                  pred_error=pred_error, rel_error=relative_error(truth.projector, theta_hat[:n], theta_true[:n]),
+                  physical=_physical.is_physical(_linalg.matmul(model.basis, theta_hat[:n])), diverged=carry.diverged)
         return new, row
 
     return step

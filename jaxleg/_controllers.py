@@ -12,7 +12,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxleg import _inertia, _newton_euler, _regressors
+from jaxleg import _inertia, _linalg, _newton_euler, _regressors
 from jaxleg._params import LegParams
 from jaxleg._trajectories import Reference
 
@@ -56,6 +56,22 @@ def nominal_theta(params: str, p_nom: LegParams) -> jax.Array:
     return _inertia.inertial_parameters(p_nom)
 
 
+def com_distances(params: str, p_nom: LegParams, theta) -> jax.Array:
+    """The CoM distances (Lc1, Lc2) along each link, (2,) m, that an estimate theta of parametrisation params means.
+
+    "com": theta = theta'(p) / theta'(p_nom), so Lc_i = theta_b Lc1_nom and theta_d Lc2_nom
+    (the linear coefficients, which assume the nominal masses). "inertial": m cz / m of each
+    link. Link 1 turns about the fixed hip, so its mass alone moves no joint: m1, and with it
+    Lc1 = h1z / m1, is not identifiable from joint torques, and an estimate of it stays
+    wherever its prior put m1. Extra trailing entries of theta (friction columns) are ignored.
+    """
+    if params == "com":
+        return jnp.stack([theta[1], theta[3]]) * p_nom.com[:, 2]
+    if params == "inertial":
+        return jnp.stack([theta[3] / theta[0], theta[13] / theta[10]])
+    raise ValueError(f"params = {params!r}; expected one of {PARAMETRISATIONS}")
+
+
 def regressor(model: Model, q, qd, qdd) -> jax.Array:
     """Y (4, n) with tau = Y theta under the model.
 
@@ -67,7 +83,7 @@ def regressor(model: Model, q, qd, qdd) -> jax.Array:
 
 def model_torque(model: Model, theta, q, qd, qdd) -> jax.Array:
     """Y(q, qd, qdd) theta, by one Newton-Euler pass (no regressor needed), (4,) N m."""
-    return _newton_euler.inverse_dynamics_pi(model.p_nom, model.basis @ theta, q, qd, qdd)
+    return _newton_euler.inverse_dynamics_pi(model.p_nom, _linalg.matmul(model.basis, theta), q, qd, qdd)
 
 
 def slotine_li_signals(gains: Gains, q, qd, ref: Reference):
@@ -88,7 +104,7 @@ def slotine_li_torque(model: Model, theta, q, qd, qd_r, qdd_r) -> jax.Array:
     so C(q, qd) qd_r = [c(qd + qd_r) - c(qd - qd_r)] / 4 with c(v) = C(q, v) v, the
     velocity torque Newton-Euler computes (the polarization identity).
     """
-    pi = model.basis @ theta
+    pi = _linalg.matmul(model.basis, theta)
     rnea = lambda v, a: _newton_euler.inverse_dynamics_pi(model.p_nom, pi, q, v, a)
     zero = jnp.zeros_like(q)
     return rnea(zero, qdd_r) + 0.25 * (rnea(qd + qd_r, zero) - rnea(qd - qd_r, zero))
@@ -141,8 +157,7 @@ def control(name: str, model: Model, theta_hat, gains: Gains, q, qd, ref: Refere
     elif name == "slotine-li":
         qd_r, qdd_r, s = slotine_li_signals(gains, q, qd, ref)
         root = jnp.sqrt(gains.kd)
-        damping = root * jnp.matmul(_newton_euler.mass_matrix_ne(model.p_nom, q), root * s,
-                                    precision=jax.lax.Precision.HIGHEST)
+        damping = root * _linalg.matmul(_newton_euler.mass_matrix_ne(model.p_nom, q), root * s)
         tau = slotine_li_torque(model, theta_hat, q, qd, qd_r, qdd_r) - damping
     elif name == "pd-gravity":
         zero = jnp.zeros_like(q)

@@ -16,7 +16,7 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxleg import _physical
+from jaxleg import _inertia, _linalg, _physical
 
 RLS_ESTIMATORS = ("rls", "rls-sqrt")  # least squares on regression pairs (y, tau)
 PAIR_ESTIMATORS = RLS_ESTIMATORS + ("rls-physical", "gradient")  # every estimator of regression pairs alone
@@ -27,11 +27,6 @@ MAX_LOG_STEP = 1.0  # "rls-physical": the largest change of a log-Cholesky coord
 # theta's units, "rls-physical"'s is in log-Cholesky units, the gradient laws' a gain.
 DEFAULT_P0 = {"rls": 1e6, "rls-sqrt": 1e6, "rls-physical": 1.0, "gradient": 1.0, "slotine-li": 0.5,
               "composite": 1e6}
-_HI = jax.lax.Precision.HIGHEST
-
-
-def _mm(a, b):
-    return jnp.matmul(a, b, precision=_HI)
 
 
 class RLSState(NamedTuple):
@@ -71,7 +66,7 @@ def _full_init(p0):
     """``init(theta0, shape=None)`` that starts the matrix state at p0 shape shape^T (default p0 I)."""
     def init(theta0, shape=None):
         shape = jnp.eye(theta0.shape[0], dtype=theta0.dtype) if shape is None else shape
-        return RLSState(theta0, p0 * _mm(shape, shape.T), jnp.zeros((), jnp.int32))
+        return RLSState(theta0, p0 * _linalg.matmul(shape, shape.T), jnp.zeros((), jnp.int32))
     return init
 
 
@@ -98,11 +93,11 @@ def rls(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
     def update(state, y, tau):
         m = y.shape[0]
         p = state.cov
-        pyt = _mm(p, y.T)
-        s = forgetting * noise * jnp.eye(m, dtype=y.dtype) + _mm(y, pyt)
+        pyt = _linalg.matmul(p, y.T)
+        s = forgetting * noise * jnp.eye(m, dtype=y.dtype) + _linalg.matmul(y, pyt)
         gain = jnp.linalg.solve(s, pyt.T).T
-        theta = state.theta_hat + _mm(gain, tau - _mm(y, state.theta_hat))
-        p = (p - _mm(gain, pyt.T)) / forgetting
+        theta = state.theta_hat + _linalg.matmul(gain, tau - _linalg.matmul(y, state.theta_hat))
+        p = (p - _linalg.matmul(gain, pyt.T)) / forgetting
         p = 0.5 * (p + p.T)
         p = p * _cap(jnp.trace(p), max_trace)
         return RLSState(theta, p, state.count + 1)
@@ -147,7 +142,7 @@ def rls_sqrt(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
         s = s * jnp.sqrt(_cap(jnp.sum(s**2), max_trace))
         return RLSState(theta, s, state.count + 1)
 
-    return Estimator(init, update, lambda state: _mm(state.cov, state.cov.T))
+    return Estimator(init, update, lambda state: _linalg.matmul(state.cov, state.cov.T))
 
 
 def rls_physical(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
@@ -165,24 +160,28 @@ def rls_physical(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estima
     in P, so on exact data it approaches the truth as about 1 / updates rather
     than exactly; forgetting < 1 lets them go.
     P is phi's covariance: p0 is in log-Cholesky units (about 1: a change of
-    one e-fold in a principal direction), not in theta's; ``init`` ignores
+    one e-fold in a principal direction), not in theta's. Entries of theta past
+    the 20 (friction columns) are linear coordinates of their own. ``init`` ignores
     ``shape``, since directions the torques cannot see are harmless here:
     they stay physical whatever they do.
     """
     base = rls_sqrt(forgetting, noise, p0, max_trace)
-    to_theta = _physical.from_log_cholesky
+    n = _inertia.N_INERTIAL  # entries past the 20 inertial parameters (friction columns) are estimated as they are
+
+    def to_theta(phi):
+        return jnp.concatenate([_physical.from_log_cholesky(phi[:n]), phi[n:]])
 
     def init(theta0, shape=None):
         del shape
-        phi = _physical.to_log_cholesky(theta0)
+        phi = jnp.concatenate([_physical.to_log_cholesky(theta0[:n]), theta0[n:]])
         return base.init(phi)._replace(theta_hat=theta0, coords=phi)
 
     def update(state, y, tau):
         phi = state.coords
-        theta, h = to_theta(phi), _mm(y, jax.jacfwd(to_theta)(phi))
-        linear = base.update(RLSState(phi, state.cov, state.count), h, tau - _mm(y, theta) + _mm(h, phi))
+        theta, h = to_theta(phi), _linalg.matmul(y, jax.jacfwd(to_theta)(phi))
+        linear = base.update(RLSState(phi, state.cov, state.count), h, tau - _linalg.matmul(y, theta) + _linalg.matmul(h, phi))
         step = linear.theta_hat - phi
-        phi = phi + step * jnp.minimum(1.0, MAX_LOG_STEP / jnp.maximum(jnp.max(jnp.abs(step)), 1e-30))
+        phi = phi + step * jnp.minimum(1.0, MAX_LOG_STEP / jnp.maximum(jnp.max(jnp.abs(step[:n])), 1e-30))
         return RLSState(to_theta(phi), linear.cov, linear.count, phi)
 
     return Estimator(init, update, base.covariance)
@@ -203,8 +202,8 @@ def gradient(p0=1.0, noise=1.0, **_) -> Estimator:
     init = _full_init(p0)
 
     def update(state, y, tau):
-        gy = _mm(state.cov, y.T)
-        step = _mm(gy, tau - _mm(y, state.theta_hat)) / (noise + jnp.sum(y * gy.T))
+        gy = _linalg.matmul(state.cov, y.T)
+        step = _linalg.matmul(gy, tau - _linalg.matmul(y, state.theta_hat)) / (noise + jnp.sum(y * gy.T))
         return RLSState(state.theta_hat + step, state.cov, state.count + 1)
 
     return Estimator(init, update, lambda state: state.cov)
@@ -222,7 +221,7 @@ def slotine_li(p0=1.0, **_) -> Estimator:
     init = _full_init(p0)
 
     def update(state, y, error):
-        return RLSState(state.theta_hat - _mm(state.cov, _mm(y.T, error)), state.cov, state.count + 1)
+        return RLSState(state.theta_hat - _linalg.matmul(state.cov, _linalg.matmul(y.T, error)), state.cov, state.count + 1)
 
     return Estimator(init, update, lambda state: state.cov)
 
@@ -246,7 +245,7 @@ def composite(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator
         m = y.shape[0] // 2
         state = base.update(state, y[:m], target[:m])
         s = state.cov
-        step = _mm(s, _mm(s.T, _mm(y[m:].T, target[m:])))
+        step = _linalg.matmul(s, _linalg.matmul(s.T, _linalg.matmul(y[m:].T, target[m:])))
         return state._replace(theta_hat=state.theta_hat - step)
 
     return Estimator(base.init, update, base.covariance)

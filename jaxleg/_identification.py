@@ -16,12 +16,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import _controllers, _inertia, _physical, _plant, _xla
+from jaxleg import _controllers, _inertia, _linalg, _physical, _plant, _xla
+from jaxleg._regressors import N_FRICTION, friction_regressor
 from jaxleg._closed_loop import LoopConfig
 from jaxleg._controllers import Model
-
-N_FRICTION = 8  # viscous b_j and Coulomb f_j per joint
-
 
 class Fit(NamedTuple):
     """An offline least-squares fit."""
@@ -31,14 +29,6 @@ class Fit(NamedTuple):
     projector: jax.Array  # (n, n) onto the combinations of theta the data determine
     residual_std: jax.Array  # (4,) N m, per joint, of the final fit
     rank: jax.Array  # () int, of the stacked regressor (theta and friction together)
-
-
-def friction_regressor(qd: jax.Array, friction_velocity) -> jax.Array:
-    """Columns (4, 8) for joint friction tau_f = b qd + f tanh(qd / v): [diag(qd), diag(tanh(qd / v))].
-
-    The same smooth Coulomb model as ``PlantEffects`` (v = friction_velocity, rad/s).
-    """
-    return jnp.concatenate([jnp.diag(qd), jnp.diag(jnp.tanh(qd / friction_velocity))], axis=1)
 
 
 def stacked_regressor(model: Model, q, qd, qdd, friction_velocity=None) -> jax.Array:
@@ -53,7 +43,7 @@ def _svd_solve(a, b):
     """Minimum-norm least squares of a x = b; returns (x, orthonormal rows spanning a's row space, rank)."""
     u, s, vt = jnp.linalg.svd(a, full_matrices=False)
     keep = s > max(a.shape) * jnp.finfo(a.dtype).eps * s[0]
-    x = vt.T @ jnp.where(keep, (u.T @ b) / jnp.where(keep, s, 1.0), 0.0)
+    x = _linalg.matmul(vt.T, jnp.where(keep, _linalg.matmul(u.T, b) / jnp.where(keep, s, 1.0), 0.0))
     return x, vt * keep[:, None], jnp.sum(keep)
 
 
@@ -74,12 +64,12 @@ def least_squares(model: Model, q, qd, qdd, tau, *, friction_velocity=None, weig
     weights = jnp.ones(4, y.dtype)
     x, _, rank = _svd_solve(*_weighted(y, tau, weights))
     if weighted:
-        std = jnp.sqrt(jnp.mean((tau - jnp.einsum("kmp,p->km", y, x)) ** 2, axis=0))
+        std = jnp.sqrt(jnp.mean((tau - _linalg.einsum("kmp,p->km", y, x)) ** 2, axis=0))
         weights = 1.0 / jnp.maximum(std, jnp.maximum(jnp.max(std) * 1e-6, jnp.finfo(y.dtype).tiny))
         x, _, rank = _svd_solve(*_weighted(y, tau, weights))
     rows = _svd_solve(*_weighted(y[..., :n], tau, weights))[1]  # what the data say about theta alone
-    resid = tau - jnp.einsum("kmp,p->km", y, x)
-    return Fit(x[:n], x[n:] if friction_velocity is not None else None, rows.T @ rows,
+    resid = tau - _linalg.einsum("kmp,p->km", y, x)
+    return Fit(x[:n], x[n:] if friction_velocity is not None else None, _linalg.matmul(rows.T, rows),
                jnp.sqrt(jnp.mean(resid**2, axis=0)), rank)
 
 
@@ -95,7 +85,7 @@ def _window_loss(theta, model: Model, q, qd, tau, scale, dt, substeps, integrato
 
     q, qd: (W, H + 1, 4) recorded states at the holds of W windows; tau: (W, H, 4) the held torques.
     """
-    p = _physical.params_from_inertial(model.p_nom, model.basis @ theta)
+    p = _physical.params_from_inertial(model.p_nom, _linalg.matmul(model.basis, theta))
 
     def hold(state, tau_k):
         def sub(state, _):

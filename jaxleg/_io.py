@@ -11,7 +11,9 @@ from typing import Any, Callable
 def write_atomic(path: Path, write: Callable[[Any], None]) -> None:
     """Call write(binary file) on a temporary file beside path, then rename it into place.
 
-    An interruption leaves either the old file or none, never half of one.
+    An interruption leaves either the old file or none, never half of one (the data is
+    fsync'ed before the rename); what a killed write leaves is a ``.NAME.*.tmp`` file
+    beside it. The file gets the permissions of any file the process creates.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -19,7 +21,16 @@ def write_atomic(path: Path, write: Callable[[Any], None]) -> None:
     try:
         with os.fdopen(fd, "wb") as f:
             write(f)
+            f.flush()
+            os.fsync(f.fileno())  # the data is on disk before the name points at it
+        os.chmod(tmp, 0o666 & ~_umask())  # as open() would have made it (mkstemp makes 0600)
         os.replace(tmp, path)
     except BaseException:
         os.unlink(tmp)
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

@@ -13,15 +13,23 @@ and those emitters then make slightly different code. Any two counts above one
 still agree bit for bit, as do all counts in float64 or with XLA's default options.
 
 After each piece the loop's state and the statistics so far are written to
-``DIR`` atomically (temporary file, then rename); a rerun with the same folder
-and configuration resumes from there, so an interruption loses at most the
-piece in flight. ``DIR/config.json`` pins the configuration and the loop
-settings: a folder written under others is refused.
+``DIR`` atomically (``_folder``: one writer at a time, every file checked before
+any work); a rerun with the same folder and configuration resumes from there,
+so an interruption loses at most the piece in flight. ``DIR/config.json`` pins
+everything that defines the result (the configuration, the loop settings, the
+nominal leg, the reference's values, the versions): a folder written under
+others is refused, naming what differs.
+
+The statistics are over all legs. A leg converges at the first control step
+from which its relative error stays below ``tol`` to the end, and only if it
+stays below for at least the last ``hold`` steps; a leg that never does, or that
+diverged, counts as never converged (+inf) in every percentile, and a
+percentile that falls on such a leg is reported as null.
 """
 
 from __future__ import annotations
 
-import json
+import math
 import time
 from pathlib import Path
 from typing import Callable, NamedTuple
@@ -30,16 +38,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import _closed_loop, _perturb, _xla
+from jaxleg import _closed_loop, _controllers, _folder, _perturb, _version, _xla
 from jaxleg._closed_loop import LoopConfig, LoopSettings
 from jaxleg._io import write_atomic
 from jaxleg._params import LegParams
-
 
 KERNELS = ("xla", "pallas")
 PALLAS_BLOCK = 128  # legs per Pallas program
 ERROR_STRIDE = 10  # control steps between the stored samples of the error history (0.1 s at 100 Hz)
 TRACKING_WINDOW_S = 2.0  # tracking RMS over the run's last 2 s
+DEFAULT_HOLD_S = 1.0  # a converged leg's error stays below tol for at least the run's last second
+Z95 = 1.959963984540054  # the standard normal's 97.5 % point
 
 
 class LegStats(NamedTuple):
@@ -47,10 +56,13 @@ class LegStats(NamedTuple):
 
     rel_error: jax.Array  # (K / ERROR_STRIDE,) relative error on the identifiable combinations, every 0.1 s
     final_error_per_param: jax.Array  # (n,) |theta_hat - theta| / |theta| per parameter at the end
+    initial_rel_error: jax.Array  # () at t = 0 (the nominal leg's estimate)
     final_rel_error: jax.Array  # ()
-    convergence_time: jax.Array  # () s; inf if the error does not stay below tol to the end
+    convergence_time: jax.Array  # () s; inf if not below tol over (at least) the last hold steps, or diverged
     tracking_rms: jax.Array  # () rad over the last 2 s
     nonphysical_fraction: jax.Array  # () of the control steps whose estimate was not a physical leg
+    com_distance: jax.Array  # (2,) m, the CoM distances (Lc1, Lc2) of the final estimate
+    true_com_distance: jax.Array  # (2,) m, the plant's
     diverged: jax.Array  # () bool
 
 
@@ -58,59 +70,19 @@ class _Partial(NamedTuple):
     """Per-leg statistics of the steps run so far, what a time chunk adds to."""
 
     rel_error: jax.Array  # (k / ERROR_STRIDE,) the error history so far
+    initial_rel_error: jax.Array  # () the error at the run's first step
     last_above: jax.Array  # () int32, the last step whose error was >= tol (-1: none yet)
     tracking_sq: jax.Array  # () rad^2, sum of squared tracking errors inside the final window
     final_error_per_param: jax.Array  # (n,) as of the last step run
     final_rel_error: jax.Array  # ()
     nonphysical_steps: jax.Array  # () int32, steps so far whose estimate was not a physical leg
+    com_distance: jax.Array  # (2,) m, of the estimate after the last step run
+    true_com_distance: jax.Array  # (2,) m
     diverged: jax.Array  # () bool
 
 
-def _window(total_steps: int, control_dt: float) -> int:
-    return min(total_steps, int(round(TRACKING_WINDOW_S / control_dt)))
-
-
-def _segment_stats(log: _closed_loop.Log, k0, total_steps: int, tol, control_dt: float) -> _Partial:
-    """The statistics of one leg's Log of steps k0, k0 + 1, ... of a run of total_steps."""
-    k = k0 + jnp.arange(log.rel_error.shape[0])
-    above = ~(log.rel_error < tol)
-    in_window = (k >= total_steps - _window(total_steps, control_dt))[:, None]
-    theta, theta_hat = log.theta_true[-1], log.theta_hat[-1]
-    per_param = jnp.abs(theta_hat - theta) / jnp.maximum(jnp.abs(theta), jnp.finfo(theta.dtype).tiny)
-    return _Partial(log.rel_error[::ERROR_STRIDE], jnp.max(jnp.where(above, k, -1)).astype(jnp.int32),
-                    jnp.sum(jnp.where(in_window, (log.q - log.q_ref) ** 2, 0.0)), per_param,
-                    log.rel_error[-1], jnp.sum(~log.physical).astype(jnp.int32), log.diverged[-1])
-
-
-def _join(before: _Partial | None, after: _Partial) -> _Partial:
-    """The statistics of two consecutive pieces of a run (host arrays, legs leading)."""
-    if before is None:
-        return after
-    return after._replace(rel_error=np.concatenate([before.rel_error, after.rel_error], axis=-1),
-                          last_above=np.maximum(before.last_above, after.last_above),
-                          tracking_sq=before.tracking_sq + after.tracking_sq,
-                          nonphysical_steps=before.nonphysical_steps + after.nonphysical_steps)
-
-
-def _finish(part: _Partial, total_steps: int, tol, control_dt: float) -> LegStats:
-    """LegStats of a whole run from its accumulated statistics (numpy or jax arrays)."""
-    xp = jnp if isinstance(part.final_rel_error, jax.Array) else np
-    ok = (part.last_above < total_steps - 1) & ~part.diverged
-    conv = xp.where(ok, (part.last_above + 1) * control_dt, xp.inf).astype(part.final_rel_error.dtype)
-    rms = xp.sqrt(part.tracking_sq / (4 * _window(total_steps, control_dt)))
-    nonphysical = (part.nonphysical_steps / total_steps).astype(part.final_rel_error.dtype)
-    return LegStats(part.rel_error, part.final_error_per_param, part.final_rel_error, conv, rms, nonphysical,
-                    part.diverged)
-
-
-def leg_stats(log: _closed_loop.Log, tol, control_dt: float) -> LegStats:
-    """Statistics of one leg's whole Log; convergence is the first time rel_error < tol holds to the end."""
-    total = log.rel_error.shape[0]
-    return _finish(_segment_stats(log, 0, total, tol, control_dt), total, tol, control_dt)
-
-
 class MonteCarloConfig(NamedTuple):
-    """Everything that defines a Monte Carlo result (stored in DIR/config.json)."""
+    """Everything that defines a Monte Carlo result (stored in DIR/config.json with the settings)."""
 
     loop: LoopConfig
     trajectory: str  # "multisine" or "quintic"
@@ -127,6 +99,8 @@ class MonteCarloConfig(NamedTuple):
     inertia_spread: float = 0.0
     distribution: str = "uniform"
     kernel: str = "xla"  # "xla": the rollout vmapped; "pallas": each control step a few Pallas kernels (GPU)
+    hold: int = int(round(DEFAULT_HOLD_S / 0.01))  # control steps a converged leg stays below tol at the end
+    scenario: str = "custom"  # the preset the values came from (jaxleg.SCENARIOS), printed with every number
 
     def validate(self) -> "MonteCarloConfig":
         """Raise ValueError naming the first bad field; return self."""
@@ -140,6 +114,11 @@ class MonteCarloConfig(NamedTuple):
                              f"{ERROR_STRIDE} control steps ({ERROR_STRIDE * self.loop.control_dt:g} s)")
         if not (isinstance(self.block, int) and self.block >= 0 and (self.block == 0 or self.chunk % self.block == 0)):
             raise ValueError(f"MonteCarloConfig.block = {self.block!r}; expected 0 or a divisor of chunk = {self.chunk}")
+        if not (isinstance(self.hold, int) and 0 <= self.hold <= self.loop.n_steps):
+            raise ValueError(f"MonteCarloConfig.hold = {self.hold!r} control steps; expected an integer in "
+                             f"[0, {self.loop.n_steps}] (the run's length: no leg could converge otherwise)")
+        if not 0.0 < self.tol:
+            raise ValueError(f"MonteCarloConfig.tol = {self.tol!r}; expected > 0")
         if self.kernel not in KERNELS:
             raise ValueError(f"MonteCarloConfig.kernel = {self.kernel!r}; expected one of {KERNELS}")
         if self.kernel == "pallas" and self.loop.plant != "jax":
@@ -153,81 +132,170 @@ class MonteCarloConfig(NamedTuple):
     def to_json(self) -> dict:
         return {**self._asdict(), "loop": self.loop._asdict()}
 
+    @property
+    def truth(self) -> str:
+        """"exact" when the parametrisation can represent every leg, else "best 5-parameter fit"."""
+        surrogate = self.loop.params == "com" and (self.mass_spread > 0 or self.inertia_spread > 0)
+        return "best 5-parameter fit" if surrogate else "exact"
 
-def _settings_json(settings: LoopSettings) -> dict:
-    leaves = jax.tree_util.tree_leaves_with_path(settings)
-    return {jax.tree_util.keystr(path): np.asarray(x, np.float64).tolist() for path, x in leaves}
+
+def _window(total_steps: int, control_dt: float) -> int:
+    return min(total_steps, int(round(TRACKING_WINDOW_S / control_dt)))
+
+
+def _segment_stats(log: _closed_loop.Log, k0, total_steps: int, tol, control_dt: float, com_distance,
+                   true_com_distance) -> _Partial:
+    """The statistics of one leg's Log of steps k0, k0 + 1, ... of a run of total_steps.
+
+    com_distance: theta_hat -> (2,) m; true_com_distance (2,) m, the plant's.
+    """
+    k = k0 + jnp.arange(log.rel_error.shape[0])
+    above = ~(log.rel_error < tol)
+    in_window = (k >= total_steps - _window(total_steps, control_dt))[:, None]
+    theta, theta_hat = log.theta_true[-1], log.theta_hat[-1]
+    per_param = jnp.abs(theta_hat - theta) / jnp.maximum(jnp.abs(theta), jnp.finfo(theta.dtype).tiny)
+    return _Partial(log.rel_error[::ERROR_STRIDE], log.rel_error[0], jnp.max(jnp.where(above, k, -1)).astype(jnp.int32),
+                    jnp.sum(jnp.where(in_window, (log.q - log.q_ref) ** 2, 0.0)), per_param,
+                    log.rel_error[-1], jnp.sum(~log.physical).astype(jnp.int32), com_distance(theta_hat),
+                    true_com_distance, log.diverged[-1])
+
+
+def _join(before: _Partial | None, after: _Partial) -> _Partial:
+    """The statistics of two consecutive pieces of a run (host arrays, legs leading)."""
+    if before is None:
+        return after
+    return after._replace(rel_error=np.concatenate([before.rel_error, after.rel_error], axis=-1),
+                          initial_rel_error=before.initial_rel_error,
+                          last_above=np.maximum(before.last_above, after.last_above),
+                          tracking_sq=before.tracking_sq + after.tracking_sq,
+                          nonphysical_steps=before.nonphysical_steps + after.nonphysical_steps)
+
+
+def _finish(part: _Partial, total_steps: int, control_dt: float, hold: int) -> LegStats:
+    """LegStats of a whole run from its accumulated statistics (numpy or jax arrays)."""
+    xp = jnp if isinstance(part.final_rel_error, jax.Array) else np
+    start = part.last_above + 1  # the first step from which the error stays below tol
+    ok = (total_steps - start >= max(hold, 1)) & ~part.diverged
+    conv = xp.where(ok, start * control_dt, xp.inf).astype(part.final_rel_error.dtype)
+    rms = xp.sqrt(part.tracking_sq / (4 * _window(total_steps, control_dt)))
+    nonphysical = (part.nonphysical_steps / total_steps).astype(part.final_rel_error.dtype)
+    return LegStats(part.rel_error, part.final_error_per_param, part.initial_rel_error, part.final_rel_error,
+                    conv, rms, nonphysical, part.com_distance, part.true_com_distance, part.diverged)
+
+
+def leg_stats(log: _closed_loop.Log, p_true: LegParams, p_nom: LegParams, config: MonteCarloConfig) -> LegStats:
+    """Statistics of one leg's whole Log (its plant p_true, the controller's p_nom), as the Monte Carlo takes them."""
+    total, loop = log.rel_error.shape[0], config.loop
+    com = lambda theta: _controllers.com_distances(loop.params, p_nom, theta)
+    part = _segment_stats(log, 0, total, config.tol, loop.control_dt, com, p_true.com[..., 2])
+    return _finish(part, total, loop.control_dt, config.hold)
+
+
+class _Shared(NamedTuple):
+    """What every leg of a run shares: traced arguments of the programs, replicated on every device."""
+
+    p_nom: LegParams
+    reference: object
+    settings: LoopSettings
 
 
 class _Programs(NamedTuple):
-    init: Callable  # (legs, keys) -> LoopState, for devices x block legs
-    segment: Callable  # (n) -> jitted (k0, legs, keys, state) -> (state, _Partial) over n control steps
+    init: Callable  # (shared, legs, keys) -> LoopState, for devices x block legs
+    segment: Callable  # (n) -> jitted (shared, k0, legs, keys, state) -> (state, _Partial) over n control steps
     sharding: jax.sharding.NamedSharding  # the legs axis over all devices
 
 
-def _programs(config: MonteCarloConfig, p_nom, reference, settings, mjx_model) -> _Programs:
-    """The per-round programs: each device vmaps its own block of legs (``shard_map``).
+_PROGRAMS: dict = {}  # programs that take the shared values as arguments, by everything static they depend on
+_COMPILED: dict = {}  # their executables, by program, name and argument signature
+
+
+def _programs(config: MonteCarloConfig, shared: _Shared, mjx_model) -> tuple[_Programs, tuple | None]:
+    """The per-round programs (each device vmaps its own block of legs), and the key they are cached by.
 
     Every device runs the program of one block, whatever the device count, so a leg's
-    numbers do not depend on how many devices share the work.
+    numbers do not depend on how many devices share the work. The vmapped programs take
+    the shared values as arguments, so runs that differ only in settings, reference
+    coefficients or nominal leg reuse one compiled program; the Pallas kernels fold them
+    in as constants, and the MJX plant's template is folded in too, so those are built per run.
     """
     loop = config.loop
+    key = None if (config.kernel == "pallas" or loop.plant == "mjx") else (
+        loop, config.tol, config.hold, tuple(jax.devices()), jax.tree.structure(shared))
+    if key is not None and key in _PROGRAMS:
+        return _PROGRAMS[key], key
     mesh = jax.sharding.Mesh(np.array(jax.devices()), ("legs",))
     legs_spec, shared_spec = jax.sharding.PartitionSpec("legs"), jax.sharding.PartitionSpec()
+    fixed = shared  # the Pallas kernels' constants
 
-    def init_leg(p_true, key):
-        return _closed_loop.initial_state(loop, p_true, p_nom, reference, settings, key)
+    def com(p_nom):
+        return lambda theta: _controllers.com_distances(loop.params, p_nom, theta)
 
-    def segment_kernel(n, k0, p_true, key, state):
-        del key  # no measurement noise (rollout_legs refuses it)
-        state, log = _closed_loop.rollout_legs(loop._replace(n_steps=n), p_true, p_nom, reference, settings, state,
-                                               k0, block=min(PALLAS_BLOCK, p_true.mass.shape[0]),
+    def init_leg(sh, p_true, key):
+        return _closed_loop.initial_state(loop, p_true, sh.p_nom, sh.reference, sh.settings, key)
+
+    def segment_kernel(n, sh, k0, p_true, key, state):
+        del sh, key  # the kernels fold in the shared values; no measurement noise (rollout_legs refuses it)
+        state, log = _closed_loop.rollout_legs(loop._replace(n_steps=n), p_true, fixed.p_nom, fixed.reference,
+                                               fixed.settings, state, k0,
+                                               block=min(PALLAS_BLOCK, p_true.mass.shape[0]),
                                                interpret=jax.devices()[0].platform == "cpu")
-        return state, jax.vmap(lambda lg: _segment_stats(lg, k0, loop.n_steps, config.tol, loop.control_dt))(log)
+        stats = lambda lg, p: _segment_stats(lg, k0, loop.n_steps, config.tol, loop.control_dt, com(fixed.p_nom),
+                                             p.com[:, 2])
+        return state, jax.vmap(stats)(log, p_true)
 
-    def segment_leg(n, k0, p_true, key, state):
-        state, log = _closed_loop.rollout_segment(loop._replace(n_steps=n), p_true, p_nom, reference, settings,
-                                                  key, state, k0, mjx_model)
-        return state, _segment_stats(log, k0, loop.n_steps, config.tol, loop.control_dt)
+    def segment_leg(n, sh, k0, p_true, key, state):
+        state, log = _closed_loop.rollout_segment(loop._replace(n_steps=n), p_true, sh.p_nom, sh.reference,
+                                                  sh.settings, key, state, k0, mjx_model)
+        return state, _segment_stats(log, k0, loop.n_steps, config.tol, loop.control_dt, com(sh.p_nom),
+                                     p_true.com[:, 2])
 
     def on_devices(fn, specs):
         # check_vma off: MJX's step loops carry fields (qacc_warmstart) that start device-invariant
-        return _xla.jit(jax.shard_map(jax.vmap(fn, in_axes=tuple(None if s == shared_spec else 0 for s in specs)),
-                                     mesh=mesh, in_specs=specs, out_specs=legs_spec, check_vma=False))
+        in_axes = tuple(None if s == shared_spec else 0 for s in specs)
+        return _xla.jit(jax.shard_map(jax.vmap(fn, in_axes=in_axes), mesh=mesh, in_specs=specs,
+                                      out_specs=legs_spec, check_vma=False))
 
     segments = {}
 
     def segment(n):
         if n not in segments:
-            specs = (shared_spec,) + (legs_spec,) * 3
+            specs = (shared_spec, shared_spec) + (legs_spec,) * 3
             if config.kernel == "pallas":
-                segments[n] = _xla.jit(jax.shard_map(lambda k0, *leg: segment_kernel(n, k0, *leg), mesh=mesh,
-                                                    in_specs=specs, out_specs=legs_spec, check_vma=False))
+                segments[n] = _xla.jit(jax.shard_map(lambda sh, k0, *leg: segment_kernel(n, sh, k0, *leg), mesh=mesh,
+                                                     in_specs=specs, out_specs=legs_spec, check_vma=False))
             else:
-                segments[n] = on_devices(lambda k0, *leg: segment_leg(n, k0, *leg), specs)
+                segments[n] = on_devices(lambda sh, k0, *leg: segment_leg(n, sh, k0, *leg), specs)
         return segments[n]
-    return _Programs(on_devices(init_leg, (legs_spec,) * 2), segment, jax.sharding.NamedSharding(mesh, legs_spec))
+    programs = _Programs(on_devices(init_leg, (shared_spec,) + (legs_spec,) * 2), segment,
+                         jax.sharding.NamedSharding(mesh, legs_spec))
+    if key is not None:
+        _PROGRAMS[key] = programs
+    return programs, key
 
 
-def _check_folder(out: Path, config: MonteCarloConfig, settings: LoopSettings) -> None:
-    out.mkdir(parents=True, exist_ok=True)
-    pinned = out / "config.json"
-    wanted = json.loads(json.dumps({**config.to_json(), "settings": _settings_json(settings)}))
-    if pinned.exists():
-        found = json.loads(pinned.read_text())
-        if found != wanted:
-            flat = lambda d: {**{k: v for k, v in d.items() if k != "settings"},
-                              **{f"settings{k}": v for k, v in d.get("settings", {}).items()}}
-            f, w = flat(found), flat(wanted)
-            diff = sorted(k for k in set(f) | set(w) if f.get(k) != w.get(k))
-            raise ValueError(f"{out} holds a Monte Carlo run with another configuration (differs in {diff}); "
-                             "use a new --out folder or delete this one")
-    else:
-        write_atomic(pinned, lambda f: f.write(json.dumps(wanted, indent=2).encode()))
+def _signature(args) -> tuple:
+    leaves, treedef = jax.tree.flatten(args)
+    return treedef, tuple((np.shape(x), str(getattr(x, "dtype", type(x))), getattr(x, "sharding", None)) for x in leaves)
 
 
-def _save(path: Path, **arrays) -> None:
-    write_atomic(path, lambda f: np.savez(f, **arrays))
+def _as_json(tree) -> dict:
+    leaves = jax.tree_util.tree_leaves_with_path(tree)
+    return {jax.tree_util.keystr(path).lstrip("."): np.asarray(x, np.float64).tolist() for path, x in leaves}
+
+
+def _settings_json(settings: LoopSettings) -> dict:
+    return _as_json(settings)
+
+
+def pinned(config: MonteCarloConfig, p_nom: LegParams, reference, settings: LoopSettings) -> dict:
+    """What DIR/config.json holds: everything that defines the result, exact (floats as float64 values)."""
+    import importlib.metadata as md
+    versions = {"jaxleg": _version.__version__, "jax": jax.__version__, "jaxlib": md.version("jaxlib")}
+    if config.loop.plant == "mjx":
+        versions["mujoco-mjx"] = md.version("mujoco-mjx")
+    return {**config.to_json(), "settings": _settings_json(settings), "p_nom": _as_json(p_nom),
+            "reference": {"type": type(reference).__name__, **_as_json(reference)},
+            "platform": jax.devices()[0].platform, "versions": versions}
 
 
 def _piece_path(out: Path, i: int, j: int) -> Path:
@@ -239,9 +307,71 @@ def _chunk_path(out: Path, i: int) -> Path:
 
 
 def read_stats(out: Path, n_chunks: int) -> LegStats:
-    """The per-leg statistics of a finished run in folder out (its n_chunks chunk files), legs in order."""
-    chunks = [np.load(_chunk_path(Path(out), i)) for i in range(n_chunks)]
+    """The per-leg statistics of a finished run in folder out (its n_chunks chunk files), legs in order.
+
+    Each chunk file is read whole and closed before the next is opened.
+    """
+    chunks = [_folder.load_npz(_chunk_path(Path(out), i), {k: () for k in LegStats._fields}) for i in range(n_chunks)]
     return LegStats(**{k: np.concatenate([c[k] for c in chunks]) for k in LegStats._fields})
+
+
+class _Layout(NamedTuple):
+    """How a run is cut: legs into chunks, each chunk into rounds of `width` legs, time into pieces."""
+
+    n_chunks: int
+    width: int  # legs per round: one block on each device
+    times: list  # (k0, n) of each time chunk
+
+    def legs(self, config: MonteCarloConfig, i: int) -> tuple[int, int]:
+        return i * config.chunk, min(config.legs, (i + 1) * config.chunk)
+
+    def rounds(self, config: MonteCarloConfig, i: int) -> int:
+        lo, hi = self.legs(config, i)
+        return -(-(hi - lo) // self.width)
+
+
+def _check_results(out: Path, config: MonteCarloConfig, layout: _Layout, n_hist: int, n_state: int) -> dict:
+    """Read every existing piece and chunk file (FolderError naming a damaged one); {chunk: time chunks done}."""
+    done = {}
+    for i in range(layout.n_chunks):
+        lo, hi = layout.legs(config, i)
+        size = hi - lo
+        if _chunk_path(out, i).exists():
+            fields = {k: (size,) for k in LegStats._fields}
+            arrays = _folder.load_npz(_chunk_path(out, i), {**fields, "legs": (size,), "rel_error": (size, n_hist)})
+            if not np.array_equal(arrays["legs"], np.arange(lo, hi)):
+                raise _folder.FolderError(f"{_chunk_path(out, i)} holds other legs than {lo}..{hi - 1}; delete it to "
+                                          "recompute that chunk, or use another folder")
+            done[i] = len(layout.times)
+            continue
+        pieces = [j for j in range(len(layout.times)) if _piece_path(out, i, j).exists()]
+        if pieces:
+            j = max(pieces)
+            fields = {f"part_{f}": (size,) for f in _Partial._fields}
+            fields.update({f"state_{n}": (layout.rounds(config, i), layout.width) for n in range(n_state)})
+            _folder.load_npz(_piece_path(out, i, j), fields)
+            done[i] = j + 1
+    return done
+
+
+def _estimate_bytes(config: MonteCarloConfig, n_params: int, itemsize: int) -> int:
+    """A lower bound on the memory a run needs at once: every leg's parameters and history, one piece's logs."""
+    n_hist = -(-config.loop.n_steps // ERROR_STRIDE)
+    per_leg = 31 + n_hist + 3 * n_params + 16  # parameters, error history, per-parameter errors and state
+    span = config.time_chunk or config.loop.n_steps
+    per_step = 12 + 2 * n_params  # what one leg's Log keeps per control step for its statistics
+    return itemsize * (config.legs * per_leg + min(config.chunk, config.legs) * span * per_step)
+
+
+def available_bytes() -> int:
+    """Memory a run can use: the device's on an accelerator, the host's physical memory on a CPU."""
+    device = jax.devices()[0]
+    if device.platform != "cpu":
+        stats = device.memory_stats() or {}
+        if "bytes_limit" in stats:
+            return int(stats["bytes_limit"])
+    import os
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
 
 
 def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, settings: LoopSettings,
@@ -250,9 +380,16 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
 
     Legs chunk i, time chunk j: its state and statistics so far go to
     ``out/piece_i_j.npz``, the last time chunk's final statistics to
-    ``out/chunk_i.npz`` (and the pieces are removed). ``after_write(i, j)`` is
-    called after each file is written (tests use it to interrupt a run).
-    Measurement noise is keyed per leg by (seed, leg index).
+    ``out/chunk_i.npz`` (and the pieces are removed), and when every chunk is
+    done the per-leg table to ``out/legs.npz`` (see ``leg_table``).
+    ``after_write(i, j)`` is called after each file is written (tests use it to
+    interrupt a run). Measurement noise is keyed per leg by (seed, leg index).
+    The timing (compile_s, run_s, plant_steps) is the folder's total over all the
+    runs that computed it, so a rerun of a finished folder reports the original.
+
+    Raises ValueError (``FolderError``) naming the file and what to do when the
+    folder is in use by another process, pinned to another configuration, or
+    holds a damaged file; nothing is computed then.
     """
     from tqdm.auto import tqdm
 
@@ -262,107 +399,194 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
     if config.kernel == "pallas" and block % PALLAS_BLOCK and block & (block - 1):
         raise ValueError(f"MonteCarloConfig.block = {block} legs per device with kernel 'pallas'; expected a "
                          f"multiple of {PALLAS_BLOCK} or a power of 2 (set chunk or block)")
+    config = config._replace(block=block)  # the block used is part of the result (float32 rounds per program)
+    dtype = p_nom.mass.dtype
+    n_params = _controllers.nominal_theta(loop.params, p_nom).shape[0]
+    need, have = _estimate_bytes(config, n_params, np.dtype(dtype).itemsize), available_bytes()
+    if need > have:
+        raise ValueError(f"MonteCarloConfig.legs = {config.legs}: the run needs at least {need / 2**30:.3g} GiB at "
+                         f"once, more than the {have / 2**30:.3g} GiB here; run fewer legs (or several folders)")
     out = Path(out)
-    _check_folder(out, config, settings)
-    legs_all = _perturb.perturb(jax.random.key(config.seed), p_nom, config.legs, com_spread=config.spread,
-                                mass_spread=config.mass_spread, inertia_spread=config.inertia_spread,
-                                distribution=config.distribution)
-    noise_key = jax.random.fold_in(jax.random.key(config.seed), 1)
-    mjx_model = _closed_loop.mjx_base_model(p_nom, loop) if loop.plant == "mjx" else None
-    programs = _programs(config, p_nom, reference, settings, mjx_model)
-    width = block * devices  # legs per round: one block on each device
+    wanted = pinned(config, p_nom, reference, settings)
     span = config.time_chunk or loop.n_steps
-    times = [(k0, min(span, loop.n_steps - k0)) for k0 in range(0, loop.n_steps, span)]
-    n_chunks = -(-config.legs // config.chunk)
-    finished = lambda i: _chunk_path(out, i).exists()
-    done = lambda i: len(times) if finished(i) else max(
-        (j + 1 for j in range(len(times)) if _piece_path(out, i, j).exists()), default=0)
-    bar = tqdm(total=n_chunks * len(times), initial=sum(done(i) for i in range(n_chunks)),
-               desc="Monte Carlo pieces", disable=not progress)
-    compile_s, run_s, steps = 0.0, 0.0, 0
-    compiled = {}
+    layout = _Layout(-(-config.legs // config.chunk), block * devices,
+                     [(k0, min(span, loop.n_steps - k0)) for k0 in range(0, loop.n_steps, span)])
+    n_hist = -(-loop.n_steps // ERROR_STRIDE)
+    with _folder.exclusive(out):
+        _folder.remove_stale_temporaries(out)
+        results = sorted(out.glob("piece_*.npz")) + sorted(out.glob("chunk_*.npz"))
+        unpinned = _folder.check_config(out, wanted, results)
+        shared = _Shared(p_nom, reference, settings)
+        mjx_model = _closed_loop.mjx_base_model(p_nom, loop) if loop.plant == "mjx" else None
+        programs, cache_key = _programs(config, shared, mjx_model)
+        legs_all = _perturb.perturb(jax.random.key(config.seed), p_nom, config.legs, com_spread=config.spread,
+                                    mass_spread=config.mass_spread, inertia_spread=config.inertia_spread,
+                                    distribution=config.distribution)
+        noise_key = jax.random.fold_in(jax.random.key(config.seed), 1)
+        put = lambda x: jax.device_put(x, programs.sharding)
+        replicated = jax.sharding.NamedSharding(programs.sharding.mesh, jax.sharding.PartitionSpec())
+        shared_dev = jax.device_put(shared, replicated)
+        leg_rows = lambda i: [np.minimum(np.arange(lo, lo + layout.rounds(config, i) * layout.width), hi - 1)
+                              .reshape(-1, layout.width) for lo, hi in [layout.legs(config, i)]][0]  # padded: last leg
+        round_args = lambda i: [(jax.tree.map(lambda x: put(x[r]), legs_all),
+                                 put(jax.vmap(lambda n: jax.random.fold_in(noise_key, n))(jnp.asarray(r))))
+                                for r in leg_rows(i)]
+        first_legs, first_keys = round_args(0)[0]
+        treedef = jax.tree.structure(jax.eval_shape(programs.init, shared_dev, first_legs, first_keys))
+        done = _check_results(out, config, layout, n_hist, treedef.num_leaves)
+        timing_path = out / _folder.TIMING
+        timing = ({"compile_s": 0.0, "run_s": 0.0, "plant_steps": 0} if unpinned or not timing_path.exists()
+                  else _folder.read_json(timing_path))
+        bar = tqdm(total=layout.n_chunks * len(layout.times), initial=sum(done.values()),
+                   desc="Monte Carlo pieces", disable=not progress)
 
-    def call(name, fn, *args):
-        """fn(*args), compiled on first use (every round has the same shapes)."""
-        nonlocal compile_s
-        if name not in compiled:
-            start = time.perf_counter()
-            compiled[name] = fn.lower(*args).compile()
-            compile_s += time.perf_counter() - start
-        return compiled[name](*args)
+        def call(name, fn, *args):
+            """fn(*args), compiled on first use (every round has the same shapes), the executable kept."""
+            slot = (cache_key, name, _signature(args)) if cache_key is not None else None
+            executable = _COMPILED.get(slot) if slot is not None else None
+            if executable is None:
+                start = time.perf_counter()
+                executable = fn.lower(*args).compile()
+                timing["compile_s"] += time.perf_counter() - start
+                if slot is not None:
+                    _COMPILED[slot] = executable
+                elif name not in local:
+                    local[name] = executable
+            return executable(*args)
+        local = {}
 
-    put = lambda x: jax.device_put(x, programs.sharding)
-    for i in range(n_chunks):
-        if finished(i):
-            continue
-        lo, hi = i * config.chunk, min(config.legs, (i + 1) * config.chunk)
-        size = hi - lo
-        rounds = -(-size // width)
-        idx = np.minimum(np.arange(lo, lo + rounds * width), hi - 1).reshape(rounds, width)  # padded: last leg
-        legs = [jax.tree.map(lambda x: put(x[r]), legs_all) for r in idx]
-        keys = [put(jax.vmap(lambda n: jax.random.fold_in(noise_key, n))(jnp.asarray(r))) for r in idx]
-        j0 = done(i)
-        if j0 == 0:
-            states, part = [call("init", programs.init, l, k) for l, k in zip(legs, keys)], None
-        else:
-            saved = np.load(_piece_path(out, i, j0 - 1))
-            treedef = jax.tree.structure(jax.eval_shape(programs.init, legs[0], keys[0]))
-            states = [jax.tree.unflatten(treedef, [put(saved[f"state_{n}"][r]) for n in range(treedef.num_leaves)])
-                      for r in range(rounds)]
-            part = _Partial(**{f: saved[f"part_{f}"] for f in _Partial._fields})
-        for j in range(j0, len(times)):
-            k0, n = times[j]
-            start, compiling = time.perf_counter(), compile_s
-            results = [call(("segment", n), programs.segment(n), jnp.asarray(k0), l, k, st)
-                       for l, k, st in zip(legs, keys, states)]
-            states = [r[0] for r in results]
-            piece = jax.tree.map(lambda *x: np.concatenate([np.asarray(v) for v in x])[:size],
-                                 *[r[1] for r in results])
-            run_s += time.perf_counter() - start - (compile_s - compiling)  # the run alone, not its compile
-            steps += size * n * loop.substeps
-            part = _join(part, piece)
-            if j + 1 < len(times):
-                leaves = [np.stack([np.asarray(x) for x in xs]) for xs in zip(*map(jax.tree.leaves, states))]
-                _save(_piece_path(out, i, j), **{f"part_{f}": v for f, v in part._asdict().items()},
-                      **{f"state_{n}": x for n, x in enumerate(leaves)})
+        def write(path, **arrays):
+            nonlocal unpinned
+            if unpinned:  # the configuration is pinned with the first result, exclusively
+                _folder.pin_config(out, wanted)
+                unpinned = False
+            write_atomic(path, lambda f: np.savez(f, **arrays))
+            _folder.write_json(timing_path, timing)
+
+        for i in range(layout.n_chunks):
+            j0 = done.get(i, 0)
+            if j0 == len(layout.times):
+                continue
+            lo, hi = layout.legs(config, i)
+            size = hi - lo
+            rounds = round_args(i)
+            if j0 == 0:
+                states, part = [call("init", programs.init, shared_dev, lg, k) for lg, k in rounds], None
             else:
-                stats = _finish(part, loop.n_steps, config.tol, loop.control_dt)
-                _save(_chunk_path(out, i), legs=np.arange(lo, hi), **stats._asdict())
-            if j > 0:
-                _piece_path(out, i, j - 1).unlink(missing_ok=True)
-            bar.update()
-            if after_write is not None:
-                after_write(i, j)
-    bar.close()
-    return read_stats(out, n_chunks), {"compile_s": compile_s, "run_s": run_s, "plant_steps": steps}
+                saved = _folder.load_npz(_piece_path(out, i, j0 - 1), {})
+                states = [jax.tree.unflatten(treedef, [put(saved[f"state_{n}"][r]) for n in range(treedef.num_leaves)])
+                          for r in range(len(rounds))]
+                part = _Partial(**{f: saved[f"part_{f}"] for f in _Partial._fields})
+            for j in range(j0, len(layout.times)):
+                k0, n = layout.times[j]
+                start, compiling = time.perf_counter(), timing["compile_s"]
+                results = [call(("segment", n), programs.segment(n), shared_dev, jnp.asarray(k0), lg, k, st)
+                           for (lg, k), st in zip(rounds, states)]
+                states = [r[0] for r in results]
+                piece = jax.tree.map(lambda *x: np.concatenate([np.asarray(v) for v in x])[:size],
+                                     *[r[1] for r in results])
+                timing["run_s"] += time.perf_counter() - start - (timing["compile_s"] - compiling)
+                timing["plant_steps"] += size * n * loop.substeps
+                part = _join(part, piece)
+                if j + 1 < len(layout.times):
+                    leaves = [np.stack([np.asarray(x) for x in xs]) for xs in zip(*map(jax.tree.leaves, states))]
+                    write(_piece_path(out, i, j), **{f"part_{f}": v for f, v in part._asdict().items()},
+                          **{f"state_{n}": x for n, x in enumerate(leaves)})
+                else:
+                    stats = _finish(part, loop.n_steps, loop.control_dt, config.hold)
+                    write(_chunk_path(out, i), legs=np.arange(lo, hi), **stats._asdict())
+                if j > 0:
+                    _piece_path(out, i, j - 1).unlink(missing_ok=True)
+                bar.update()
+                if after_write is not None:
+                    after_write(i, j)
+        bar.close()
+        stats = read_stats(out, layout.n_chunks)
+        write_atomic(out / "legs.npz", lambda f: np.savez(f, **leg_table(stats)))
+    return stats, dict(timing)
 
 
-def _pct(x, qs):
-    x = np.asarray(x, np.float64)
-    x = x[np.isfinite(x)]
-    return {f"p{q}": (float(np.percentile(x, q)) if x.size else None) for q in qs}
+def leg_table(stats: LegStats) -> dict:
+    """One row per leg, what DIR/legs.npz holds and every number of the summary is computed from.
+
+    ``index``; ``true_com_distance`` and ``com_distance`` (legs, 2) m; ``convergence_time`` s (inf:
+    never); ``initial_rel_error``, ``final_rel_error``; ``com_distance_error_mm`` (legs, 2);
+    ``tracking_rms`` rad; ``diverged``; ``nonphysical_fraction``; ``final_error_per_param``
+    (legs, n). A diverged leg's frozen values mean nothing: its errors and tracking are +inf.
+    """
+    bad = np.asarray(stats.diverged, bool)
+    worst = lambda x: np.where(bad.reshape(bad.shape + (1,) * (np.ndim(x) - 1)) | ~np.isfinite(x), np.inf,
+                               np.asarray(x, np.float64))
+    com, true = np.asarray(stats.com_distance, np.float64), np.asarray(stats.true_com_distance, np.float64)
+    return {"index": np.arange(bad.shape[0]), "true_com_distance": true, "com_distance": com,
+            "convergence_time": np.asarray(stats.convergence_time, np.float64),
+            "initial_rel_error": np.asarray(stats.initial_rel_error, np.float64),
+            "final_rel_error": worst(stats.final_rel_error),
+            "com_distance_error_mm": worst(1e3 * np.abs(com - true)),
+            "tracking_rms": worst(stats.tracking_rms), "diverged": bad,
+            "nonphysical_fraction": np.asarray(stats.nonphysical_fraction, np.float64),
+            "final_error_per_param": worst(stats.final_error_per_param)}
+
+
+def _percentile(x: np.ndarray, q: float) -> np.ndarray:
+    """numpy's linear percentile along axis 0, where an infinite sample enters only the interpolations it is in.
+
+    (np.percentile takes x_lo + 0 * (inf - x_lo) = nan when q falls exactly on a finite sample next to an inf.)
+    """
+    x = np.sort(np.asarray(x, np.float64), axis=0)
+    position = (x.shape[0] - 1) * q / 100.0
+    lo, frac = int(np.floor(position)), position - np.floor(position)
+    if frac == 0.0:
+        return x[lo]
+    with np.errstate(invalid="ignore"):
+        return x[lo] + frac * (x[lo + 1] - x[lo])
+
+
+def _percentiles(x, qs) -> dict:
+    """{pQ: value} over all of x along axis 0 (inf counting as inf); a percentile that is not finite is None."""
+    clean = lambda v: float(v) if np.isfinite(v) else None
+    values = [_percentile(x, q) for q in qs]
+    return {f"p{q}": (clean(v) if np.ndim(v) == 0 else [clean(u) for u in v]) for q, v in zip(qs, values)}
+
+
+def wilson_interval(successes: int, n: int, z: float = Z95) -> list[float]:
+    """The Wilson score interval [lo, hi] of a binomial proportion successes / n (95 % by default)."""
+    p = successes / n
+    centre = (p + z**2 / (2 * n)) / (1 + z**2 / n)
+    half = z * math.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / (1 + z**2 / n)
+    return [max(0.0, centre - half), min(1.0, centre + half)]
+
+
+def quantile_interval(x, q: float = 0.5, level: float = 0.95) -> list[float | None]:
+    """A distribution-free confidence interval of the q-quantile of x, from its order statistics.
+
+    The number of samples below the true quantile is Binomial(n, q); the interval is
+    [x_(l), x_(u)] with l and u that binomial's (1 - level)/2 and (1 + level)/2 points
+    (1-based order statistics; coverage at least ``level`` up to the binomial's
+    discreteness). An end that is not finite (a never-converged leg) is None.
+    """
+    x = np.sort(np.asarray(x, np.float64))
+    n = x.size
+    k = np.arange(n + 1)
+    log_pmf = (math.lgamma(n + 1) - np.vectorize(math.lgamma)(k + 1.0) - np.vectorize(math.lgamma)(n - k + 1.0)
+               + k * math.log(q) + (n - k) * math.log1p(-q))
+    cdf = np.cumsum(np.exp(log_pmf - log_pmf.max()))
+    cdf /= cdf[-1]
+    alpha = (1 - level) / 2
+    lo = int(np.searchsorted(cdf, alpha, side="left"))  # P(B <= lo) >= alpha
+    hi = int(np.searchsorted(cdf, 1 - alpha, side="left")) + 1
+    clean = lambda v: float(v) if np.isfinite(v) else None
+    return [clean(x[max(lo, 1) - 1]), clean(x[min(hi, n) - 1])]
 
 
 def summarise(stats: LegStats, config: MonteCarloConfig, settings: LoopSettings, timing: dict,
               versions: dict) -> dict:
-    """The summary.json dictionary; diverged legs are counted apart and left out of the statistics."""
-    ok = ~stats.diverged
-    conv = stats.convergence_time[ok]
-    final = stats.final_rel_error[ok]
+    """The summary.json dictionary, every number over all legs (see ``summary_of_table``)."""
+    summary = summary_of_table(leg_table(stats), config)
     return {
         "config": config.to_json(),
         "settings": _settings_json(settings),
-        "legs": int(config.legs),
-        "converged_fraction": float(np.mean(np.isfinite(conv))) if ok.any() else 0.0,
-        "convergence_time_s": _pct(conv, (5, 50, 95)),
-        "final_rel_error": {**_pct(final, (5, 50, 95)), "max": float(np.max(final)) if final.size else None},
-        "final_rel_error_per_param": {
-            "p50": np.median(stats.final_error_per_param[ok], axis=0).tolist() if ok.any() else None,
-            "p95": np.percentile(stats.final_error_per_param[ok], 95, axis=0).tolist() if ok.any() else None},
-        "tracking_rms": _pct(stats.tracking_rms[ok], (50, 95)),
-        "nonphysical": {"legs_fraction": float(np.mean(stats.nonphysical_fraction[ok] > 0)) if ok.any() else None,
-                        "steps_fraction": float(np.mean(stats.nonphysical_fraction[ok])) if ok.any() else None},
-        "diverged": int(np.sum(stats.diverged)),
+        **summary,
         "plant_steps_per_s": timing["plant_steps"] / timing["run_s"] if timing["run_s"] > 0 else None,
         "compile_s": timing["compile_s"],
         "run_s": timing["run_s"],
@@ -373,32 +597,66 @@ def summarise(stats: LegStats, config: MonteCarloConfig, settings: LoopSettings,
     }
 
 
-def plot_summary(stats: LegStats, config: MonteCarloConfig, out: Path) -> None:
-    """Histogram of final errors, CDF of convergence time, p5-p50-p95 error bands over time."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def summary_of_table(table: dict, config: MonteCarloConfig) -> dict:
+    """The statistics of a per-leg table (``leg_table``, DIR/legs.npz), over all its legs.
 
-    ok = ~stats.diverged
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
-    final = stats.final_rel_error[ok]
-    final = final[np.isfinite(final) & (final > 0)]
-    if final.size:
-        axes[0].hist(np.log10(final), bins=40)
-    axes[0].axvline(np.log10(config.tol), color="k", ls="--", label=f"tol {config.tol:g}")
-    axes[0].set(xlabel="log10 final relative error", ylabel="legs", title="Final parameter error")
-    axes[0].legend()
-    conv = np.sort(stats.convergence_time[ok])
-    axes[1].step(conv, np.arange(1, conv.size + 1) / max(1, ok.sum()), where="post")
-    axes[1].set(xlabel="convergence time (s)", ylabel="fraction of legs", ylim=(0, 1.02),
-                title="CDF of convergence time")
-    t = np.arange(stats.rel_error.shape[1]) * config.loop.control_dt * ERROR_STRIDE
-    bands = np.percentile(stats.rel_error[ok], [5, 50, 95], axis=0) if ok.any() else np.zeros((3, t.size))
-    axes[2].fill_between(t, bands[0], bands[2], alpha=0.3, label="p5-p95")
-    axes[2].semilogy(t, bands[1], label="median")
-    axes[2].axhline(config.tol, color="k", ls="--")
-    axes[2].set(xlabel="t (s)", ylabel="relative parameter error", title="Error over time")
-    axes[2].legend()
-    fig.tight_layout()
-    write_atomic(out / "montecarlo.png", lambda f: fig.savefig(f, format="png", dpi=100))
-    plt.close(fig)
+    Fractions have the number of legs as denominator. Never-converged and diverged legs
+    count as +inf convergence time, diverged legs as +inf error and tracking, so they
+    enter every percentile; a percentile that falls on them is None.
+    """
+    n = int(table["index"].shape[0])
+    conv, final = table["convergence_time"], table["final_rel_error"]
+    converged = int(np.sum(np.isfinite(conv)))
+    com_error = table["com_distance_error_mm"]
+    per_link = {link: {**_percentiles(com_error[:, i], (50, 95)),
+                       "max": _percentiles(com_error[:, i], (100,))["p100"],
+                       "p50_ci95": quantile_interval(com_error[:, i])}
+                for i, link in enumerate(("upper", "lower"))}
+    return {
+        "scenario": config.scenario,
+        "truth": config.truth,
+        "legs": n,
+        "tol": config.tol,
+        "hold_s": config.hold * config.loop.control_dt,
+        "converged_fraction": converged / n,
+        "converged_ci95": wilson_interval(converged, n),
+        "convergence_time_s": {**_percentiles(conv, (5, 50, 95)), "p50_ci95": quantile_interval(conv)},
+        "converged_at_start": float(np.mean(table["initial_rel_error"] < config.tol)),
+        "initial_rel_error": _percentiles(table["initial_rel_error"], (5, 50, 95)),
+        "final_rel_error": {**_percentiles(final, (5, 50, 95)), "max": _percentiles(final, (100,))["p100"],
+                            "p50_ci95": quantile_interval(final)},
+        "final_rel_error_per_param": _percentiles(table["final_error_per_param"], (50, 95)),
+        "com_distance_error_mm": per_link,
+        "tracking_rms": _percentiles(table["tracking_rms"], (50, 95)),
+        "nonphysical": {"legs_fraction": float(np.mean(table["nonphysical_fraction"] > 0)),
+                        "steps_fraction": float(np.mean(table["nonphysical_fraction"]))},
+        "diverged": int(np.sum(table["diverged"])),
+        "diverged_fraction": float(np.mean(table["diverged"])),
+    }
+
+
+def format_summary(summary: dict) -> str:
+    """The statistics of a summary as the lines the command prints (never: a leg that did not converge)."""
+    fmt = lambda x: "never" if x is None else f"{x:.3g}"
+    ci = lambda pair: f"[{fmt(pair[0])}, {fmt(pair[1])}]"
+    ct, fe, ie = summary["convergence_time_s"], summary["final_rel_error"], summary["initial_rel_error"]
+    com = summary["com_distance_error_mm"]
+    lines = [
+        f"  {'converged fraction':26s} {summary['converged_fraction']:.3f}, 95 % interval "
+        f"[{summary['converged_ci95'][0]:.3f}, {summary['converged_ci95'][1]:.3f}] of {summary['legs']} legs "
+        f"(tol {summary['tol']:g}, held for the last {summary['hold_s']:g} s)",
+        f"  {'convergence time s':26s} p5 {fmt(ct['p5'])}  p50 {fmt(ct['p50'])} {ci(ct['p50_ci95'])}  "
+        f"p95 {fmt(ct['p95'])}",
+        f"  {'initial relative error':26s} p5 {fmt(ie['p5'])}  p50 {fmt(ie['p50'])}  p95 {fmt(ie['p95'])}; "
+        f"within tol at t = 0: {summary['converged_at_start']:.3f}",
+        f"  {'final relative error':26s} p5 {fmt(fe['p5'])}  p50 {fmt(fe['p50'])} {ci(fe['p50_ci95'])}  "
+        f"p95 {fmt(fe['p95'])}  max {fmt(fe['max'])}  (truth: {summary['truth']})",
+        *(f"  {'CoM distance error mm, ' + link:26s} p50 {fmt(com[link]['p50'])} {ci(com[link]['p50_ci95'])}  "
+          f"p95 {fmt(com[link]['p95'])}  max {fmt(com[link]['max'])}" for link in ("upper", "lower")),
+        f"  {'tracking RMS rad':26s} p50 {fmt(summary['tracking_rms']['p50'])}  "
+        f"p95 {fmt(summary['tracking_rms']['p95'])}",
+        f"  {'non-physical estimates':26s} in {summary['nonphysical']['legs_fraction']:.3f} of the legs, "
+        f"{summary['nonphysical']['steps_fraction']:.3f} of the steps",
+        f"  {'diverged legs':26s} {summary['diverged']} ({summary['diverged_fraction']:.3f})",
+    ]
+    return "\n".join(lines)

@@ -35,7 +35,7 @@ def _solid_cylinder_inertia(mass: float, length: float, radius: float) -> np.nda
     return np.diag([lateral, lateral, 0.5 * mass * radius**2])
 
 
-@jax.tree_util.register_pytree_node_class
+@jax.tree_util.register_pytree_with_keys_class
 class LegParams:
     """Physical parameters of the 4-DoF leg (SI units).
 
@@ -118,6 +118,9 @@ class LegParams:
 
     def tree_flatten(self):
         return tuple(getattr(self, name) for name in _FIELDS), None
+
+    def tree_flatten_with_keys(self):
+        return tuple((jax.tree_util.GetAttrKey(name), getattr(self, name)) for name in _FIELDS), None
 
     @classmethod
     def tree_unflatten(cls, aux, children):

@@ -16,7 +16,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxleg import _dynamics, _inertia, _kinematics, _newton_euler
+from jaxleg import _dynamics, _inertia, _kinematics, _linalg, _newton_euler
 from jaxleg._params import LegParams, replace_unchecked
 
 N_COM = 5
@@ -34,10 +34,10 @@ def _inertial_lagrangian(p: LegParams, pi: jax.Array, q: jax.Array, qd: jax.Arra
     total = jnp.zeros((), q.dtype)
     for link in range(2):
         mass, first, i_origin = _inertia.unpack_link(pi[10 * link:10 * link + 10])
-        v = rot[link].T @ origins_dot[link]
+        v = _linalg.matmul(rot[link].T, origins_dot[link])
         w = omega[link]
-        kinetic = 0.5 * mass * jnp.dot(v, v) + jnp.dot(v, jnp.cross(w, first)) + 0.5 * w @ i_origin @ w
-        potential = -jnp.dot(p.gravity, mass * origins[link] + rot[link] @ first)
+        kinetic = 0.5 * mass * _linalg.dot(v, v) + _linalg.dot(v, jnp.cross(w, first)) + 0.5 * _linalg.dot(w, _linalg.matmul(i_origin, w))
+        potential = -_linalg.dot(p.gravity, mass * origins[link] + _linalg.matmul(rot[link], first))
         total = total + kinetic - potential
     return total
 
@@ -87,7 +87,18 @@ def com_regressor(p_nom: LegParams, q: jax.Array, qd: jax.Array, qdd: jax.Array)
     the joint origins' xy plane: masses at the joints plus the rotational
     inertia about the CoM and any lateral CoM offset.
     """
-    return _newton_euler.inertial_regressor_ne(p_nom, q, qd, qdd) @ com_basis(p_nom)
+    return _linalg.matmul(_newton_euler.inertial_regressor_ne(p_nom, q, qd, qdd), com_basis(p_nom))
+
+
+N_FRICTION = 8  # viscous b_j and Coulomb f_j per joint
+
+
+def friction_regressor(qd: jax.Array, friction_velocity) -> jax.Array:
+    """Columns (4, 8) for joint friction tau_f = b qd + f tanh(qd / v): [diag(qd), diag(tanh(qd / v))].
+
+    The same smooth Coulomb model as ``PlantEffects`` (v = friction_velocity, rad/s).
+    """
+    return jnp.concatenate([jnp.diag(qd), jnp.diag(jnp.tanh(qd / friction_velocity))], axis=1)
 
 
 class Identifiability(NamedTuple):

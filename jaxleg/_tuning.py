@@ -132,9 +132,11 @@ class TuneResult(NamedTuple):
     losses: np.ndarray  # (iters + 1,) the loss before each step and after the last
 
 
-def training_legs(p_nom: LegParams, legs: int, spread: float, seed: int):
-    """The legs (and noise keys) a tuning run trains on, from its seed."""
-    batch = _perturb.perturb(jax.random.key(seed), p_nom, legs, com_spread=spread)
+def training_legs(p_nom: LegParams, legs: int, spread: float, seed: int, *, mass_spread: float = 0.0,
+                  inertia_spread: float = 0.0):
+    """The legs (and noise keys) a tuning run trains on, from its seed (spreads as ``perturb``'s)."""
+    batch = _perturb.perturb(jax.random.key(seed), p_nom, legs, com_spread=spread, mass_spread=mass_spread,
+                             inertia_spread=inertia_spread)
     keys = jax.vmap(lambda n: jax.random.fold_in(jax.random.key(seed + 1), n))(jnp.arange(legs))
     return batch, keys
 

@@ -106,3 +106,65 @@ def tuning_figure(losses, information_losses=None, convergence: dict | None = No
         axes[2].legend()
     fig.tight_layout()
     return fig
+
+
+_STYLES = ("-", "--", "-.", ":")
+
+
+def plot_convergence_cdf(curves: dict, duration: float, ax=None):
+    """The fraction of all legs converged by time t, one curve per entry of ``curves``.
+
+    ``curves`` maps a name to every leg's convergence time (s, inf for a leg that never
+    converged or diverged): the denominator is all of them, so a curve ends at its converged
+    fraction, held flat to ``duration``. Curves differ in line style as well as colour and are
+    drawn thinner the later they come, so one that lies on another stays visible.
+    """
+    plt = _plt()
+    ax = ax or plt.figure(figsize=(6, 4)).gca()
+    for i, (name, conv) in enumerate(curves.items()):
+        conv = np.asarray(conv, float)
+        done = np.sort(conv[np.isfinite(conv)])
+        t = np.concatenate([[0.0], done, [duration]])
+        frac = np.concatenate([[0.0], np.arange(1, done.size + 1), [done.size]]) / max(1, conv.size)
+        ax.step(t, frac, where="post", ls=_STYLES[i % len(_STYLES)], lw=max(1.0, 2.5 - 0.4 * i),
+                label=f"{name} ({done.size / max(1, conv.size):.2f})")
+    ax.set(xlabel="convergence time (s)", ylabel="fraction of all legs converged", ylim=(-0.02, 1.02),
+           xlim=(0, duration), title="Convergence (never-converged legs count in the denominator)")
+    ax.legend(fontsize="small")
+    return ax
+
+
+def monte_carlo_figure(stats, config):
+    """A Monte Carlo's final errors, convergence CDF and error bands over time, all over every leg.
+
+    ``stats``: the ``LegStats`` of all legs; ``config``: its ``MonteCarloConfig``. Diverged
+    legs count as infinite error (outside the histogram, counted in its title).
+    """
+    plt = _plt()
+    loop = config.loop
+    duration = loop.n_steps * loop.control_dt
+    bad = np.asarray(stats.diverged, bool)
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.2))
+    final = np.where(bad, np.inf, np.asarray(stats.final_rel_error, float))
+    shown = final[np.isfinite(final) & (final > 0)]
+    if shown.size:
+        axes[0].hist(np.log10(shown), bins=40)
+    axes[0].axvline(np.log10(config.tol), color="k", ls="--", label=f"tol {config.tol:g}")
+    axes[0].set(xlabel="log10 final relative error", ylabel="legs",
+                title=f"Final parameter error ({final.size - shown.size} of {final.size} legs off the axis)")
+    axes[0].legend()
+    plot_convergence_cdf({f"hold {config.hold * loop.control_dt:g} s": stats.convergence_time}, duration, axes[1])
+    history = np.where(bad[:, None], np.inf, np.asarray(stats.rel_error, float))
+    t = np.arange(history.shape[1]) * loop.control_dt * 10
+    with np.errstate(invalid="ignore"):
+        bands = np.percentile(history, [5, 50, 95], axis=0)
+    bands = np.where(np.isfinite(bands), bands, np.nan)
+    axes[2].fill_between(t, bands[0], bands[2], alpha=0.3, label="p5-p95")
+    axes[2].semilogy(t, bands[1], label="median")
+    axes[2].axhline(config.tol, color="k", ls="--")
+    axes[2].set(xlabel="t (s)", ylabel="relative parameter error", title="Error over time (all legs)")
+    axes[2].legend()
+    fig.suptitle(f"{final.size} legs, scenario {config.scenario}, {loop.controller} + {loop.estimator} "
+                 f"({loop.params}, accel={loop.accel}), truth: {config.truth}")
+    fig.tight_layout()
+    return fig

@@ -19,7 +19,18 @@ from jaxleg import _cli
     ("montecarlo", ["--kernel", "pallas", "--q-noise", "1e-3"], "--kernel"),
     ("montecarlo", ["--kernel", "pallas", "--plant", "mjx"], "--kernel"),
     ("montecarlo", ["--kernel", "cuda"], "--kernel"),
-    ("montecarlo", ["--kernel", "pallas", "--legs", "6", "--chunk", "6", "--duration", "0.1"], "--block"),
+    ("montecarlo", ["--kernel", "pallas", "--legs", "6", "--chunk", "6", "--duration", "0.1", "--hold", "0",
+                    "--scenario", "ideal"], "--block"),
+    ("montecarlo", ["--duration", "0.5"], "--hold"),  # the default 1 s hold is longer than the run
+    ("montecarlo", ["--duration", "1.004"], "--duration"), ("montecarlo", ["--time-chunk", "0.015"], "--time-chunk"),
+    ("montecarlo", ["--duration", "1e308"], "--duration"), ("montecarlo", ["--duration", "1e22"], "--duration"),
+    ("montecarlo", ["--time-chunk", "1e308"], "--time-chunk"), ("montecarlo", ["--legs", "1e3"], "--legs"),
+    ("montecarlo", ["--dur", "1"], "--dur"), ("montecarlo", ["--scenario", "lab"], "--scenario"),
+    ("montecarlo", ["--preset", "thesis"], "--preset"), ("montecarlo", ["--hold", "-1"], "--hold"),
+    ("montecarlo", ["--estimator", "slotine-li", "--controller", "slotine-li", "--friction-columns"],
+     "--friction-columns"),
+    ("montecarlo", ["--out", "/proc/jaxleg"], "--out"), ("simulate", ["--out", "/sys/jaxleg"], "--out"),
+    ("simulate", ["--out", "/proc"], "--out"),
 ] + [("simulate", argv, option) for argv, option in [
     (["--duration", "-1"], "--duration"),
     (["--duration", "abc"], "--duration"),
@@ -80,3 +91,17 @@ def test_monte_carlo_default_chunk_is_small_on_cpu_and_fills_a_gpu_without_much_
         chunk = _cli._auto_chunk(legs, "gpu")
         assert chunk % PALLAS_BLOCK == 0 and chunk <= _cli.GPU_CHUNK  # a whole number of Pallas blocks
         assert chunk >= min(legs, _cli.GPU_CHUNK) and chunk - legs < PALLAS_BLOCK  # one chunk pads less than a block
+
+
+def test_out_naming_a_file_and_impossible_legs_are_refused_before_any_work(tmp_path, capsys):
+    a_file = tmp_path / "file"
+    a_file.write_text("")
+    for argv, option in ((["simulate", "--out", str(a_file)], "--out"),
+                         (["montecarlo", "--out", str(a_file)], "--out"),
+                         (["montecarlo", "--legs", "1000000000", "--out", str(tmp_path / "mc")], "--legs")):
+        with pytest.raises(SystemExit) as exit_info:
+            _cli.main(argv)
+        assert exit_info.value.code == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and option in err, err
+    assert "GiB" in err and not list((tmp_path / "mc").glob("*.npz"))

@@ -125,7 +125,7 @@ def test_leg_map_refuses_what_it_cannot_evaluate():
 
 def _mc_config(**overrides):
     values = dict(loop=jaxleg.LoopConfig(n_steps=20), trajectory="multisine", legs=8, spread=0.2, forgetting=1.0,
-                  tol=0.05, chunk=8, dtype="float64", seed=0, mass_spread=0.1)
+                  tol=0.05, chunk=8, dtype="float64", seed=0, mass_spread=0.1, hold=10)
     values.update(overrides)
     return _monte_carlo.MonteCarloConfig(**values)
 

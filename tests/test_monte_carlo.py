@@ -1,4 +1,4 @@
-"""Monte Carlo driver: statistics on known cases, resume, refusal, sharding, divergence."""
+"""Monte Carlo driver: statistics on known cases, honest definitions, resume, refusal, sharding, divergence."""
 
 import json
 import os
@@ -15,11 +15,12 @@ from jaxleg import _monte_carlo
 
 P_NOM = jaxleg.LegParams.default()
 REF = jaxleg.default_multisine()
+LOOP = jaxleg.LoopConfig(n_steps=40)
 
 
 def _config(**overrides):
-    values = dict(loop=jaxleg.LoopConfig(n_steps=40), trajectory="multisine", legs=6, spread=0.2, forgetting=1.0,
-                  tol=0.05, chunk=2, dtype="float64", seed=3)
+    values = dict(loop=LOOP, trajectory="multisine", legs=6, spread=0.2, forgetting=1.0, tol=0.05, chunk=2,
+                  dtype="float64", seed=3, hold=10)
     values.update(overrides)
     return _monte_carlo.MonteCarloConfig(**values)
 
@@ -28,44 +29,133 @@ def _synthetic_log(rel_error, diverged=False):
     k = len(rel_error)
     t = jnp.arange(k) * 0.01
     q = jnp.zeros((k, 4))
-    return jaxleg.Log(t=t, q=q + 0.1, qd=q, qdd=q, q_ref=q, tau=q, theta_hat=jnp.full((k, 2), 1.1),
-                      theta_true=jnp.ones((k, 2)), trace_p=t, pred_error=t, rel_error=jnp.asarray(rel_error),
+    theta = jnp.ones((k, 5))
+    return jaxleg.Log(t=t, q=q + 0.1, qd=q, qdd=q, q_ref=q, tau=q, theta_hat=theta.at[:, 1].set(1.1),
+                      theta_true=theta, trace_p=t, pred_error=t, rel_error=jnp.asarray(rel_error),
                       physical=jnp.arange(k) >= 10, diverged=jnp.full(k, diverged))
+
+
+def _stats(log, hold):
+    return _monte_carlo.leg_stats(log, P_NOM, P_NOM, _config(tol=0.05, hold=hold, loop=LOOP._replace(n_steps=200)))
 
 
 def test_leg_stats_on_a_synthetic_log_with_known_answers():
     # above tol, dips below, rises again at step 3, then below from step 4 on: converged at 0.04 s
-    stats = _monte_carlo.leg_stats(_synthetic_log([0.5, 0.01, 0.02, 0.2, 0.04, 0.03, 0.01] + [0.001] * 193),
-                                   0.05, 0.01)
+    stats = _stats(_synthetic_log([0.5, 0.01, 0.02, 0.2, 0.04, 0.03, 0.01] + [0.001] * 193), hold=100)
     np.testing.assert_allclose(stats.convergence_time, 0.04)
+    np.testing.assert_allclose(stats.initial_rel_error, 0.5)
     np.testing.assert_allclose(stats.tracking_rms, 0.1)
-    np.testing.assert_allclose(stats.final_error_per_param, [0.1, 0.1])
+    np.testing.assert_allclose(stats.final_error_per_param, [0, 0.1, 0, 0, 0], atol=1e-15)
     np.testing.assert_allclose(stats.nonphysical_fraction, 10 / 200)
-    never = _monte_carlo.leg_stats(_synthetic_log([0.5] * 10 + [0.01] * 189 + [0.06]), 0.05, 0.01)
+    # theta_b = 1.1: the upper CoM distance 10 % beyond the nominal leg's, the lower one exact
+    np.testing.assert_allclose(stats.com_distance, [0.22, 0.18])
+    np.testing.assert_allclose(stats.true_com_distance, [0.20, 0.18])
+    never = _stats(_synthetic_log([0.5] * 10 + [0.01] * 189 + [0.06]), hold=0)
     assert np.isinf(never.convergence_time)
-    always = _monte_carlo.leg_stats(_synthetic_log([0.01] * 200), 0.05, 0.01)
+    always = _stats(_synthetic_log([0.01] * 200), hold=100)
     assert float(always.convergence_time) == 0.0
-    broken = _monte_carlo.leg_stats(_synthetic_log([0.01] * 200, diverged=True), 0.05, 0.01)
+    broken = _stats(_synthetic_log([0.01] * 200, diverged=True), hold=0)
     assert np.isinf(broken.convergence_time) and bool(broken.diverged)
 
 
-def test_summary_keeps_diverged_legs_apart():
-    n = 5
+def test_a_leg_that_dips_below_tol_at_the_end_has_not_converged():
+    # below tol only for the last 0.5 s: converged without a hold, never with the default 1 s
+    log = _synthetic_log([0.5] * 150 + [0.01] * 50)
+    np.testing.assert_allclose(_stats(log, hold=0).convergence_time, 1.5)
+    np.testing.assert_allclose(_stats(log, hold=50).convergence_time, 1.5)
+    assert np.isinf(_stats(log, hold=51).convergence_time)
+    assert np.isinf(_stats(log, hold=int(round(_monte_carlo.DEFAULT_HOLD_S / 0.01))).convergence_time)
+
+
+def _table(convergence, final, diverged=None, initial=None):
+    n = len(convergence)
+    diverged = np.zeros(n, bool) if diverged is None else np.asarray(diverged)
     stats = _monte_carlo.LegStats(
-        rel_error=np.ones((n, 3)), final_error_per_param=np.ones((n, 2)),
-        final_rel_error=np.array([1e-6, 2e-6, 3e-6, 4e-6, np.nan]),
-        convergence_time=np.array([0.1, 0.2, 0.3, np.inf, np.inf]), tracking_rms=np.full(n, 1e-3),
-        nonphysical_fraction=np.array([0.0, 0.5, 0.0, 0.0, 1.0]), diverged=np.array([False, False, False, False, True]))
-    summary = _monte_carlo.summarise(stats, _config(legs=n), jaxleg.LoopSettings.default(),
+        rel_error=np.ones((n, 3)), final_error_per_param=np.ones((n, 5)),
+        initial_rel_error=np.full(n, 0.2) if initial is None else np.asarray(initial),
+        final_rel_error=np.asarray(final, float), convergence_time=np.asarray(convergence, float),
+        tracking_rms=np.full(n, 1e-3), nonphysical_fraction=np.array([0.0, 0.5] + [0.0] * (n - 2)),
+        com_distance=np.tile([0.201, 0.18], (n, 1)), true_com_distance=np.tile([0.2, 0.18], (n, 1)),
+        diverged=diverged)
+    return stats
+
+
+def test_summary_counts_every_leg_in_every_statistic():
+    stats = _table([0.1, 0.2, 0.3, np.inf, np.inf], [1e-6, 2e-6, 3e-6, 4e-6, 0.3],
+                   diverged=[False, False, False, False, True], initial=[0.2, 0.2, 0.2, 0.2, 0.01])
+    summary = _monte_carlo.summarise(stats, _config(legs=5), jaxleg.LoopSettings.default(),
                                      {"compile_s": 1.0, "run_s": 2.0, "plant_steps": 10}, {"jax": jax.__version__})
-    assert summary["diverged"] == 1 and summary["legs"] == n
-    assert summary["converged_fraction"] == 0.75  # 3 of the 4 legs that did not diverge
-    assert summary["final_rel_error"]["max"] == 4e-6
-    np.testing.assert_allclose(summary["convergence_time_s"]["p50"], 0.2)
-    assert summary["nonphysical"] == {"legs_fraction": 0.25, "steps_fraction": 0.125}  # of the 4 that did not diverge
-    for key in ("config", "convergence_time_s", "final_rel_error_per_param", "tracking_rms", "plant_steps_per_s",
-                "compile_s", "run_s", "devices", "dtype", "seed", "versions"):
+    assert summary["legs"] == 5 and summary["diverged"] == 1 and summary["diverged_fraction"] == 0.2
+    assert summary["converged_fraction"] == 3 / 5  # the never-converged and the diverged leg count
+    # the Wilson score interval of 3 of 5 (closed form, Wilson 1927)
+    np.testing.assert_allclose(summary["converged_ci95"], [0.2307, 0.8824], atol=5e-5)
+    ct = summary["convergence_time_s"]
+    np.testing.assert_allclose(ct["p50"], 0.3)
+    assert ct["p95"] is None  # falls between two legs that never converged
+    assert summary["final_rel_error"]["max"] is None  # the diverged leg's error counts as infinite
+    np.testing.assert_allclose(summary["final_rel_error"]["p50"], 3e-6)
+    assert summary["converged_at_start"] == 0.2
+    np.testing.assert_allclose(summary["com_distance_error_mm"]["upper"]["p50"], 1.0)
+    assert summary["com_distance_error_mm"]["upper"]["max"] is None
+    assert summary["nonphysical"] == {"legs_fraction": 0.2, "steps_fraction": 0.1}
+    assert summary["truth"] == "exact" and summary["scenario"] == "custom" and summary["hold_s"] == 0.1
+    assert _config(mass_spread=0.1).truth == "best 5-parameter fit"
+    assert _config(mass_spread=0.1, loop=LOOP._replace(params="inertial")).truth == "exact"
+    for key in ("config", "settings", "plant_steps_per_s", "compile_s", "run_s", "devices", "dtype", "seed",
+                "versions", "final_rel_error_per_param", "tracking_rms", "initial_rel_error"):
         assert key in summary
+
+
+def test_intervals_against_closed_forms_and_their_coverage():
+    # Wilson: 0 of 10 -> [0, z^2 / (n + z^2)]; all of them -> [n / (n + z^2), 1]
+    z2 = 1.959963984540054 ** 2
+    np.testing.assert_allclose(_monte_carlo.wilson_interval(0, 10), [0.0, z2 / (10 + z2)], atol=1e-12)
+    np.testing.assert_allclose(_monte_carlo.wilson_interval(10, 10), [10 / (10 + z2), 1.0], atol=1e-12)
+    # the median of 10 samples: the 2nd and 9th order statistics (coverage 97.9 %); of 9, the 2nd and 8th
+    assert _monte_carlo.quantile_interval(np.arange(1.0, 11.0)) == [2.0, 9.0]
+    assert _monte_carlo.quantile_interval([1.0, 2.0, 3.0, 4.0, np.inf, np.inf, np.inf, np.inf, np.inf]) == [2.0, None]
+    # coverage of the median's interval over many samples from a known distribution
+    rng = np.random.default_rng(0)
+    hits = [lo <= 0.0 <= hi for lo, hi in (_monte_carlo.quantile_interval(rng.normal(size=41)) for _ in range(400))]
+    assert 0.92 <= np.mean(hits) <= 1.0
+
+
+def test_legs_npz_holds_what_the_summary_is_computed_from(tmp_path):
+    config = _config(mass_spread=0.1, inertia_spread=0.1)
+    settings = jaxleg.LoopSettings.default(p0=1e4, q_noise=1e-4, qd_noise=1e-3)
+    stats, timing = _monte_carlo.run_monte_carlo(config, P_NOM, REF, settings, tmp_path, progress=False)
+    summary = _monte_carlo.summarise(stats, config, settings, timing, {})
+    legs = dict(np.load(tmp_path / "legs.npz"))
+    assert set(legs) >= {"index", "true_com_distance", "convergence_time", "initial_rel_error", "final_rel_error",
+                         "com_distance_error_mm", "tracking_rms", "diverged", "nonphysical_fraction"}
+    np.testing.assert_array_equal(legs["index"], np.arange(6))
+    assert legs["com_distance_error_mm"].shape == (6, 2)
+    # recomputed with plain numpy from the table alone
+    conv = legs["convergence_time"]
+    assert summary["converged_fraction"] == np.mean(np.isfinite(conv))
+
+    def percentile(x, q):  # linear interpolation between order statistics; an interpolation touching inf is None
+        x = np.sort(x)
+        pos = (x.size - 1) * q / 100
+        lo, hi = int(np.floor(pos)), int(np.ceil(pos))
+        value = x[lo] if lo == hi else x[lo] + (pos - lo) * (x[hi] - x[lo])
+        return float(value) if np.isfinite(value) else None
+    for q in (5, 50, 95):
+        assert summary["convergence_time_s"][f"p{q}"] == percentile(conv, q)
+        np.testing.assert_allclose(summary["final_rel_error"][f"p{q}"], np.percentile(legs["final_rel_error"], q))
+        np.testing.assert_allclose(summary["initial_rel_error"][f"p{q}"], np.percentile(legs["initial_rel_error"], q))
+    for i, link in enumerate(("upper", "lower")):
+        error = legs["com_distance_error_mm"][:, i]
+        np.testing.assert_allclose(summary["com_distance_error_mm"][link]["p50"], np.median(error))
+        np.testing.assert_allclose(summary["com_distance_error_mm"][link]["max"], np.max(error))
+    np.testing.assert_allclose(legs["com_distance_error_mm"],
+                               1e3 * np.abs(legs["com_distance"] - legs["true_com_distance"]))
+    # the true CoM distances are the perturbed legs' own
+    true = jaxleg.perturb(jax.random.key(3), P_NOM, 6, com_spread=0.2, mass_spread=0.1, inertia_spread=0.1)
+    np.testing.assert_allclose(legs["true_com_distance"], np.asarray(true.com[:, :, 2]))
+    np.testing.assert_allclose(summary["tracking_rms"]["p50"], np.median(legs["tracking_rms"]))
+    assert summary["converged_at_start"] == np.mean(legs["initial_rel_error"] < config.tol)
+    assert summary["truth"] == "best 5-parameter fit"
 
 
 class _Interrupt(Exception):
@@ -90,18 +180,36 @@ def test_resume_after_interruption_equals_an_uninterrupted_run(tmp_path, time_ch
     assert not list((tmp_path / "a").glob(".*tmp"))  # no half-written files
     resumed, timing = _monte_carlo.run_monte_carlo(config, P_NOM, REF, settings, tmp_path / "a", progress=False)
     remaining = 2 * 40 + 2 * 20 if time_chunk else 2 * 40  # legs x control steps still to run
-    assert timing["plant_steps"] == remaining * 10
+    done = 6 * 40 - remaining
+    assert timing["plant_steps"] == (done + remaining) * 10  # the folder's total: both runs
     whole, _ = _monte_carlo.run_monte_carlo(config, P_NOM, REF, settings, tmp_path / "b", progress=False)
     for field in _monte_carlo.LegStats._fields:
         np.testing.assert_array_equal(getattr(resumed, field), getattr(whole, field), err_msg=field)
     assert np.all(whole.final_rel_error < whole.rel_error[:, 0])  # the statistics say something
-    assert sorted(p.name for p in (tmp_path / "a").glob("*.npz")) == [f"chunk_0000{i}.npz" for i in range(3)]
-    with pytest.raises(ValueError, match="another configuration"):
-        _monte_carlo.run_monte_carlo(config._replace(spread=0.3), P_NOM, REF, settings, tmp_path / "a",
-                                     progress=False)
-    with pytest.raises(ValueError, match=r"settings\['p0'\]|p0"):
-        _monte_carlo.run_monte_carlo(config, P_NOM, REF, settings._replace(p0=jnp.asarray(1e5)), tmp_path / "a",
-                                     progress=False)
+    assert sorted(p.name for p in (tmp_path / "a").glob("*.npz")) == [f"chunk_0000{i}.npz" for i in range(3)] + [
+        "legs.npz"]
+
+
+def test_a_folder_refuses_any_other_configuration_naming_what_differs(tmp_path):
+    config = _config()
+    settings = jaxleg.LoopSettings.default(p0=1e4)
+    _monte_carlo.run_monte_carlo(config, P_NOM, REF, settings, tmp_path, progress=False)
+    other_leg = P_NOM.replace(mass=P_NOM.mass * 1.1)
+    other_ref = jaxleg.multisine(REF.center, REF.sin_coef * 0.9, REF.cos_coef, 0.5)
+    cases = [((config._replace(spread=0.3), P_NOM, REF, settings), "spread"),
+             ((config, P_NOM, REF, settings._replace(p0=jnp.asarray(1e5))), "settings.p0"),
+             ((config, other_leg, REF, settings), "p_nom.mass"),
+             ((config, P_NOM, other_ref, settings), "reference.sin_coef"),
+             ((config, P_NOM, jaxleg.default_quintic(0.4), settings), "reference.type"),
+             ((config._replace(hold=20), P_NOM, REF, settings), "hold"),
+             ((config._replace(scenario="sensor"), P_NOM, REF, settings), "scenario"),
+             ((config._replace(loop=LOOP._replace(n_steps=41)), P_NOM, REF, settings), "loop.n_steps")]
+    for args, differs in cases:
+        with pytest.raises(jaxleg.FolderError, match="another configuration") as error:
+            _monte_carlo.run_monte_carlo(*args, tmp_path, progress=False)
+        assert differs in str(error.value), (differs, str(error.value))
+    pinned = json.loads((tmp_path / "config.json").read_text())
+    assert pinned["versions"]["jaxleg"] == jaxleg.__version__ and pinned["p_nom"]["mass"] == [3.0, 1.5]
 
 
 def test_time_chunks_give_the_statistics_of_the_whole_run(tmp_path):
@@ -115,8 +223,8 @@ def test_time_chunks_give_the_statistics_of_the_whole_run(tmp_path):
     legs = jaxleg.perturb(jax.random.key(3), P_NOM, 6, com_spread=0.2)
     leg = jax.tree.map(lambda x: x[4], legs)
     key = jax.random.fold_in(jax.random.fold_in(jax.random.key(3), 1), 4)
-    log = jaxleg.rollout(jaxleg.LoopConfig(n_steps=40), leg, P_NOM, REF, settings, key)
-    alone = _monte_carlo.leg_stats(log, 0.05, 0.01)
+    log = jaxleg.rollout(LOOP, leg, P_NOM, REF, settings, key)
+    alone = _monte_carlo.leg_stats(log, leg, P_NOM, _config())
     for field in _monte_carlo.LegStats._fields:
         np.testing.assert_allclose(getattr(whole, field)[4], getattr(alone, field), rtol=1e-8, err_msg=field)
 
@@ -132,18 +240,25 @@ def test_mjx_plant_monte_carlo_equals_the_jax_plants(tmp_path):
 
 
 def test_bad_monte_carlo_config_is_refused_naming_the_field(tmp_path):
-    for field, value in (("time_chunk", 15), ("block", 3), ("legs", 0), ("distribution", "cauchy")):
+    for field, value in (("time_chunk", 15), ("block", 3), ("legs", 0), ("distribution", "cauchy"), ("hold", 41),
+                         ("tol", 0.0)):
         with pytest.raises(ValueError, match=f"MonteCarloConfig.{field}"):
             _monte_carlo.run_monte_carlo(_config(**{field: value}), P_NOM, REF, jaxleg.LoopSettings.default(),
                                          tmp_path, progress=False)
+    with pytest.raises(ValueError, match="MonteCarloConfig.legs = 1000000000000: the run needs at least"):
+        _monte_carlo.run_monte_carlo(_config(legs=10**12, chunk=128), P_NOM, REF, jaxleg.LoopSettings.default(),
+                                     tmp_path, progress=False)
+    assert not list(tmp_path.iterdir())  # refused before the folder was touched
 
 
 def test_divergent_legs_do_not_spoil_the_batch(tmp_path):
     config = _config(loop=jaxleg.LoopConfig(n_steps=60, controller="ctc-paper"), legs=4, chunk=4)
-    stats, _ = _monte_carlo.run_monte_carlo(config, P_NOM, REF, jaxleg.LoopSettings.default(p0=1e4), tmp_path,
-                                            progress=False)
+    stats, timing = _monte_carlo.run_monte_carlo(config, P_NOM, REF, jaxleg.LoopSettings.default(p0=1e4), tmp_path,
+                                                 progress=False)
     assert np.all(stats.diverged)
     assert np.all(np.isfinite(stats.tracking_rms)) and np.all(np.isfinite(stats.rel_error))
+    summary = _monte_carlo.summarise(stats, config, jaxleg.LoopSettings.default(), timing, {})
+    assert summary["converged_fraction"] == 0.0 and summary["final_rel_error"]["p50"] is None
     # a NaN leg in a batch is flagged and frozen; its neighbour's run is exactly its run alone
     loop = jaxleg.LoopConfig(n_steps=60)
     settings = jaxleg.LoopSettings.default(p0=1e4)
@@ -162,7 +277,7 @@ jax.config.update("jax_enable_x64", True)
 import jaxleg
 from jaxleg import _monte_carlo
 config = _monte_carlo.MonteCarloConfig(loop=jaxleg.LoopConfig(n_steps=30), trajectory="multisine", legs=10,
-    spread=0.2, forgetting=1.0, tol=0.05, chunk=8, dtype="float64", seed=5, block=2, kernel=sys.argv[2])
+    spread=0.2, forgetting=1.0, tol=0.05, chunk=8, dtype="float64", seed=5, block=2, kernel=sys.argv[2], hold=10)
 stats, _ = _monte_carlo.run_monte_carlo(config, jaxleg.LegParams.default(), jaxleg.default_multisine(),
     jaxleg.LoopSettings.default(p0=1e4), sys.argv[1], progress=False)
 print(json.dumps({"devices": jax.device_count(), "theta": np.asarray(stats.rel_error).tolist()}))

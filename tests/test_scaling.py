@@ -23,7 +23,8 @@ def _run(*args):
 
 
 def test_one_and_two_cpu_devices_give_identical_statistics(tmp_path):
-    done = _run("--devices", "1", "2", "--out", str(tmp_path), "--legs", "8", "--duration", "0.2", "--chunk", "8")
+    done = _run("--devices", "1", "2", "--out", str(tmp_path), "--legs", "8", "--duration", "0.2", "--chunk", "8",
+                 "--hold", "0.1", "--scenario", "ideal")
     assert done.returncode == 0, done.stderr[-2000:]
     result = json.loads((tmp_path / "scaling.json").read_text())
     assert [r["devices"] for r in result["rows"]] == [1, 2]
@@ -32,7 +33,8 @@ def test_one_and_two_cpu_devices_give_identical_statistics(tmp_path):
     assert result["block"] == 4 and result["rows"][0]["scaling"] == 1.0
     assert all(r["plant_steps_per_s"] > 0 and r["converged_fraction"] == 1.0 for r in result["rows"])
     # a second call would resume the same folders and time nothing: refused, naming --out
-    again = _run("--devices", "1", "--out", str(tmp_path), "--legs", "8", "--duration", "0.2", "--chunk", "8")
+    again = _run("--devices", "1", "--out", str(tmp_path), "--legs", "8", "--duration", "0.2", "--chunk", "8",
+                 "--hold", "0.1", "--scenario", "ideal")
     assert again.returncode == 2 and "--out" in again.stderr and "devices_1 exists" in again.stderr
 
 

@@ -1,0 +1,114 @@
+"""No matrix product below full precision anywhere in the loop, the truth or the statistics.
+
+On NVIDIA GPUs a float32 ``dot_general`` at default precision runs in TF32 (about
+1e-3 relative). These tests walk the float32 jaxprs of every entry point and fail
+on any floating-point ``dot_general`` whose precision is not ``HIGHEST``.
+"""
+
+import itertools
+
+import jax
+import jax.numpy as jnp
+import pytest
+from jax.extend import core as jex_core
+
+import jaxleg
+from jaxleg import _monte_carlo
+
+F32 = jnp.float32
+P_NOM = jax.tree.map(lambda x: x.astype(F32), jaxleg.LegParams.default())
+REF = jaxleg.default_multisine(dtype=F32)
+HIGHEST = jax.lax.Precision.HIGHEST
+
+
+def _subjaxprs(eqn):
+    for value in eqn.params.values():
+        for sub in value if isinstance(value, (tuple, list)) else (value,):
+            if isinstance(sub, jex_core.ClosedJaxpr):
+                yield sub.jaxpr
+            elif isinstance(sub, jex_core.Jaxpr):
+                yield sub
+
+
+def low_precision_products(jaxpr) -> list[str]:
+    """Where (file:line) each floating-point dot_general below HIGHEST precision was traced, nested jaxprs too."""
+    found = []
+    for eqn in jaxpr.eqns:
+        if eqn.primitive.name == "dot_general" and jnp.issubdtype(eqn.invars[0].aval.dtype, jnp.floating):
+            precision = eqn.params["precision"]
+            if not (isinstance(precision, tuple) and all(p == HIGHEST for p in precision)):
+                frames = [line.strip() for line in str(eqn.source_info.traceback).splitlines()
+                          if "jaxleg/" in line and "tests/" not in line]
+                found.append(" <- ".join(frames[-3:]) or "?")
+        for sub in _subjaxprs(eqn):
+            found += low_precision_products(sub)
+    return found
+
+
+def test_the_walker_finds_a_default_precision_product():
+    jaxpr = jax.make_jaxpr(lambda a: (a @ a) + jnp.matmul(a, a, precision=HIGHEST))(jnp.ones((3, 3), F32))
+    assert len(low_precision_products(jaxpr.jaxpr)) == 1
+    nested = jax.make_jaxpr(lambda a: jax.lax.scan(lambda c, _: (c @ c, None), a, None, length=2)[0])(
+        jnp.ones((3, 3), F32))
+    assert len(low_precision_products(nested.jaxpr)) == 1
+
+
+# every controller, estimator, parametrisation and acceleration mode at least once
+CONFIGS = [jaxleg.LoopConfig(params=params, controller=controller, estimator=estimator, accel=accel, n_steps=3)
+           for params, controller, estimator, accel in [
+               ("com", "ctc", "rls-sqrt", "true"), ("com", "ctc", "rls", "filtered"),
+               ("inertial", "ctc", "rls-physical", "difference"), ("com", "pd-gravity", "gradient", "difference"),
+               ("com", "ctc-paper", "rls", "true"), ("inertial", "slotine-li", "composite", "filtered"),
+               ("com", "slotine-li", "slotine-li", "true")]]
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=lambda c: f"{c.params}-{c.controller}-{c.estimator}-{c.accel}")
+def test_rollout_in_float32_uses_full_precision_products(config):
+    settings = jaxleg.LoopSettings.default(F32, q_noise=1e-4, qd_noise=1e-3, payload_mass=0.5, payload_time=0.01)
+    jaxpr = jax.make_jaxpr(lambda p, s: jaxleg.rollout(config, p, P_NOM, REF, s, jax.random.key(0)))(P_NOM, settings)
+    assert low_precision_products(jaxpr.jaxpr) == []
+
+
+def test_initial_state_and_rollout_segment_in_float32_use_full_precision_products():
+    config, key = CONFIGS[0], jax.random.key(0)
+    settings = jaxleg.LoopSettings.default(F32, q_noise=1e-4, qd_noise=1e-3)
+    jaxpr = jax.make_jaxpr(lambda p: jaxleg.initial_state(config, p, P_NOM, REF, settings, key))(P_NOM)
+    assert low_precision_products(jaxpr.jaxpr) == []
+    state = jaxleg.initial_state(config, P_NOM, P_NOM, REF, settings, key)
+    jaxpr = jax.make_jaxpr(lambda p, st: jaxleg.rollout_segment(config, p, P_NOM, REF, settings, key, st, 0))(
+        P_NOM, state)
+    assert low_precision_products(jaxpr.jaxpr) == []
+
+
+def test_quintic_reference_uses_full_precision_products():
+    config = jaxleg.LoopConfig(n_steps=3)
+    ref = jaxleg.default_quintic(1.0, dtype=F32)
+    settings = jaxleg.LoopSettings.default(F32)
+    jaxpr = jax.make_jaxpr(lambda p: jaxleg.rollout(config, p, P_NOM, ref, settings, jax.random.key(0)))(P_NOM)
+    assert low_precision_products(jaxpr.jaxpr) == []
+
+
+def test_rollout_legs_in_float32_uses_full_precision_products():
+    config = jaxleg.LoopConfig(n_steps=2)
+    settings = jaxleg.LoopSettings.default(F32)
+    legs = jaxleg.perturb(jax.random.key(0), P_NOM, 4, com_spread=0.2)
+    state = jax.vmap(lambda p: jaxleg.initial_state(config, p, P_NOM, REF, settings, jax.random.key(0)))(legs)
+    jaxpr = jax.make_jaxpr(lambda p, st: jaxleg.rollout_legs(config, p, P_NOM, REF, settings, st, 0, block=4,
+                                                            interpret=True))(legs, state)
+    assert low_precision_products(jaxpr.jaxpr) == []
+
+
+@pytest.mark.parametrize("kernel", _monte_carlo.KERNELS)
+def test_monte_carlo_programs_and_statistics_in_float32_use_full_precision_products(kernel):
+    config = _monte_carlo.MonteCarloConfig(loop=jaxleg.LoopConfig(n_steps=20), trajectory="multisine", legs=4,
+                                           spread=0.2, forgetting=1.0, tol=0.05, chunk=4, dtype="float32", seed=0,
+                                           mass_spread=0.1, kernel=kernel)
+    settings = jaxleg.LoopSettings.default(F32)
+    programs = _monte_carlo._programs(config, P_NOM, REF, settings, None)
+    legs = jaxleg.perturb(jax.random.key(0), P_NOM, 4, com_spread=0.2)
+    keys = jax.vmap(lambda n: jax.random.fold_in(jax.random.key(0), n))(jnp.arange(4))
+    init = jax.make_jaxpr(programs.init)(legs, keys)
+    assert low_precision_products(init.jaxpr) == []
+    state = programs.init(legs, keys)
+    segment = jax.make_jaxpr(programs.segment(20))(jnp.asarray(0), legs, keys, state)
+    assert low_precision_products(segment.jaxpr) == []
