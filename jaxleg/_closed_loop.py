@@ -26,6 +26,7 @@ PLANTS = ("jax", "mjx")
 # LoopConfig.friction_columns: per joint j, b_j qd_j + f_j tanh(qd_j / v) + o_j appended to the regressor, with
 # the plant's own smoothing speed v (PlantEffects.friction_velocity); o_j absorbs a torque-sensor bias.
 FRICTION_COLUMNS = 12  # b_1..b_4 (N m s/rad), f_1..f_4 (N m), o_1..o_4 (N m)
+FRICTION_PRIOR = 1.0  # prior variance of each friction coefficient, (N m s/rad)^2 or (N m)^2, whatever p0 is
 _N_FIT_STATES = 32  # random states whose stacked regressor defines identifiability and fitted truths
 _FIT_SEED = 20240601
 
@@ -314,11 +315,14 @@ def _initial_state(config: LoopConfig, setup: _Setup, p_nom: LegParams, referenc
     if config.accel == "filtered":
         yp0, yn0 = _filter_regressors(config, setup.model, settings.effects, q_meas0, qd_meas0)
         filt = (jnp.zeros(4, dtype), yp0, jnp.zeros_like(yn0), yp0, yn0)
-    # The prior covers the identifiable combinations only, so forgetting cannot wind P up elsewhere
-    # (the friction columns' coefficients are all identifiable once the joints move both ways).
+    # The prior covers the identifiable combinations only, so forgetting cannot wind P up elsewhere. The
+    # friction columns' coefficients (all identifiable once the joints move both ways) get a prior variance of
+    # FRICTION_PRIOR, not p0's vague one: with p0 = 1e6 the first few pairs, in which Coulomb and offset columns
+    # are alike, put several N m into each, and computed torque compensating that much diverged.
     n = setup.truth.projector.shape[0]
     prior = jnp.zeros((n + extra, n + extra), dtype).at[:n, :n].set(setup.truth.projector)
-    est0 = setup.estimator.init(theta0, prior.at[n:, n:].set(jnp.eye(extra, dtype=dtype)))
+    friction_scale = jnp.sqrt(FRICTION_PRIOR / settings.p0) * jnp.eye(extra, dtype=dtype)
+    est0 = setup.estimator.init(theta0, prior.at[n:, n:].set(friction_scale))
     return LoopState(ref0.q, ref0.qd, q_meas0, qd_meas0, est0, filt, jnp.zeros((), bool))
 
 
@@ -380,9 +384,10 @@ def _step_function(config: LoopConfig, p_true: LegParams, p_nom: LegParams, refe
         pred_error = jnp.linalg.norm(tau_reg - _linalg.matmul(y, theta_hat))
         if config.controller == "slotine-li":  # its adaptation law: the measured state (and the pair, if composite)
             qd_r, qdd_r, s = _controllers.slotine_li_signals(settings.gains, carry.q_meas, carry.qd_meas, ref)
-            y_sl = _with_friction(config, effects,
-                                  _controllers.slotine_li_regressor(model, carry.q_meas, carry.qd_meas, qd_r, qdd_r),
-                                  carry.qd_meas, offset=False)
+            y_sl = _controllers.slotine_li_regressor(model, carry.q_meas, carry.qd_meas, qd_r, qdd_r)
+            # the tracking term adapts the rigid-body parameters only; friction columns learn from the prediction
+            # error (driven by s through P ~ p0 at the start, Coulomb's +-1 columns took steps of 100 N m)
+            y_sl = jnp.concatenate([y_sl, jnp.zeros_like(_friction_columns(config, effects, carry.qd_meas))], axis=1)
             if config.estimator == "composite":
                 est = estimator.update(carry.est, jnp.concatenate([y, y_sl]), jnp.concatenate([tau_reg, dt * s]))
             else:

@@ -71,7 +71,8 @@ class LegParams:
         values = dict(upper_length=upper_length, lower_length=lower_length,
                       mass=mass, com=com, inertia=inertia, gravity=gravity)
         if all(_is_concrete(v) for v in values.values()):
-            _validate({k: np.asarray(v) for k, v in values.items()})
+            values = {k: _as_float(k, v) for k, v in values.items()}
+            _validate({k: np.asarray(v) for k, v in values.items()})  # as stored: 1e300 is inf in float32
         for name, value in values.items():
             object.__setattr__(self, name, jnp.asarray(value))
 
@@ -142,8 +143,38 @@ def replace_unchecked(p: LegParams, **fields) -> LegParams:
     return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(p), [leaves[k] for k in _FIELDS])
 
 
+def _as_float(name: str, value) -> jax.Array:
+    """A concrete field as the array it is stored as: integers and bools become JAX's default float."""
+    try:
+        array = jnp.asarray(value)
+    except (TypeError, ValueError, OverflowError) as error:
+        raise ValueError(f"LegParams.{name} = {value!r} is not an array of numbers ({error})") from None
+    if jnp.issubdtype(array.dtype, jnp.integer) or array.dtype == jnp.bool_:
+        array = array.astype(jnp.result_type(float))
+    return array
+
+
+def _batch_shape(values: dict[str, np.ndarray]) -> tuple:
+    """The batch shape most fields agree on (each field's shape less its own trailing shape)."""
+    prefixes = []
+    for name, value in values.items():
+        own = _FIELD_SHAPES[name]
+        if value.ndim >= len(own) and value.shape[value.ndim - len(own):] == own:
+            prefixes.append(value.shape[:value.ndim - len(own)])
+    return max(prefixes, key=prefixes.count) if prefixes else ()
+
+
+def _first_bad(name: str, value: np.ndarray, bad: np.ndarray, batch: tuple, unit: str = "") -> str:
+    """'LegParams.name[i] = v' for the first leg of a batch where bad holds (the whole field for one leg)."""
+    if not batch:
+        return f"LegParams.{name} = {value.tolist()}{unit}"
+    index = tuple(int(i) for i in np.argwhere(bad.reshape(batch + (-1,)).any(axis=-1))[0])
+    label = ", ".join(map(str, index))
+    return f"LegParams.{name}[{label}] = {value[index].tolist()}{unit} (leg {label} of a batch of shape {batch})"
+
+
 def _validate(values: dict[str, np.ndarray]) -> None:
-    batch = values["upper_length"].shape
+    batch = _batch_shape(values)
     for name, value in values.items():
         expected = batch + _FIELD_SHAPES[name]
         if value.shape != expected:
@@ -151,23 +182,33 @@ def _validate(values: dict[str, np.ndarray]) -> None:
                              f"{expected} (batch shape {batch} + {_FIELD_SHAPES[name]})")
         if not np.issubdtype(value.dtype, np.number) or np.iscomplexobj(value):
             raise ValueError(f"LegParams.{name} has dtype {value.dtype}; expected real numbers")
-        if not np.all(np.isfinite(value)):
-            raise ValueError(f"LegParams.{name} = {value.tolist()} is not finite")
+        finite = np.isfinite(value)
+        if not np.all(finite):
+            raise ValueError(f"{_first_bad(name, value, ~finite, batch)} is not finite (in {value.dtype}: "
+                             f"expected values within +-{float(np.finfo(value.dtype).max):.3g})")
     for name in ("upper_length", "lower_length", "mass"):
-        if np.any(values[name] <= 0):
-            raise ValueError(f"LegParams.{name} = {values[name].tolist()}; expected > 0 "
-                             f"({'m' if 'length' in name else 'kg'})")
-    inertia = values["inertia"].astype(np.float64)
+        positive = values[name] > 0
+        if not np.all(positive):
+            unit = "m" if "length" in name else "kg"
+            raise ValueError(f"{_first_bad(name, values[name], ~positive, batch)}; expected > 0 {unit} "
+                             f"(and representable in {values[name].dtype})")
+    value = values["inertia"]
+    inertia = value.astype(np.float64)
     scale = np.abs(inertia).max(axis=(-1, -2), keepdims=True)
     asym = np.abs(inertia - np.swapaxes(inertia, -1, -2))
-    if np.any(asym > _INERTIA_RTOL * scale):
-        raise ValueError(f"LegParams.inertia = {values['inertia'].tolist()} is not symmetric")
+    bad = np.any(asym > _INERTIA_RTOL * scale, axis=(-1, -2))
+    if np.any(bad):
+        raise ValueError(f"{_first_bad('inertia', value, bad, batch)} is not symmetric")
     eig = np.linalg.eigvalsh(0.5 * (inertia + np.swapaxes(inertia, -1, -2)))
     tol = _INERTIA_RTOL * scale[..., 0]
-    if np.any(eig <= tol):
-        raise ValueError(f"LegParams.inertia has principal moments {eig.tolist()}; "
-                         "expected a positive definite tensor (kg m^2)")
+    bad = np.any(eig <= tol, axis=-1)
+    if np.any(bad):
+        raise ValueError(f"{_first_bad('inertia', value, bad, batch)} has principal moments "
+                         f"{eig[np.unravel_index(np.argmax(bad), bad.shape)].tolist()}; expected a positive "
+                         "definite tensor (kg m^2)")
     total = eig.sum(axis=-1, keepdims=True)
-    if np.any(total - 2.0 * eig < -tol):
-        raise ValueError(f"LegParams.inertia has principal moments {eig.tolist()}; expected "
-                         "each to be at most the sum of the other two (triangle inequality)")
+    bad = np.any(total - 2.0 * eig < -tol, axis=-1)
+    if np.any(bad):
+        raise ValueError(f"{_first_bad('inertia', value, bad, batch)} has principal moments "
+                         f"{eig[np.unravel_index(np.argmax(bad), bad.shape)].tolist()}; expected each to be at "
+                         "most the sum of the other two (triangle inequality)")

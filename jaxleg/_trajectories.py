@@ -106,7 +106,12 @@ def quintic(waypoints, times, dtype=None) -> Quintic:
     if times.shape != (waypoints.shape[0],) or not np.all(np.diff(times) > 0):
         raise ValueError(f"times = {times.tolist()}; expected {waypoints.shape[0]} increasing values (s)")
     if not (np.all(np.isfinite(waypoints)) and np.all(np.isfinite(times))):
-        raise ValueError("waypoints and times must be finite")
+        raise ValueError(f"waypoints = {waypoints.tolist()}, times = {times.tolist()}; expected finite values")
+    locked = np.abs(waypoints[:, 1]) >= np.pi / 2
+    if np.any(locked):
+        i = int(np.argmax(locked))
+        raise ValueError(f"waypoints[{i}] has q_y_hip = {float(waypoints[i, 1])!r} rad, at or past the gimbal lock at "
+                         "+-pi/2; expected |q_y_hip| < pi/2 (a quintic between waypoints stays between them)")
     return Quintic(jnp.asarray(waypoints, dtype), jnp.asarray(times, dtype))
 
 

@@ -102,13 +102,13 @@ def test_rollout_legs_in_float32_uses_full_precision_products():
 def test_monte_carlo_programs_and_statistics_in_float32_use_full_precision_products(kernel):
     config = _monte_carlo.MonteCarloConfig(loop=jaxleg.LoopConfig(n_steps=20), trajectory="multisine", legs=4,
                                            spread=0.2, forgetting=1.0, tol=0.05, chunk=4, dtype="float32", seed=0,
-                                           mass_spread=0.1, kernel=kernel)
-    settings = jaxleg.LoopSettings.default(F32)
-    programs = _monte_carlo._programs(config, P_NOM, REF, settings, None)
+                                           mass_spread=0.1, kernel=kernel, hold=10)
+    shared = _monte_carlo._Shared(P_NOM, REF, jaxleg.LoopSettings.default(F32))
+    programs, _ = _monte_carlo._programs(config, shared, None)
     legs = jaxleg.perturb(jax.random.key(0), P_NOM, 4, com_spread=0.2)
     keys = jax.vmap(lambda n: jax.random.fold_in(jax.random.key(0), n))(jnp.arange(4))
-    init = jax.make_jaxpr(programs.init)(legs, keys)
+    init = jax.make_jaxpr(programs.init)(shared, legs, keys)
     assert low_precision_products(init.jaxpr) == []
-    state = programs.init(legs, keys)
-    segment = jax.make_jaxpr(programs.segment(20))(jnp.asarray(0), legs, keys, state)
+    state = programs.init(shared, legs, keys)
+    segment = jax.make_jaxpr(programs.segment(20))(shared, jnp.asarray(0), legs, keys, state)
     assert low_precision_products(segment.jaxpr) == []

@@ -1,0 +1,85 @@
+"""The sensitivity study of the paper's strategy, one factor at a time around the realistic scenario.
+
+    python benchmarks/sensitivity.py --legs 16384 --duration 5 --dtype float32 --out runs/sensitivity   # a GPU
+    python benchmarks/sensitivity.py --legs 64 --duration 3 --out runs/sensitivity                     # this CPU
+
+Each cell of ``jaxleg.SENSITIVITY`` is a Monte Carlo over the same legs (seed --seed): the
+measurement noise, the excitation (the paper's quintic, the default multi-sine, a multi-sine
+tuned through the closed loop first, or read from a ``tune`` summary with --tuned), the
+acceleration source, the forgetting factor and the strategy (with and without friction
+columns). Prints a markdown table (converged fraction with its 95 % Wilson interval, median
+convergence time, median and p95 CoM-distance error per link in mm) with the device, versions,
+dtype and seed above it, and writes OUT/sensitivity.json and one Monte Carlo folder per cell.
+"""
+
+import argparse
+import importlib.metadata as md
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0], allow_abbrev=False)
+    parser.add_argument("--legs", type=int, default=256)
+    parser.add_argument("--duration", type=float, default=5.0, help="simulated s per leg")
+    parser.add_argument("--dtype", choices=("float32", "float64"), default="float64")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--tuned", type=Path, default=None, help="a `jaxleg tune` summary.json to take the tuned "
+                        "multi-sine from (default: tune one here first)")
+    parser.add_argument("--tune-iters", type=int, default=20)
+    parser.add_argument("--chunk", type=int, default=0, help="legs per chunk (0: all)")
+    parser.add_argument("--out", type=Path, default=Path("runs/sensitivity"))
+    args = parser.parse_args(argv)
+    if args.legs < 1:
+        parser.error(f"argument --legs: {args.legs}; expected >= 1")
+
+    import jax
+    jax.config.update("jax_enable_x64", args.dtype == "float64")
+    import jax.numpy as jnp
+
+    import jaxleg
+    from jaxleg import _study  # the cells and their runner (notebook 05 calls the same, CPU-sized)
+
+    dtype = jnp.dtype(args.dtype)
+    p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
+    setup = _study.StudySetup(p_nom, args.legs, args.duration, None, seed=args.seed, chunk=args.chunk)
+    start = time.perf_counter()
+    if args.tuned is not None:
+        tuned = json.loads(args.tuned.read_text())["tuned"]
+        base = jaxleg.default_multisine(dtype=dtype)
+        reference = base._replace(sin_coef=jnp.asarray(tuned["sin_coef"], dtype),
+                                  cos_coef=jnp.asarray(tuned["cos_coef"], dtype))
+        source = str(args.tuned)
+    else:
+        reference = _study.tune_excitation(setup, iters=args.tune_iters)
+        source = f"tuned here: 8 legs of seed {args.seed + 100}, 1 s episodes, {args.tune_iters} Adam steps"
+    setup = setup._replace(tuned=reference)
+    tune_s = time.perf_counter() - start
+
+    device = jax.devices()[0]
+    versions = {n: md.version(n) for n in ("jax", "jaxlib")} | {"jaxleg": jaxleg.__version__}
+    print(f"device {device.platform}:{device.device_kind}, {args.dtype}, seed {args.seed}, {args.legs} legs a cell, "
+          f"{args.duration:g} s, versions {versions}; tuned multi-sine: {source} ({tune_s:.0f} s)", flush=True)
+    print(_study.TABLE_HEADER, flush=True)
+    rows = []
+    for i, cell in enumerate(_study.SENSITIVITY):
+        row = _study.run_cell(cell, setup, args.out / f"cell_{i:02d}")
+        rows.append(row)
+        print(_study.format_row(row) + f"  <!-- compile {row['compile_s']:.0f} s, run {row['run_s']:.1f} s -->",
+              flush=True)
+    result = {"device": f"{device.platform}:{device.device_kind}", "dtype": args.dtype, "seed": args.seed,
+              "legs": args.legs, "duration_s": args.duration, "versions": versions, "tuned_source": source,
+              "tuned_sin_coef": np.asarray(reference.sin_coef).tolist(),
+              "tuned_cos_coef": np.asarray(reference.cos_coef).tolist(), "rows": rows}
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "sensitivity.json").write_text(json.dumps(result, indent=2))
+    print(f"wrote {args.out / 'sensitivity.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,148 @@
+"""The Monte Carlo folder under concurrency and damage: one writer, damaged files named before any work."""
+
+import json
+import os
+import stat
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import jaxleg
+from jaxleg import _folder, _monte_carlo
+
+P_NOM = jaxleg.LegParams.default()
+REF = jaxleg.default_multisine()
+SETTINGS = jaxleg.LoopSettings.default(p0=1e4)
+CONFIG = _monte_carlo.MonteCarloConfig(loop=jaxleg.LoopConfig(n_steps=40), trajectory="multisine", legs=4,
+                                       spread=0.2, forgetting=1.0, tol=0.05, chunk=2, dtype="float64", seed=1,
+                                       time_chunk=20, hold=10)
+
+
+class _Stop(Exception):
+    pass
+
+
+def _run(out, **kwargs):
+    return _monte_carlo.run_monte_carlo(CONFIG, P_NOM, REF, SETTINGS, out, progress=False, **kwargs)
+
+
+def _interrupted(out, at=(1, 0)):
+    """A folder with chunk 0 done and chunk 1's first piece written."""
+    def stop(i, j):
+        if (i, j) == at:
+            raise _Stop
+    with pytest.raises(_Stop):
+        _run(out, after_write=stop)
+
+
+HOLDER = """
+import sys, time
+from jaxleg import _folder
+with _folder.exclusive(sys.argv[1]):
+    print("locked", flush=True)
+    time.sleep(60)
+"""
+
+
+def test_a_second_process_is_refused_at_once_naming_the_holder(tmp_path):
+    holder = subprocess.Popen([sys.executable, "-c", HOLDER, str(tmp_path)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        start = time.perf_counter()
+        with pytest.raises(jaxleg.FolderError, match=rf"in use by another Monte Carlo run \(pid {holder.pid}\)"):
+            _run(tmp_path)
+        assert time.perf_counter() - start < 30  # refused before any compile
+        assert not list(tmp_path.glob("*.npz")) and not (tmp_path / "config.json").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    _run(tmp_path)  # a killed holder leaves no stale lock
+
+
+def test_damaged_files_are_named_before_any_work(tmp_path):
+    _interrupted(tmp_path)
+    piece, chunk = tmp_path / "piece_00001_000.npz", tmp_path / "chunk_00000.npz"
+    timing = json.loads((tmp_path / "timing.json").read_text())
+    for damaged in (piece, chunk):
+        original = damaged.read_bytes()
+        damaged.write_bytes(original[:len(original) // 2])
+        called = []
+        with pytest.raises(jaxleg.FolderError) as error:
+            _run(tmp_path, after_write=lambda i, j: called.append((i, j)))
+        message = str(error.value)
+        assert str(damaged) in message and "delete it" in message and "allow_pickle" not in message
+        assert called == [] and json.loads((tmp_path / "timing.json").read_text()) == timing  # nothing computed
+        damaged.write_bytes(original)
+    config = tmp_path / "config.json"
+    original = config.read_text()
+    config.write_text(original[:40])
+    with pytest.raises(jaxleg.FolderError, match="config.json is damaged"):
+        _run(tmp_path)
+    config.write_text(original)
+    stats, _ = _run(tmp_path)  # mended, it resumes
+    assert stats.final_rel_error.shape == (4,)
+
+
+def test_results_without_config_are_refused_and_stale_temporaries_removed(tmp_path):
+    _interrupted(tmp_path)
+    (tmp_path / "config.json").unlink()
+    with pytest.raises(jaxleg.FolderError, match="holds results .* but no config.json"):
+        _run(tmp_path)
+    other = tmp_path.parent / f"{tmp_path.name}_b"
+    _interrupted(other)
+    (other / ".chunk_00001.npz.abc123.tmp").write_bytes(b"half a file")  # what a killed write leaves
+    _run(other)
+    assert not list(other.glob(".*.tmp"))
+
+
+def test_a_rerun_of_a_finished_folder_keeps_its_timing_and_files_are_readable_by_all(tmp_path):
+    stats, timing = _run(tmp_path)
+    summary = _monte_carlo.summarise(stats, CONFIG, SETTINGS, timing, {})
+    again, timing_again = _run(tmp_path)
+    assert timing_again == timing and timing["run_s"] > 0 and timing["plant_steps"] == 4 * 40 * 10
+    assert _monte_carlo.summarise(again, CONFIG, SETTINGS, timing_again, {})["plant_steps_per_s"] == \
+        summary["plant_steps_per_s"]
+    umask = os.umask(0)
+    os.umask(umask)
+    for name in ("chunk_00000.npz", "legs.npz", "config.json", "timing.json"):
+        mode = stat.S_IMODE((tmp_path / name).stat().st_mode)
+        assert mode == 0o666 & ~umask, (name, oct(mode))
+
+
+READER = """
+import resource, sys
+import numpy as np
+from jaxleg import _monte_carlo
+resource.setrlimit(resource.RLIMIT_NOFILE, (256, 256))
+stats = _monte_carlo.read_stats(sys.argv[1], int(sys.argv[2]))
+print(stats.final_rel_error.shape[0])
+"""
+
+
+def test_thousands_of_chunks_are_read_within_a_small_file_limit(tmp_path):
+    n = 2000
+    fields = {f: np.zeros((1, 2)) if f in ("rel_error", "com_distance", "true_com_distance") else np.zeros(1)
+              for f in _monte_carlo.LegStats._fields}
+    for i in range(n):
+        np.savez(tmp_path / f"chunk_{i:05d}.npz", legs=np.array([i]), **fields)
+    done = subprocess.run([sys.executable, "-c", READER, str(tmp_path), str(n)], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip() == str(n)
+
+
+def test_the_command_line_refuses_a_busy_folder_in_one_line(tmp_path):
+    holder = subprocess.Popen([sys.executable, "-c", HOLDER, str(tmp_path)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        done = subprocess.run([sys.executable, "-m", "jaxleg", "montecarlo", "--legs", "2", "--duration", "1",
+                               "--out", str(tmp_path)], capture_output=True, text=True, timeout=300,
+                              env={**os.environ, "JAXLEG_CACHE_DIR": str(tmp_path.parent / "cache")})
+    finally:
+        holder.kill()
+        holder.wait()
+    err = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(err) == 1 and "--out" in err[0] and f"pid {holder.pid}" in err[0], err
