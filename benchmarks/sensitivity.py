@@ -31,6 +31,8 @@ def main(argv=None) -> int:
     parser.add_argument("--tuned", type=Path, default=None, help="a `jaxleg tune` summary.json to take the tuned "
                         "multi-sine from (default: tune one here first)")
     parser.add_argument("--tune-iters", type=int, default=20)
+    parser.add_argument("--tune-loss", choices=("error", "information"), default="error",
+                        help="tune through the closed loop (default) or by the information-based design")
     parser.add_argument("--chunk", type=int, default=0, help="legs per chunk (0: all)")
     parser.add_argument("--out", type=Path, default=Path("runs/sensitivity"))
     args = parser.parse_args(argv)
@@ -55,8 +57,9 @@ def main(argv=None) -> int:
                                   cos_coef=jnp.asarray(tuned["cos_coef"], dtype))
         source = str(args.tuned)
     else:
-        reference = _study.tune_excitation(setup, iters=args.tune_iters)
-        source = f"tuned here: 8 legs of seed {args.seed + 100}, 1 s episodes, {args.tune_iters} Adam steps"
+        reference = _study.tune_excitation(setup, iters=args.tune_iters, loss=args.tune_loss)
+        source = (f"tuned here ({args.tune_loss} loss): 8 legs of seed {args.seed + 100}, 1 s episodes, "
+                  f"{args.tune_iters} Adam steps")
     setup = setup._replace(tuned=reference)
     tune_s = time.perf_counter() - start
 

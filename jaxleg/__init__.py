@@ -102,6 +102,13 @@ from jaxleg._regressors import friction_regressor as friction_regressor
 from jaxleg._regressors import identifiability as identifiability
 from jaxleg._regressors import inertial_regressor as inertial_regressor
 from jaxleg._regressors import random_states as random_states
+from jaxleg._study import SENSITIVITY as SENSITIVITY
+from jaxleg._study import TABLE_HEADER as SENSITIVITY_TABLE_HEADER
+from jaxleg._study import Cell as SensitivityCell
+from jaxleg._study import StudySetup as StudySetup
+from jaxleg._study import format_row as format_sensitivity_row
+from jaxleg._study import run_cell as run_sensitivity_cell
+from jaxleg._study import tune_excitation as tune_excitation
 from jaxleg._trajectories import MultiSine as MultiSine
 from jaxleg._tuning import LOSSES as TUNING_LOSSES
 from jaxleg._tuning import TuneConfig as TuneConfig
@@ -147,6 +154,7 @@ __all__ = [
     "ESTIMATORS",
     "Fit",
     "FolderError",
+    "format_sensitivity_row",
     "forward_dynamics",
     "forward_dynamics_ne",
     "forward_kinematics",
@@ -224,11 +232,16 @@ __all__ = [
     "rollout_legs",
     "rollout_segment",
     "run_monte_carlo",
+    "run_sensitivity_cell",
     "Scenario",
     "scenario",
     "SCENARIOS",
+    "SENSITIVITY",
+    "SENSITIVITY_TABLE_HEADER",
+    "SensitivityCell",
     "slotine_li",
     "stacked_regressor",
+    "StudySetup",
     "summary_of_table",
     "tip_jacobian",
     "to_log_cholesky",
@@ -240,6 +253,7 @@ __all__ = [
     "Tunable",
     "tunable_from",
     "tune",
+    "tune_excitation",
     "TuneConfig",
     "TuneResult",
     "tuning_legs",

@@ -125,16 +125,20 @@ TABLE_HEADER = ("| factor | level | converged [95 %] | median t s | CoM error p5
 
 
 def tune_excitation(setup: StudySetup, *, legs: int = 8, duration: float = 1.0, iters: int = 20,
-                    progress: bool = False) -> _trajectories.MultiSine:
-    """The default multi-sine tuned through the baseline's closed loop (``jaxleg.tune``, Adam) on its own legs.
+                    loss: str = "error", progress: bool = False) -> _trajectories.MultiSine:
+    """The default multi-sine tuned by ``jaxleg.tune`` (Adam) for the baseline, on legs of its own.
 
-    The training legs come from seed ``setup.seed + 100``, disjoint from the study's; only
-    the multi-sine's coefficients are kept (the cells vary the excitation alone).
+    ``loss="error"``: through the baseline's closed loop (the realistic scenario), on
+    ``legs`` training legs of seed ``setup.seed + 100`` (disjoint from the study's) and
+    episodes of ``duration`` s; ``"information"``: the information-based design (no
+    simulation, minutes less on a CPU). Only the multi-sine's coefficients are kept: the
+    cells vary the excitation alone.
     """
     from jaxleg import _tuning
     config, _, settings = cell_config(Cell("excitation", "multisine", {}), setup)
     realistic = _scenarios.scenario("realistic")
-    train = _tuning.TuneConfig(loop=config.loop._replace(n_steps=int(round(duration / config.loop.control_dt))))
+    train = _tuning.TuneConfig(loop=config.loop._replace(n_steps=int(round(duration / config.loop.control_dt))),
+                               loss=loss)
     legs_, keys = _tuning.training_legs(setup.p_nom, legs, config.spread, setup.seed + 100,
                                         mass_spread=realistic.mass_spread, inertia_spread=realistic.inertia_spread)
     start = _trajectories.default_multisine(dtype=setup.p_nom.mass.dtype)
