@@ -7,6 +7,6 @@ python -c "import jax; print(jax.__version__, jax.devices())"
 for dt in float32 float64; do
   python -m jaxleg montecarlo --scenario ideal --legs 16384 --duration 10 --dtype $dt --out $OUT/ideal_$dt 2>&1 | grep -v "it/s\]" | tee $OUT/ideal_$dt.log
 done
-python benchmarks/sensitivity.py --legs 16384 --duration 5 --dtype float32 --out /tmp/sens 2>&1 | tee $OUT/sensitivity.log
+python benchmarks/sensitivity.py --legs 16384 --duration 5 --dtype float32 --tune-loss information --out /tmp/sens 2>&1 | grep -v "it/s\]" | tee $OUT/sensitivity.log
 cp /tmp/sens/sensitivity.json $OUT/ 2>/dev/null
 for dt in float32 float64; do cp $OUT/ideal_$dt/summary.json $OUT/ideal_${dt}_summary.json; cp $OUT/ideal_$dt/legs.npz $OUT/ideal_${dt}_legs.npz; rm -rf $OUT/ideal_$dt; done

@@ -61,9 +61,10 @@ def com_distances(params: str, p_nom: LegParams, theta) -> jax.Array:
 
     "com": theta = theta'(p) / theta'(p_nom), so Lc_i = theta_b Lc1_nom and theta_d Lc2_nom
     (the linear coefficients, which assume the nominal masses). "inertial": m cz / m of each
-    link. Link 1 turns about the fixed hip, so its mass alone moves no joint: m1, and with it
-    Lc1 = h1z / m1, is not identifiable from joint torques, and an estimate of it stays
-    wherever its prior put m1. Extra trailing entries of theta (friction columns) are ignored.
+    link. Joint torques fix the first moments m cz but not the masses alone: link 1 turns about
+    the fixed hip, so m1 moves no joint, and m2 trades off against link 1's inertia about the
+    hip. Lc = m cz / m inherits the estimate's mass error (its prior's, for m1). Extra trailing
+    entries of theta (friction columns) are ignored.
     """
     if params == "com":
         return jnp.stack([theta[1], theta[3]]) * p_nom.com[:, 2]
