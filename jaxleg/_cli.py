@@ -549,7 +549,8 @@ def tune(args) -> dict:
     import matplotlib
     matplotlib.use("Agg")
     from jaxleg import plotting
-    fig = plotting.tuning_figure(result.losses, info.losses, {k: s.convergence_time for k, s in stats_of.items()})
+    fig = plotting.tuning_figure(result.losses, info.losses, {k: s.convergence_time for k, s in stats_of.items()},
+                                 args.eval_duration)
     write_atomic(args.out / "tune.png", lambda f: fig.savefig(f, format="png", dpi=100))
 
     print(f"  loss {summary['loss_initial']:.4g} -> {summary['loss_final']:.4g}; gradient vs central difference "

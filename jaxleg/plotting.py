@@ -84,11 +84,11 @@ def summary_figure(log, names=None):
     return fig
 
 
-def tuning_figure(losses, information_losses=None, convergence: dict | None = None):
+def tuning_figure(losses, information_losses=None, convergence: dict | None = None, duration: float | None = None):
     """Loss history of a tuning run (and of the information-based design), and held-out CDFs.
 
     ``convergence`` maps a variant's name to its held-out legs' convergence times (s, inf for
-    legs that did not converge).
+    legs that did not converge), drawn over all legs up to ``duration`` s.
     """
     plt = _plt()
     fig, axes = plt.subplots(1, 3 if convergence else 2, figsize=(15 if convergence else 10, 4))
@@ -98,12 +98,10 @@ def tuning_figure(losses, information_losses=None, convergence: dict | None = No
         axes[1].plot(np.asarray(information_losses), "-o", ms=3, color="tab:orange")
     axes[1].set(xlabel="Adam step", ylabel="-mean log eig(information)", title="Information-based design")
     if convergence:
-        for name, conv in convergence.items():
-            conv = np.sort(np.asarray(conv, float))
-            axes[2].step(conv, np.arange(1, conv.size + 1) / max(1, conv.size), where="post", label=name)
-        axes[2].set(xlabel="convergence time (s)", ylabel="fraction of held-out legs", ylim=(0, 1.02),
-                    title="Held-out legs")
-        axes[2].legend()
+        finite = [float(np.max(np.asarray(c, float)[np.isfinite(c)])) for c in convergence.values()
+                  if np.any(np.isfinite(c))]
+        plot_convergence_cdf(convergence, duration or (1.05 * max(finite) if finite else 1.0), axes[2])
+        axes[2].set_title("Held-out legs (all of them)")
     fig.tight_layout()
     return fig
 

@@ -9,6 +9,7 @@ import itertools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import pytest
 from jax.extend import core as jex_core
 
@@ -112,3 +113,34 @@ def test_monte_carlo_programs_and_statistics_in_float32_use_full_precision_produ
     state = programs.init(shared, legs, keys)
     segment = jax.make_jaxpr(programs.segment(20))(shared, jnp.asarray(0), legs, keys, state)
     assert low_precision_products(segment.jaxpr) == []
+
+
+def _tf32(x):
+    """x rounded to TF32 (10 mantissa bits, to nearest): what an NVIDIA tensor core reads of a float32."""
+    bits = jax.lax.bitcast_convert_type(x.astype(F32), jnp.uint32)
+    return jax.lax.bitcast_convert_type((bits + jnp.uint32(0x1000)) & jnp.uint32(0xFFFFE000), F32)
+
+
+def test_tf32_rounding_would_spoil_the_truth_and_full_float32_does_not():
+    # why the products above must be HIGHEST: the 5-parameter truth of 4 096 legs whose masses and inertias
+    # are off too, in float32 at full precision and with every product's operands rounded to TF32, against float64
+    from jaxleg import _closed_loop, _controllers, _inertia
+    p64 = jaxleg.LegParams.default()
+    legs64 = jaxleg.perturb(jax.random.key(0), p64, 4096, com_spread=0.2, mass_spread=0.1, inertia_spread=0.2)
+    as32 = lambda tree: jax.tree.map(lambda x: x.astype(F32), tree)
+
+    def truths(p, legs, matmul):
+        model = _controllers.make_model("com", p)
+        truth = _closed_loop._truth(model)
+        ym = matmul(truth.stacked, model.basis)
+        u, s, vt = jnp.linalg.svd(ym, full_matrices=False)
+        keep = s > max(ym.shape) * jnp.finfo(ym.dtype).eps * s[0] * 10.0
+        pinv = matmul(vt.T * jnp.where(keep, 1.0 / jnp.where(keep, s, 1.0), 0.0), u.T)
+        return np.asarray(jax.vmap(lambda leg: matmul(pinv, matmul(truth.stacked, _inertia.inertial_parameters(leg))))(
+            legs), np.float64)
+    exact = lambda a, b: jnp.matmul(a, b, precision=HIGHEST)
+    reference = truths(p64, legs64, exact)
+    error = lambda theta: np.median(np.linalg.norm(theta - reference, axis=1) / np.linalg.norm(reference, axis=1))
+    full = error(truths(as32(p64), as32(legs64), exact))
+    tf32 = error(truths(as32(p64), as32(legs64), lambda a, b: jnp.matmul(_tf32(a), _tf32(b), precision=HIGHEST)))
+    assert full < 2e-5 and tf32 > 5e-3, (full, tf32)
