@@ -228,9 +228,9 @@ def _friction_columns(config: LoopConfig, effects: PlantEffects, qd, offset: boo
                             eye if offset else 0.0 * eye], axis=1)
 
 
-def _with_friction(config: LoopConfig, effects: PlantEffects, y, qd, offset: bool = True):
+def _with_friction(config: LoopConfig, effects: PlantEffects, y, qd):
     """The regressor y (4, n) with the friction columns at velocity qd appended."""
-    return jnp.concatenate([y, _friction_columns(config, effects, qd, offset)], axis=1)
+    return jnp.concatenate([y, _friction_columns(config, effects, qd)], axis=1)
 
 
 def _filter_regressors(config: LoopConfig, model: Model, effects: PlantEffects, q, qd):
@@ -385,8 +385,8 @@ def _step_function(config: LoopConfig, p_true: LegParams, p_nom: LegParams, refe
         if config.controller == "slotine-li":  # its adaptation law: the measured state (and the pair, if composite)
             qd_r, qdd_r, s = _controllers.slotine_li_signals(settings.gains, carry.q_meas, carry.qd_meas, ref)
             y_sl = _controllers.slotine_li_regressor(model, carry.q_meas, carry.qd_meas, qd_r, qdd_r)
-            # the tracking term adapts the rigid-body parameters only; friction columns learn from the prediction
-            # error (driven by s through P ~ p0 at the start, Coulomb's +-1 columns took steps of 100 N m)
+            # the tracking term adapts the rigid-body parameters only; the friction columns learn from the
+            # prediction error of the regression pair (composite)
             y_sl = jnp.concatenate([y_sl, jnp.zeros_like(_friction_columns(config, effects, carry.qd_meas))], axis=1)
             if config.estimator == "composite":
                 est = estimator.update(carry.est, jnp.concatenate([y, y_sl]), jnp.concatenate([tau_reg, dt * s]))
