@@ -71,7 +71,8 @@ class LegParams:
         values = dict(upper_length=upper_length, lower_length=lower_length,
                       mass=mass, com=com, inertia=inertia, gravity=gravity)
         if all(_is_concrete(v) for v in values.values()):
-            values = {k: _as_float(k, v) for k, v in values.items()}
+            with jax.ensure_compile_time_eval():  # inside jit, jnp.asarray of a constant would be traced
+                values = {k: _as_float(k, v) for k, v in values.items()}
             _validate({k: np.asarray(v) for k, v in values.items()})  # as stored: 1e300 is inf in float32
         for name, value in values.items():
             object.__setattr__(self, name, jnp.asarray(value))

@@ -12,11 +12,12 @@ _MIN_FACTOR = 0.05  # a perturbed CoM distance, mass or inertia keeps at least 5
 
 
 def _factors(key, shape, spread, distribution, dtype):
+    # drawn in float32 whatever the legs' dtype, so that a float32 and a float64 population are the same legs
     if distribution == "uniform":
-        u = jax.random.uniform(key, shape, dtype, -1.0, 1.0)
+        u = jax.random.uniform(key, shape, jnp.float32, -1.0, 1.0)
     else:
-        u = jax.random.normal(key, shape, dtype)
-    return jnp.maximum(1.0 + spread * u, _MIN_FACTOR)
+        u = jax.random.normal(key, shape, jnp.float32)
+    return jnp.maximum(1.0 + spread * u.astype(dtype), _MIN_FACTOR)
 
 
 def perturb(key: jax.Array, p_nom: LegParams, n: int, *, com_spread=0.2, mass_spread=0.0,
@@ -27,8 +28,9 @@ def perturb(key: jax.Array, p_nom: LegParams, n: int, *, com_spread=0.2, mass_sp
     1 + com_spread u; masses by 1 + mass_spread u; each inertia tensor by
     1 + inertia_spread u as a whole (so it stays positive definite and obeys the
     triangle inequality). u is uniform on [-1, 1] or standard normal, drawn
-    independently per leg and link; every factor is kept >= 0.05, so every leg is
-    physical. Lengths and gravity are the nominal ones.
+    independently per leg and link (in float32, whatever p_nom's dtype: a float32 and
+    a float64 population of the same key are the same legs); every factor is kept
+    >= 0.05, so every leg is physical. Lengths and gravity are the nominal ones.
     """
     if p_nom.batch_shape:
         raise ValueError(f"p_nom must be a single leg; got batch shape {p_nom.batch_shape}")

@@ -63,7 +63,7 @@ def test_limits_hold_for_a_tuned_reference():
 def test_tune_command_evaluates_on_held_out_legs(tmp_path):
     out = tmp_path / "tune"
     _cli.main(["tune", "--legs", "2", "--iters", "2", "--duration", "0.3", "--heldout", "4", "--eval-duration",
-               "0.5", "--hold", "0.2", "--out", str(out)])
+               "0.5", "--hold", "0.2", "--scenario", "ideal", "--out", str(out)])
     summary = json.loads((out / "summary.json").read_text())
     for key in ("loss_initial", "loss_final", "grad_check_rel_error", "tuned", "heldout", "versions"):
         assert key in summary
