@@ -145,6 +145,23 @@ def rls_sqrt(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
     return Estimator(init, update, lambda state: _linalg.matmul(state.cov, state.cov.T))
 
 
+def _floor_log_diagonal(phi: jax.Array) -> jax.Array:
+    """phi (20 + k,) with each link's log-diagonal kept at most -0.25 log(eps) below its largest.
+
+    A direction the torques barely see lets noise walk its log-diagonal towards -inf
+    (exp's gradient vanishes there, so nothing pulls it back); below eps of the
+    largest, J = U U^T is singular to rounding and the leg no longer tests physical.
+    The floor keeps U's diagonal within eps^(1/4) of its largest (1.2e-4 in float64,
+    1.9e-2 in float32), so J's diagonal pivots stay within sqrt(eps), far above rounding.
+    """
+    floor = 0.25 * jnp.log(jnp.finfo(phi.dtype).eps)
+    parts = []
+    for i in range(2):
+        diagonal = phi[10 * i:10 * i + 4]
+        parts += [jnp.maximum(diagonal, jnp.max(diagonal) + floor), phi[10 * i + 4:10 * i + 10]]
+    return jnp.concatenate(parts + [phi[_inertia.N_INERTIAL:]])
+
+
 def rls_physical(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
     """RLS in log-Cholesky coordinates (an extended Kalman filter): every estimate is a physical leg.
 
@@ -156,9 +173,10 @@ def rls_physical(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estima
     is taken on phi with the regression pair (H, tau - Y theta(phi) + H phi).
     A step is cut to at most MAX_LOG_STEP in every coordinate (a trust region:
     the linearisation holds only nearby, and exp must not overflow when the
-    noise weight understates the noise). The linearisation's early errors stay
-    in P, so on exact data it approaches the truth as about 1 / updates rather
-    than exactly; forgetting < 1 lets them go.
+    noise weight understates the noise), and each link's log-diagonal is kept
+    within -0.25 log(eps) of its largest, so J stays definite to rounding. The
+    linearisation's early errors stay in P, so on exact data it approaches the
+    truth slowly rather than exactly; forgetting < 1 lets them go.
     P is phi's covariance: p0 is in log-Cholesky units (about 1: a change of
     one e-fold in a principal direction), not in theta's. Entries of theta past
     the 20 (friction columns) are linear coordinates of their own. ``init`` ignores
@@ -182,6 +200,7 @@ def rls_physical(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estima
         linear = base.update(RLSState(phi, state.cov, state.count), h, tau - _linalg.matmul(y, theta) + _linalg.matmul(h, phi))
         step = linear.theta_hat - phi
         phi = phi + step * jnp.minimum(1.0, MAX_LOG_STEP / jnp.maximum(jnp.max(jnp.abs(step[:n])), 1e-30))
+        phi = _floor_log_diagonal(phi)
         return RLSState(to_theta(phi), linear.cov, linear.count, phi)
 
     return Estimator(init, update, base.covariance)
