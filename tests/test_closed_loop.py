@@ -143,8 +143,8 @@ def test_float32_closed_loop_stays_finite_and_identifies():
     assert float(log.rel_error[-1]) < 1e-3
 
 
-@pytest.mark.parametrize("accel", ["true", "filtered"])
-def test_segments_chain_into_the_whole_rollout(accel):
+@pytest.mark.parametrize("accel", [pytest.param("true", marks=pytest.mark.slow), "filtered"])  # filtered also
+def test_segments_chain_into_the_whole_rollout(accel):  # carries its filter state across the cuts
     config = jaxleg.LoopConfig(n_steps=120, accel=accel)
     p_true = P_NOM.replace(com=P_NOM.com.at[:, 2].multiply(1.2))
     settings = jaxleg.LoopSettings.default(p0=1e4, q_noise=1e-4, qd_noise=1e-3, payload_mass=0.5, payload_time=0.7)
@@ -152,7 +152,7 @@ def test_segments_chain_into_the_whole_rollout(accel):
     whole = jaxleg.rollout(config, p_true, P_NOM, ref, settings, key)
     state = jaxleg.initial_state(config, p_true, P_NOM, ref, settings, key)
     pieces = []
-    for k0, n in ((0, 50), (50, 30), (80, 40)):
+    for k0, n in ((0, 40), (40, 40), (80, 40)):  # one segment program, started at three steps
         state, log = jaxleg.rollout_segment(config._replace(n_steps=n), p_true, P_NOM, ref, settings, key, state, k0)
         pieces.append(log)
     # Equal to rounding: the pieces are other XLA programs, and RLS (p0 = 1e4) amplifies last bits.

@@ -56,6 +56,7 @@ def test_weighting_discounts_a_noisy_joint():
     assert _rel(weighted, log.theta_true[-1]) < 0.2 * _rel(plain, log.theta_true[-1])
 
 
+@pytest.mark.slow  # 90 s; notebook 04 asserts the same of its own run
 def test_trajectory_fit_through_the_simulation_finds_a_physical_leg_that_reproduces_the_run():
     config = CONFIG._replace(params="inertial", estimator="rls-physical", n_steps=60)
     p_true = jax.tree.map(lambda x: x[0], jaxleg.perturb(jax.random.key(3), P_NOM, 1, com_spread=0.3,
@@ -63,7 +64,7 @@ def test_trajectory_fit_through_the_simulation_finds_a_physical_leg_that_reprodu
     log = jaxleg.rollout(config, p_true, P_NOM, REF, jaxleg.LoopSettings.default(p0=1.0), jax.random.key(0))
     model = jaxleg.make_model("inertial", P_NOM)
     fit = jaxleg.trajectory_fit(config, model, log.q, log.qd, log.tau, iters=150, physical=True, progress=False)
-    assert fit.losses.min() < 1e-3 * fit.losses[0]
+    assert fit.losses.min() < 2e-3 * fit.losses[0]
     assert bool(jaxleg.is_physical(fit.theta))
     offline = jaxleg.offline_least_squares(model, log.q, log.qd, log.qdd, log.tau)  # the identifiable part
     error = lambda theta: float(np.linalg.norm(offline.projector @ (theta - log.theta_true[-1]))

@@ -17,6 +17,7 @@ CONFIG = jaxleg.TuneConfig(loop=jaxleg.LoopConfig(n_steps=30))  # what `tune --d
 LEGS, KEYS = jaxleg.tuning_legs(P_NOM, 2, 0.3, 0)
 
 
+@pytest.mark.slow  # 200 s; `tune`'s command test checks the same gradient on its own run
 def test_gradient_through_the_closed_loop_matches_central_differences():
     error = jaxleg.grad_check(CONFIG, P_NOM, REF, SETTINGS, LEGS, KEYS)
     assert error <= 1e-4, error
