@@ -1,4 +1,4 @@
-"""The paper's experiment as one jitted ``lax.scan``: reference -> controller -> plant -> estimator.
+"""The adaptive control loop as one jitted ``lax.scan``: reference -> controller -> plant -> estimator.
 
 Time runs in control steps of ``control_dt`` s (100 Hz by default). In step k
 the controller sees the measured state at t_k and the reference, its torque is

@@ -13,9 +13,9 @@ CoM distances (masses, inertias), and what the plant has that the model does not
   noise (a 14-bit encoder's quantisation, 2 pi / 2^14 / sqrt(12) = 1.1e-4 rad), qd
   1e-3 rad/s (a filtered velocity), and the regressor's acceleration is the
   backward difference of the measured velocities (``accel="difference"``): on the
-  default leg it ends less biased than the filtered regressor (median final error
-  0.023 against 0.031 in notebook 02's population, measured again in
-  ``benchmarks/sensitivity.py``).
+  default leg it ends less biased than the filtered regressor (a lower median final
+  error: notebook 02 asserts it in the sensor scenario, notebook 05 in the
+  realistic one).
 * ``realistic``: ``sensor`` plus masses within +-10 % and inertias within +-20 % of
   the nominal leg's, 0.05 N m s/rad of joint damping, 0.1 N m of Coulomb friction
   and a 0.05 N m torque-sensor bias on every joint: the magnitudes of a

@@ -116,7 +116,7 @@ def quintic(waypoints, times, dtype=None) -> Quintic:
 
 
 def default_quintic(duration: float = 10.0, dtype=None) -> Quintic:
-    """The paper's experiment: from one joint state to another and back, rest to rest."""
+    """The paper's reference motion: from one joint state to another and back, rest to rest."""
     start = np.array([0.0, 0.0, 0.0, 0.6])
     end = np.array([0.6, 0.5, -0.4, 1.4])
     return quintic(np.stack([start, end, start]), np.array([0.0, 0.5, 1.0]) * duration, dtype)
