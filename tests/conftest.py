@@ -3,10 +3,25 @@
 import os
 
 import jax
+import pytest
 
 jax.config.update("jax_enable_x64", os.environ.get("JAXLEG_X64", "1") == "1")
 
+# The notebooks take longest (minutes each, in a kernel of their own): each is a group of its own and they
+# start first, slowest first, so that the two xdist workers run two at once and finish together.
+_NOTEBOOK_ORDER = ("03_", "04_", "05_", "02_", "01_")
 
+
+def _notebook_rank(item) -> int:
+    if "test_notebooks" not in item.nodeid:
+        return len(_NOTEBOOK_ORDER) + 1
+    return next((i for i, prefix in enumerate(_NOTEBOOK_ORDER) if f"[{prefix}" in item.nodeid),
+                len(_NOTEBOOK_ORDER))
+
+
+@pytest.hookimpl(tryfirst=True)  # before xdist reads the groups (--dist loadgroup)
 def pytest_collection_modifyitems(items):
-    # The notebooks take longest: start them first, so that the two xdist workers finish together.
-    items.sort(key=lambda item: "test_notebooks" not in item.nodeid)
+    for item in items:  # every other file is one group: its tests share compiled programs
+        file = item.nodeid.split("::")[0]
+        item.add_marker(pytest.mark.xdist_group(item.nodeid if "test_notebooks" in file else file))
+    items.sort(key=_notebook_rank)

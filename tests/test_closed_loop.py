@@ -105,6 +105,7 @@ def test_measurement_noise_is_seeded():
     assert np.abs(np.asarray(a.tau) - np.asarray(c.tau)).max() > 0
 
 
+@pytest.mark.slow  # 40 s; an execution option (the GPU's), whose programs the CPU never runs by default
 def test_unrolled_rk4_stages_give_the_looped_numbers():
     config = jaxleg.LoopConfig(n_steps=20, substeps=3)
     settings = jaxleg.LoopSettings.default(p0=1e4)

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 SCRIPT = Path(__file__).parents[1] / "benchmarks" / "scaling.py"
 
@@ -22,6 +23,7 @@ def _run(*args):
     return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, timeout=600)
 
 
+@pytest.mark.slow  # 50 s; test_monte_carlo's 1-against-4-devices test checks the same identity
 def test_one_and_two_cpu_devices_give_identical_statistics(tmp_path):
     done = _run("--devices", "1", "2", "--out", str(tmp_path), "--legs", "8", "--duration", "0.2", "--chunk", "8",
                  "--hold", "0.1", "--scenario", "ideal")
