@@ -10,6 +10,10 @@ acceleration source, the forgetting factor and the strategy (with and without fr
 columns). Prints a markdown table (converged fraction with its 95 % Wilson interval, median
 convergence time, median and p95 CoM-distance error per link in mm) with the device, versions,
 dtype and seed above it, and writes OUT/sensitivity.json and one Monte Carlo folder per cell.
+OUT/sensitivity.json is rewritten (atomically) after the tuning and after every cell, with
+"complete" false until the last: run the same command again and it takes the tuned multi-sine
+and the finished rows from there; one written with other settings (legs, duration, dtype, seed,
+tuning, versions, device) is refused, not mixed in.
 """
 
 import argparse
@@ -20,6 +24,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from jaxleg._io import write_atomic
 
 
 def main(argv=None) -> int:
@@ -49,8 +55,24 @@ def main(argv=None) -> int:
     dtype = jnp.dtype(args.dtype)
     p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
     setup = _study.StudySetup(p_nom, args.legs, args.duration, None, seed=args.seed, chunk=args.chunk)
+    device = jax.devices()[0]
+    versions = {n: md.version(n) for n in ("jax", "jaxlib")} | {"jaxleg": jaxleg.__version__}
+    settings = {"device": f"{device.platform}:{device.device_kind}", "dtype": args.dtype, "seed": args.seed,
+                "legs": args.legs, "duration_s": args.duration, "versions": versions,
+                "tuned_from": str(args.tuned) if args.tuned else f"{args.tune_loss}, {args.tune_iters} iters"}
+    path = args.out / "sensitivity.json"
+    previous = json.loads(path.read_text()) if path.exists() else None
+    if previous is not None and previous["settings"] != settings:
+        print(f"{path} holds a run with other settings:\n  {previous['settings']}\nnot\n  {settings}\n"
+              f"(a resume never mixes configurations): choose another --out", file=sys.stderr)
+        return 2
     start = time.perf_counter()
-    if args.tuned is not None:
+    if previous is not None:
+        base = jaxleg.default_multisine(dtype=dtype)
+        reference = base._replace(sin_coef=jnp.asarray(previous["tuned_sin_coef"], dtype),
+                                  cos_coef=jnp.asarray(previous["tuned_cos_coef"], dtype))
+        source = previous["tuned_source"]
+    elif args.tuned is not None:
         tuned = json.loads(args.tuned.read_text())["tuned"]
         base = jaxleg.default_multisine(dtype=dtype)
         reference = base._replace(sin_coef=jnp.asarray(tuned["sin_coef"], dtype),
@@ -63,24 +85,23 @@ def main(argv=None) -> int:
     setup = setup._replace(tuned=reference)
     tune_s = time.perf_counter() - start
 
-    device = jax.devices()[0]
-    versions = {n: md.version(n) for n in ("jax", "jaxlib")} | {"jaxleg": jaxleg.__version__}
-    print(f"device {device.platform}:{device.device_kind}, {args.dtype}, seed {args.seed}, {args.legs} legs a cell, "
+    print(f"device {settings['device']}, {args.dtype}, seed {args.seed}, {args.legs} legs a cell, "
           f"{args.duration:g} s, versions {versions}; tuned multi-sine: {source} ({tune_s:.0f} s)", flush=True)
     print(_study.TABLE_HEADER, flush=True)
-    rows = []
-    for i, cell in enumerate(_study.SENSITIVITY):
-        row = _study.run_cell(cell, setup, args.out / f"cell_{i:02d}")
-        rows.append(row)
-        print(_study.format_row(row) + f"  <!-- compile {row['compile_s']:.0f} s, run {row['run_s']:.1f} s -->",
-              flush=True)
-    result = {"device": f"{device.platform}:{device.device_kind}", "dtype": args.dtype, "seed": args.seed,
-              "legs": args.legs, "duration_s": args.duration, "versions": versions, "tuned_source": source,
-              "tuned_sin_coef": np.asarray(reference.sin_coef).tolist(),
-              "tuned_cos_coef": np.asarray(reference.cos_coef).tolist(), "rows": rows}
+    done = {(r["factor"], r["level"]): r for r in (previous or {}).get("rows", [])}
+    result = {"settings": settings, "tuned_source": source, "tuned_sin_coef": np.asarray(reference.sin_coef).tolist(),
+              "tuned_cos_coef": np.asarray(reference.cos_coef).tolist(), "rows": [], "complete": False}
+    save = lambda: write_atomic(path, lambda f: f.write(json.dumps(result, indent=2).encode()))
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "sensitivity.json").write_text(json.dumps(result, indent=2))
-    print(f"wrote {args.out / 'sensitivity.json'}")
+    save()
+    for i, cell in enumerate(_study.SENSITIVITY):
+        row = done.get((cell.factor, cell.level)) or _study.run_cell(cell, setup, args.out / f"cell_{i:02d}")
+        result["rows"].append(row)
+        result["complete"] = i == len(_study.SENSITIVITY) - 1
+        save()
+        print(_study.format_row(row) + f"  <!-- compile {row['compile_s']:.0f} s, run {row['run_s']:.1f} s"
+              + (", from the earlier run" if (cell.factor, cell.level) in done else "") + " -->", flush=True)
+    print(f"wrote {path}")
     return 0
 
 
