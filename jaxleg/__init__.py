@@ -12,7 +12,7 @@ from jaxleg._closed_loop import mjx_base_model as mjx_base_model
 from jaxleg._closed_loop import relative_error as relative_error
 from jaxleg._closed_loop import initial_state as initial_state
 from jaxleg._closed_loop import rollout as rollout
-from jaxleg._closed_loop import rollout_legs as rollout_legs
+from jaxleg._kernel import rollout_legs as rollout_legs
 from jaxleg._closed_loop import rollout_segment as rollout_segment
 from jaxleg._closed_loop import true_theta as true_theta
 from jaxleg._controllers import CONTROLLERS as CONTROLLERS

@@ -363,12 +363,10 @@ def simulate(args) -> dict:
     write_atomic(out / "log.npz", lambda f: np.savez(f, **log._asdict()))
     write_atomic(out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
 
-    import matplotlib
-    matplotlib.use("Agg")
     from jaxleg import plotting
     names = list(jaxleg.COM_NAMES) if args.params == "com" else None
     fig = plotting.summary_figure(log, names)
-    write_atomic(out / "simulate.png", lambda f: fig.savefig(f, format="png", dpi=100))
+    plotting.save(fig, out / "simulate.png")
 
     print(f"jaxleg simulate: {args.controller} + {args.estimator} ({args.params}, {args.plant} plant"
           f"{', friction columns' if args.friction_columns else ''}), {args.trajectory}, {args.duration:g} s, "
@@ -455,11 +453,9 @@ def montecarlo(args) -> dict:
     stats, timing = _run("montecarlo", _monte_carlo.run_monte_carlo, config, p_nom, ref, settings, args.out)
     summary = _monte_carlo.summarise(stats, config, settings, timing, _versions())
     write_atomic(args.out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
-    import matplotlib
-    matplotlib.use("Agg")
     from jaxleg import plotting
     fig = plotting.monte_carlo_figure(stats, config)
-    write_atomic(args.out / "montecarlo.png", lambda f: fig.savefig(f, format="png", dpi=100))
+    plotting.save(fig, args.out / "montecarlo.png")
     rate = summary["plant_steps_per_s"]
     print(f"jaxleg montecarlo: {args.legs} legs, CoM spread +-{args.spread:.0%}, {args.duration:g} s, "
           f"{args.controller} + {args.estimator} ({args.params}, {args.trajectory}, {args.plant} plant"
@@ -546,12 +542,10 @@ def tune(args) -> dict:
         "versions": _versions(), "device": str(jax.devices()[0].device_kind), "dtype": args.dtype,
     }
     write_atomic(args.out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
-    import matplotlib
-    matplotlib.use("Agg")
     from jaxleg import plotting
     fig = plotting.tuning_figure(result.losses, info.losses, {k: s.convergence_time for k, s in stats_of.items()},
                                  args.eval_duration)
-    write_atomic(args.out / "tune.png", lambda f: fig.savefig(f, format="png", dpi=100))
+    plotting.save(fig, args.out / "tune.png")
 
     print(f"  loss {summary['loss_initial']:.4g} -> {summary['loss_final']:.4g}; gradient vs central difference "
           f"{grad_error:.2e}; {tune_s:.1f} s")

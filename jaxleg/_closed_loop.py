@@ -15,8 +15,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import (_controllers, _estimators, _inertia, _kernel, _linalg, _mjx_plant, _newton_euler, _physical, _plant,
-                    _regressors, _xla)
+from jaxleg import (_controllers, _estimators, _inertia, _linalg, _mjx_plant, _newton_euler, _physical, _plant,
+                    _regressors)
 from jaxleg._controllers import Gains, Model
 from jaxleg._params import LegParams, replace_unchecked
 from jaxleg._plant import PlantEffects
@@ -459,45 +459,3 @@ def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, 
     setup = _setup(config, p_true, p_nom, reference, settings, mjx_model)
     state = _initial_state(config, setup, p_nom, reference, settings, key, theta_hat0)
     return _segment(config, setup, p_true, p_nom, reference, settings, key, state, 0, mjx_model)[1]
-
-
-def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, settings: LoopSettings,
-                 state: LoopState, k0, *, block: int = 128, interpret: bool = False) -> tuple[LoopState, Log]:
-    """``rollout_segment`` for a batch of legs, each control step a few Pallas kernels (``jaxleg.leg_map``).
-
-    p_true and state lead with the legs axis (a multiple of block, or fewer legs
-    than block and a power of 2); so does the returned Log, whose fields t, qd,
-    qdd, tau, trace_p and pred_error are left empty (). p_nom, reference and
-    settings are shared by all legs and must be concrete: they are folded into
-    the kernel's code, so a new value compiles a new kernel. Only the "jax" plant,
-    and no measurement noise (the kernel draws no random numbers); the Monte
-    Carlo's ``--kernel pallas``. ``interpret`` runs the kernel in Pallas'
-    interpreter (CPU tests).
-    """
-    if config.plant != "jax":
-        raise ValueError(f"config.plant = {config.plant!r}; expected 'jax' for rollout_legs")
-    if not (_known_zero(settings.q_noise) and _known_zero(settings.qd_noise)):
-        raise ValueError(f"settings.q_noise = {settings.q_noise}, qd_noise = {settings.qd_noise}; expected "
-                         "concrete zeros for rollout_legs (it draws no random numbers)")
-    if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((p_nom, reference, settings))):
-        raise ValueError("p_nom, reference and settings: expected concrete arrays for rollout_legs, not traced ones "
-                         "(close over them instead of passing them into jit)")
-    # One program compiled and run now (op by op it compiled some 160 small ones); the kernels fold its results in.
-    arrays = jax.jit(lambda: _setup(config, p_nom, p_nom, reference, settings, None)._replace(estimator=()))
-    shared = arrays.lower().compile(_xla.compiler_options())()._replace(estimator=_estimator(config, settings))
-    # The legs' parameters come from the fit computed in the program, as rollout_segment's do, so that both
-    # paths round alike (shared.truth, computed before the program, differs in the last bits).
-    truth = _truth(shared.model)
-    per_leg = jax.vmap(lambda p: _leg_setup(config, shared.model, truth, p, settings))(p_true)
-
-    def one(k, p, leg, st):
-        st, row = _step_function(config, p, p_nom, reference, settings, None, shared._replace(**leg))(st, k)
-        return st, row._replace(t=(), qd=(), qdd=(), tau=(), trace_p=(), pred_error=())
-
-    legs = p_true.mass.shape[0]
-
-    def step(st, k):
-        return _kernel.leg_map(one, jnp.full((legs,), k, jnp.int32), p_true, per_leg, st, block=block,
-                               interpret=interpret)
-    state, rows = jax.lax.scan(step, state, k0 + jnp.arange(config.n_steps))
-    return state, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), rows)

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxleg import _controllers, _inertia, _linalg, _physical, _plant, _xla
-from jaxleg._regressors import N_FRICTION, friction_regressor
+from jaxleg._regressors import friction_regressor
 from jaxleg._closed_loop import LoopConfig
 from jaxleg._controllers import Model
 

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from pathlib import Path
 from typing import Callable, NamedTuple
 
@@ -38,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import _closed_loop, _controllers, _folder, _perturb, _version, _xla
+from jaxleg import _closed_loop, _controllers, _folder, _kernel, _perturb, _version, _xla
 from jaxleg._closed_loop import LoopConfig, LoopSettings
 from jaxleg._io import write_atomic
 from jaxleg._params import LegParams
@@ -99,7 +100,8 @@ class MonteCarloConfig(NamedTuple):
     inertia_spread: float = 0.0
     distribution: str = "uniform"
     kernel: str = "xla"  # "xla": the rollout vmapped; "pallas": each control step a few Pallas kernels (GPU)
-    hold: int = int(round(DEFAULT_HOLD_S / 0.01))  # control steps a converged leg stays below tol at the end
+    # control steps a converged leg stays below tol at the end (DEFAULT_HOLD_S at the default control rate)
+    hold: int = int(round(DEFAULT_HOLD_S / LoopConfig._field_defaults["control_dt"]))
     scenario: str = "custom"  # the preset the values came from (jaxleg.SCENARIOS), printed with every number
 
     def validate(self) -> "MonteCarloConfig":
@@ -235,10 +237,9 @@ def _programs(config: MonteCarloConfig, shared: _Shared, mjx_model) -> tuple[_Pr
 
     def segment_kernel(n, sh, k0, p_true, key, state):
         del sh, key  # the kernels fold in the shared values; no measurement noise (rollout_legs refuses it)
-        state, log = _closed_loop.rollout_legs(loop._replace(n_steps=n), p_true, fixed.p_nom, fixed.reference,
-                                               fixed.settings, state, k0,
-                                               block=min(PALLAS_BLOCK, p_true.mass.shape[0]),
-                                               interpret=jax.devices()[0].platform == "cpu")
+        state, log = _kernel.rollout_legs(loop._replace(n_steps=n), p_true, fixed.p_nom, fixed.reference,
+                                          fixed.settings, state, k0, block=min(PALLAS_BLOCK, p_true.mass.shape[0]),
+                                          interpret=jax.devices()[0].platform == "cpu")
         stats = lambda lg, p: _segment_stats(lg, k0, loop.n_steps, config.tol, loop.control_dt, com(fixed.p_nom),
                                              p.com[:, 2])
         return state, jax.vmap(stats)(log, p_true)
@@ -271,6 +272,24 @@ def _programs(config: MonteCarloConfig, shared: _Shared, mjx_model) -> tuple[_Pr
     if key is not None:
         _PROGRAMS[key] = programs
     return programs, key
+
+
+def _kernel_or_fallback(config: MonteCarloConfig, p_nom: LegParams, reference, settings: LoopSettings
+                        ) -> MonteCarloConfig:
+    """config, or with kernel "xla" and a warning saying why, where the Pallas kernels cannot trace (untested JAX)."""
+    leg = _perturb.perturb(jax.random.key(config.seed), p_nom, 1)
+    loop = config.loop._replace(n_steps=1)
+
+    def trace():
+        state = jax.vmap(lambda p: _closed_loop.initial_state(loop, p, p_nom, reference, settings,
+                                                              jax.random.key(0)))(leg)
+        return _kernel.rollout_legs(loop, leg, p_nom, reference, settings, state, 0, block=1, interpret=True)
+    reason = _kernel.fallback_reason(lambda: jax.eval_shape(trace))
+    if reason is None:
+        return config
+    warnings.warn(f"MonteCarloConfig.kernel = 'pallas' runs as 'xla' (the vmapped loop): {reason}", RuntimeWarning,
+                  stacklevel=3)
+    return config._replace(kernel="xla")
 
 
 def _signature(args) -> tuple:
@@ -394,6 +413,8 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
     from tqdm.auto import tqdm
 
     config.validate()
+    if config.kernel == "pallas":
+        config = _kernel_or_fallback(config, p_nom, reference, settings)
     loop, devices = config.loop, jax.device_count()
     block = config.block or -(-config.chunk // devices)
     if config.kernel == "pallas" and block % PALLAS_BLOCK and block & (block - 1):

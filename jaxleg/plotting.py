@@ -13,6 +13,16 @@ def _plt():
     return plt
 
 
+def save(fig, path, dpi: int = 100) -> None:
+    """Write fig to path (its suffix names the format) atomically, then close it: a script's figures
+    do not pile up in pyplot. Whatever backend is active (Agg where there is no display) draws it."""
+    from pathlib import Path
+
+    from jaxleg._io import write_atomic
+    write_atomic(Path(path), lambda f: fig.savefig(f, format=Path(path).suffix.lstrip("."), dpi=dpi))
+    _plt().close(fig)
+
+
 def draw_leg(p, q, ax=None):
     """The leg in 3-D at joint angles q (4,) rad: hip, knee, tip and both centres of mass."""
     plt = _plt()

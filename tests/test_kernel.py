@@ -1,5 +1,7 @@
 """leg_map (one-leg functions evaluated element by element over legs) against jax.vmap of the same function."""
 
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -63,10 +65,10 @@ def test_scan_operands_are_split_without_num_consts():
         body = eqn.params["jaxpr"].jaxpr
         without = {key: value for key, value in eqn.params.items() if key not in ("num_consts", "num_carry")}
         trees = tuple((None,) * n if n else None for n in (n_consts, n_carry, len(ins) - n_consts - n_carry))
-        assert _kernel._scan_layout({**without, "num_carry": n_carry}, ins, body) == (n_consts, n_carry)
-        assert _kernel._scan_layout({**without, "ft_in": trees}, ins, body) == (n_consts, n_carry)
+        assert _kernel._compat.scan_layout({**without, "num_carry": n_carry}, ins, body) == (n_consts, n_carry)
+        assert _kernel._compat.scan_layout({**without, "ft_in": trees}, ins, body) == (n_consts, n_carry)
         with pytest.raises(NotImplementedError, match=f"a scan with {len(ins)} operands and parameters"):
-            _kernel._scan_layout(without, ins, body)
+            _kernel._compat.scan_layout(without, ins, body)
 
 
 def _kernels(fn, *args, **kwargs) -> int:
@@ -100,13 +102,13 @@ def test_cuts_keep_runs_within_max_ops_and_cut_where_fewest_values_are_live():
 
     jaxpr = jax.make_jaxpr(fn)(1.0).jaxpr
     assert len(jaxpr.eqns) == 17
-    cuts = _kernel._cuts(jaxpr.eqns, jaxpr.outvars, set(), max_ops=10)
+    cuts = _kernel._partition.cuts(jaxpr.eqns, jaxpr.outvars, set(), max_ops=10)
     assert cuts[0] == 0 and cuts[-1] == 17 and all(a < b for a, b in zip(cuts, cuts[1:]))
     assert all(b - a <= 10 for a, b in zip(cuts, cuts[1:]))
     assert cuts[1] == 6  # the end of the chain, not the 10th equation, inside the fan-out
 
     loop = jax.make_jaxpr(lambda x: jax.lax.fori_loop(0, 3, lambda i, c: fn(c), x) + 1.0)(1.0).jaxpr
-    assert _kernel._cuts(loop.eqns, loop.outvars, set(), max_ops=5) == list(range(len(loop.eqns) + 1))
+    assert _kernel._partition.cuts(loop.eqns, loop.outvars, set(), max_ops=5) == list(range(len(loop.eqns) + 1))
 
 
 def test_leg_map_refuses_what_it_cannot_evaluate():
@@ -153,3 +155,32 @@ def test_pallas_kernel_refuses_noise_and_the_mjx_plant(tmp_path):
         _monte_carlo.run_monte_carlo(_mc_config(kernel="pallas", legs=6, chunk=6), p_nom, ref,
                                      jaxleg.LoopSettings.default(), tmp_path / "block", progress=False)
     assert not (tmp_path / "block").exists()  # refused before its folder pins a configuration
+
+
+def test_tested_jax_range_is_inclusive_and_ordered_by_release():
+    first, last = _kernel.TESTED_JAX
+    assert _kernel.jax_tested(first) and _kernel.jax_tested(last) and _kernel.jax_tested("0.11.0")
+    assert not _kernel.jax_tested("0.9.2") and not _kernel.jax_tested("0.12.0") and not _kernel.jax_tested("1.0.0")
+    assert _kernel.jax_tested("0.10.10") == (_kernel._compat._release("0.10.10") <= _kernel._compat._release(last))
+    readme = " ".join((Path(__file__).parents[1] / "README.md").read_text().split())
+    assert f"it is tested on jax {first} to {last}" in readme
+
+
+def test_on_an_untested_jax_a_kernel_that_cannot_trace_falls_back_to_the_vmapped_loop(tmp_path, monkeypatch):
+    settings = jaxleg.LoopSettings.default(p0=1e6)
+    p_nom, ref = jaxleg.LegParams.default(), jaxleg.default_multisine()
+    assert _kernel.fallback_reason(lambda: 1 / 0) is None  # this JAX is tested: nothing is probed
+    monkeypatch.setattr(_kernel._compat, "TESTED_JAX", ("0.0.1", "0.0.2"))
+    assert _kernel.fallback_reason(lambda: None) is None  # untested, but it traces
+    monkeypatch.delitem(_kernel._interpreter._OPS, "dot_general")  # as if a release renamed the primitive
+    with pytest.warns(RuntimeWarning, match=r"kernel = 'pallas' runs as 'xla'.*outside the releases leg_map was "
+                      r"tested on \(0.0.1 to 0.0.2\).*NotImplementedError: leg_map: primitive 'dot_general'"):
+        kernel, _ = _monte_carlo.run_monte_carlo(_mc_config(kernel="pallas"), p_nom, ref, settings,
+                                                 tmp_path / "pallas", progress=False)
+    assert '"kernel": "xla"' in (tmp_path / "pallas" / "config.json").read_text()  # the loop that ran is recorded
+    xla, _ = _monte_carlo.run_monte_carlo(_mc_config(), p_nom, ref, settings, tmp_path / "xla", progress=False)
+    for field in _monte_carlo.LegStats._fields:
+        np.testing.assert_array_equal(getattr(kernel, field), getattr(xla, field), err_msg=field)
+    with pytest.raises(ValueError, match="q_noise"):  # the caller's error is still an error, not a fallback
+        _monte_carlo.run_monte_carlo(_mc_config(kernel="pallas"), p_nom, ref,
+                                     jaxleg.LoopSettings.default(q_noise=1e-4), tmp_path / "noise", progress=False)

@@ -1,0 +1,76 @@
+"""The one module of ``jaxleg._kernel`` that touches JAX internals: jaxpr classes, primitive layouts.
+
+The interpreter reads jaxprs as ``jax.make_jaxpr`` builds them: equations, literals,
+the parameters of loops and calls. Their names and layouts change between JAX
+releases (a scan's operand groups did from 0.10 to 0.11), so every such access is
+here, and ``TESTED_JAX`` says which releases it was checked on: on CPU in Pallas'
+interpreter by the tests, on a GPU by one run of ``benchmarks/throughput.py``.
+"""
+
+from __future__ import annotations
+
+import jax
+from jax.extend import core as jax_core
+from jax.extend.core import Literal
+
+# The JAX releases leg_map was checked on, first and last (inclusive): the CPU tests (0.10.2, Pallas'
+# interpreter) and a GPU run of benchmarks/throughput.py (0.11.2, H100, 2.57e9 leg plant steps/s).
+TESTED_JAX = ("0.10.2", "0.11.2")
+CALLS = ("jit", "pjit", "closed_call", "core_call", "remat", "checkpoint", "custom_jvp_call", "custom_vjp_call",
+         "custom_vjp_call_jaxpr")
+
+__all__ = ["CALLS", "Literal", "TESTED_JAX", "call_body", "closed_fun", "jax_tested", "jaxprs_in", "scan_layout"]
+
+
+def _release(version: str) -> tuple[int, ...]:
+    return tuple(int("".join(c for c in part if c.isdigit()) or 0) for part in version.split(".")[:3])
+
+
+def jax_tested(version: str | None = None) -> bool:
+    """Whether JAX ``version`` (default: the running one) lies in ``TESTED_JAX``."""
+    v = _release(version or jax.__version__)
+    return _release(TESTED_JAX[0]) <= v <= _release(TESTED_JAX[1])
+
+
+def jaxprs_in(params) -> list:
+    """The jaxprs inside an equation's parameters (a loop's body, a call's callee)."""
+    return list(jax_core.jaxprs_in_params(params))
+
+
+def call_body(params):
+    """(jaxpr, consts) of a call primitive's callee, whichever parameter holds it."""
+    closed = params.get("jaxpr", params.get("call_jaxpr", params.get("fun_jaxpr")))
+    inner = closed.jaxpr if hasattr(closed, "jaxpr") else closed
+    return inner, list(getattr(closed, "consts", []))
+
+
+def closed_fun(consts: dict, ins: list, outs: list, eqns: list):
+    """The function of ins computing outs by eqns, consts (variable -> value) closed over."""
+    info = jax_core.DebugInfo("leg_map", "kernel", None, None)
+    return jax_core.jaxpr_as_fun(jax_core.ClosedJaxpr(
+        jax_core.Jaxpr(list(consts), ins, outs, eqns, debug_info=info), list(consts.values())))
+
+
+def scan_layout(params, ins, body) -> tuple[int, int]:
+    """(constants, carries) among a scan's operands, which run constants, carries, xs.
+
+    JAX versions name them differently: num_consts and num_carry (0.10), the operand groups
+    ft_in = (consts, carry, xs) (0.11), or num_carry alone, where the xs are the trailing
+    operands one dimension longer than the body's matching inputs.
+    """
+    if "num_consts" in params:
+        return params["num_consts"], params["num_carry"]
+    if "ft_in" in params:  # a FlatTree of the groups (consts, carry, xs); len(group) counts its operands
+        groups = getattr(params["ft_in"], "elts", params["ft_in"])
+        sizes = [0 if group is None else len(group) for group in groups]
+        if len(sizes) == 3 and sum(sizes) == len(ins):
+            return sizes[0], sizes[1]
+    if "num_carry" not in params:
+        raise NotImplementedError(f"leg_map: a scan with {len(ins)} operands and parameters "
+                                  f"{ {k: v for k, v in params.items() if k != 'jaxpr'} }")
+    n_carry, n_xs = params["num_carry"], 0
+    for x, v in zip(reversed(ins), reversed(body.invars)):
+        if x.ndim != v.aval.ndim + 1:
+            break
+        n_xs += 1
+    return len(ins) - n_carry - n_xs, n_carry

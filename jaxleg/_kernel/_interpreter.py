@@ -1,0 +1,343 @@
+"""The interpreter: a one-leg jaxpr evaluated on object arrays whose elements are leg vectors.
+
+Every element of every array becomes a (B,) vector over the legs, or a numpy scalar
+where it is known at trace time: the program that comes out is elementwise on leg
+vectors, with the constants folded in and work multiplied by a known zero dropped.
+Only fixed-trip loops, elementwise primitives, shape manipulation and gathers at
+constant indices are supported (``_OPS``); anything else raises NotImplementedError
+naming the primitive.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxleg._kernel._compat import CALLS, Literal, call_body, scan_layout
+
+_ELEMENTWISE = {
+    "abs", "add", "and", "convert_element_type", "cos", "div", "eq", "exp", "ge", "gt", "integer_pow", "is_finite",
+    "le", "log", "lt", "max", "min", "mul", "ne", "neg", "not", "or", "rsqrt", "select_n", "sign", "sin", "sqrt",
+    "square", "stop_gradient", "sub", "tanh", "exp2", "log1p", "expm1", "pow", "xor", "floor", "ceil",
+}
+
+
+def _is_const(x) -> bool:
+    return isinstance(x, np.generic)
+
+
+def _filled(shape, value) -> np.ndarray:
+    """An object array of shape holding value everywhere (np.full would turn numpy scalars into Python ones)."""
+    out = np.empty(shape, object)
+    for idx in np.ndindex(shape):
+        out[idx] = value
+    return out
+
+
+def const_array(value) -> np.ndarray:
+    """A concrete array as an object array of numpy scalars."""
+    value = np.asarray(value)
+    out = np.empty(value.shape, object)
+    for idx in np.ndindex(value.shape):
+        out[idx] = value[idx]
+    return out
+
+
+class Evaluator:
+    """Evaluates jaxprs on object arrays whose elements are numpy scalars or (B,) leg vectors."""
+
+    def __init__(self, legs: int):
+        self.legs = legs
+
+    def vector(self, x, dtype):
+        """Element x as a (B,) vector of dtype."""
+        if _is_const(x):
+            return jnp.full((self.legs,), x, dtype)
+        return x
+
+    # --- elementwise -------------------------------------------------------------------------------------
+    def elementwise(self, prim, args, params, dtype):
+        name = prim.name
+        if all(_is_const(a) for a in args):
+            with jax.ensure_compile_time_eval(), jax.default_device(jax.devices("cpu")[0]):
+                out = prim.bind(*[jnp.asarray(a) for a in args], **params)
+            return np.asarray(out)[()]
+        if name in ("mul", "add", "sub") and len(args) == 2:
+            a, b = args
+            zero = lambda x: _is_const(x) and x == 0
+            one = lambda x: _is_const(x) and x == 1
+            if name == "mul" and (zero(a) or zero(b)):
+                return np.zeros((), dtype)[()]
+            if name == "mul" and one(a):
+                return b
+            if name == "mul" and one(b):
+                return a
+            if name == "add" and zero(a):
+                return b
+            if name in ("add", "sub") and zero(b):
+                return a
+        if name == "select_n" and _is_const(args[0]):
+            return args[1 + int(args[0])]
+        if name in ("stop_gradient",):
+            return args[0]
+        if name == "is_finite":  # as abs(x) < inf: Triton has no isfinite
+            return jnp.abs(args[0]) < jnp.inf
+        if name == "integer_pow":
+            y, x = params["y"], args[0]
+            if y == 2:
+                return x * x
+            if y == 3:
+                return x * x * x
+        # Scalars (a loop's index) are widened too: Triton wants every operand the block's shape.
+        args = [jnp.broadcast_to(a, (self.legs,)) if not _is_const(a) and a.shape == () else a for a in args]
+        operand_dtypes = [np.asarray(a).dtype if _is_const(a) else a.dtype for a in args]
+        if name == "select_n":
+            vec = [self.vector(args[0], operand_dtypes[0])] + [self.vector(a, dtype) for a in args[1:]]
+        else:
+            vec = [self.vector(a, d) for a, d in zip(args, operand_dtypes)]
+        return prim.bind(*vec, **params)
+
+    # --- reductions and products ---------------------------------------------------------------------------
+    def binary(self, name, a, b, dtype):
+        return self.elementwise(getattr(jax.lax, f"{name}_p"), [a, b], {}, dtype)
+
+    def reduce(self, name, x: np.ndarray, axes, dtype):
+        if not axes:
+            return x
+        moved = np.moveaxis(x, axes, list(range(x.ndim - len(axes), x.ndim)))
+        keep = moved.shape[:x.ndim - len(axes)]
+        flat = moved.reshape(keep + (-1,))
+        out = np.empty(keep, object)
+        for idx in np.ndindex(keep):
+            out[idx] = functools.reduce(lambda a, b: self.binary(name, a, b, dtype), list(flat[idx]))
+        return out
+
+    def dot_general(self, lhs, rhs, params, dtype):
+        (lc, rc), (lb, rb) = params["dimension_numbers"]
+        lf = [d for d in range(lhs.ndim) if d not in lc and d not in lb]
+        rf = [d for d in range(rhs.ndim) if d not in rc and d not in rb]
+        lt = np.transpose(lhs, list(lb) + lf + list(lc))
+        rt = np.transpose(rhs, list(rb) + list(rc) + rf)
+        batch = lt.shape[:len(lb)]
+        nb, k = math.prod(batch), math.prod(lhs.shape[d] for d in lc)
+        m, n = math.prod(lhs.shape[d] for d in lf), math.prod(rhs.shape[d] for d in rf)
+        l3, r3 = lt.reshape(nb, m, k), rt.reshape(nb, k, n)
+        out = np.empty((nb, m, n), object)
+        for b in range(nb):
+            for i in range(m):
+                for j in range(n):
+                    terms = [self.binary("mul", l3[b, i, c], r3[b, c, j], dtype) for c in range(k)]
+                    out[b, i, j] = (functools.reduce(lambda x, y: self.binary("add", x, y, dtype), terms)
+                                    if terms else np.zeros((), dtype)[()])
+        return out.reshape(batch + tuple(lhs.shape[d] for d in lf) + tuple(rhs.shape[d] for d in rf))
+
+    # --- the interpreter ------------------------------------------------------------------------------------
+    def run(self, jaxpr, consts, args):
+        env = {}
+        read = lambda v: const_array(np.asarray(v.val, v.aval.dtype)) if isinstance(v, Literal) else env[v]
+        for v, x in zip(jaxpr.constvars, consts):
+            env[v] = x
+        for v, x in zip(jaxpr.invars, args):
+            env[v] = x
+        live = _live_vars(jaxpr)
+        for eqn in jaxpr.eqns:
+            if not any(v in live for v in eqn.outvars):
+                continue
+            outs = self.eqn(eqn, [read(v) for v in eqn.invars])
+            for v, x in zip(eqn.outvars, outs):
+                env[v] = x
+        return [read(v) for v in jaxpr.outvars]
+
+    def eqn(self, eqn, ins):
+        prim, params = eqn.primitive, eqn.params
+        name = prim.name
+        out_avals = [v.aval for v in eqn.outvars]
+        dtype = out_avals[0].dtype if out_avals else None
+        if name in _ELEMENTWISE:
+            shape = out_avals[0].shape
+            out = np.empty(shape, object)
+            ins = [np.broadcast_to(x, shape) for x in ins]
+            for idx in np.ndindex(shape):
+                out[idx] = self.elementwise(prim, [x[idx] for x in ins], params, dtype)
+            return [out]
+        if name in _OPS:
+            return _OPS[name](self, ins, params, out_avals)
+        if name in CALLS:
+            inner, consts = call_body(params)
+            n = len(inner.invars)
+            return self.run(inner, [const_array(c) for c in consts], ins[-n:] if len(ins) > n else ins)
+        if name == "optimization_barrier":
+            return ins
+        if name == "cond":
+            return self.cond(ins, params)
+        if name == "scan":
+            return self.scan(ins, params)
+        raise NotImplementedError(f"leg_map: primitive {name!r} is not supported (params {sorted(params)})")
+
+    def select(self, pred, false, true, dtype):
+        return self.elementwise(jax.lax.select_n_p, [pred, false, true], {}, dtype)
+
+    def cond(self, ins, params):
+        index, operands = ins[0][()], ins[1:]
+        branches = params["branches"]
+        run = lambda br: self.run(br.jaxpr, [const_array(c) for c in br.consts], operands)
+        if _is_const(index):
+            return run(branches[int(np.clip(index, 0, len(branches) - 1))])
+        results = [run(br) for br in branches]
+        outs = []
+        for parts, aval in zip(zip(*results), branches[0].out_avals):
+            out = np.empty(parts[0].shape, object)
+            for idx in np.ndindex(out.shape):
+                out[idx] = self.elementwise(jax.lax.select_n_p, [index] + [p[idx] for p in parts], {}, aval.dtype)
+            outs.append(out)
+        return outs
+
+    def scan(self, ins, params):
+        closed, length = params["jaxpr"], params["length"]
+        n_consts, n_carry = scan_layout(params, ins, closed.jaxpr)
+        consts, carry, xs = ins[:n_consts], ins[n_consts:n_consts + n_carry], ins[n_consts + n_carry:]
+        body_consts = [const_array(c) for c in closed.consts]
+        order = range(length - 1, -1, -1) if params["reverse"] else range(length)
+        ys_avals = [v.aval for v in closed.jaxpr.outvars[n_carry:]]
+        carry_avals = [v.aval for v in closed.jaxpr.outvars[:n_carry]]
+
+        # The carry becomes leg vectors; xs and ys are indexed by a chain of selects on the loop index.
+        shapes = [c.shape for c in carry]
+        flat = lambda arrays, avals: [self.vector(x, a.dtype) for arr, a in zip(arrays, avals) for x in arr.flat]
+
+        def unflat(values, shapes_):
+            out, at = [], 0
+            for s in shapes_:
+                size = math.prod(s)
+                arr = np.empty(s, object)
+                for n, idx in enumerate(np.ndindex(s)):
+                    arr[idx] = values[at + n]
+                out.append(arr)
+                at += size
+            return out
+
+        def pick(i, arr, dtype):
+            """arr[i] for a traced loop index i."""
+            out = np.empty(arr.shape[1:], object)
+            for idx in np.ndindex(out.shape):
+                value = arr[(length - 1,) + idx]
+                for j in range(length - 2, -1, -1):
+                    value = self.select(i == j, value, arr[(j,) + idx], dtype)
+                out[idx] = value
+            return out
+
+        ys_shapes = [(length,) + a.shape for a in ys_avals]
+        ys0 = [_filled(s, np.zeros((), a.dtype)[()]) for s, a in zip(ys_shapes, ys_avals)]
+
+        def body(step, state):
+            carry_flat, ys_flat = state
+            i = order[0] + (-step if params["reverse"] else step)
+            c = unflat(carry_flat, shapes)
+            x = [pick(i, a, v.aval.dtype) for a, v in zip(xs, closed.jaxpr.invars[n_consts + n_carry:])]
+            outs = self.run(closed.jaxpr, body_consts, consts + c + x)
+            ys = unflat(ys_flat, ys_shapes)
+            for y, new, aval in zip(ys, outs[n_carry:], ys_avals):
+                for j in range(length):
+                    for idx in np.ndindex(new.shape):
+                        y[(j,) + idx] = self.select(i == j, y[(j,) + idx], new[idx], aval.dtype)
+            return flat(outs[:n_carry], carry_avals), flat(ys, ys_avals)
+
+        state = (flat(carry, carry_avals), flat(ys0, ys_avals))
+        carry_flat, ys_flat = jax.lax.fori_loop(0, length, body, state)
+        return unflat(carry_flat, shapes) + unflat(ys_flat, ys_shapes)
+
+
+def _live_vars(jaxpr) -> set:
+    live = {v for v in jaxpr.outvars if not isinstance(v, Literal)}
+    for eqn in reversed(jaxpr.eqns):
+        if any(v in live for v in eqn.outvars):
+            live.update(v for v in eqn.invars if not isinstance(v, Literal))
+    return live
+
+
+def _gather(ev, ins, params, avals):
+    operand, indices = ins
+    dn = params["dimension_numbers"]
+    if dn.offset_dims or tuple(dn.collapsed_slice_dims) != tuple(range(operand.ndim)) or \
+            tuple(dn.start_index_map) != tuple(range(operand.ndim)):
+        raise NotImplementedError(f"leg_map: gather with dimension numbers {dn} (only pointwise gathers)")
+    out = np.empty(avals[0].shape, object)
+    for idx in np.ndindex(out.shape):
+        where = tuple(int(indices[idx + (d,)]) for d in range(operand.ndim))
+        out[idx] = operand[where]
+    return [out]
+
+
+def _pad(ev, ins, params, avals):
+    operand, value = ins
+    if any(interior for _, _, interior in params["padding_config"]):
+        raise NotImplementedError("leg_map: pad with interior padding")
+    out = _filled(avals[0].shape, value[()])
+    src = tuple(slice(lo if lo >= 0 else 0, None) for lo, _, _ in params["padding_config"])
+    cut = tuple(slice(-lo if lo < 0 else 0, operand.shape[d] - (-hi if hi < 0 else 0))
+                for d, (lo, hi, _) in enumerate(params["padding_config"]))
+    block = operand[cut]
+    out[tuple(slice(s.start, s.start + block.shape[d]) for d, s in enumerate(src))] = block
+    return [out]
+
+
+def _broadcast_in_dim(ev, ins, params, avals):
+    x = ins[0]
+    shape = [1] * len(params["shape"])
+    for d, size in zip(params["broadcast_dimensions"], x.shape):
+        shape[d] = size
+    return [np.array(np.broadcast_to(x.reshape(shape), params["shape"]), object)]
+
+
+def _slice(ev, ins, params, avals):
+    strides = params["strides"] or (1,) * ins[0].ndim
+    return [ins[0][tuple(slice(a, b, s) for a, b, s in zip(params["start_indices"], params["limit_indices"], strides))]]
+
+
+def _split(ev, ins, params, avals):
+    cuts = np.cumsum(params["sizes"])[:-1]
+    return list(np.split(ins[0], cuts, axis=params["axis"]))
+
+
+def _iota(ev, ins, params, avals):
+    shape, d = params["shape"], params["dimension"]
+    values = np.broadcast_to(np.arange(shape[d], dtype=params["dtype"]).reshape(
+        [-1 if i == d else 1 for i in range(len(shape))]), shape)
+    return [const_array(values)]
+
+
+def _platform_index(ev, ins, params, avals):
+    # The kernel runs on an accelerator that no branch names specially: take the default branch.
+    platforms = params["platforms"]
+    default = next((i for i, p in enumerate(platforms) if p is None), len(platforms) - 1)
+    return [const_array(np.asarray(default, np.int32))]
+
+
+_OPS = {
+    "broadcast_in_dim": _broadcast_in_dim,
+    "reshape": lambda ev, ins, p, a: [ins[0].reshape(p["new_sizes"])],
+    "squeeze": lambda ev, ins, p, a: [np.squeeze(ins[0], axis=tuple(p["dimensions"]))],
+    "expand_dims": lambda ev, ins, p, a: [np.expand_dims(ins[0], tuple(p["dimensions"]))],
+    "transpose": lambda ev, ins, p, a: [np.transpose(ins[0], p["permutation"])],
+    "slice": _slice,
+    "concatenate": lambda ev, ins, p, a: [np.concatenate(ins, axis=p["dimension"])],
+    "stack": lambda ev, ins, p, a: [np.stack(ins, axis=p["axis"])],
+    "split": _split,
+    "unstack": lambda ev, ins, p, a: [np.take(ins[0], [i], axis=p["axis"]).reshape(aval.shape)
+                                      for i, aval in enumerate(a)],
+    "pad": _pad,
+    "iota": _iota,
+    "gather": _gather,
+    "platform_index": _platform_index,
+    "copy": lambda ev, ins, p, a: ins,
+    "reduce_sum": lambda ev, ins, p, a: [ev.reduce("add", ins[0], p["axes"], a[0].dtype)],
+    "reduce_max": lambda ev, ins, p, a: [ev.reduce("max", ins[0], p["axes"], a[0].dtype)],
+    "reduce_min": lambda ev, ins, p, a: [ev.reduce("min", ins[0], p["axes"], a[0].dtype)],
+    "reduce_and": lambda ev, ins, p, a: [ev.reduce("and", ins[0], p["axes"], a[0].dtype)],
+    "reduce_or": lambda ev, ins, p, a: [ev.reduce("or", ins[0], p["axes"], a[0].dtype)],
+    "dot_general": lambda ev, ins, p, a: [ev.dot_general(ins[0], ins[1], p, a[0].dtype)],
+}

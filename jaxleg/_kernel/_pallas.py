@@ -1,0 +1,73 @@
+"""The flat program as a chain of Pallas kernels, each a run of equations for a block of legs."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxleg._kernel._compat import Literal, closed_fun
+from jaxleg._kernel._partition import constants, cuts as cuts_of
+
+
+def storage(dtype) -> np.dtype:
+    """How a leaf of dtype travels in and out of the kernel: bools as int32 (Triton has no i1 memory)."""
+    return np.dtype(np.int32) if np.dtype(dtype) == np.bool_ else np.dtype(dtype)
+
+
+def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_params, max_ops: int) -> list:
+    """Run flat (a jaxpr over (block,) leg vectors) on (legs,) arrays as a chain of Pallas kernels.
+
+    A kernel per run of equations (``_partition.cuts``). The values that cross a cut are
+    (legs,) arrays in memory between kernels, bools as int32; values that depend
+    on no input are recomputed in each kernel that uses them instead.
+    """
+    from jax.experimental import pallas as pl
+    jaxpr, legs = flat.jaxpr, in_arrays[0].shape[0]
+    if any(np.ndim(c) for c in flat.consts):
+        raise NotImplementedError("leg_map: the kernel's program captured an array constant")
+    consts = dict(zip(jaxpr.constvars, [np.asarray(c) for c in flat.consts]))
+    const = constants(jaxpr)
+    const_eqns = [eqn for eqn in jaxpr.eqns if all(v in const for v in eqn.outvars)]
+    work = [eqn for eqn in jaxpr.eqns if not all(v in const for v in eqn.outvars)]
+    cuts = cuts_of(work, jaxpr.outvars, const, max_ops)
+
+    def as_fun(eqns, ins, outs):
+        """eqns as a function of ins returning outs, with the constants' equations it needs in front."""
+        uses = [v for eqn in eqns for v in eqn.invars] + list(outs)
+        needed = {v for v in uses if not isinstance(v, Literal) and v in const}
+        for eqn in reversed(const_eqns):
+            if any(v in needed for v in eqn.outvars):
+                needed.update(v for v in eqn.invars if not isinstance(v, Literal))
+        eqns = [eqn for eqn in const_eqns if any(v in needed for v in eqn.outvars)] + list(eqns)
+        return closed_fun(consts, ins, outs, eqns)
+
+    runs = list(zip(cuts[:-1], cuts[1:]))
+    needed_after, later = [], {v for v in jaxpr.outvars if not isinstance(v, Literal)}
+    for lo, hi in reversed(runs):
+        needed_after.insert(0, set(later))
+        later.update(v for eqn in work[lo:hi] for v in eqn.invars if not isinstance(v, Literal))
+    arrays = dict(zip(jaxpr.invars, in_arrays))
+    spec = pl.BlockSpec((block,), lambda i: (i,))
+    for (lo, hi), after in zip(runs, needed_after):
+        eqns = work[lo:hi]
+        made = {v for eqn in eqns for v in eqn.outvars}
+        ins = list(dict.fromkeys(v for eqn in eqns for v in eqn.invars
+                                 if not isinstance(v, Literal) and v not in made and v not in const))
+        outs = [v for eqn in eqns for v in eqn.outvars if v in after]
+        run = as_fun(eqns, ins, outs)
+
+        def kernel(*refs, run=run, ins=ins):
+            values = run(*[ref[...] != 0 if v.aval.dtype == np.bool_ else ref[...] for v, ref in zip(ins, refs)])
+            for value, ref in zip(values, refs[len(ins):]):
+                ref[...] = value.astype(ref.dtype)
+
+        results = pl.pallas_call(
+            kernel, grid=(legs // block,), in_specs=[spec] * len(ins), out_specs=[spec] * len(outs),
+            out_shape=[jax.ShapeDtypeStruct((legs,), storage(v.aval.dtype)) for v in outs],
+            interpret=interpret, **({"compiler_params": compiler_params} if compiler_params else {}))(
+                *[arrays[v] for v in ins])
+        arrays.update(zip(outs, results))
+    constant_outs = [v for v in jaxpr.outvars if not isinstance(v, Literal) and v in const]
+    arrays.update(zip(constant_outs, [jnp.tile(x, legs // block) for x in as_fun([], [], constant_outs)()]))
+    return [jnp.full((legs,), v.val) if isinstance(v, Literal) else arrays[v] for v in jaxpr.outvars]
