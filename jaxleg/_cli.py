@@ -14,7 +14,7 @@ import numpy as np
 
 from jaxleg._io import write_atomic
 
-CPU_CHUNK, GPU_CHUNK = 128, 16384  # the Monte Carlo's default legs per chunk (--chunk 0)
+CPU_BLOCK, GPU_CHUNK = 512, 16384  # the Monte Carlo's default legs per CPU device per chunk, legs per GPU chunk
 CONTROL_DT = 0.01  # s, the commands' zero-order-hold period (LoopConfig's default)
 MAX_SECONDS = 1e6  # s, the longest simulated time an option takes (1e8 control steps)
 # the options a scenario sets, and their LoopSettings / MonteCarloConfig names
@@ -154,8 +154,8 @@ def _parser() -> argparse.ArgumentParser:
     mc.add_argument("--hold", type=seconds("--hold", closed=(True, True)), default=1.0, metavar="S",
                     help="a converged leg's error stays below --tol for at least the run's last S seconds (default 1)")
     mc.add_argument("--chunk", type=_number("--chunk", int, 0, 2**31, closed=(True, False)), default=0, metavar="N",
-                    help=f"legs per chunk (0: {CPU_CHUNK} on a CPU; on a GPU --legs rounded up to a multiple of 128, "
-                         f"at most {GPU_CHUNK})")
+                    help=f"legs per chunk (0: on a CPU, split into one device per core, up to {CPU_BLOCK} legs per "
+                         f"device; on a GPU --legs rounded up to a multiple of 128, at most {GPU_CHUNK})")
     mc.add_argument("--time-chunk", type=seconds("--time-chunk", closed=(True, True)), default=0.0, metavar="S",
                     help="simulated s per written piece, a multiple of 0.1 s (0: the whole run)")
     mc.add_argument("--block", type=_number("--block", int, 0, 2**31, closed=(True, False)), default=0, metavar="N",
@@ -229,9 +229,33 @@ def _versions() -> dict:
     return out
 
 
-def _setup_jax(dtype: str):
+def _cpu_split() -> tuple[int | None, str]:
+    """How many JAX devices the CPU is split into (None: JAX's choice), and why, before JAX starts.
+
+    One device per core the process may run on, unless the user chose: JAX_NUM_CPU_DEVICES, or
+    XLA_FLAGS' --xla_force_host_platform_device_count. The vmapped Monte Carlo shards its legs
+    over the devices, so on a 2-core laptop this doubles its speed (benchmarks/README.md).
+    """
+    if "JAX_NUM_CPU_DEVICES" in os.environ:
+        return None, f"JAX_NUM_CPU_DEVICES={os.environ['JAX_NUM_CPU_DEVICES']}"
+    if "xla_force_host_platform_device_count" in os.environ.get("XLA_FLAGS", ""):
+        return None, "XLA_FLAGS' --xla_force_host_platform_device_count"
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return cores, "one per core (set JAX_NUM_CPU_DEVICES to choose)"
+
+
+def _setup_jax(dtype: str, split_cpu: bool = False):
+    """JAX configured for a command: x64 for float64, the persistent compilation cache, and with
+    split_cpu the CPU split into one device per core (``_cpu_split``), where JAX has not started yet."""
     import jax
     jax.config.update("jax_enable_x64", dtype == "float64")
+    if split_cpu:
+        devices, _ = _cpu_split()
+        if devices is not None:
+            try:
+                jax.config.update("jax_num_cpu_devices", devices)
+            except RuntimeError:  # JAX already started in this process (main() called from Python): keep its devices
+                pass
     cache = Path(os.environ.get("JAXLEG_CACHE_DIR", Path.home() / ".cache" / "jaxleg" / "jax"))
     jax.config.update("jax_compilation_cache_dir", str(cache))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
@@ -386,12 +410,21 @@ def _reference(jaxleg, name, duration, dtype):
             else jaxleg.default_quintic(duration, dtype=dtype))
 
 
-def _auto_chunk(legs: int, platform: str) -> int:
-    """The Monte Carlo's default legs per chunk: small on a CPU, a GPU's fill of whole Pallas blocks elsewhere."""
+def _auto_chunk(legs: int, platform: str, devices: int) -> int:
+    """The Monte Carlo's default legs per chunk: on a CPU, up to CPU_BLOCK legs for each of its devices (one
+    per core, all busy); elsewhere a GPU's fill of whole Pallas blocks."""
     from jaxleg._monte_carlo import PALLAS_BLOCK
     if platform == "cpu":
-        return CPU_CHUNK
+        return min(legs, CPU_BLOCK * devices)
     return min(GPU_CHUNK, -(-legs // PALLAS_BLOCK) * PALLAS_BLOCK)
+
+
+def _layout(jax, config) -> dict:
+    """The devices, chunk and block a Monte Carlo runs on, and why that many devices: printed and recorded."""
+    devices = jax.devices()
+    split = _cpu_split()[1] if devices[0].platform == "cpu" else "every local device"
+    return {"devices": len(devices), "platform": devices[0].platform, "devices_from": split, "chunk": config.chunk,
+            "block": config.block or -(-config.chunk // len(devices))}
 
 
 _OPTIONS = {"legs": "--legs", "chunk": "--chunk", "time_chunk": "--time-chunk", "block": "--block",
@@ -429,7 +462,7 @@ def montecarlo(args) -> dict:
     _resolve(args)
     _check_out("montecarlo", args.out)
     n_steps = _steps("montecarlo", "--duration", args.duration)
-    jax = _setup_jax(args.dtype)
+    jax = _setup_jax(args.dtype, split_cpu=True)
     import jax.numpy as jnp
 
     import jaxleg
@@ -437,7 +470,7 @@ def montecarlo(args) -> dict:
 
     dtype = jnp.dtype(args.dtype)
     p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
-    chunk = args.chunk or _auto_chunk(args.legs, jax.default_backend())
+    chunk = args.chunk or _auto_chunk(args.legs, jax.default_backend(), jax.device_count())
     config = _monte_carlo_config(jaxleg, args, args.legs, chunk, args.tol, n_steps, args.trajectory, args.seed)
     for flag, field in (("--kernel", None), ("--time-chunk", "time_chunk"), ("--block", "block"), ("--hold", "hold")):
         try:  # each option checked alone, so that the error names the one at fault
@@ -450,8 +483,11 @@ def montecarlo(args) -> dict:
               "expected no measurement noise (the kernel draws no random numbers: use --kernel xla, or "
               "--scenario ideal)")
     ref = _reference(jaxleg, args.trajectory, args.duration, dtype)
+    layout = _layout(jax, config)
+    print(f"jaxleg montecarlo: {layout['devices']} {layout['platform']} device(s) ({layout['devices_from']}), "
+          f"chunks of {layout['chunk']} legs, {layout['block']} legs per device", flush=True)
     stats, timing = _run("montecarlo", _monte_carlo.run_monte_carlo, config, p_nom, ref, settings, args.out)
-    summary = _monte_carlo.summarise(stats, config, settings, timing, _versions())
+    summary = {**_monte_carlo.summarise(stats, config, settings, timing, _versions()), "layout": layout}
     write_atomic(args.out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
     from jaxleg import plotting
     fig = plotting.monte_carlo_figure(stats, config)
@@ -477,7 +513,7 @@ def tune(args) -> dict:
     _check_out("tune", args.out)
     train_steps = _steps("tune", "--duration", args.duration)
     eval_steps = _steps("tune", "--eval-duration", args.eval_duration)
-    jax = _setup_jax(args.dtype)
+    jax = _setup_jax(args.dtype, split_cpu=True)
     import shutil
 
     import jax.numpy as jnp

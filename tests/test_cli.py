@@ -1,8 +1,10 @@
 """The simulate command: files, keys, and one-line errors naming the option."""
 
 import json
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -84,11 +86,15 @@ def test_simulate_writes_log_and_summary(tmp_path):
     assert (out / "simulate.png").stat().st_size > 10_000
 
 
-def test_monte_carlo_default_chunk_is_small_on_cpu_and_fills_a_gpu_without_much_padding():
+def test_monte_carlo_default_chunk_fills_every_cpu_device_and_a_gpu_without_much_padding():
     from jaxleg._monte_carlo import PALLAS_BLOCK
-    assert _cli._auto_chunk(65536, "cpu") == _cli.CPU_CHUNK
+    assert _cli._auto_chunk(65536, "cpu", 2) == 2 * _cli.CPU_BLOCK
+    readme = " ".join((Path(__file__).parents[1] / "README.md").read_text().split())
+    assert f"in chunks of up to {_cli.CPU_BLOCK} legs per device" in readme
+    assert f"picks up to {_cli.CPU_BLOCK} per CPU device on a CPU" in readme
+    assert _cli._auto_chunk(100, "cpu", 2) == 100 and _cli._auto_chunk(3, "cpu", 4) == 3
     for legs in (1, 256, 1000, 16384, 65536):
-        chunk = _cli._auto_chunk(legs, "gpu")
+        chunk = _cli._auto_chunk(legs, "gpu", 1)
         assert chunk % PALLAS_BLOCK == 0 and chunk <= _cli.GPU_CHUNK  # a whole number of Pallas blocks
         assert chunk >= min(legs, _cli.GPU_CHUNK) and chunk - legs < PALLAS_BLOCK  # one chunk pads less than a block
 
@@ -105,3 +111,26 @@ def test_out_naming_a_file_and_impossible_legs_are_refused_before_any_work(tmp_p
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and option in err, err
     assert "GiB" in err and not list((tmp_path / "mc").glob("*.npz"))
+
+
+def test_the_cpu_is_split_into_one_device_per_core_unless_the_user_chose(monkeypatch):
+    monkeypatch.delenv("JAX_NUM_CPU_DEVICES", raising=False)
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_enable_fast_math=false")  # another flag: still split
+    assert _cli._cpu_split() == (len(os.sched_getaffinity(0)), "one per core (set JAX_NUM_CPU_DEVICES to choose)")
+    monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=3")
+    assert _cli._cpu_split()[0] is None
+    monkeypatch.setenv("JAX_NUM_CPU_DEVICES", "1")
+    assert _cli._cpu_split() == (None, "JAX_NUM_CPU_DEVICES=1")
+
+
+def test_montecarlo_on_its_defaults_uses_every_core_and_records_the_layout(tmp_path):
+    out = tmp_path / "mc"
+    done = subprocess.run([sys.executable, "-m", "jaxleg", "montecarlo", "--legs", "6", "--duration", "1",
+                           "--hold", "0.5", "--out", str(out)], capture_output=True, text=True, timeout=600,
+                          env={"JAXLEG_CACHE_DIR": str(tmp_path / "cache"), "PATH": "/usr/bin:/bin"})
+    assert done.returncode == 0, done.stderr[-2000:]
+    cores = len(os.sched_getaffinity(0))
+    layout = json.loads((out / "summary.json").read_text())["layout"]
+    assert layout == {"devices": cores, "platform": "cpu", "devices_from": "one per core (set JAX_NUM_CPU_DEVICES "
+                      "to choose)", "chunk": 6, "block": -(-6 // cores)}
+    assert f"{cores} cpu device(s) (one per core" in done.stdout and "chunks of 6 legs" in done.stdout
