@@ -16,6 +16,9 @@ from jaxleg._io import write_atomic
 
 CPU_BLOCK, GPU_CHUNK = 512, 16384  # the Monte Carlo's default legs per CPU device per chunk, legs per GPU chunk
 CONTROL_DT = 0.01  # s, the commands' zero-order-hold period (LoopConfig's default)
+COMMANDS = {"simulate": "one leg under the adaptive loop: computed torque + RLS",
+            "montecarlo": "many perturbed legs under the loop: convergence statistics",
+            "tune": "excitation, gains and estimator tuned by gradient descent (optax)"}
 MAX_SECONDS = 1e6  # s, the longest simulated time an option takes (1e8 control steps)
 # the options a scenario sets, and their LoopSettings / MonteCarloConfig names
 SCENARIO_OPTIONS = ("accel", "q_noise", "qd_noise", "mass_spread", "inertia_spread", "damping", "friction",
@@ -68,127 +71,166 @@ def _steps(command: str, option: str, seconds: float, period: float = CONTROL_DT
     return int(round(steps))
 
 
+def _version_line() -> str:
+    """jaxleg's version and those of what its numbers depend on, without importing them."""
+    import importlib.metadata as md
+
+    from jaxleg._version import __version__
+    found = []
+    for name in ("jax", "jaxlib", "mujoco", "mujoco-mjx"):
+        try:
+            found.append(f"{name} {md.version(name)}")
+        except md.PackageNotFoundError:
+            found.append(f"{name} not installed")
+    return f"jaxleg {__version__} ({', '.join(found)})"
+
+
 def _parser() -> argparse.ArgumentParser:
     from jaxleg._closed_loop import ACCELERATIONS
     from jaxleg._controllers import CONTROLLERS, PARAMETRISATIONS
     from jaxleg._estimators import ESTIMATORS
     from jaxleg._scenarios import PRESETS, SCENARIOS
 
-    parser = _Parser(prog="jaxleg", description="Differentiable adaptive control of a 4-DoF robot leg.")
-    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    listing = "\n".join(f"  {name:12s}{what}" for name, what in COMMANDS.items())
+    parser = _Parser(prog="jaxleg", formatter_class=argparse.RawDescriptionHelpFormatter,
+                     description="Differentiable adaptive control of a 4-DoF robot leg.\n\ncommands (python -m "
+                                 f"jaxleg COMMAND --help for each one's options):\n{listing}")
+    parser.add_argument("--version", action="version", version=_version_line())
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser, metavar="COMMAND",
+                                     help=", ".join(COMMANDS))
     seconds = lambda name, low=0.0, closed=(False, True): _number(name, float, low, MAX_SECONDS, closed=closed)
 
-    def estimator_options(sub):
-        sub.add_argument("--p0", type=_number("--p0", float, 0.0), default=None, metavar="X",
-                         help="initial covariance scale, or the gain of the gradient laws (default: the "
-                              "estimator's, see jaxleg.DEFAULT_P0)")
-        sub.add_argument("--max-trace", type=_number("--max-trace", float, 0.0), default=np.inf, metavar="X",
-                         help="cap on the covariance's trace (bounded-gain forgetting; default none)")
-        sub.add_argument("--friction-columns", action="store_true",
-                         help="the estimator also fits viscous, Coulomb and offset torques per joint (12 columns); "
-                              "computed torque compensates the estimated friction")
+    def groups(sub) -> dict:
+        """A command's option groups, in the order --help lists them."""
+        return {name: sub.add_argument_group(title) for name, title in (
+            ("experiment", "experiment"), ("strategy", "controller and estimator"),
+            ("scenario", "scenario (sensors, population, plant)"),
+            ("effects", "plant-only effects and sensors (all joints; default: the scenario's)"),
+            ("output", "output and precision"), ("performance", "performance"))}
 
-    def scenario_options(sub, default):
-        sub.add_argument("--scenario", choices=tuple(SCENARIOS), default=None,
-                         help=f"sensors, population and plant-only effects (default {default}, or the preset's; "
-                              "the options below override its values: see jaxleg.SCENARIOS)")
+    def estimator_options(g):
+        g.add_argument("--p0", type=_number("--p0", float, 0.0), default=None, metavar="X",
+                       help="initial covariance scale, or the gain of the gradient laws (default: the "
+                            "estimator's, see jaxleg.DEFAULT_P0)")
+        g.add_argument("--max-trace", type=_number("--max-trace", float, 0.0), default=np.inf, metavar="X",
+                       help="cap on the covariance's trace (bounded-gain forgetting; default none)")
+        g.add_argument("--friction-columns", action="store_true",
+                       help="the estimator also fits viscous, Coulomb and offset torques per joint (12 columns); "
+                            "computed torque compensates the estimated friction")
+
+    def scenario_options(sub, g, default):
+        g["scenario"].add_argument("--scenario", choices=tuple(SCENARIOS), default=None,
+                                   help=f"sensors, population and plant-only effects (default {default}, or the "
+                                        "preset's; the options below override its values: see jaxleg.SCENARIOS)")
         sub.set_defaults(scenario_default=default)
-        sub.add_argument("--accel", choices=ACCELERATIONS, default=None,
-                         help="the regressor's acceleration (default: the scenario's)")
-        effects = sub.add_argument_group("plant-only effects and sensors (all joints; default: the scenario's)")
+        g["scenario"].add_argument("--accel", choices=ACCELERATIONS, default=None,
+                                   help="the regressor's acceleration (default: the scenario's)")
         for flag, unit in (("--damping", "N m s/rad"), ("--friction", "N m, Coulomb"),
                            ("--sensor-bias", "N m, on the torque the estimator sees"),
                            ("--q-noise", "rad, position measurement noise std"),
                            ("--qd-noise", "rad/s, velocity measurement noise std")):
             low = None if flag == "--sensor-bias" else 0.0
-            effects.add_argument(flag, type=_number(flag, float, low, closed=(True, False)), default=None,
-                                 metavar="X", help=unit)
-        effects.add_argument("--armature", type=_number("--armature", float, 0.0, closed=(True, False)), default=0.0,
-                             metavar="X", help="kg m^2 (default 0)")
+            g["effects"].add_argument(flag, type=_number(flag, float, low, closed=(True, False)), default=None,
+                                      metavar="X", help=unit)
+        g["effects"].add_argument("--armature", type=_number("--armature", float, 0.0, closed=(True, False)),
+                                  default=0.0, metavar="X", help="kg m^2 (default 0)")
 
-    def spread_options(sub, what):
+    def spread_options(g, what):
         for flag in ("--mass-spread", "--inertia-spread"):
-            sub.add_argument(flag, type=_number(flag, float, 0.0, 0.95, closed=(True, False)), default=None,
-                             metavar="F", help=f"{what} (default: the scenario's)")
+            g.add_argument(flag, type=_number(flag, float, 0.0, 0.95, closed=(True, False)), default=None,
+                           metavar="F", help=f"{what} (default: the scenario's)")
 
     def loop_options(sub, duration, out, scenario):
-        sub.add_argument("--duration", type=seconds("--duration"), default=duration, metavar="S",
-                         help="simulated s, a multiple of the 0.01 s control period")
-        sub.add_argument("--preset", choices=tuple(PRESETS), default=None,
-                         help="'paper': the paper's quintic, plain RLS (r = 1), no hold compensation, the ideal "
-                              "scenario; the options below override it, and the command prints its deviations")
-        sub.add_argument("--trajectory", choices=("quintic", "multisine"), default=None)
-        sub.add_argument("--controller", choices=CONTROLLERS, default=None)
-        sub.add_argument("--params", choices=PARAMETRISATIONS, default=None)
-        sub.add_argument("--estimator", choices=ESTIMATORS, default=None)
-        sub.add_argument("--forgetting", type=_number("--forgetting", float, 0.0, 1.0, closed=(False, True)),
-                         default=None, metavar="LAMBDA")
-        sub.add_argument("--hold-compensation", choices=("on", "off"), default=None,
-                         help="'ctc' evaluated at the middle of each 10 ms hold (default on)")
-        estimator_options(sub)
-        sub.add_argument("--plant", choices=("jax", "mjx"), default="jax")
-        sub.add_argument("--unroll", action="store_true",
-                         help="write RK4's four stages out (GPU: about 1.6x faster, twice the compile time)")
-        sub.add_argument("--dtype", choices=("float32", "float64"), default="float64")
-        sub.add_argument("--seed", type=_number("--seed", int, 0, 2**31, closed=(True, False)), default=0)
-        sub.add_argument("--out", type=Path, default=Path(out), metavar="DIR")
-        scenario_options(sub, scenario)
+        g = groups(sub)
+        g["experiment"].add_argument("--duration", type=seconds("--duration"), default=duration, metavar="S",
+                                     help="simulated s, a multiple of the 0.01 s control period")
+        g["experiment"].add_argument(
+            "--preset", choices=tuple(PRESETS), default=None,
+            help="'paper': the paper's quintic, plain RLS (r = 1), no hold compensation, the ideal "
+                 "scenario; the options below override it, and the command prints its deviations")
+        g["experiment"].add_argument("--trajectory", choices=("quintic", "multisine"), default=None)
+        g["strategy"].add_argument("--controller", choices=CONTROLLERS, default=None)
+        g["strategy"].add_argument("--params", choices=PARAMETRISATIONS, default=None)
+        g["strategy"].add_argument("--estimator", choices=ESTIMATORS, default=None)
+        g["strategy"].add_argument("--forgetting", type=_number("--forgetting", float, 0.0, 1.0, closed=(False, True)),
+                                   default=None, metavar="LAMBDA")
+        g["strategy"].add_argument("--hold-compensation", choices=("on", "off"), default=None,
+                                   help="'ctc' evaluated at the middle of each 10 ms hold (default on)")
+        estimator_options(g["strategy"])
+        g["scenario"].add_argument("--plant", choices=("jax", "mjx"), default="jax")
+        g["performance"].add_argument("--unroll", action="store_true",
+                                      help="write RK4's four stages out (GPU: about 1.6x faster, twice the compile "
+                                           "time)")
+        g["output"].add_argument("--dtype", choices=("float32", "float64"), default="float64")
+        g["experiment"].add_argument("--seed", type=_number("--seed", int, 0, 2**31, closed=(True, False)), default=0)
+        g["output"].add_argument("--out", type=Path, default=Path(out), metavar="DIR")
+        scenario_options(sub, g, scenario)
+        return g
 
-    sim = commands.add_parser("simulate", help="one leg under the adaptive loop: computed torque + RLS")
-    loop_options(sim, 10.0, "runs/simulate", "ideal")
-    sim.add_argument("--com-error", type=_number("--com-error", float, -0.9, 2.0), default=0.2, metavar="F",
-                     help="the true leg's CoM distances are off by this fraction")
-    spread_options(sim, "the true leg's masses (inertias) are off by this fraction")
-    sim.add_argument("--payload", type=_number("--payload", float, 0.0, 1e3, closed=(True, False)), default=0.0,
-                     metavar="KG")
-    sim.add_argument("--payload-time", type=seconds("--payload-time", closed=(True, True)), default=5.0, metavar="S")
+    sim = commands.add_parser("simulate", description=COMMANDS["simulate"])
+    g = loop_options(sim, 10.0, "runs/simulate", "ideal")
+    g["experiment"].add_argument("--com-error", type=_number("--com-error", float, -0.9, 2.0), default=0.2,
+                                 metavar="F", help="the true leg's CoM distances are off by this fraction")
+    spread_options(g["experiment"], "the true leg's masses (inertias) are off by this fraction")
+    g["experiment"].add_argument("--payload", type=_number("--payload", float, 0.0, 1e3, closed=(True, False)),
+                                 default=0.0, metavar="KG")
+    g["experiment"].add_argument("--payload-time", type=seconds("--payload-time", closed=(True, True)), default=5.0,
+                                 metavar="S")
 
-    mc = commands.add_parser("montecarlo", help="the adaptive loop over many perturbed legs: convergence statistics")
-    loop_options(mc, 5.0, "runs/montecarlo", "realistic")
-    mc.add_argument("--legs", type=_number("--legs", int, 0, 2**40), default=256, metavar="N")
-    mc.add_argument("--spread", type=_number("--spread", float, 0.0, 0.95, closed=(True, False)), default=0.2, metavar="F",
-                    help="CoM distances drawn uniformly within +-F of the nominal leg's")
-    spread_options(mc, "masses (inertia tensors) drawn within +-F of the nominal leg's")
-    mc.add_argument("--tol", type=_number("--tol", float, 0.0, 1.0), default=0.05, metavar="F",
-                    help="relative error under which a leg counts as converged")
-    mc.add_argument("--hold", type=seconds("--hold", closed=(True, True)), default=1.0, metavar="S",
-                    help="a converged leg's error stays below --tol for at least the run's last S seconds (default 1)")
-    mc.add_argument("--chunk", type=_number("--chunk", int, 0, 2**31, closed=(True, False)), default=0, metavar="N",
-                    help=f"legs per chunk (0: on a CPU, split into one device per core, up to {CPU_BLOCK} legs per "
-                         f"device; on a GPU --legs rounded up to a multiple of 128, at most {GPU_CHUNK})")
-    mc.add_argument("--time-chunk", type=seconds("--time-chunk", closed=(True, True)), default=0.0, metavar="S",
-                    help="simulated s per written piece, a multiple of 0.1 s (0: the whole run)")
-    mc.add_argument("--block", type=_number("--block", int, 0, 2**31, closed=(True, False)), default=0, metavar="N",
-                    help="legs per vectorised block, a divisor of --chunk (0: chunk / devices); fix it for "
-                         "bit-identical results on any number of devices (float32 on a CPU: any number above one)")
-    mc.add_argument("--kernel", choices=("xla", "pallas"), default="xla",
-                    help="'pallas': each control step of a block of legs runs as a few Pallas kernels (GPU; no noise, "
-                         "jax plant)")
+    mc = commands.add_parser("montecarlo", description=COMMANDS["montecarlo"])
+    g = loop_options(mc, 5.0, "runs/montecarlo", "realistic")
+    g["experiment"].add_argument("--legs", type=_number("--legs", int, 0, 2**40), default=256, metavar="N")
+    g["experiment"].add_argument("--spread", type=_number("--spread", float, 0.0, 0.95, closed=(True, False)),
+                                 default=0.2, metavar="F", help="CoM distances drawn uniformly within +-F of the "
+                                                                "nominal leg's")
+    spread_options(g["experiment"], "masses (inertia tensors) drawn within +-F of the nominal leg's")
+    g["experiment"].add_argument("--tol", type=_number("--tol", float, 0.0, 1.0), default=0.05, metavar="F",
+                                 help="relative error under which a leg counts as converged")
+    g["experiment"].add_argument("--hold", type=seconds("--hold", closed=(True, True)), default=1.0, metavar="S",
+                                 help="a converged leg's error stays below --tol for at least the run's last S "
+                                      "seconds (default 1)")
+    g["performance"].add_argument(
+        "--chunk", type=_number("--chunk", int, 0, 2**31, closed=(True, False)), default=0, metavar="N",
+        help=f"legs per chunk (0: on a CPU, split into one device per core, up to {CPU_BLOCK} legs per "
+             f"device; on a GPU --legs rounded up to a multiple of 128, at most {GPU_CHUNK})")
+    g["performance"].add_argument("--time-chunk", type=seconds("--time-chunk", closed=(True, True)), default=0.0,
+                                  metavar="S", help="simulated s per written piece, a multiple of 0.1 s (0: the "
+                                                    "whole run)")
+    g["performance"].add_argument(
+        "--block", type=_number("--block", int, 0, 2**31, closed=(True, False)), default=0, metavar="N",
+        help="legs per vectorised block, a divisor of --chunk (0: chunk / devices); fix it for "
+             "bit-identical results on any number of devices (float32 on a CPU: any number above one)")
+    g["performance"].add_argument("--kernel", choices=("xla", "pallas"), default="xla",
+                                  help="'pallas': each control step of a block of legs runs as a few Pallas kernels "
+                                       "(GPU; no noise, jax plant)")
 
-    tune = commands.add_parser("tune", help="tune excitation, gains and estimator by gradient descent (optax)")
-    tune.add_argument("--legs", type=_number("--legs", int, 0, 2**20), default=8, metavar="N", help="training legs")
-    tune.add_argument("--iters", type=_number("--iters", int, 0, 10**6, closed=(True, False)), default=30, metavar="K")
-    tune.add_argument("--seed", type=_number("--seed", int, 0, 2**31 - 1, closed=(True, False)), default=0)
-    tune.add_argument("--out", type=Path, default=Path("runs/tune"), metavar="DIR")
-    tune.add_argument("--duration", type=seconds("--duration"), default=2.0, metavar="S",
-                      help="training episode, simulated s")
-    tune.add_argument("--heldout", type=_number("--heldout", int, 0, 2**31), default=64, metavar="N",
-                      help="held-out legs for the before/after evaluation")
-    tune.add_argument("--eval-duration", type=seconds("--eval-duration"), default=5.0, metavar="S")
-    tune.add_argument("--hold", type=seconds("--hold", closed=(True, True)), default=1.0, metavar="S",
-                      help="held-out convergence: below --tol for at least the last S seconds")
-    tune.add_argument("--lr", type=_number("--lr", float, 0.0), default=0.02, help="Adam's learning rate")
-    tune.add_argument("--spread", type=_number("--spread", float, 0.0, 0.95, closed=(True, False)), default=0.3,
-                      metavar="F")
-    spread_options(tune, "masses (inertia tensors) of the training and held-out legs within +-F")
-    tune.add_argument("--tol", type=_number("--tol", float, 0.0, 1.0), default=0.01, metavar="F",
-                      help="relative error under which a held-out leg counts as converged")
-    tune.add_argument("--dtype", choices=("float32", "float64"), default="float64")
-    tune.add_argument("--controller", choices=CONTROLLERS, default="ctc")
-    tune.add_argument("--params", choices=PARAMETRISATIONS, default="com")
-    tune.add_argument("--estimator", choices=ESTIMATORS, default="rls-sqrt")
-    estimator_options(tune)
-    scenario_options(tune, "sensor")
+    tune = commands.add_parser("tune", description=COMMANDS["tune"])
+    g = groups(tune)
+    g["experiment"].add_argument("--legs", type=_number("--legs", int, 0, 2**20), default=8, metavar="N",
+                                 help="training legs")
+    g["experiment"].add_argument("--iters", type=_number("--iters", int, 0, 10**6, closed=(True, False)), default=30,
+                                 metavar="K")
+    g["experiment"].add_argument("--seed", type=_number("--seed", int, 0, 2**31 - 1, closed=(True, False)), default=0)
+    g["output"].add_argument("--out", type=Path, default=Path("runs/tune"), metavar="DIR")
+    g["experiment"].add_argument("--duration", type=seconds("--duration"), default=2.0, metavar="S",
+                                 help="training episode, simulated s")
+    g["experiment"].add_argument("--heldout", type=_number("--heldout", int, 0, 2**31), default=64, metavar="N",
+                                 help="held-out legs for the before/after evaluation")
+    g["experiment"].add_argument("--eval-duration", type=seconds("--eval-duration"), default=5.0, metavar="S")
+    g["experiment"].add_argument("--hold", type=seconds("--hold", closed=(True, True)), default=1.0, metavar="S",
+                                 help="held-out convergence: below --tol for at least the last S seconds")
+    g["experiment"].add_argument("--lr", type=_number("--lr", float, 0.0), default=0.02, help="Adam's learning rate")
+    g["experiment"].add_argument("--spread", type=_number("--spread", float, 0.0, 0.95, closed=(True, False)),
+                                 default=0.3, metavar="F")
+    spread_options(g["experiment"], "masses (inertia tensors) of the training and held-out legs within +-F")
+    g["experiment"].add_argument("--tol", type=_number("--tol", float, 0.0, 1.0), default=0.01, metavar="F",
+                                 help="relative error under which a held-out leg counts as converged")
+    g["output"].add_argument("--dtype", choices=("float32", "float64"), default="float64")
+    g["strategy"].add_argument("--controller", choices=CONTROLLERS, default="ctc")
+    g["strategy"].add_argument("--params", choices=PARAMETRISATIONS, default="com")
+    g["strategy"].add_argument("--estimator", choices=ESTIMATORS, default="rls-sqrt")
+    estimator_options(g["strategy"])
+    scenario_options(tune, g, "sensor")
     return parser
 
 

@@ -134,3 +134,25 @@ def test_montecarlo_on_its_defaults_uses_every_core_and_records_the_layout(tmp_p
     assert layout == {"devices": cores, "platform": "cpu", "devices_from": "one per core (set JAX_NUM_CPU_DEVICES "
                       "to choose)", "chunk": 6, "block": -(-6 // cores)}
     assert f"{cores} cpu device(s) (one per core" in done.stdout and "chunks of 6 legs" in done.stdout
+
+
+def test_version_help_and_option_groups(capsys):
+    import importlib.metadata as md
+
+    import jaxleg
+    assert (Path(jaxleg.__file__).parent / "py.typed").exists()  # PEP 561: the annotations are for type checkers
+    with pytest.raises(SystemExit) as exit_info:
+        _cli.main(["--version"])
+    assert exit_info.value.code == 0
+    assert capsys.readouterr().out.startswith(f"jaxleg {jaxleg.__version__} (jax {md.version('jax')}, jaxlib ")
+    with pytest.raises(SystemExit):
+        _cli.main(["--help"])
+    listing = capsys.readouterr().out.split("for each one's options):\n", 1)[1].split("\n\n")[0].splitlines()
+    assert [line.split()[0] for line in listing] == ["simulate", "montecarlo", "tune"]  # one line each
+    parser = _cli._parser()
+    for command, sub in parser._subparsers._group_actions[0].choices.items():
+        titles = [g.title for g in sub._action_groups if g._group_actions]
+        assert titles[1:] == ["experiment", "controller and estimator", "scenario (sensors, population, plant)",
+                              "plant-only effects and sensors (all joints; default: the scenario's)",
+                              "output and precision"] + (["performance"] if command != "tune" else []), command
+        assert [a.dest for a in sub._action_groups[1]._group_actions] == ["help"]  # no option left ungrouped

@@ -77,7 +77,7 @@ class _Accepted(Exception):
 def dry_run(monkeypatch):
     """Stop each command where the work starts, and leave JAX's configuration alone."""
     from jaxleg import _folder, _tuning
-    monkeypatch.setattr(_cli, "_setup_jax", lambda dtype: jax)
+    monkeypatch.setattr(_cli, "_setup_jax", lambda dtype, split_cpu=False: jax)
     stop = lambda *a, **k: (_ for _ in ()).throw(_Accepted())
     monkeypatch.setattr(_folder, "exclusive", stop)  # montecarlo: after validation and the memory estimate
     monkeypatch.setattr(jaxleg.rollout, "lower", stop)  # simulate
