@@ -176,6 +176,8 @@ def _parser() -> argparse.ArgumentParser:
                                  default=0.0, metavar="KG")
     g["experiment"].add_argument("--payload-time", type=seconds("--payload-time", closed=(True, True)), default=5.0,
                                  metavar="S")
+    g["output"].add_argument("--animate", action="store_true",
+                             help="also write DIR/leg.gif, the leg in motion (60 frames; about 30 s on a 2-core CPU)")
 
     mc = commands.add_parser("montecarlo", description=COMMANDS["montecarlo"])
     g = loop_options(mc, 5.0, "runs/montecarlo", "realistic")
@@ -433,6 +435,8 @@ def simulate(args) -> dict:
     names = list(jaxleg.COM_NAMES) if args.params == "com" else None
     fig = plotting.summary_figure(log, names)
     plotting.save(fig, out / "simulate.png")
+    if args.animate:
+        plotting.animate(log, jax.tree.map(np.asarray, p_true), out / "leg.gif")
 
     print(f"jaxleg simulate: {args.controller} + {args.estimator} ({args.params}, {args.plant} plant"
           f"{', friction columns' if args.friction_columns else ''}), {args.trajectory}, {args.duration:g} s, "
@@ -443,7 +447,7 @@ def simulate(args) -> dict:
     print(f"  CoM distance error             {com_error_mm[0]:.3g} mm (upper), {com_error_mm[1]:.3g} mm (lower)")
     print(f"  tracking RMS over the last 2 s  {tracking:.3e} rad{'  DIVERGED' if summary['diverged'] else ''}")
     print(f"  compile {compile_s:.2f} s, run {run_s:.3f} s, {summary['plant_steps_per_s']:.3g} plant steps/s")
-    print(f"  wrote {out}/log.npz, summary.json, simulate.png")
+    print(f"  wrote {out}/log.npz, summary.json, simulate.png{', leg.gif' if args.animate else ''}")
     return summary
 
 

@@ -176,3 +176,60 @@ def monte_carlo_figure(stats, config):
                  f"({loop.params}, accel={loop.accel}), truth: {config.truth}")
     fig.tight_layout()
     return fig
+
+
+def leg_points(p, q) -> np.ndarray:
+    """The drawn chain for joint angles q (K, 4) rad: hip, knee and tip, (K, 3, 3) m."""
+    import jax
+    kin = jax.vmap(lambda qk: forward_kinematics(p, qk))(np.asarray(q))
+    knee, tip = np.asarray(kin.knee), np.asarray(kin.tip)
+    return np.stack([np.zeros_like(knee), knee, tip], axis=1)
+
+
+def animate(log, p, path, *, frames: int = 60, fps: int = 15, dpi: int = 72) -> Path:
+    """Write an animation of the leg in 3-D over the run in ``log``: links and joints, the reference
+    tip path (dashed) and the actual one so far, and in the title the time and the relative
+    estimation error. ``p`` is the plant's leg (``LegParams``, one leg). ``path`` ending in ".gif"
+    is written with Pillow, ".mp4" with ffmpeg (``matplotlib.animation.writers.is_available("ffmpeg")``
+    says whether it is there). ``frames`` (at most len(log.t)) are spread evenly over the run and
+    played at ``fps``. No display is needed. Returns the path written.
+    """
+    from pathlib import Path
+
+    from matplotlib import animation
+    path = Path(path)
+    writers = {".gif": "pillow", ".mp4": "ffmpeg"}
+    if path.suffix not in writers:
+        raise ValueError(f"path = {str(path)!r}; expected a name ending in .gif or .mp4")
+    if not animation.writers.is_available(writers[path.suffix]):
+        raise ValueError(f"path = {str(path)!r}: the {writers[path.suffix]} writer is not available here; "
+                         "write a .gif (Pillow comes with matplotlib)")
+    n = len(np.asarray(log.t))
+    if isinstance(frames, bool) or not isinstance(frames, int) or not 1 <= frames:
+        raise ValueError(f"frames = {frames!r}; expected a positive integer")
+    steps = np.unique(np.linspace(0, n - 1, min(frames, n)).round().astype(int))
+    actual, wanted = leg_points(p, log.q), leg_points(p, log.q_ref)
+    t, error = np.asarray(log.t), np.asarray(log.rel_error)
+    plt = _plt()
+    fig = plt.figure(figsize=(5, 5))
+    ax = fig.add_subplot(projection="3d")
+    reach = float(p.upper_length + p.lower_length)
+    ax.set(xlim=(-reach, reach), ylim=(-reach, reach), zlim=(-reach, reach), xlabel="x (m)", ylabel="y (m)",
+           zlabel="z (m)")
+    ax.plot(*wanted[:, 2].T, "--", lw=1, color="tab:gray", label="reference tip path")
+    (trail,) = ax.plot([], [], [], lw=1.5, color="tab:orange", label="tip path")
+    (links,) = ax.plot([], [], [], "-o", lw=4, color="tab:blue", label="links, joints")
+    ax.legend(loc="upper left", fontsize=8)
+
+    def draw(k):
+        links.set_data_3d(*actual[k].T)
+        trail.set_data_3d(*actual[:k + 1, 2].T)
+        ax.set_title(f"t = {t[k]:5.2f} s   estimation error {error[k]:.2%}")
+        return links, trail
+
+    movie = animation.FuncAnimation(fig, draw, frames=steps, blit=False)
+    try:
+        movie.save(path, writer=writers[path.suffix], fps=fps, dpi=dpi)
+    finally:
+        plt.close(fig)
+    return path
