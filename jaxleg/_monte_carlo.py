@@ -277,10 +277,10 @@ def _programs(config: MonteCarloConfig, shared: _Shared, mjx_model) -> tuple[_Pr
 def _kernel_or_fallback(config: MonteCarloConfig, p_nom: LegParams, reference, settings: LoopSettings
                         ) -> MonteCarloConfig:
     """config, or with kernel "xla" and a warning saying why, where the Pallas kernels cannot trace (untested JAX)."""
-    leg = _perturb.perturb(jax.random.key(config.seed), p_nom, 1)
     loop = config.loop._replace(n_steps=1)
 
-    def trace():
+    def trace():  # one leg, one control step: what the kernels need of this JAX
+        leg = _perturb.perturb(jax.random.key(config.seed), p_nom, 1)
         state = jax.vmap(lambda p: _closed_loop.initial_state(loop, p, p_nom, reference, settings,
                                                               jax.random.key(0)))(leg)
         return _kernel.rollout_legs(loop, leg, p_nom, reference, settings, state, 0, block=1, interpret=True)
@@ -405,6 +405,9 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
     interrupt a run). Measurement noise is keyed per leg by (seed, leg index).
     The timing (compile_s, run_s, plant_steps) is the folder's total over all the
     runs that computed it, so a rerun of a finished folder reports the original.
+    With ``kernel="pallas"`` on a JAX release outside ``jaxleg._kernel.TESTED_JAX``, the
+    kernels are traced on one leg first; where that fails the run warns (RuntimeWarning,
+    with the error) and runs the vmapped loop, pinned as ``kernel="xla"``.
 
     Raises ValueError (``FolderError``) naming the file and what to do when the
     folder is in use by another process, pinned to another configuration, or
