@@ -72,17 +72,11 @@ def _steps(command: str, option: str, seconds: float, period: float = CONTROL_DT
 
 
 def _version_line() -> str:
-    """jaxleg's version and those of what its numbers depend on, without importing them."""
-    import importlib.metadata as md
-
-    from jaxleg._version import __version__
-    found = []
-    for name in ("jax", "jaxlib", "mujoco", "mujoco-mjx"):
-        try:
-            found.append(f"{name} {md.version(name)}")
-        except md.PackageNotFoundError:
-            found.append(f"{name} not installed")
-    return f"jaxleg {__version__} ({', '.join(found)})"
+    """jaxleg's version and those of what its numbers depend on (``_versions``), for --version."""
+    versions = _versions()
+    jaxleg = versions.pop("jaxleg")
+    found = [f"{name} {version or 'not installed'}" for name, version in versions.items()]
+    return f"jaxleg {jaxleg} ({', '.join(found)})"
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -262,9 +256,9 @@ def _resolve(args) -> None:
 
 
 def _versions() -> dict:
+    """The installed versions of what the numbers depend on (None: not installed), without importing them."""
     import importlib.metadata as md
-    import jax
-    out = {"jax": jax.__version__, "jaxlib": md.version("jaxlib")}
+    out = {"jax": md.version("jax"), "jaxlib": md.version("jaxlib")}
     for name in ("mujoco", "mujoco-mjx", "jaxleg"):
         try:
             out[name] = md.version(name)
@@ -468,7 +462,11 @@ def _auto_chunk(legs: int, platform: str, devices: int) -> int:
 def _layout(jax, config) -> dict:
     """The devices, chunk and block a Monte Carlo runs on, and why that many devices: printed and recorded."""
     devices = jax.devices()
-    split = _cpu_split()[1] if devices[0].platform == "cpu" else "every local device"
+    split = "every local device"
+    if devices[0].platform == "cpu":
+        wanted, split = _cpu_split()
+        if wanted is not None and wanted != len(devices):  # _setup_jax could not split: JAX had started
+            split = "JAX's own: it had started before the command"
     return {"devices": len(devices), "platform": devices[0].platform, "devices_from": split, "chunk": config.chunk,
             "block": config.block or -(-config.chunk // len(devices))}
 

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
+from jaxleg._io import write_atomic
 from jaxleg._kinematics import forward_kinematics
 from jaxleg._mjcf import JOINT_NAMES
 
@@ -16,11 +19,21 @@ def _plt():
 def save(fig, path, dpi: int = 100) -> None:
     """Write fig to path (its suffix names the format) atomically, then close it: a script's figures
     do not pile up in pyplot. Whatever backend is active (Agg where there is no display) draws it."""
-    from pathlib import Path
-
-    from jaxleg._io import write_atomic
     write_atomic(Path(path), lambda f: fig.savefig(f, format=Path(path).suffix.lstrip("."), dpi=dpi))
     _plt().close(fig)
+
+
+def _chain(kin) -> np.ndarray:
+    """Hip (the origin), knee and tip of ``Kinematics`` (batched or not), stacked on the second-last axis, m."""
+    knee, tip = np.asarray(kin.knee), np.asarray(kin.tip)
+    return np.stack([np.zeros_like(knee), knee, tip], axis=-2)
+
+
+def _leg_axes(ax, p) -> None:
+    """Equal axes that hold the whole reach of leg p, labelled in m."""
+    reach = float(p.upper_length + p.lower_length)
+    ax.set(xlim=(-reach, reach), ylim=(-reach, reach), zlim=(-reach, reach), xlabel="x (m)", ylabel="y (m)",
+           zlabel="z (m)")
 
 
 def draw_leg(p, q, ax=None):
@@ -29,15 +42,14 @@ def draw_leg(p, q, ax=None):
     if ax is None:
         ax = plt.figure(figsize=(5, 5)).add_subplot(projection="3d")
     kin = forward_kinematics(p, np.asarray(q))
-    chain = np.stack([np.zeros(3), np.asarray(kin.knee), np.asarray(kin.tip)])
+    chain = _chain(kin)
     ax.plot(*chain.T, "-o", lw=4, color="tab:blue", label="links")
     ax.scatter(*np.asarray(kin.com).T, color="tab:red", s=40, label="centres of mass")
     for rot, origin in zip(np.asarray(kin.rotations), chain[:2]):
         for axis, colour in zip(rot.T, ("r", "g", "b")):
             ax.quiver(*origin, *(0.1 * axis), color=colour, lw=1)
-    reach = float(p.upper_length + p.lower_length)
-    ax.set(xlim=(-reach, reach), ylim=(-reach, reach), zlim=(-reach, reach), xlabel="x (m)", ylabel="y (m)",
-           zlabel="z (m)", title=f"q = {np.round(np.asarray(q), 2).tolist()} rad")
+    _leg_axes(ax, p)
+    ax.set_title(f"q = {np.round(np.asarray(q), 2).tolist()} rad")
     ax.legend(loc="upper left")
     return ax
 
@@ -181,9 +193,7 @@ def monte_carlo_figure(stats, config):
 def leg_points(p, q) -> np.ndarray:
     """The drawn chain for joint angles q (K, 4) rad: hip, knee and tip, (K, 3, 3) m."""
     import jax
-    kin = jax.vmap(lambda qk: forward_kinematics(p, qk))(np.asarray(q))
-    knee, tip = np.asarray(kin.knee), np.asarray(kin.tip)
-    return np.stack([np.zeros_like(knee), knee, tip], axis=1)
+    return _chain(jax.vmap(lambda qk: forward_kinematics(p, qk))(np.asarray(q)))
 
 
 def animate(log, p, path, *, frames: int = 60, fps: int = 15, dpi: int = 72) -> Path:
@@ -194,7 +204,7 @@ def animate(log, p, path, *, frames: int = 60, fps: int = 15, dpi: int = 72) -> 
     says whether it is there). ``frames`` (at most len(log.t)) are spread evenly over the run and
     played at ``fps``. No display is needed. Returns the path written.
     """
-    from pathlib import Path
+    import tempfile
 
     from matplotlib import animation
     path = Path(path)
@@ -213,9 +223,7 @@ def animate(log, p, path, *, frames: int = 60, fps: int = 15, dpi: int = 72) -> 
     plt = _plt()
     fig = plt.figure(figsize=(5, 5))
     ax = fig.add_subplot(projection="3d")
-    reach = float(p.upper_length + p.lower_length)
-    ax.set(xlim=(-reach, reach), ylim=(-reach, reach), zlim=(-reach, reach), xlabel="x (m)", ylabel="y (m)",
-           zlabel="z (m)")
+    _leg_axes(ax, p)
     ax.plot(*wanted[:, 2].T, "--", lw=1, color="tab:gray", label="reference tip path")
     (trail,) = ax.plot([], [], [], lw=1.5, color="tab:orange", label="tip path")
     (links,) = ax.plot([], [], [], "-o", lw=4, color="tab:blue", label="links, joints")
@@ -229,7 +237,9 @@ def animate(log, p, path, *, frames: int = 60, fps: int = 15, dpi: int = 72) -> 
 
     movie = animation.FuncAnimation(fig, draw, frames=steps, blit=False)
     try:
-        movie.save(path, writer=writers[path.suffix], fps=fps, dpi=dpi)
+        with tempfile.TemporaryDirectory() as folder:  # the writers want a file name; the result lands whole
+            movie.save(Path(folder) / path.name, writer=writers[path.suffix], fps=fps, dpi=dpi)
+            write_atomic(path, lambda f: f.write((Path(folder) / path.name).read_bytes()))
     finally:
         plt.close(fig)
     return path

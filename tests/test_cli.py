@@ -130,7 +130,9 @@ def test_montecarlo_on_its_defaults_uses_every_core_and_records_the_layout(tmp_p
                           env={"JAXLEG_CACHE_DIR": str(tmp_path / "cache"), "PATH": "/usr/bin:/bin"})
     assert done.returncode == 0, done.stderr[-2000:]
     cores = len(os.sched_getaffinity(0))
-    layout = json.loads((out / "summary.json").read_text())["layout"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["devices"] == ["cpu:cpu"] * cores  # jax.devices() of the run: one per core
+    layout = summary["layout"]
     assert layout == {"devices": cores, "platform": "cpu", "devices_from": "one per core (set JAX_NUM_CPU_DEVICES "
                       "to choose)", "chunk": 6, "block": -(-6 // cores)}
     assert f"{cores} cpu device(s) (one per core" in done.stdout and "chunks of 6 legs" in done.stdout
@@ -156,3 +158,18 @@ def test_version_help_and_option_groups(capsys):
                               "plant-only effects and sensors (all joints; default: the scenario's)",
                               "output and precision"] + (["performance"] if command != "tune" else []), command
         assert [a.dest for a in sub._action_groups[1]._group_actions] == ["help"]  # no option left ungrouped
+
+
+def test_layout_says_when_the_cpu_could_not_be_split(monkeypatch):
+    import types
+
+    import jax
+    config = types.SimpleNamespace(chunk=8, block=0)
+    n = jax.device_count()
+    monkeypatch.setattr(_cli, "_cpu_split", lambda: (n, "one per core (set JAX_NUM_CPU_DEVICES to choose)"))
+    assert _cli._layout(jax, config)["devices_from"].startswith("one per core")
+    # main() called where JAX had already started with other devices: the split did not happen, and it says so
+    monkeypatch.setattr(_cli, "_cpu_split", lambda: (n + 1, "one per core (set JAX_NUM_CPU_DEVICES to choose)"))
+    layout = _cli._layout(jax, config)
+    assert layout["devices_from"] == "JAX's own: it had started before the command"
+    assert layout["devices"] == n and layout["block"] == -(-8 // n)

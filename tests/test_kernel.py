@@ -157,11 +157,14 @@ def test_pallas_kernel_refuses_noise_and_the_mjx_plant(tmp_path):
     assert not (tmp_path / "block").exists()  # refused before its folder pins a configuration
 
 
-def test_tested_jax_range_is_inclusive_and_ordered_by_release():
+def test_tested_jax_range_is_inclusive_and_ordered_by_release(monkeypatch):
     first, last = _kernel.TESTED_JAX
-    assert _kernel.jax_tested(first) and _kernel.jax_tested(last) and _kernel.jax_tested("0.11.0")
-    assert not _kernel.jax_tested("0.9.2") and not _kernel.jax_tested("0.12.0") and not _kernel.jax_tested("1.0.0")
-    assert _kernel.jax_tested("0.10.10") == (_kernel._compat._release("0.10.10") <= _kernel._compat._release(last))
+    assert _kernel.jax_tested(first) and _kernel.jax_tested(last) and _kernel.jax_tested()  # this JAX is tested
+    monkeypatch.setattr(_kernel._compat, "TESTED_JAX", ("0.10.2", "0.11.2"))
+    assert _kernel.jax_tested("0.11.0") and _kernel.jax_tested("0.10.10")  # by release: as text "0.10.10" < "0.10.2"
+    assert _kernel.jax_tested("0.11.2.dev20261201")
+    for outside in ("0.9.2", "0.10.1", "0.11.3", "0.12.0", "1.0.0"):
+        assert not _kernel.jax_tested(outside), outside
     readme = " ".join((Path(__file__).parents[1] / "README.md").read_text().split())
     assert f"it is tested on jax {first} to {last}" in readme
 
