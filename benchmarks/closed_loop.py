@@ -55,22 +55,19 @@ default_steady_s = median_time(lambda: jax.block_until_ready(compiled_default(p_
 # --- the same controller + RLS driving MuJoCo C -------------------------------------------------
 model_nom = jaxleg.make_model("com", p_nom)
 estimator = jaxleg.rls_sqrt(p0=settings.p0)
+controller = jaxleg.ctc(hold_compensation=True)
 
 
 @jax.jit
 def control_step(est, q, qd, qdd, tau, q1, qd1, t1):
     """RLS update with period k's data, then the torque for period k + 1."""
-    est = estimator.update(est, jaxleg.model_regressor(model_nom, q, qd, qdd), tau)
-    ref1, mid = ref(t1), ref(t1 + 0.5 * config.control_dt)
-    tau1 = jaxleg.control("ctc", model_nom, est.theta_hat, settings.gains, q1, qd1, ref1, None, mid,
-                          config.control_dt)
-    return est, tau1
+    est = estimator.update(est, jaxleg.Measurement(jaxleg.model_regressor(model_nom, q, qd, qdd), tau))
+    return est, controller.torque(model_nom, est.theta_hat, settings.gains, q1, qd1, ref, t1, config.control_dt)
 
 
 @jax.jit
 def first_torque(est, q, qd):
-    return jaxleg.control("ctc", model_nom, est.theta_hat, settings.gains, q, qd, ref(0.0), None,
-                          ref(0.5 * config.control_dt), config.control_dt)
+    return controller.torque(model_nom, est.theta_hat, settings.gains, q, qd, ref, 0.0, config.control_dt)
 
 
 mj_model = mujoco.MjModel.from_xml_string(jaxleg.to_mjcf(jaxleg.LegParams.default().replace(

@@ -180,8 +180,8 @@ def plant_step_flops() -> dict:
     est = jaxleg.rls_sqrt().init(jnp.ones(5, dtype))
 
     def control(est, q, qd, qdd):
-        tau = jaxleg.control("ctc", model, est.theta_hat, settings.gains, q, qd, ref(0.1), None, ref(0.105), 0.01)
-        return jaxleg.rls_sqrt().update(est, jaxleg.model_regressor(model, q, qd, qdd), tau)
+        tau = jaxleg.ctc().torque(model, est.theta_hat, settings.gains, q, qd, ref, 0.1, 0.01)
+        return jaxleg.rls_sqrt().update(est, jaxleg.Measurement(jaxleg.model_regressor(model, q, qd, qdd), tau))
     ctrl = jax.make_jaxpr(control)(est, q, q, q)
     plant, period = count(step.jaxpr), count(ctrl.jaxpr)
     return {"plant_step": plant, "control_period": period, "per_plant_step": plant + period / config.substeps}

@@ -1,26 +1,36 @@
 """jaxleg: differentiable adaptive control of a 4-DoF robot leg, in JAX."""
 
-from jaxleg._closed_loop import ACCELERATIONS as ACCELERATIONS
-from jaxleg._closed_loop import FRICTION_COLUMNS as FRICTION_COLUMNS
+from jaxleg._measurement import ACCELERATIONS as ACCELERATIONS
+from jaxleg._measurement import FRICTION_COLUMNS as FRICTION_COLUMNS
+from jaxleg._measurement import FilterState as FilterState
 from jaxleg._closed_loop import Log as Log
 from jaxleg._closed_loop import LoopState as LoopState
 from jaxleg._closed_loop import LoopConfig as LoopConfig
 from jaxleg._closed_loop import LoopSettings as LoopSettings
 from jaxleg._closed_loop import PLANTS as PLANTS
-from jaxleg._closed_loop import attach_payload as attach_payload
+from jaxleg._inertia import attach_payload as attach_payload
+from jaxleg._closed_loop import Setup as Setup
+from jaxleg._closed_loop import make_setup as make_setup
 from jaxleg._closed_loop import mjx_base_model as mjx_base_model
-from jaxleg._closed_loop import relative_error as relative_error
+from jaxleg._truth import Truth as Truth
+from jaxleg._truth import make_truth as make_truth
+from jaxleg._truth import relative_error as relative_error
 from jaxleg._closed_loop import initial_state as initial_state
 from jaxleg._closed_loop import rollout as rollout
 from jaxleg._kernel import rollout_legs as rollout_legs
 from jaxleg._closed_loop import rollout_segment as rollout_segment
-from jaxleg._closed_loop import true_theta as true_theta
+from jaxleg._truth import true_theta as true_theta
 from jaxleg._controllers import CONTROLLERS as CONTROLLERS
 from jaxleg._controllers import Gains as Gains
 from jaxleg._controllers import Model as Model
 from jaxleg._controllers import PARAMETRISATIONS as PARAMETRISATIONS
 from jaxleg._controllers import com_distances as com_distances
-from jaxleg._controllers import control as control
+from jaxleg._controllers import Controller as Controller
+from jaxleg._controllers import ctc as ctc
+from jaxleg._controllers import ctc_paper as ctc_paper
+from jaxleg._controllers import make_controller as make_controller
+from jaxleg._controllers import pd_gravity as pd_gravity
+from jaxleg._controllers import slotine_li_control as slotine_li_control
 from jaxleg._controllers import make_model as make_model
 from jaxleg._controllers import nominal_theta as nominal_theta
 from jaxleg._controllers import regressor as model_regressor
@@ -33,13 +43,18 @@ from jaxleg._dynamics import kinetic_energy as kinetic_energy
 from jaxleg._dynamics import lagrangian as lagrangian
 from jaxleg._dynamics import mass_matrix as mass_matrix
 from jaxleg._dynamics import potential_energy as potential_energy
+from jaxleg._errors import ConfigError as ConfigError
 from jaxleg._estimators import DEFAULT_P0 as DEFAULT_P0
 from jaxleg._estimators import ESTIMATORS as ESTIMATORS
 from jaxleg._estimators import RLS_ESTIMATORS as RLS_ESTIMATORS
 from jaxleg._estimators import PAIR_ESTIMATORS as PAIR_ESTIMATORS
 from jaxleg._estimators import TRACKING_ESTIMATORS as TRACKING_ESTIMATORS
 from jaxleg._estimators import Estimator as Estimator
+from jaxleg._estimators import GainState as GainState
+from jaxleg._estimators import Measurement as Measurement
+from jaxleg._estimators import PhysicalRLSState as PhysicalRLSState
 from jaxleg._estimators import RLSState as RLSState
+from jaxleg._estimators import SqrtRLSState as SqrtRLSState
 from jaxleg._estimators import make_estimator as make_estimator
 from jaxleg._estimators import rls as rls
 from jaxleg._estimators import rls_sqrt as rls_sqrt
@@ -61,6 +76,7 @@ from jaxleg._kinematics import tip_jacobian as tip_jacobian
 from jaxleg._mjcf import JOINT_NAMES as JOINT_NAMES
 from jaxleg._mjcf import to_mjcf as to_mjcf
 from jaxleg._mjx_plant import leg_model as mjx_leg_model
+from jaxleg._mjx_plant import mjx_plant as mjx_plant
 from jaxleg._monte_carlo import LegStats as LegStats
 from jaxleg._monte_carlo import MonteCarloConfig as MonteCarloConfig
 from jaxleg._monte_carlo import leg_stats as leg_stats
@@ -84,7 +100,9 @@ from jaxleg._physical import project_physical as project_physical
 from jaxleg._physical import pseudo_inertia as pseudo_inertia
 from jaxleg._physical import to_log_cholesky as to_log_cholesky
 from jaxleg._perturb import perturb as perturb
+from jaxleg._plant import Plant as Plant
 from jaxleg._plant import PlantEffects as PlantEffects
+from jaxleg._plant import jax_plant as jax_plant
 from jaxleg._scenarios import PRESETS as PRESETS
 from jaxleg._scenarios import Preset as Preset
 from jaxleg._scenarios import SCENARIOS as SCENARIOS
@@ -144,14 +162,18 @@ __all__ = [
     "com_regressor",
     "compiler_options",
     "composite",
-    "control",
+    "ConfigError",
+    "Controller",
     "CONTROLLERS",
     "coriolis_matrix",
+    "ctc",
+    "ctc_paper",
     "default_multisine",
     "DEFAULT_P0",
     "default_quintic",
     "Estimator",
     "ESTIMATORS",
+    "FilterState",
     "Fit",
     "FolderError",
     "format_sensitivity_row",
@@ -162,6 +184,7 @@ __all__ = [
     "friction_regressor",
     "from_log_cholesky",
     "Gains",
+    "GainState",
     "grad_check",
     "gradient_estimator",
     "gravity_torque",
@@ -177,6 +200,7 @@ __all__ = [
     "inverse_dynamics",
     "inverse_dynamics_ne",
     "is_physical",
+    "jax_plant",
     "JOINT_NAMES",
     "Kinematics",
     "kinetic_energy",
@@ -190,24 +214,32 @@ __all__ = [
     "LoopConfig",
     "LoopSettings",
     "LoopState",
+    "make_controller",
     "make_estimator",
     "make_model",
+    "make_setup",
+    "make_truth",
     "mass_matrix",
     "mass_matrix_ne",
+    "Measurement",
     "mjx_base_model",
     "mjx_leg_model",
+    "mjx_plant",
     "Model",
     "model_regressor",
     "monte_carlo_summary",
     "MonteCarloConfig",
-    "MultiSine",
     "multisine",
+    "MultiSine",
     "nominal_theta",
     "offline_least_squares",
     "PAIR_ESTIMATORS",
     "PARAMETRISATIONS",
     "params_from_inertial",
+    "pd_gravity",
     "perturb",
+    "PhysicalRLSState",
+    "Plant",
     "plant_step",
     "PlantEffects",
     "PLANTS",
@@ -233,13 +265,16 @@ __all__ = [
     "rollout_segment",
     "run_monte_carlo",
     "run_sensitivity_cell",
-    "Scenario",
     "scenario",
+    "Scenario",
     "SCENARIOS",
     "SENSITIVITY",
     "SENSITIVITY_TABLE_HEADER",
     "SensitivityCell",
+    "Setup",
     "slotine_li",
+    "slotine_li_control",
+    "SqrtRLSState",
     "stacked_regressor",
     "StudySetup",
     "summary_of_table",
@@ -250,6 +285,7 @@ __all__ = [
     "trajectory_fit",
     "TrajectoryFit",
     "true_theta",
+    "Truth",
     "Tunable",
     "tunable_from",
     "tune",

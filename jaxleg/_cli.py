@@ -80,7 +80,7 @@ def _version_line() -> str:
 
 
 def _parser() -> argparse.ArgumentParser:
-    from jaxleg._closed_loop import ACCELERATIONS
+    from jaxleg._measurement import ACCELERATIONS
     from jaxleg._controllers import CONTROLLERS, PARAMETRISATIONS
     from jaxleg._estimators import ESTIMATORS
     from jaxleg._scenarios import PRESETS, SCENARIOS
@@ -329,8 +329,7 @@ def _loop_config(jaxleg, args, n_steps: int):
     try:
         return config.validate()
     except ValueError as error:
-        option = "--friction-columns" if "friction_columns" in str(error) else "--estimator"
-        _fail(args.command, option, str(error))
+        _fail(args.command, _OPTIONS.get(getattr(error, "field", None), "--estimator"), str(error))
 
 
 def _settings(jaxleg, args, dtype, **extra):
@@ -471,8 +470,11 @@ def _layout(jax, config) -> dict:
             "block": config.block or -(-config.chunk // len(devices))}
 
 
-_OPTIONS = {"legs": "--legs", "chunk": "--chunk", "time_chunk": "--time-chunk", "block": "--block",
-            "hold": "--hold", "kernel": "--kernel", "tol": "--tol"}
+# the options that set each configuration field (ConfigError.field)
+_OPTIONS = {**{f"LoopConfig.{field}": "--" + field.replace("_", "-") for field in (
+    "params", "controller", "estimator", "accel", "plant", "unroll", "friction_columns", "hold_compensation")},
+    **{f"MonteCarloConfig.{field}": "--" + field.replace("_", "-") for field in (
+        "legs", "chunk", "time_chunk", "block", "hold", "kernel", "tol", "mass_spread", "inertia_spread")}}
 
 
 def _monte_carlo_config(jaxleg, args, legs, chunk, tol, n_steps, trajectory, seed):
@@ -495,10 +497,8 @@ def _run(command, run, *args, **kwargs):
     except FolderError as error:
         _fail(command, "--out", str(error))
     except ValueError as error:
-        text = str(error)
-        field = text.split(" ", 1)[0].removeprefix("MonteCarloConfig.")
-        if field in _OPTIONS:
-            _fail(command, _OPTIONS[field], text)
+        if getattr(error, "field", None) in _OPTIONS:
+            _fail(command, _OPTIONS[error.field], str(error))
         raise
 
 
@@ -516,11 +516,7 @@ def montecarlo(args) -> dict:
     p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
     chunk = args.chunk or _auto_chunk(args.legs, jax.default_backend(), jax.device_count())
     config = _monte_carlo_config(jaxleg, args, args.legs, chunk, args.tol, n_steps, args.trajectory, args.seed)
-    for flag, field in (("--kernel", None), ("--time-chunk", "time_chunk"), ("--block", "block"), ("--hold", "hold")):
-        try:  # each option checked alone, so that the error names the one at fault
-            config._replace(**{f: 0 for f in ("time_chunk", "block", "hold") if f != field}).validate()
-        except ValueError as error:
-            _fail("montecarlo", flag, str(error))
+    _run("montecarlo", config.validate)
     settings = _settings(jaxleg, args, dtype)
     if args.kernel == "pallas" and (args.q_noise or args.qd_noise):
         _fail("montecarlo", "--kernel", f"'pallas' with --q-noise {args.q_noise:g} --qd-noise {args.qd_noise:g}; "

@@ -3,7 +3,8 @@
 Time runs in control steps of ``control_dt`` s (100 Hz by default). In step k
 the controller sees the measured state at t_k and the reference, its torque is
 held (zero-order hold) over [t_k, t_k+1) while the plant takes ``substeps``
-integration steps, and then the estimator takes one regression pair.
+integration steps, and then the estimator takes one ``Measurement``. What every
+step needs from the configuration and the nominal leg is derived once (``Setup``).
 """
 
 from __future__ import annotations
@@ -13,33 +14,18 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from jaxleg import (_controllers, _estimators, _inertia, _linalg, _mjx_plant, _newton_euler, _physical, _plant,
-                    _regressors)
+from jaxleg import (_controllers, _estimators, _inertia, _linalg, _measurement, _mjx_plant, _newton_euler, _physical,
+                    _plant, _truth)
 from jaxleg._controllers import Gains, Model
-from jaxleg._params import LegParams, replace_unchecked
+from jaxleg._errors import ConfigError
+from jaxleg._measurement import ACCELERATIONS, FRICTION_COLUMNS, FilterState
+from jaxleg._params import LegParams
 from jaxleg._plant import PlantEffects
+from jaxleg._truth import Truth
 
-ACCELERATIONS = ("true", "difference", "filtered")
 PLANTS = ("jax", "mjx")
-# LoopConfig.friction_columns: per joint j, b_j qd_j + f_j tanh(qd_j / v) + o_j appended to the regressor, with
-# the plant's own smoothing speed v (PlantEffects.friction_velocity); o_j absorbs a torque-sensor bias.
-FRICTION_COLUMNS = 12  # b_1..b_4 (N m s/rad), f_1..f_4 (N m), o_1..o_4 (N m)
 FRICTION_PRIOR = 1.0  # prior variance of each friction coefficient, (N m s/rad)^2 or (N m)^2, whatever p0 is
-_N_FIT_STATES = 32  # random states whose stacked regressor defines identifiability and fitted truths
-_FIT_SEED = 20240601
-
-
-@functools.cache
-def _fit_states() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The fixed fit states (q, qd, qdd), each (_N_FIT_STATES, 4) float64, in ``random_states``' ranges
-    but drawn by NumPy: constants, so no PRNG is compiled into the loop."""
-    rng = np.random.default_rng(_FIT_SEED)
-    limit = np.array([np.pi, _regressors.Q_Y_MAX, np.pi, np.pi])
-    shape = (_N_FIT_STATES, 4)
-    return (rng.uniform(-1, 1, shape) * limit, rng.uniform(-_regressors.QD_MAX, _regressors.QD_MAX, shape),
-            rng.uniform(-_regressors.QDD_MAX, _regressors.QDD_MAX, shape))
 
 
 class LoopConfig(NamedTuple):
@@ -53,7 +39,7 @@ class LoopConfig(NamedTuple):
     control_dt: float = 0.01  # s, the zero-order-hold period
     substeps: int = 10  # plant steps per control period (1 kHz by default)
     n_steps: int = 1000  # control steps (10 s by default)
-    hold_compensation: bool = True  # "ctc" evaluated at the middle of each hold (see jaxleg.control)
+    hold_compensation: bool = True  # "ctc" evaluated at the middle of each hold (see jaxleg.ctc)
     plant: str = "jax"  # "jax" (forward_dynamics_ne integrated here) or "mjx" (MuJoCo MJX steps)
     unroll: bool = False  # write RK4's four stages out: 1.6x faster on an H100, 2x longer to compile
     friction_columns: bool = False  # estimate viscous, Coulomb and offset torques per joint too (FRICTION_COLUMNS)
@@ -65,25 +51,25 @@ class LoopConfig(NamedTuple):
                        plant=PLANTS)
         for field, allowed in choices.items():
             if getattr(self, field) not in allowed:
-                raise ValueError(f"LoopConfig.{field} = {getattr(self, field)!r}; expected one of {allowed}")
+                raise ConfigError(f"LoopConfig.{field}", f"{getattr(self, field)!r}; expected one of {allowed}")
         tracking = _estimators.TRACKING_ESTIMATORS
         if (self.controller == "slotine-li") != (self.estimator in tracking):
-            raise ValueError(f"LoopConfig.estimator = {self.estimator!r} with controller = {self.controller!r}; "
-                             f"expected the controller 'slotine-li' with an estimator of {tracking}, and only then")
+            raise ConfigError("LoopConfig.estimator", f"{self.estimator!r} with controller = {self.controller!r}; "
+                              f"expected the controller 'slotine-li' with an estimator of {tracking}, and only then")
         if self.estimator == "rls-physical" and self.params != "inertial":
-            raise ValueError(f"LoopConfig.params = {self.params!r} with estimator = 'rls-physical'; expected "
-                             "'inertial' (it estimates the 20 inertial parameters in log-Cholesky coordinates)")
+            raise ConfigError("LoopConfig.estimator", f"'rls-physical' with params = {self.params!r}; expected params "
+                              "'inertial' (it estimates the 20 inertial parameters in log-Cholesky coordinates)")
         if not self.control_dt > 0:
-            raise ValueError(f"LoopConfig.control_dt = {self.control_dt!r}; expected > 0 s")
+            raise ConfigError("LoopConfig.control_dt", f"{self.control_dt!r}; expected > 0 s")
         for field in ("unroll", "friction_columns", "hold_compensation"):
             if not isinstance(getattr(self, field), bool):
-                raise ValueError(f"LoopConfig.{field} = {getattr(self, field)!r}; expected True or False")
+                raise ConfigError(f"LoopConfig.{field}", f"{getattr(self, field)!r}; expected True or False")
         if self.friction_columns and self.estimator == "slotine-li":
-            raise ValueError("LoopConfig.friction_columns = True with estimator = 'slotine-li'; expected an estimator "
-                             "of regression pairs or 'composite' (the columns enter the torque prediction)")
+            raise ConfigError("LoopConfig.friction_columns", "True with estimator = 'slotine-li'; expected an "
+                              "estimator of regression pairs or 'composite' (the columns enter the torque prediction)")
         for field in ("substeps", "n_steps"):
             if not (isinstance(getattr(self, field), int) and getattr(self, field) >= 1):
-                raise ValueError(f"LoopConfig.{field} = {getattr(self, field)!r}; expected an integer >= 1")
+                raise ConfigError(f"LoopConfig.{field}", f"{getattr(self, field)!r}; expected an integer >= 1")
         return self
 
     @property
@@ -137,61 +123,6 @@ class Log(NamedTuple):
     diverged: jax.Array  # (K,) bool, set from the first non-finite or too-fast state on
 
 
-def mjx_base_model(p_nom: LegParams, config: LoopConfig):
-    """The MJX model template for ``rollout(..., mjx_model=...)``: ``to_mjcf(p_nom)`` at config's plant rate."""
-    return _mjx_plant.base_model(p_nom, config.plant_dt, config.integrator)
-
-
-def attach_payload(p: LegParams, mass) -> LegParams:
-    """The leg with a point mass (kg) rigidly attached at the tip, merged into the lower link."""
-    tip = jnp.zeros(3, p.com.dtype).at[2].set(p.lower_length)
-    m2, c2, i2 = p.mass[1], p.com[1], p.inertia[1]
-    total = m2 + mass
-    com = (m2 * c2 + mass * tip) / total
-    inertia = i2 + _inertia.parallel_axis(m2, c2 - com) + _inertia.parallel_axis(mass, tip - com)
-    return replace_unchecked(p, mass=p.mass.at[1].set(total), com=p.com.at[1].set(com),
-                             inertia=p.inertia.at[1].set(inertia))
-
-
-class _Truth(NamedTuple):
-    projector: jax.Array  # (n, n) onto the identifiable combinations of theta
-    stacked: jax.Array  # (S, 20) stacked inertial regressor at the fit states
-    pinv: jax.Array  # (n, S) pseudo-inverse of the same under the model's parametrisation
-
-
-def _truth(model: Model) -> _Truth:
-    q, qd, qdd = (jnp.asarray(x, model.p_nom.mass.dtype) for x in _fit_states())
-    y = jax.vmap(_newton_euler.inertial_regressor_ne, (None, 0, 0, 0))(model.p_nom, q, qd, qdd)
-    y = y.reshape(-1, _inertia.N_INERTIAL)
-    ym = _linalg.matmul(y, model.basis)
-    u, s, vt = jnp.linalg.svd(ym, full_matrices=False)
-    keep = s > max(ym.shape) * jnp.finfo(ym.dtype).eps * s[0] * 10.0
-    basis = vt * keep[:, None]
-    pinv = _linalg.matmul(vt.T * jnp.where(keep, 1.0 / jnp.where(keep, s, 1.0), 0.0), u.T)
-    return _Truth(_linalg.matmul(basis.T, basis), y, pinv)
-
-
-def true_theta(config: LoopConfig, model: Model, p: LegParams, truth: _Truth | None = None) -> jax.Array:
-    """The plant p's parameters under the model's parametrisation, (n,).
-
-    "inertial": inertial_parameters(p). "com": the least-squares theta whose
-    torques best match p's over fixed random states; exactly
-    com_parameters(p) / com_parameters(p_nom) when p differs from the nominal
-    leg only in its CoM distances.
-    """
-    if config.params == "inertial":
-        return _inertia.inertial_parameters(p)
-    truth = _truth(model) if truth is None else truth
-    return _linalg.matmul(truth.pinv, _linalg.matmul(truth.stacked, _inertia.inertial_parameters(p)))
-
-
-def relative_error(projector, theta_hat, theta_true):
-    """|P (theta_hat - theta_true)| / |P theta_true|, P onto the identifiable combinations."""
-    project = lambda x: jnp.sum(projector * x[..., None, :], axis=-1)  # elementwise: no matrix product
-    return (jnp.linalg.norm(project(theta_hat - theta_true), axis=-1)
-            / jnp.linalg.norm(project(theta_true), axis=-1))
-
-
 class LoopState(NamedTuple):
     """What one control step hands the next: a run can stop and resume between any two steps."""
 
@@ -199,78 +130,73 @@ class LoopState(NamedTuple):
     qd: jax.Array  # (4,) rad/s
     q_meas: jax.Array  # (4,) rad, as measured
     qd_meas: jax.Array  # (4,) rad/s
-    est: _estimators.RLSState
-    filt: tuple  # (tau_f, yp_f, yn_f, yp_prev, yn_prev) for accel="filtered", else ()
+    est: NamedTuple  # the estimator's state (its own type: jaxleg.RLSState, SqrtRLSState, ...)
+    filt: FilterState | tuple  # the "filtered" mode's filter, else ()
     diverged: jax.Array  # () bool
 
 
-def _known_zero(x) -> bool:
-    """x is a concrete array of zeros (not a tracer): work it would scale can be skipped, exactly."""
-    return not isinstance(x, jax.core.Tracer) and not np.any(np.asarray(x))
+def mjx_base_model(p_nom: LegParams, config: LoopConfig):
+    """The MJX model template for ``rollout(..., mjx_model=...)``: ``to_mjcf(p_nom)`` at config's plant rate."""
+    return _mjx_plant.base_model(p_nom, config.plant_dt, config.integrator)
 
 
-def _measure(settings: LoopSettings, key, k, q, qd):
-    """The state q, qd as measured after control step k - 1 (noise keyed by key and k)."""
-    if _known_zero(settings.q_noise) and _known_zero(settings.qd_noise):
-        return q, qd
-    kq, kqd = jax.random.split(jax.random.fold_in(key, k))
-    return (q + settings.q_noise * jax.random.normal(kq, q.shape, q.dtype),
-            qd + settings.qd_noise * jax.random.normal(kqd, qd.shape, qd.dtype))
+class Setup(NamedTuple):
+    """What every control step needs from the configuration and the nominal leg, derived once (``make_setup``).
 
-
-def _friction_columns(config: LoopConfig, effects: PlantEffects, qd, offset: bool = True):
-    """(4, FRICTION_COLUMNS) [diag(qd), diag(tanh(qd / v)), I] (the offset's I zero where offset is False),
-    or (4, 0) without friction columns."""
-    if not config.friction_columns:
-        return jnp.zeros((4, 0), qd.dtype)
-    eye = jnp.eye(4, dtype=qd.dtype)
-    return jnp.concatenate([_regressors.friction_regressor(qd, effects.friction_velocity),
-                            eye if offset else 0.0 * eye], axis=1)
-
-
-def _with_friction(config: LoopConfig, effects: PlantEffects, y, qd):
-    """The regressor y (4, n) with the friction columns at velocity qd appended."""
-    return jnp.concatenate([y, _friction_columns(config, effects, qd)], axis=1)
-
-
-def _filter_regressors(config: LoopConfig, model: Model, effects: PlantEffects, q, qd):
-    """Momentum regressor Y_p and momentum-free regressor Y_n, each (4, n [+ FRICTION_COLUMNS]).
-
-    Friction and offset need no acceleration: their columns join Y_n (and zeros Y_p).
+    Pass it where a function takes ``p_nom`` to share it between calls (the Monte
+    Carlo and the tuning build it once per run).
     """
-    p = model.p_nom
-    zero = jnp.zeros(_inertia.N_INERTIAL, q.dtype)
-    yp = jax.jacfwd(lambda pi: _newton_euler.momentum_pi(p, pi, q, qd))(zero)
-    yn = jax.jacfwd(lambda pi: _newton_euler.momentum_free_torque_pi(p, pi, q, qd))(zero)
-    yp, yn = _linalg.matmul(yp, model.basis), _linalg.matmul(yn, model.basis)
-    extra = _friction_columns(config, effects, qd)
-    return jnp.concatenate([yp, jnp.zeros_like(extra)], axis=1), jnp.concatenate([yn, extra], axis=1)
+
+    model: Model  # the nominal leg (lengths and gravity taken as known) and the basis pi = basis theta
+    truth: Truth  # the identifiable projector and the least-squares fit of a leg
+    theta_nom: jax.Array  # (n [+ FRICTION_COLUMNS],) the nominal leg's estimate, friction coefficients 0
 
 
-class _Setup(NamedTuple):
-    """What every control step needs, derived from the inputs once per program."""
+def make_setup(config: LoopConfig, p_nom: LegParams) -> Setup:
+    """The ``Setup`` of config's parametrisation (and friction columns) on the nominal leg p_nom."""
+    model = _controllers.make_model(config.params, p_nom)
+    extra = jnp.zeros(FRICTION_COLUMNS if config.friction_columns else 0, p_nom.mass.dtype)
+    return Setup(model, _truth.make_truth(model), jnp.concatenate([_controllers.nominal_theta(config.params, p_nom),
+                                                                     extra]))
 
-    model: Model
-    truth: _Truth
-    estimator: _estimators.Estimator
-    theta_before: jax.Array  # (n,) the plant's parameters before the grasp ...
+
+def as_setup(config: LoopConfig, nominal: LegParams | Setup) -> Setup:
+    """nominal if it is a ``Setup`` (checked against config's shapes), else ``make_setup(config, nominal)``."""
+    if not isinstance(nominal, Setup):
+        return make_setup(config, nominal)
+    n = _controllers.nominal_theta(config.params, nominal.model.p_nom).shape[0]
+    width = n + (FRICTION_COLUMNS if config.friction_columns else 0)
+    if nominal.model.basis.shape[-1] != n or nominal.theta_nom.shape[-1] != width:
+        raise ValueError(f"setup: theta_nom of {nominal.theta_nom.shape[-1]} parameters and a basis of "
+                         f"{nominal.model.basis.shape[-1]}; expected {width} and {n} for params = {config.params!r}, "
+                         f"friction_columns = {config.friction_columns} (build it with make_setup(config, p_nom))")
+    return nominal
+
+
+class _Leg(NamedTuple):
+    """What a run derives from the plant's leg: its parameters before and after the grasp."""
+
+    theta_before: jax.Array  # (n [+ FRICTION_COLUMNS],) the plant's parameters before the grasp ...
     theta_after: jax.Array  # ... and after it
-    p_payload: LegParams
-    pd_inertia: jax.Array | None
+    p_payload: LegParams  # the leg holding the payload
     plant_models: tuple  # MJX models before and after the grasp, or ()
 
 
-def _leg_setup(config: LoopConfig, model: Model, truth: _Truth, p_true, settings: LoopSettings) -> dict:
-    """The part of ``_setup`` that depends on the plant's leg: its parameters before and after the grasp.
-
-    With friction columns the plant's damping, Coulomb friction and sensor bias follow the inertial part.
-    """
-    p_payload = attach_payload(p_true, settings.payload_mass)
+def _leg(config: LoopConfig, setup: Setup, p_true: LegParams, settings: LoopSettings, mjx_model=None) -> _Leg:
+    """The plant leg's part of a run. With friction columns the plant's damping, Coulomb friction and sensor bias
+    follow the inertial part."""
+    p_payload = _inertia.attach_payload(p_true, settings.payload_mass)
     effects = settings.effects
     extra = (jnp.concatenate([effects.damping, effects.friction, effects.sensor_bias]) if config.friction_columns
              else jnp.zeros(0, p_true.mass.dtype))
-    full = lambda p: jnp.concatenate([true_theta(config, model, p, truth), extra.astype(p_true.mass.dtype)])
-    return dict(theta_before=full(p_true), theta_after=full(p_payload), p_payload=p_payload)
+    full = lambda p: jnp.concatenate([_truth.true_theta(config, setup.model, p, setup.truth),
+                                      extra.astype(p_true.mass.dtype)])
+    plant_models = ()
+    if config.plant == "mjx":
+        if mjx_model is None:
+            raise ValueError("config.plant = 'mjx' needs mjx_model=jaxleg.mjx_base_model(p_nom, config)")
+        plant_models = tuple(_mjx_plant.leg_model(mjx_model, p, effects) for p in (p_true, p_payload))
+    return _Leg(full(p_true), full(p_payload), p_payload, plant_models)
 
 
 def _estimator(config: LoopConfig, settings: LoopSettings) -> _estimators.Estimator:
@@ -278,122 +204,87 @@ def _estimator(config: LoopConfig, settings: LoopSettings) -> _estimators.Estima
                                       p0=settings.p0, max_trace=settings.max_trace)
 
 
-def _setup(config: LoopConfig, p_true, p_nom, reference, settings: LoopSettings, mjx_model) -> _Setup:
-    model = _controllers.make_model(config.params, p_nom)
-    truth = _truth(model)
-    estimator = _estimator(config, settings)
-    leg = _leg_setup(config, model, truth, p_true, settings)
-    p_payload = leg["p_payload"]
-    plant_models = ()
-    if config.plant == "mjx":
-        if mjx_model is None:
-            raise ValueError("config.plant = 'mjx' needs mjx_model=jaxleg.mjx_base_model(p_nom, config)")
-        plant_models = tuple(_mjx_plant.leg_model(mjx_model, p, settings.effects) for p in (p_true, p_payload))
-    pd_inertia = None
-    if config.controller == "pd-gravity":
-        q_start = reference(jnp.zeros((), p_nom.mass.dtype)).q
-        pd_inertia = jnp.diagonal(_newton_euler.mass_matrix_ne(p_nom, q_start))
-    return _Setup(model, truth, estimator, pd_inertia=pd_inertia, plant_models=plant_models, **leg)
+def _controller(config: LoopConfig, setup: Setup, reference) -> _controllers.Controller:
+    inertia = None
+    if config.controller == "pd-gravity":  # its gains scaled by the nominal inertia at the reference's start
+        q_start = reference(jnp.zeros((), setup.theta_nom.dtype)).q
+        inertia = jnp.diagonal(_newton_euler.mass_matrix_ne(setup.model.p_nom, q_start))
+    return _controllers.make_controller(config.controller, hold_compensation=config.hold_compensation, inertia=inertia)
 
 
-def initial_state(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, settings: LoopSettings,
+def _friction_velocity(config: LoopConfig, settings: LoopSettings):
+    """The plant's friction smoothing speed (rad/s) where the regressor has friction columns, else None."""
+    return settings.effects.friction_velocity if config.friction_columns else None
+
+
+def initial_state(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup, reference, settings: LoopSettings,
                   key: jax.Array, theta_hat0: jax.Array | None = None) -> LoopState:
-    """The loop's state at t = 0: the plant at reference(0), the estimate at theta_hat0 (default nominal)."""
-    setup = _setup(config._replace(plant="jax"), p_true, p_nom, reference, settings, None)
-    return _initial_state(config, setup, p_nom, reference, settings, key, theta_hat0)
+    """The loop's state at t = 0: the plant at reference(0), the estimate at theta_hat0 (default nominal).
 
-
-def _initial_state(config: LoopConfig, setup: _Setup, p_nom: LegParams, reference, settings: LoopSettings,
-                   key: jax.Array, theta_hat0: jax.Array | None) -> LoopState:
-    dtype = p_nom.mass.dtype
-    extra = FRICTION_COLUMNS if config.friction_columns else 0
-    theta0 = (jnp.concatenate([_controllers.nominal_theta(config.params, p_nom), jnp.zeros(extra, dtype)])
-              if theta_hat0 is None else theta_hat0)
+    Arguments as in ``rollout`` (p_true is not read: every plant starts at the reference).
+    """
+    del p_true
+    setup = as_setup(config, p_nom)
+    dtype = setup.theta_nom.dtype
+    theta0 = setup.theta_nom if theta_hat0 is None else theta_hat0
     ref0 = reference(jnp.zeros((), dtype))
-    q_meas0, qd_meas0 = _measure(settings, key, 0, ref0.q, ref0.qd)
-    filt = ()
-    if config.accel == "filtered":
-        yp0, yn0 = _filter_regressors(config, setup.model, settings.effects, q_meas0, qd_meas0)
-        filt = (jnp.zeros(4, dtype), yp0, jnp.zeros_like(yn0), yp0, yn0)
+    q_meas0, qd_meas0 = _measurement.measure(settings.q_noise, settings.qd_noise, key, 0, ref0.q, ref0.qd)
+    filt = _measurement.initial_filter(config.accel, setup.model, _friction_velocity(config, settings), q_meas0,
+                                       qd_meas0)
     # The prior covers the identifiable combinations only, so forgetting cannot wind P up elsewhere. The
     # friction columns' coefficients (all identifiable once the joints move both ways) get a prior variance of
     # FRICTION_PRIOR, not p0's vague one: with p0 = 1e6 the first few pairs, in which Coulomb and offset columns
     # are alike, put several N m into each, and computed torque compensating that much diverged.
-    n = setup.truth.projector.shape[0]
+    n, extra = setup.truth.projector.shape[0], theta0.shape[0] - setup.truth.projector.shape[0]
     prior = jnp.zeros((n + extra, n + extra), dtype).at[:n, :n].set(setup.truth.projector)
     friction_scale = jnp.sqrt(FRICTION_PRIOR / settings.p0) * jnp.eye(extra, dtype=dtype)
-    est0 = setup.estimator.init(theta0, prior.at[n:, n:].set(friction_scale))
+    est0 = _estimator(config, settings).init(theta0, prior.at[n:, n:].set(friction_scale))
     return LoopState(ref0.q, ref0.qd, q_meas0, qd_meas0, est0, filt, jnp.zeros((), bool))
 
 
-def _step_function(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, settings: LoopSettings,
-                   key: jax.Array, setup: _Setup, mjx_data=None):
+def _step_function(config: LoopConfig, setup: Setup, leg: _Leg, p_true: LegParams, reference, settings: LoopSettings,
+                   key: jax.Array, mjx_data=None):
     """One leg's control step ``step(state, k) -> (state, Log row)``: ``rollout_segment``'s scan body."""
-    dtype = p_nom.mass.dtype
-    dt, a = jnp.asarray(config.control_dt, dtype), settings.filter_bandwidth
-    model, truth, estimator, effects = setup.model, setup.truth, setup.estimator, settings.effects
-    beta = jnp.exp(-a * dt)
+    model, effects = setup.model, settings.effects
+    dtype = setup.theta_nom.dtype
+    dt = jnp.asarray(config.control_dt, dtype)
+    estimator, controller = _estimator(config, settings), _controller(config, setup, reference)
+    velocity = _friction_velocity(config, settings)
     n = model.basis.shape[1]  # the model's parameters; theta_hat's entries past n are the friction columns'
+
+    def plant(grasped) -> _plant.Plant:
+        if config.plant == "mjx":
+            return _mjx_plant.mjx_plant(_mjx_plant.choose(grasped, *leg.plant_models), mjx_data, config.substeps,
+                                        effects)
+        p = jax.tree.map(lambda x, y: jnp.where(grasped, y, x), p_true, leg.p_payload)
+        return _plant.jax_plant(p, config.plant_dt, config.substeps, config.integrator, effects, config.unroll)
 
     def step(carry: LoopState, k):
         t = k.astype(dtype) * dt
         ref = reference(t)
         grasped = t >= settings.payload_time
-        p_plant = jax.tree.map(lambda x, y: jnp.where(grasped, y, x), p_true, setup.p_payload)
-        theta_true = jnp.where(grasped, setup.theta_after, setup.theta_before)
+        theta_true = jnp.where(grasped, leg.theta_after, leg.theta_before)
         theta_hat = carry.est.theta_hat
-        ref_mid = reference(t + 0.5 * dt) if config.hold_compensation else None
-        tau = _controllers.control(config.controller, model, theta_hat[:n], settings.gains, carry.q_meas,
-                                   carry.qd_meas, ref, setup.pd_inertia, ref_mid, dt)
+        tau = controller.torque(model, theta_hat[:n], settings.gains, carry.q_meas, carry.qd_meas, reference, t, dt)
         if config.friction_columns:  # compensate the estimated viscous and Coulomb friction (not the offset)
-            friction = _linalg.matmul(_friction_columns(config, effects, carry.qd_meas, offset=False), theta_hat[n:])
-            tau = jnp.clip(tau + friction, -settings.gains.torque_limit, settings.gains.torque_limit)
+            columns = _measurement.friction_columns(velocity, carry.qd_meas, offset=False)
+            tau = jnp.clip(tau + _linalg.matmul(columns, theta_hat[n:]), -settings.gains.torque_limit,
+                           settings.gains.torque_limit)
 
-        if config.plant == "mjx":
-            plant_model = _mjx_plant.choose(grasped, *setup.plant_models)
-            q1, qd1, qdd_true = _mjx_plant.plant_steps(plant_model, mjx_data, carry.q, carry.qd, tau,
-                                                       config.substeps, effects)
-        else:
-            def substep(state, _):
-                q, qd, qdd = _plant.plant_step(p_plant, state[0], state[1], tau, config.plant_dt,
-                                               config.integrator, effects, config.unroll)
-                return (q, qd), qdd
-            (q1, qd1), qdds = jax.lax.scan(substep, (carry.q, carry.qd), None, length=config.substeps)
-            qdd_true = qdds[0]  # the plant's acceleration at t_k
-        q_meas1, qd_meas1 = _measure(settings, key, k + 1, q1, qd1)
-        tau_meas = tau + effects.sensor_bias
-
-        filt = carry.filt
-        if config.accel == "true":
-            y = _with_friction(config, effects, _controllers.regressor(model, carry.q_meas, carry.qd_meas, qdd_true),
-                               carry.qd_meas)
-            tau_reg = tau_meas
-        elif config.accel == "difference":
-            mid_q, mid_qd = 0.5 * (carry.q_meas + q_meas1), 0.5 * (carry.qd_meas + qd_meas1)
-            y = _with_friction(config, effects,
-                               _controllers.regressor(model, mid_q, mid_qd, (qd_meas1 - carry.qd_meas) / dt), mid_qd)
-            tau_reg = tau_meas
-        else:
-            tau_f, yp_f, yn_f, yp_prev, yn_prev = filt
-            yp, yn = _filter_regressors(config, model, effects, q_meas1, qd_meas1)
-            tau_f = beta * tau_f + (1.0 - beta) * tau_meas
-            yp_f = beta * yp_f + (1.0 - beta) * 0.5 * (yp_prev + yp)
-            yn_f = beta * yn_f + (1.0 - beta) * 0.5 * (yn_prev + yn)
-            y, tau_reg = a * (yp - yp_f) + yn_f, tau_f
-            filt = (tau_f, yp_f, yn_f, yp, yn)
-        pred_error = jnp.linalg.norm(tau_reg - _linalg.matmul(y, theta_hat))
-        if config.controller == "slotine-li":  # its adaptation law: the measured state (and the pair, if composite)
+        (q1, qd1), qdd_true = plant(grasped).step((carry.q, carry.qd), tau)
+        q_meas1, qd_meas1 = _measurement.measure(settings.q_noise, settings.qd_noise, key, k + 1, q1, qd1)
+        y, tau_reg, filt = _measurement.regression_pair(
+            config.accel, model, velocity, settings.filter_bandwidth, dt, carry.filt, (carry.q_meas, carry.qd_meas),
+            (q_meas1, qd_meas1), qdd_true, tau + effects.sensor_bias)
+        measurement = _estimators.Measurement(y, tau_reg)
+        if config.controller == "slotine-li":  # its adaptation law reads the tracking signals at the measured state
             qd_r, qdd_r, s = _controllers.slotine_li_signals(settings.gains, carry.q_meas, carry.qd_meas, ref)
             y_sl = _controllers.slotine_li_regressor(model, carry.q_meas, carry.qd_meas, qd_r, qdd_r)
             # the tracking term adapts the rigid-body parameters only; the friction columns learn from the
             # prediction error of the regression pair (composite)
-            y_sl = jnp.concatenate([y_sl, jnp.zeros_like(_friction_columns(config, effects, carry.qd_meas))], axis=1)
-            if config.estimator == "composite":
-                est = estimator.update(carry.est, jnp.concatenate([y, y_sl]), jnp.concatenate([tau_reg, dt * s]))
-            else:
-                est = estimator.update(carry.est, y_sl, dt * s)
-        else:
-            est = estimator.update(carry.est, y, tau_reg)
+            y_sl = jnp.concatenate([y_sl, jnp.zeros((4, theta_hat.shape[0] - n), dtype)], axis=1)
+            measurement = measurement._replace(tracking_regressor=y_sl, sliding=s, dt=dt)
+        est = estimator.update(carry.est, measurement)
 
         finite = jnp.all(jnp.isfinite(q1)) & jnp.all(jnp.isfinite(qd1)) & jnp.all(jnp.isfinite(est.theta_hat))
         diverged = carry.diverged | ~finite | jnp.any(jnp.abs(qd1) > settings.speed_limit)
@@ -402,15 +293,27 @@ def _step_function(config: LoopConfig, p_true: LegParams, p_nom: LegParams, refe
         new = keep(new._replace(diverged=diverged), carry._replace(diverged=diverged))
         row = Log(t=t, q=carry.q, qd=carry.qd, qdd=qdd_true, q_ref=ref.q, tau=tau, theta_hat=theta_hat,
                   theta_true=theta_true, trace_p=jnp.trace(estimator.covariance(carry.est)),
-                  pred_error=pred_error, rel_error=relative_error(truth.projector, theta_hat[:n], theta_true[:n]),
+                  pred_error=jnp.linalg.norm(tau_reg - _linalg.matmul(y, theta_hat)),
+                  rel_error=_truth.relative_error(setup.truth.projector, theta_hat[:n], theta_true[:n]),
                   physical=_physical.is_physical(_linalg.matmul(model.basis, theta_hat[:n])), diverged=carry.diverged)
         return new, row
 
     return step
 
 
+def _segment(config: LoopConfig, setup: Setup, p_true: LegParams, reference, settings: LoopSettings, key: jax.Array,
+             state: LoopState, k0, mjx_model) -> tuple[LoopState, Log]:
+    leg = _leg(config, setup, p_true, settings, mjx_model)
+    mjx_data = None
+    if config.plant == "mjx":
+        from mujoco import mjx
+        mjx_data = mjx.make_data(mjx_model)
+    step = _step_function(config, setup, leg, p_true, reference, settings, key, mjx_data)
+    return jax.lax.scan(step, state, k0 + jnp.arange(config.n_steps))
+
+
 @functools.partial(jax.jit, static_argnames="config")
-def rollout_segment(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, settings: LoopSettings,
+def rollout_segment(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup, reference, settings: LoopSettings,
                     key: jax.Array, state: LoopState, k0, mjx_model=None) -> tuple[LoopState, Log]:
     """``config.n_steps`` control steps from ``state`` at step k0 (t = k0 control_dt); returns (state, Log).
 
@@ -418,22 +321,11 @@ def rollout_segment(config: LoopConfig, p_true: LegParams, p_nom: LegParams, ref
     segment, and splitting it into several gives the same numbers (the noise is
     keyed by the global step index). Arguments as in ``rollout``.
     """
-    setup = _setup(config, p_true, p_nom, reference, settings, mjx_model)
-    return _segment(config, setup, p_true, p_nom, reference, settings, key, state, k0, mjx_model)
-
-
-def _segment(config: LoopConfig, setup: _Setup, p_true: LegParams, p_nom: LegParams, reference,
-             settings: LoopSettings, key: jax.Array, state: LoopState, k0, mjx_model) -> tuple[LoopState, Log]:
-    mjx_data = None
-    if config.plant == "mjx":
-        from mujoco import mjx
-        mjx_data = mjx.make_data(mjx_model)
-    step = _step_function(config, p_true, p_nom, reference, settings, key, setup, mjx_data)
-    return jax.lax.scan(step, state, k0 + jnp.arange(config.n_steps))
+    return _segment(config, as_setup(config, p_nom), p_true, reference, settings, key, state, k0, mjx_model)
 
 
 @functools.partial(jax.jit, static_argnames="config")
-def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, settings: LoopSettings,
+def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup, reference, settings: LoopSettings,
             key: jax.Array, theta_hat0: jax.Array | None = None, mjx_model=None) -> Log:
     """Run the adaptive closed loop once; returns its Log.
 
@@ -442,6 +334,7 @@ def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, 
       p_true: the plant's leg (differs from p_nom in its inertial parameters).
       p_nom: the controller's nominal leg: lengths and gravity are taken as
         known, and the parameters start from it unless theta_hat0 is given.
+        Or its ``Setup`` (``make_setup(config, p_nom)``), built once and shared.
       reference: a trajectory (``Quintic``, ``MultiSine`` or any pytree with
         ``__call__(t) -> Reference``); the plant starts at reference(0).
       settings: traced settings (``LoopSettings``): gains, estimator, noise,
@@ -456,6 +349,6 @@ def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, 
     settings.speed_limit is frozen and flagged in ``Log.diverged``. For runs in
     pieces, see ``initial_state`` and ``rollout_segment``.
     """
-    setup = _setup(config, p_true, p_nom, reference, settings, mjx_model)
-    state = _initial_state(config, setup, p_nom, reference, settings, key, theta_hat0)
-    return _segment(config, setup, p_true, p_nom, reference, settings, key, state, 0, mjx_model)[1]
+    setup = as_setup(config, p_nom)
+    state = initial_state(config, p_true, setup, reference, settings, key, theta_hat0)
+    return _segment(config, setup, p_true, reference, settings, key, state, 0, mjx_model)[1]

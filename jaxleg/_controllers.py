@@ -1,13 +1,14 @@
 """Joint-torque controllers built on the model's inverse dynamics with estimated parameters.
 
-Each controller is a pure function of the model (``Model``: the nominal leg's
-lengths and gravity plus the map theta -> inertial parameters), the estimate
-theta_hat, the gains, the measured state and the reference. Torques in N m.
+Each controller (``Controller``, built by a factory) is a pure function of the
+model (``Model``: the nominal leg's lengths and gravity plus the map theta ->
+inertial parameters), the estimate theta_hat, the gains, the measured state, the
+reference, the time and the hold period. Torques in N m.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -117,52 +118,103 @@ def slotine_li_regressor(model: Model, q, qd, qd_r, qdd_r) -> jax.Array:
     return jax.jacfwd(lambda theta: slotine_li_torque(model, theta, q, qd, qd_r, qdd_r))(zero)
 
 
-def control(name: str, model: Model, theta_hat, gains: Gains, q, qd, ref: Reference,
-            pd_inertia=None, ref_mid: Reference | None = None, hold=None) -> jax.Array:
-    """Joint torque (4,) N m of controller ``name``, clipped to +-gains.torque_limit.
+class Controller(NamedTuple):
+    """A joint-torque law: ``torque(model, theta_hat, gains, q, qd, reference, t, hold) -> tau`` (4,) N m.
 
-    * "ctc": computed torque, tau = M_hat(q) v + C_hat qd + G_hat with
-      v = qdd_ref + kd (qd_ref - qd) + kp (q_ref - q). Given ``ref_mid``, the
-      reference at the middle of a zero-order hold of ``hold`` s, the same law
-      is evaluated at the middle of the hold instead: at the state predicted
-      there, q + qd hold/2 + v hold^2/8 and qd + v hold/2, against ref_mid.
-      Holding a torque computed for the hold's start lags the gravity and
-      Coriolis torques by half a period, which dominates the tracking error
-      at 100 Hz; the mid-point evaluation cancels that lag to first order.
-    * "ctc-paper": the paper's form as written, tau = Phi'(q + kp e, qd + kd de, qdd_ref) theta_hat,
-      e = q_ref - q: the model evaluated at a shifted state. It has no explicit
-      feedback term; see the README for when it tracks.
-    * "pd-gravity": tau = pd_inertia (kp e + kd de) + G_hat(q), pd_inertia (4,) kg m^2
-      scaling the acceleration-level gains to torques (the diagonal of the
-      nominal M at the start of the reference).
-    * "slotine-li": tau = Y(q, qd, qd_r, qdd_r) theta_hat - K_D s (see
-      ``slotine_li_signals``), K_D = D M_nom(q) D (N m s/rad) with D = diag(kd)^(1/2) and
-      M_nom(q) the nominal leg's mass matrix at the measured state:
-      symmetric positive definite, as the
-      Lyapunov argument asks, and scaled to the inertia it acts on in every
-      configuration (a constant K_D sized at the start over-drives the z-hip
-      where its inertia is small, and under the 100 Hz hold with velocity
-      noise that oscillation grew in 13 of 32 perturbed legs; its diagonal alone
-      diverged in all 32). Its adaptation
-      law is the "slotine-li" or "composite" estimator.
+    model and theta_hat: the controller's model and its estimate; q, qd: the
+    measured state at time t (s); reference: the trajectory (``reference(t)``);
+    hold: the zero-order-hold period (s) the torque is held over. Built by the
+    factories ``ctc``, ``ctc_paper``, ``pd_gravity`` and ``slotine_li_control``
+    (or ``make_controller`` by name); every torque is clipped to +-gains.torque_limit.
     """
-    e, de = ref.q - q, ref.qd - qd
-    if name == "ctc":
-        v = ref.qdd + gains.kd * de + gains.kp * e
-        if ref_mid is not None:
+
+    torque: Callable
+
+
+def _clipped(law: Callable) -> Controller:
+    def torque(model, theta_hat, gains, q, qd, reference, t, hold):
+        tau = law(model, theta_hat, gains, q, qd, reference, t, hold)
+        return jnp.clip(tau, -gains.torque_limit, gains.torque_limit)
+    return Controller(torque)
+
+
+def ctc(hold_compensation: bool = True) -> Controller:
+    """Computed torque, tau = M_hat(q) v + C_hat qd + G_hat with v = qdd_ref + kd (qd_ref - qd) + kp (q_ref - q).
+
+    With ``hold_compensation`` the same law is evaluated at the middle of the
+    zero-order hold instead: at the state predicted there, q + qd hold/2 + v hold^2/8
+    and qd + v hold/2, against the reference at t + hold/2. Holding a torque
+    computed for the hold's start lags the gravity and Coriolis torques by half
+    a period, which dominates the tracking error at 100 Hz; the mid-point
+    evaluation cancels that lag to first order.
+    """
+    def law(model, theta_hat, gains, q, qd, reference, t, hold):
+        ref = reference(t)
+        v = ref.qdd + gains.kd * (ref.qd - qd) + gains.kp * (ref.q - q)
+        if hold_compensation:
+            ref_mid = reference(t + 0.5 * hold)
             q, qd = q + 0.5 * hold * qd + 0.125 * hold**2 * v, qd + 0.5 * hold * v
             v = ref_mid.qdd + gains.kd * (ref_mid.qd - qd) + gains.kp * (ref_mid.q - q)
-        tau = model_torque(model, theta_hat, q, qd, v)
-    elif name == "ctc-paper":
-        tau = model_torque(model, theta_hat, q + gains.kp * e, qd + gains.kd * de, ref.qdd)
-    elif name == "slotine-li":
-        qd_r, qdd_r, s = slotine_li_signals(gains, q, qd, ref)
+        return model_torque(model, theta_hat, q, qd, v)
+    return _clipped(law)
+
+
+def ctc_paper() -> Controller:
+    """The paper's form as written, tau = Phi'(q + kp e, qd + kd de, qdd_ref) theta_hat, e = q_ref - q.
+
+    The model evaluated at a shifted state; it has no explicit feedback term
+    (see the README for when it tracks).
+    """
+    def law(model, theta_hat, gains, q, qd, reference, t, hold):
+        ref = reference(t)
+        return model_torque(model, theta_hat, q + gains.kp * (ref.q - q), qd + gains.kd * (ref.qd - qd), ref.qdd)
+    return _clipped(law)
+
+
+def pd_gravity(inertia) -> Controller:
+    """tau = inertia (kp e + kd de) + G_hat(q): PD plus the estimated gravity torque.
+
+    inertia (4,) kg m^2 scales the acceleration-level gains to torques (the loop
+    uses the diagonal of the nominal M at the start of the reference).
+    """
+    def law(model, theta_hat, gains, q, qd, reference, t, hold):
+        ref = reference(t)
+        zero = jnp.zeros_like(q)
+        return inertia * (gains.kp * (ref.q - q) + gains.kd * (ref.qd - qd)) + model_torque(model, theta_hat, q, zero,
+                                                                                             zero)
+    return _clipped(law)
+
+
+def slotine_li_control() -> Controller:
+    """Slotine and Li: tau = Y(q, qd, qd_r, qdd_r) theta_hat - K_D s (see ``slotine_li_signals``).
+
+    K_D = D M_nom(q) D (N m s/rad) with D = diag(kd)^(1/2) and M_nom(q) the
+    nominal leg's mass matrix at the measured state: symmetric positive
+    definite, as the Lyapunov argument asks, and scaled to the inertia it acts
+    on in every configuration (a constant K_D sized at the start over-drives the
+    z-hip where its inertia is small, and under the 100 Hz hold with velocity
+    noise that oscillation grew in 13 of 32 perturbed legs; its diagonal alone
+    diverged in all 32). Its adaptation law is the "slotine-li" or "composite" estimator.
+    """
+    def law(model, theta_hat, gains, q, qd, reference, t, hold):
+        qd_r, qdd_r, s = slotine_li_signals(gains, q, qd, reference(t))
         root = jnp.sqrt(gains.kd)
         damping = root * _linalg.matmul(_newton_euler.mass_matrix_ne(model.p_nom, q), root * s)
-        tau = slotine_li_torque(model, theta_hat, q, qd, qd_r, qdd_r) - damping
-    elif name == "pd-gravity":
-        zero = jnp.zeros_like(q)
-        tau = pd_inertia * (gains.kp * e + gains.kd * de) + model_torque(model, theta_hat, q, zero, zero)
-    else:
-        raise ValueError(f"controller = {name!r}; expected one of {CONTROLLERS}")
-    return jnp.clip(tau, -gains.torque_limit, gains.torque_limit)
+        return slotine_li_torque(model, theta_hat, q, qd, qd_r, qdd_r) - damping
+    return _clipped(law)
+
+
+def make_controller(name: str, *, hold_compensation: bool = True, inertia=None) -> Controller:
+    """The controller called ``name`` (one of CONTROLLERS): "ctc" takes hold_compensation, "pd-gravity" inertia."""
+    if name == "ctc":
+        return ctc(hold_compensation)
+    if name == "ctc-paper":
+        return ctc_paper()
+    if name == "pd-gravity":
+        if inertia is None:
+            raise ValueError("controller = 'pd-gravity' with inertia = None; expected the (4,) kg m^2 that scale "
+                             "its gains to torques")
+        return pd_gravity(inertia)
+    if name == "slotine-li":
+        return slotine_li_control()
+    raise ValueError(f"controller = {name!r}; expected one of {CONTROLLERS}")

@@ -1,8 +1,12 @@
-"""Online estimators of theta in tau = Y theta, as (init, update) pairs of pure functions.
+"""Online estimators of theta in tau = Y theta, as (init, update) pairs of pure functions (optax's shape).
 
-``update(state, y, tau)`` takes one multi-output measurement: y (m, n) and
-tau (m,), m = 4 joint torques, n parameters. Hyperparameters live in the
-factory's closure and may be traced (so they can be differentiated).
+Every estimator takes the same ``update(state, measurement) -> state`` with one
+``Measurement`` of a control step, and reads the fields it needs: the
+regression pair (Y (m, n), tau (m,), m = 4 joint torques, n parameters) for
+least squares and the gradient law, Slotine and Li's regressor and sliding
+variable for their adaptation law, both for the composite one. Each has its
+own state type. Hyperparameters live in the factory's closure and may be
+traced (so they can be differentiated).
 
 Precision: every matrix product here is asked for at ``Precision.HIGHEST``, so
 on GPUs whose default float32 matmul is TF32-like the estimator still runs in
@@ -29,13 +33,47 @@ DEFAULT_P0 = {"rls": 1e6, "rls-sqrt": 1e6, "rls-physical": 1.0, "gradient": 1.0,
               "composite": 1e6}
 
 
+class Measurement(NamedTuple):
+    """What one control step gives an estimator; the fields it does not read may be None."""
+
+    regressor: jax.Array | None = None  # (m, n) Y of the regression pair tau = Y theta
+    torque: jax.Array | None = None  # (m,) N m, the pair's (measured or filtered) torque
+    tracking_regressor: jax.Array | None = None  # (m, n) Slotine-Li's Y(q, qd, qd_r, qdd_r)
+    sliding: jax.Array | None = None  # (m,) rad/s, Slotine-Li's sliding variable s
+    dt: jax.Array | float | None = None  # () s, the control period the adaptation law steps over
+
+
 class RLSState(NamedTuple):
-    """State of either RLS form."""
+    """State of "rls", the covariance form."""
 
     theta_hat: jax.Array  # (n,) current estimate
-    cov: jax.Array  # (n, n): P for "rls"; a square root S (P = S S^T) for "rls-sqrt"
+    cov: jax.Array  # (n, n) P
     count: jax.Array  # () int32, updates so far
-    coords: jax.Array | tuple = ()  # "rls-physical": (20,) the log-Cholesky coordinates theta_hat comes from
+
+
+class SqrtRLSState(NamedTuple):
+    """State of "rls-sqrt" and "composite"."""
+
+    theta_hat: jax.Array  # (n,)
+    sqrt_cov: jax.Array  # (n, n) a square root S of the covariance, P = S S^T
+    count: jax.Array  # () int32
+
+
+class PhysicalRLSState(NamedTuple):
+    """State of "rls-physical"."""
+
+    theta_hat: jax.Array  # (n,) from_log_cholesky(coords), with entries past the 20 as they are
+    sqrt_cov: jax.Array  # (n, n) a square root of the coordinates' covariance
+    count: jax.Array  # () int32
+    coords: jax.Array  # (n,) the log-Cholesky coordinates the estimate comes from
+
+
+class GainState(NamedTuple):
+    """State of the gradient laws "gradient" and "slotine-li": a constant gain, no covariance."""
+
+    theta_hat: jax.Array  # (n,)
+    gain: jax.Array  # (n, n) Gamma
+    count: jax.Array  # () int32
 
 
 class Estimator(NamedTuple):
@@ -44,13 +82,23 @@ class Estimator(NamedTuple):
     ``init(theta0, shape=None) -> state`` starts from P0 = p0 shape shape^T
     (shape (n, n), default the identity; a projector onto the identifiable
     combinations keeps P from winding up in directions no data can reach),
-    ``update(state, y, tau) -> state`` takes one measurement and
-    ``covariance(state) -> P`` (n, n).
+    ``update(state, measurement) -> state`` takes one ``Measurement`` and
+    ``covariance(state) -> P`` (n, n) (the gain, for the gradient laws).
     """
 
-    init: Callable[..., RLSState]
-    update: Callable[[RLSState, jax.Array, jax.Array], RLSState]
-    covariance: Callable[[RLSState], jax.Array]
+    init: Callable
+    update: Callable
+    covariance: Callable
+
+
+def _fields(name: str, measurement: Measurement, *fields: str) -> tuple:
+    """The measurement's fields an estimator reads; ValueError naming the first one missing."""
+    values = tuple(getattr(measurement, f) for f in fields)
+    for field, value in zip(fields, values):
+        if value is None:
+            raise ValueError(f"Measurement.{field} = None; expected an array for the estimator {name!r} "
+                             f"(it reads {', '.join(fields)})")
+    return values
 
 
 def _cap(p_trace, max_trace):
@@ -62,12 +110,39 @@ def _cap(p_trace, max_trace):
     return jax.lax.stop_gradient(jnp.minimum(1.0, max_trace / jnp.maximum(p_trace, jnp.finfo(p_trace.dtype).tiny)))
 
 
-def _full_init(p0):
+def _full_init(p0, state_type):
     """``init(theta0, shape=None)`` that starts the matrix state at p0 shape shape^T (default p0 I)."""
     def init(theta0, shape=None):
         shape = jnp.eye(theta0.shape[0], dtype=theta0.dtype) if shape is None else shape
-        return RLSState(theta0, p0 * _linalg.matmul(shape, shape.T), jnp.zeros((), jnp.int32))
+        return state_type(theta0, p0 * _linalg.matmul(shape, shape.T), jnp.zeros((), jnp.int32))
     return init
+
+
+def _sqrt_init(p0):
+    """``init(theta0, shape=None)`` that starts the square root at sqrt(p0) shape (default sqrt(p0) I)."""
+    def init(theta0, shape=None):
+        shape = jnp.eye(theta0.shape[0], dtype=theta0.dtype) if shape is None else shape
+        return SqrtRLSState(theta0, jnp.sqrt(jnp.asarray(p0, theta0.dtype)) * shape, jnp.zeros((), jnp.int32))
+    return init
+
+
+def _sqrt_update(state: SqrtRLSState, y, tau, forgetting, noise, max_trace) -> SqrtRLSState:
+    """Potter's square-root update with the pair (y (m, n), tau (m,)), one torque after another."""
+    sqrt_r = jnp.sqrt(jnp.asarray(noise, y.dtype))
+    s = state.sqrt_cov / jnp.sqrt(forgetting)
+    theta = state.theta_hat
+    for i in range(y.shape[0]):
+        phi = jnp.sum(s * y[i][:, None], axis=0)  # S^T y_i
+        s_phi = jnp.sum(s * phi[None, :], axis=1)  # S phi = P y_i
+        beta = jnp.sum(phi * phi) + sqrt_r**2
+        theta = theta + s_phi * ((tau[i] - jnp.sum(y[i] * theta)) / beta)
+        s = s - s_phi[:, None] * phi[None, :] / (beta + sqrt_r * jnp.sqrt(beta))
+    s = s * jnp.sqrt(_cap(jnp.sum(s**2), max_trace))
+    return SqrtRLSState(theta, s, state.count + 1)
+
+
+def _sqrt_covariance(state) -> jax.Array:
+    return _linalg.matmul(state.sqrt_cov, state.sqrt_cov.T)
 
 
 def rls(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
@@ -88,9 +163,10 @@ def rls(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
       p0: initial covariance scale.
       max_trace: trace(P) is scaled down to at most this (inf: never).
     """
-    init = _full_init(p0)
+    init = _full_init(p0, RLSState)
 
-    def update(state, y, tau):
+    def update(state, measurement):
+        y, tau = _fields("rls", measurement, "regressor", "torque")
         m = y.shape[0]
         p = state.cov
         pyt = _linalg.matmul(p, y.T)
@@ -125,24 +201,11 @@ def rls_sqrt(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
     loop's kernels on CPU and GPU alike, and it has no matrix product whose
     float32 precision a GPU's TF32 default could lower. Same arguments as ``rls``.
     """
-    def init(theta0, shape=None):
-        shape = jnp.eye(theta0.shape[0], dtype=theta0.dtype) if shape is None else shape
-        return RLSState(theta0, jnp.sqrt(jnp.asarray(p0, theta0.dtype)) * shape, jnp.zeros((), jnp.int32))
+    def update(state, measurement):
+        y, tau = _fields("rls-sqrt", measurement, "regressor", "torque")
+        return _sqrt_update(state, y, tau, forgetting, noise, max_trace)
 
-    def update(state, y, tau):
-        sqrt_r = jnp.sqrt(jnp.asarray(noise, y.dtype))
-        s = state.cov / jnp.sqrt(forgetting)
-        theta = state.theta_hat
-        for i in range(y.shape[0]):
-            phi = jnp.sum(s * y[i][:, None], axis=0)  # S^T y_i
-            s_phi = jnp.sum(s * phi[None, :], axis=1)  # S phi = P y_i
-            beta = jnp.sum(phi * phi) + sqrt_r**2
-            theta = theta + s_phi * ((tau[i] - jnp.sum(y[i] * theta)) / beta)
-            s = s - s_phi[:, None] * phi[None, :] / (beta + sqrt_r * jnp.sqrt(beta))
-        s = s * jnp.sqrt(_cap(jnp.sum(s**2), max_trace))
-        return RLSState(theta, s, state.count + 1)
-
-    return Estimator(init, update, lambda state: _linalg.matmul(state.cov, state.cov.T))
+    return Estimator(_sqrt_init(p0), update, _sqrt_covariance)
 
 
 def _floor_log_diagonal(phi: jax.Array) -> jax.Array:
@@ -183,7 +246,6 @@ def rls_physical(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estima
     ``shape``, since directions the torques cannot see are harmless here:
     they stay physical whatever they do.
     """
-    base = rls_sqrt(forgetting, noise, p0, max_trace)
     n = _inertia.N_INERTIAL  # entries past the 20 inertial parameters (friction columns) are estimated as they are
 
     def to_theta(phi):
@@ -192,18 +254,20 @@ def rls_physical(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estima
     def init(theta0, shape=None):
         del shape
         phi = jnp.concatenate([_physical.to_log_cholesky(theta0[:n]), theta0[n:]])
-        return base.init(phi)._replace(theta_hat=theta0, coords=phi)
+        return PhysicalRLSState(theta0, _sqrt_init(p0)(phi).sqrt_cov, jnp.zeros((), jnp.int32), phi)
 
-    def update(state, y, tau):
+    def update(state, measurement):
+        y, tau = _fields("rls-physical", measurement, "regressor", "torque")
         phi = state.coords
         theta, h = to_theta(phi), _linalg.matmul(y, jax.jacfwd(to_theta)(phi))
-        linear = base.update(RLSState(phi, state.cov, state.count), h, tau - _linalg.matmul(y, theta) + _linalg.matmul(h, phi))
+        linear = _sqrt_update(SqrtRLSState(phi, state.sqrt_cov, state.count), h,
+                              tau - _linalg.matmul(y, theta) + _linalg.matmul(h, phi), forgetting, noise, max_trace)
         step = linear.theta_hat - phi
         phi = phi + step * jnp.minimum(1.0, MAX_LOG_STEP / jnp.maximum(jnp.max(jnp.abs(step[:n])), 1e-30))
         phi = _floor_log_diagonal(phi)
-        return RLSState(to_theta(phi), linear.cov, linear.count, phi)
+        return PhysicalRLSState(to_theta(phi), linear.sqrt_cov, linear.count, phi)
 
-    return Estimator(init, update, base.covariance)
+    return Estimator(init, update, _sqrt_covariance)
 
 
 def gradient(p0=1.0, noise=1.0, **_) -> Estimator:
@@ -218,31 +282,29 @@ def gradient(p0=1.0, noise=1.0, **_) -> Estimator:
     along weakly excited directions. r = noise (N^2 m^2); forgetting and the
     trace cap do not apply.
     """
-    init = _full_init(p0)
-
-    def update(state, y, tau):
-        gy = _linalg.matmul(state.cov, y.T)
+    def update(state, measurement):
+        y, tau = _fields("gradient", measurement, "regressor", "torque")
+        gy = _linalg.matmul(state.gain, y.T)
         step = _linalg.matmul(gy, tau - _linalg.matmul(y, state.theta_hat)) / (noise + jnp.sum(y * gy.T))
-        return RLSState(state.theta_hat + step, state.cov, state.count + 1)
+        return GainState(state.theta_hat + step, state.gain, state.count + 1)
 
-    return Estimator(init, update, lambda state: state.cov)
+    return Estimator(_full_init(p0, GainState), update, lambda state: state.gain)
 
 
 def slotine_li(p0=1.0, **_) -> Estimator:
     """Slotine and Li's adaptation law, theta_hat_dot = -Gamma Y^T s, one explicit Euler step per update.
 
-    ``update(state, y, error)`` takes the controller's regressor Y(q, qd, qd_r, qdd_r)
-    (m, n) and error = dt s (m,), the sliding variable times the control period,
-    and steps theta_hat by -Gamma Y^T error. Gamma = P stays at its initial
-    value p0 shape shape^T: a gradient law, no covariance update. The other RLS
-    settings do not apply.
+    ``update(state, measurement)`` reads the controller's regressor Y(q, qd, qd_r, qdd_r)
+    (m, n), the sliding variable s (m,) and the control period dt, and steps
+    theta_hat by -Gamma Y^T s dt. Gamma stays at its initial value p0 shape shape^T:
+    a gradient law, no covariance update. The other RLS settings do not apply.
     """
-    init = _full_init(p0)
+    def update(state, measurement):
+        y, s, dt = _fields("slotine-li", measurement, "tracking_regressor", "sliding", "dt")
+        step = _linalg.matmul(state.gain, _linalg.matmul(y.T, dt * s))
+        return GainState(state.theta_hat - step, state.gain, state.count + 1)
 
-    def update(state, y, error):
-        return RLSState(state.theta_hat - _linalg.matmul(state.cov, _linalg.matmul(y.T, error)), state.cov, state.count + 1)
-
-    return Estimator(init, update, lambda state: state.cov)
+    return Estimator(_full_init(p0, GainState), update, lambda state: state.gain)
 
 
 def composite(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
@@ -254,20 +316,19 @@ def composite(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator
 
     with P the square-root RLS covariance of the prediction term (forgetting,
     trace cap and noise weight as ``rls_sqrt``: bounded-gain forgetting keeps P,
-    and with it the tracking term's gain, from vanishing). ``update(state, y, target)``
-    takes both measurements stacked: y (2m, n) is the regression pair's W over
-    Slotine-Li's regressor Y(q, qd, qd_r, qdd_r), target (2m,) the torque over dt s.
+    and with it the tracking term's gain, from vanishing). ``update(state, measurement)``
+    reads both: the regression pair (W, tau) and Slotine-Li's regressor
+    Y(q, qd, qd_r, qdd_r), sliding variable s and control period dt.
     """
-    base = rls_sqrt(forgetting, noise, p0, max_trace)
-
-    def update(state, y, target):
-        m = y.shape[0] // 2
-        state = base.update(state, y[:m], target[:m])
-        s = state.cov
-        step = _linalg.matmul(s, _linalg.matmul(s.T, _linalg.matmul(y[m:].T, target[m:])))
+    def update(state, measurement):
+        w, tau, y, s, dt = _fields("composite", measurement, "regressor", "torque", "tracking_regressor", "sliding",
+                                   "dt")
+        state = _sqrt_update(state, w, tau, forgetting, noise, max_trace)
+        root = state.sqrt_cov
+        step = _linalg.matmul(root, _linalg.matmul(root.T, _linalg.matmul(y.T, dt * s)))
         return state._replace(theta_hat=state.theta_hat - step)
 
-    return Estimator(base.init, update, base.covariance)
+    return Estimator(_sqrt_init(p0), update, _sqrt_covariance)
 
 
 def make_estimator(name: str, **settings) -> Estimator:

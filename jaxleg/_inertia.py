@@ -9,7 +9,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from jaxleg._params import LegParams
+from jaxleg._params import LegParams, replace_unchecked
 
 N_INERTIAL = 20
 INERTIAL_NAMES = tuple(
@@ -43,3 +43,14 @@ def unpack_link(pi: jax.Array):
     for value, (i, j) in zip(pi[4:], _TRIU):
         i_origin = i_origin.at[i, j].set(value).at[j, i].set(value)
     return mass, first, i_origin
+
+
+def attach_payload(p: LegParams, mass) -> LegParams:
+    """The leg with a point mass (kg) rigidly attached at the tip, merged into the lower link."""
+    tip = jnp.zeros(3, p.com.dtype).at[2].set(p.lower_length)
+    m2, c2, i2 = p.mass[1], p.com[1], p.inertia[1]
+    total = m2 + mass
+    com = (m2 * c2 + mass * tip) / total
+    inertia = i2 + parallel_axis(m2, c2 - com) + parallel_axis(mass, tip - com)
+    return replace_unchecked(p, mass=p.mass.at[1].set(total), com=p.com.at[1].set(com),
+                             inertia=p.inertia.at[1].set(inertia))

@@ -18,7 +18,7 @@ import jax.numpy as jnp
 
 from jaxleg import _mjcf, _newton_euler
 from jaxleg._params import LegParams
-from jaxleg._plant import PlantEffects
+from jaxleg._plant import Plant, PlantEffects
 
 MJX_INTEGRATORS = {"rk4": "RK4", "euler": "Euler"}
 
@@ -111,3 +111,11 @@ def plant_steps(model, data, q, qd, tau, n: int, effects: PlantEffects | None = 
         d0 = mjx.forward(model, data.replace(qpos=q, qvel=qd, ctrl=tau, qfrc_applied=friction(qd)))
         d1 = jax.lax.fori_loop(0, n, step, d0)
     return d1.qpos, d1.qvel, d0.qacc
+
+
+def mjx_plant(model, data, substeps: int, effects: PlantEffects | None = None) -> Plant:
+    """The MJX model (``leg_model``) as a ``Plant``: substeps MJX steps per control period from data's buffers."""
+    def step(state, tau):
+        q, qd, qdd = plant_steps(model, data, state[0], state[1], tau, substeps, effects)
+        return (q, qd), qdd
+    return Plant(step)

@@ -41,6 +41,7 @@ import numpy as np
 
 from jaxleg import _closed_loop, _controllers, _folder, _kernel, _perturb, _version, _xla
 from jaxleg._closed_loop import LoopConfig, LoopSettings
+from jaxleg._errors import ConfigError
 from jaxleg._io import write_atomic
 from jaxleg._params import LegParams
 
@@ -110,25 +111,26 @@ class MonteCarloConfig(NamedTuple):
         for field in ("legs", "chunk"):
             value = getattr(self, field)
             if not (isinstance(value, int) and value >= 1):
-                raise ValueError(f"MonteCarloConfig.{field} = {value!r}; expected an integer >= 1")
+                raise ConfigError(f"MonteCarloConfig.{field}", f"{value!r}; expected an integer >= 1")
         if not (isinstance(self.time_chunk, int) and self.time_chunk >= 0 and self.time_chunk % ERROR_STRIDE == 0):
-            raise ValueError(f"MonteCarloConfig.time_chunk = {self.time_chunk!r}; expected 0 or a multiple of "
-                             f"{ERROR_STRIDE} control steps ({ERROR_STRIDE * self.loop.control_dt:g} s)")
+            raise ConfigError("MonteCarloConfig.time_chunk", f"{self.time_chunk!r}; expected 0 or a multiple of "
+                              f"{ERROR_STRIDE} control steps ({ERROR_STRIDE * self.loop.control_dt:g} s)")
         if not (isinstance(self.block, int) and self.block >= 0 and (self.block == 0 or self.chunk % self.block == 0)):
-            raise ValueError(f"MonteCarloConfig.block = {self.block!r}; expected 0 or a divisor of chunk = {self.chunk}")
+            raise ConfigError("MonteCarloConfig.block",
+                              f"{self.block!r}; expected 0 or a divisor of chunk = {self.chunk}")
         if not (isinstance(self.hold, int) and 0 <= self.hold <= self.loop.n_steps):
-            raise ValueError(f"MonteCarloConfig.hold = {self.hold!r} control steps; expected an integer in "
-                             f"[0, {self.loop.n_steps}] (the run's length: no leg could converge otherwise)")
+            raise ConfigError("MonteCarloConfig.hold", f"{self.hold!r} control steps; expected an integer in "
+                              f"[0, {self.loop.n_steps}] (the run's length: no leg could converge otherwise)")
         if not 0.0 < self.tol:
-            raise ValueError(f"MonteCarloConfig.tol = {self.tol!r}; expected > 0")
+            raise ConfigError("MonteCarloConfig.tol", f"{self.tol!r}; expected > 0")
         if self.kernel not in KERNELS:
-            raise ValueError(f"MonteCarloConfig.kernel = {self.kernel!r}; expected one of {KERNELS}")
+            raise ConfigError("MonteCarloConfig.kernel", f"{self.kernel!r}; expected one of {KERNELS}")
         if self.kernel == "pallas" and self.loop.plant != "jax":
-            raise ValueError(f"MonteCarloConfig.kernel = 'pallas' with loop.plant = {self.loop.plant!r}; "
-                             "expected the 'jax' plant (the kernel evaluates jaxleg's own dynamics)")
+            raise ConfigError("MonteCarloConfig.kernel", f"'pallas' with loop.plant = {self.loop.plant!r}; "
+                              "expected the 'jax' plant (the kernel evaluates jaxleg's own dynamics)")
         if self.distribution not in _perturb.DISTRIBUTIONS:
-            raise ValueError(f"MonteCarloConfig.distribution = {self.distribution!r}; "
-                             f"expected one of {_perturb.DISTRIBUTIONS}")
+            raise ConfigError("MonteCarloConfig.distribution", f"{self.distribution!r}; "
+                              f"expected one of {_perturb.DISTRIBUTIONS}")
         return self
 
     def to_json(self) -> dict:
@@ -196,9 +198,14 @@ def leg_stats(log: _closed_loop.Log, p_true: LegParams, p_nom: LegParams, config
 class _Shared(NamedTuple):
     """What every leg of a run shares: traced arguments of the programs, replicated on every device."""
 
-    p_nom: LegParams
+    setup: _closed_loop.Setup  # built once per run (make_setup): the model, the truth, the nominal estimate
     reference: object
     settings: LoopSettings
+
+
+def _shared(loop: LoopConfig, p_nom: LegParams, reference, settings: LoopSettings) -> _Shared:
+    """The run's shared values, its Setup computed once (one compiled program, not op by op)."""
+    return _Shared(jax.jit(_closed_loop.make_setup, static_argnums=0)(loop, p_nom), reference, settings)
 
 
 class _Programs(NamedTuple):
@@ -233,21 +240,21 @@ def _programs(config: MonteCarloConfig, shared: _Shared, mjx_model) -> tuple[_Pr
         return lambda theta: _controllers.com_distances(loop.params, p_nom, theta)
 
     def init_leg(sh, p_true, key):
-        return _closed_loop.initial_state(loop, p_true, sh.p_nom, sh.reference, sh.settings, key)
+        return _closed_loop.initial_state(loop, p_true, sh.setup, sh.reference, sh.settings, key)
 
     def segment_kernel(n, sh, k0, p_true, key, state):
         del sh, key  # the kernels fold in the shared values; no measurement noise (rollout_legs refuses it)
-        state, log = _kernel.rollout_legs(loop._replace(n_steps=n), p_true, fixed.p_nom, fixed.reference,
+        state, log = _kernel.rollout_legs(loop._replace(n_steps=n), p_true, fixed.setup, fixed.reference,
                                           fixed.settings, state, k0, block=min(PALLAS_BLOCK, p_true.mass.shape[0]),
                                           interpret=jax.devices()[0].platform == "cpu")
-        stats = lambda lg, p: _segment_stats(lg, k0, loop.n_steps, config.tol, loop.control_dt, com(fixed.p_nom),
-                                             p.com[:, 2])
+        stats = lambda lg, p: _segment_stats(lg, k0, loop.n_steps, config.tol, loop.control_dt,
+                                             com(fixed.setup.model.p_nom), p.com[:, 2])
         return state, jax.vmap(stats)(log, p_true)
 
     def segment_leg(n, sh, k0, p_true, key, state):
-        state, log = _closed_loop.rollout_segment(loop._replace(n_steps=n), p_true, sh.p_nom, sh.reference,
+        state, log = _closed_loop.rollout_segment(loop._replace(n_steps=n), p_true, sh.setup, sh.reference,
                                                   sh.settings, key, state, k0, mjx_model)
-        return state, _segment_stats(log, k0, loop.n_steps, config.tol, loop.control_dt, com(sh.p_nom),
+        return state, _segment_stats(log, k0, loop.n_steps, config.tol, loop.control_dt, com(sh.setup.model.p_nom),
                                      p_true.com[:, 2])
 
     def on_devices(fn, specs):
@@ -421,15 +428,15 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
     loop, devices = config.loop, jax.device_count()
     block = config.block or -(-config.chunk // devices)
     if config.kernel == "pallas" and block % PALLAS_BLOCK and block & (block - 1):
-        raise ValueError(f"MonteCarloConfig.block = {block} legs per device with kernel 'pallas'; expected a "
-                         f"multiple of {PALLAS_BLOCK} or a power of 2 (set chunk or block)")
+        raise ConfigError("MonteCarloConfig.block", f"{block} legs per device with kernel 'pallas'; expected a "
+                          f"multiple of {PALLAS_BLOCK} or a power of 2 (set chunk or block)")
     config = config._replace(block=block)  # the block used is part of the result (float32 rounds per program)
     dtype = p_nom.mass.dtype
     n_params = _controllers.nominal_theta(loop.params, p_nom).shape[0]
     need, have = _estimate_bytes(config, n_params, np.dtype(dtype).itemsize), available_bytes()
     if need > have:
-        raise ValueError(f"MonteCarloConfig.legs = {config.legs}: the run needs at least {need / 2**30:.3g} GiB at "
-                         f"once, more than the {have / 2**30:.3g} GiB here; run fewer legs (or several folders)")
+        raise ConfigError("MonteCarloConfig.legs", f"{config.legs}: the run needs at least {need / 2**30:.3g} GiB at "
+                          f"once, more than the {have / 2**30:.3g} GiB here; run fewer legs (or several folders)")
     out = Path(out)
     wanted = pinned(config, p_nom, reference, settings)
     span = config.time_chunk or loop.n_steps
@@ -440,7 +447,7 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
         _folder.remove_stale_temporaries(out)
         results = sorted(out.glob("piece_*.npz")) + sorted(out.glob("chunk_*.npz"))
         unpinned = _folder.check_config(out, wanted, results)
-        shared = _Shared(p_nom, reference, settings)
+        shared = _shared(loop, p_nom, reference, settings)
         mjx_model = _closed_loop.mjx_base_model(p_nom, loop) if loop.plant == "mjx" else None
         programs, cache_key = _programs(config, shared, mjx_model)
         legs_all = _perturb.perturb(jax.random.key(config.seed), p_nom, config.legs, com_spread=config.spread,

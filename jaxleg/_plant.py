@@ -90,3 +90,26 @@ def plant_step(p: LegParams, q: jax.Array, qd: jax.Array, tau: jax.Array, dt, me
     return integrate_step(
         lambda q, qd: _newton_euler.forward_dynamics_ne(p, q, qd, tau - effects.damping * qd, effects.armature),
         q, qd, dt, method, unroll)
+
+
+class Plant(NamedTuple):
+    """A plant over one control period: ``step((q, qd), tau) -> ((q, qd), qdd)``.
+
+    tau (4,) N m is held over the period; qdd (4,) rad/s^2 is the plant's true
+    acceleration at the period's start. ``jax_plant`` and ``jaxleg._mjx_plant.mjx_plant``
+    build one.
+    """
+
+    step: Callable
+
+
+def jax_plant(p: LegParams, dt, substeps: int, method: str = "rk4", effects: PlantEffects | None = None,
+              unroll: bool = False) -> Plant:
+    """The leg p integrated here (``plant_step``): substeps steps of dt s per control period."""
+    def step(state, tau):
+        def substep(s, _):
+            q, qd, qdd = plant_step(p, s[0], s[1], tau, dt, method, effects, unroll)
+            return (q, qd), qdd
+        state, qdds = jax.lax.scan(substep, state, None, length=substeps)
+        return state, qdds[0]
+    return Plant(step)

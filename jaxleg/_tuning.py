@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import _closed_loop, _controllers, _linalg, _perturb, _xla
+from jaxleg import _closed_loop, _controllers, _linalg, _perturb, _truth, _xla
 from jaxleg._closed_loop import LoopConfig, LoopSettings
 from jaxleg._params import LegParams
 from jaxleg._trajectories import MultiSine
@@ -102,8 +102,10 @@ def loss(tunable: Tunable, config: TuneConfig, p_nom: LegParams, reference: Mult
     if config.loss != "error":
         raise ValueError(f"TuneConfig.loss = {config.loss!r}; expected one of {LOSSES}")
 
+    setup = _closed_loop.make_setup(config.loop, p_nom)
+
     def one(p, key):
-        log = _closed_loop.rollout(config.loop, p, p_nom, ref, run_settings, key)
+        log = _closed_loop.rollout(config.loop, p, setup, ref, run_settings, key)
         final = jnp.maximum(log.rel_error[-1], jnp.finfo(log.rel_error.dtype).tiny)
         return jnp.log10(final), jnp.mean((log.q - log.q_ref) ** 2), log.tau
     log_error, tracking, tau = jax.vmap(one)(legs, keys)
@@ -117,7 +119,7 @@ def information_loss(config: TuneConfig, p_nom: LegParams, reference: MultiSine)
     samples = _reference_samples(config, reference)
     y = jax.vmap(lambda r: _controllers.regressor(model, r.q, r.qd, r.qdd))(samples)
     info = _linalg.einsum("kmi,kmj->ij", y, y) / y.shape[0]
-    projector = _closed_loop._truth(model).projector
+    projector = _truth.make_truth(model).projector
     rank = jnp.round(jnp.trace(projector))
     # eigenvalues of the information restricted to the identifiable subspace: the rest are
     # pushed to 1 (log 0) by adding the null-space projector

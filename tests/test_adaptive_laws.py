@@ -94,7 +94,7 @@ def test_normalised_gradient_never_moves_away_from_the_truth_on_exact_data():
     truth = jnp.asarray(np.random.default_rng(7).uniform(0.5, 1.5, 5))
     gamma, r = 3.0, 0.5
     est = jaxleg.gradient_estimator(p0=gamma, noise=r)
-    _, thetas = jax.lax.scan(lambda s, yt: (est.update(s, *yt),) * 2, est.init(jnp.ones(5)), (y, y @ truth))
+    _, thetas = jax.lax.scan(lambda s, yt: (est.update(s, jaxleg.Measurement(*yt)),) * 2, est.init(jnp.ones(5)), (y, y @ truth))
     theta = np.concatenate([np.ones((1, 5)), np.asarray(thetas.theta_hat)])
     v = np.sum((theta - np.asarray(truth)) ** 2, axis=1) / gamma
     e = np.einsum("kmn,kn->km", np.asarray(y), theta[:-1] - np.asarray(truth))
@@ -109,10 +109,12 @@ def test_composite_is_rls_plus_the_tracking_step():
     tau, error = jnp.asarray(rng.normal(size=4)), jnp.asarray(rng.normal(size=4))
     comp, rls = jaxleg.composite(p0=2.0), jaxleg.rls_sqrt(p0=2.0)
     theta0 = jnp.ones(5)
-    after = comp.update(comp.init(theta0), jnp.concatenate([w, y_sl]), jnp.concatenate([tau, error]))
-    pair = rls.update(rls.init(theta0), w, tau)
+    dt = 0.01
+    measurement = jaxleg.Measurement(w, tau, y_sl, error / dt, dt)
+    after = comp.update(comp.init(theta0), measurement)
+    pair = rls.update(rls.init(theta0), measurement)  # the pair estimator reads the pair alone
     np.testing.assert_allclose(after.theta_hat, pair.theta_hat - rls.covariance(pair) @ y_sl.T @ error, rtol=1e-12)
-    only_pair = comp.update(comp.init(theta0), jnp.concatenate([w, y_sl]), jnp.concatenate([tau, 0 * error]))
+    only_pair = comp.update(comp.init(theta0), measurement._replace(sliding=0 * error))
     np.testing.assert_allclose(only_pair.theta_hat, pair.theta_hat, rtol=1e-12)
 
 

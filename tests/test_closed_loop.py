@@ -172,3 +172,44 @@ def test_sensor_bias_biases_the_estimate_but_not_the_motion():
     b = jaxleg.rollout(config, p_true, P_NOM, ref, biased, key)
     assert a.rel_error[-1] < 1e-4 and b.rel_error[-1] > 1e-2
     np.testing.assert_allclose(b.q[:2], a.q[:2])  # row 1: after the first hold, under the same torque
+
+
+def test_a_setup_built_once_gives_the_same_run_and_a_mismatched_one_is_refused():
+    config = jaxleg.LoopConfig(n_steps=100).validate()
+    settings = jaxleg.LoopSettings.default(p0=1e4)
+    setup = jaxleg.make_setup(config, P_NOM)
+    shared = jaxleg.rollout(config, P_TRUE, setup, REF, settings, KEY)
+    built = jaxleg.rollout(config, P_TRUE, P_NOM, REF, settings, KEY)
+    np.testing.assert_allclose(shared.theta_hat, built.theta_hat, rtol=1e-12)
+    np.testing.assert_allclose(shared.rel_error, built.rel_error, rtol=1e-9, atol=1e-15)
+    assert setup.theta_nom.shape == (5,) and setup.truth.projector.shape == (5, 5)
+    np.testing.assert_allclose(setup.truth.projector @ setup.truth.projector, setup.truth.projector, atol=1e-12)
+    with pytest.raises(ValueError, match="setup: theta_nom of 5 parameters.*expected 20 and 20 for params = 'inertial'"):
+        jaxleg.rollout(config._replace(params="inertial"), P_TRUE, setup, REF, settings, KEY)
+
+
+def test_controllers_are_factories_and_ctc_without_compensation_is_the_lagrangian_law():
+    q, qd = jnp.array([0.1, -0.3, 0.2, 0.5]), jnp.array([0.4, 0.1, -0.2, 0.3])
+    model, gains, t = jaxleg.make_model("com", P_NOM), jaxleg.Gains.default(), 0.37
+    theta = jaxleg.nominal_theta("com", P_NOM)
+    ref = REF(t)
+    v = ref.qdd + gains.kd * (ref.qd - qd) + gains.kp * (ref.q - q)
+    tau = jaxleg.ctc(hold_compensation=False).torque(model, theta, gains, q, qd, REF, t, 0.01)
+    np.testing.assert_allclose(tau, jaxleg.inverse_dynamics(P_NOM, q, qd, v), rtol=1e-10)  # the Lagrangian's M, C, G
+    held = jaxleg.make_controller("ctc").torque(model, theta, gains, q, qd, REF, t, 0.01)
+    assert float(jnp.max(jnp.abs(held - tau))) > 1e-3  # the mid-hold evaluation differs
+    limited = gains._replace(torque_limit=jnp.full(4, 0.5))
+    assert float(jnp.max(jnp.abs(jaxleg.ctc().torque(model, theta, limited, q, qd, REF, t, 0.01)))) <= 0.5
+    with pytest.raises(ValueError, match="'pd-gravity' with inertia = None"):
+        jaxleg.make_controller("pd-gravity")
+    with pytest.raises(ValueError, match="controller = 'pid'"):
+        jaxleg.make_controller("pid")
+
+
+def test_config_errors_carry_their_field():
+    with pytest.raises(jaxleg.ConfigError, match="LoopConfig.estimator = 'ekf'") as error:
+        jaxleg.LoopConfig(estimator="ekf").validate()
+    assert error.value.field == "LoopConfig.estimator" and isinstance(error.value, ValueError)
+    with pytest.raises(jaxleg.ConfigError) as error:
+        jaxleg.LoopConfig(estimator="rls-physical").validate()
+    assert error.value.field == "LoopConfig.estimator"

@@ -25,7 +25,7 @@ def test_rls_equals_regularised_batch_least_squares(name):
     p0, r = 3.0, 0.5
     est = jaxleg.make_estimator(name, p0=p0, noise=r)
     theta0 = jnp.full(5, 0.9)
-    state = jax.lax.scan(lambda s, yt: (est.update(s, *yt), None), est.init(theta0), (y, tau))[0]
+    state = jax.lax.scan(lambda s, yt: (est.update(s, jaxleg.Measurement(*yt)), None), est.init(theta0), (y, tau))[0]
     # oracle: argmin |theta - theta0|^2 / p0 + sum |tau - Y theta|^2 / r, solved in one go
     a = np.eye(5) / p0 + np.einsum("kij,kil->jl", y, y) / r
     b = np.asarray(theta0) / p0 + np.einsum("kij,ki->j", y, tau) / r
@@ -38,7 +38,7 @@ def test_forgetting_weights_old_data_down(name):
     y, tau, _ = _leg_regressors(40, 1)
     lam, p0 = 0.9, 2.0
     est = jaxleg.make_estimator(name, p0=p0, forgetting=lam)
-    state = jax.lax.scan(lambda s, yt: (est.update(s, *yt), None), est.init(jnp.zeros(5)), (y, tau + 0.1))[0]
+    state = jax.lax.scan(lambda s, yt: (est.update(s, jaxleg.Measurement(*yt)), None), est.init(jnp.zeros(5)), (y, tau + 0.1))[0]
     k = len(y)
     w = lam ** np.arange(k - 1, -1, -1)  # weight of measurement i after the last update
     a = lam**k * np.eye(5) / p0 + np.einsum("k,kij,kil->jl", w, y, y)
@@ -55,7 +55,7 @@ def test_sqrt_rls_stays_definite_in_float32_over_1e5_updates():
 
     @jax.jit
     def run(y, tau):
-        return jax.lax.scan(lambda s, yt: (est.update(s, *yt), None), est.init(jnp.ones(5, jnp.float32)), (y, tau))[0]
+        return jax.lax.scan(lambda s, yt: (est.update(s, jaxleg.Measurement(*yt)), None), est.init(jnp.ones(5, jnp.float32)), (y, tau))[0]
     state = run(y, tau)
     p = np.asarray(est.covariance(state), np.float64)
     assert state.theta_hat.dtype == jnp.float32 and int(state.count) == n
@@ -69,6 +69,21 @@ def test_covariance_cap_bounds_windup():
     y, tau, _ = _leg_regressors(20, 3, params="inertial")  # rank deficient: P winds up in the null space
     for name in jaxleg.RLS_ESTIMATORS:
         est = jaxleg.make_estimator(name, p0=1.0, forgetting=0.9, max_trace=50.0)
-        state = jax.lax.scan(lambda s, yt: (est.update(s, *yt), None), est.init(jnp.zeros(20)),
+        state = jax.lax.scan(lambda s, yt: (est.update(s, jaxleg.Measurement(*yt)), None), est.init(jnp.zeros(20)),
                              (jnp.tile(y, (20, 1, 1)), jnp.tile(tau, (20, 1))))[0]
         assert float(jnp.trace(est.covariance(state))) <= 50.0 * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("name", jaxleg.ESTIMATORS)
+def test_every_estimator_names_the_measurement_field_it_lacks(name):
+    est = jaxleg.make_estimator(name)
+    state = est.init(jnp.ones(20 if name == "rls-physical" else 5))
+    y, tau = jnp.ones((4, state.theta_hat.shape[0])), jnp.ones(4)
+    tracking = name in jaxleg.TRACKING_ESTIMATORS
+    missing = jaxleg.Measurement(None, tau, y, tau, 0.01) if name == "composite" else (
+        jaxleg.Measurement(y, tau) if tracking else jaxleg.Measurement(tracking_regressor=y, sliding=tau, dt=0.01))
+    field = "regressor" if name == "composite" else ("tracking_regressor" if tracking else "regressor")
+    with pytest.raises(ValueError, match=f"Measurement.{field} = None; expected an array for the estimator '{name}'"):
+        est.update(state, missing)
+    full = est.update(state, jaxleg.Measurement(y, tau, y, tau, 0.01))  # every field: each reads its own
+    assert type(full) is type(state) and int(full.count) == 1

@@ -119,3 +119,21 @@ def test_mjx_model_with_effects_matches_mujocos_constants_and_jax_plant(base):
     np.testing.assert_allclose(on_mjx.theta_hat, on_jax.theta_hat, rtol=1e-7, atol=1e-9)
     clean = jaxleg.rollout(config, leg, P_NOM, ref, settings._replace(effects=jaxleg.PlantEffects.none()), key)
     assert np.abs(np.asarray(clean.q) - np.asarray(on_jax.q)).max() > 1e-3  # the effects act
+
+
+def test_both_plants_step_one_control_period_alike(base):
+    """The one plant interface: jaxleg's RK4 and MJX's, 10 substeps of 1 ms under one held torque."""
+    from mujoco import mjx
+    config = jaxleg.LoopConfig()
+    leg = P_NOM.replace(com=P_NOM.com.at[:, 2].multiply(0.8))
+    state = (jnp.array([0.2, -0.4, 0.3, 0.9]), jnp.array([0.5, -0.2, 0.1, 0.3]))
+    tau = jnp.array([0.3, 2.0, -0.5, 1.0])
+    plants = (jaxleg.jax_plant(leg, config.plant_dt, config.substeps),
+              jaxleg.mjx_plant(jaxleg.mjx_leg_model(base, leg), mjx.make_data(base), config.substeps))
+    (q_a, qd_a), qdd_a = jax.jit(plants[0].step)(state, tau)
+    (q_b, qd_b), qdd_b = jax.jit(plants[1].step)(state, tau)
+    assert float(jnp.max(jnp.abs(q_a - state[0]))) > 1e-3  # it moved
+    np.testing.assert_allclose(q_a, q_b, atol=1e-10)
+    np.testing.assert_allclose(qd_a, qd_b, atol=1e-8)
+    np.testing.assert_allclose(qdd_a, qdd_b, rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(qdd_a, jaxleg.forward_dynamics(leg, *state, tau), rtol=1e-8)  # at the start

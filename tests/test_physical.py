@@ -92,7 +92,7 @@ def test_physical_estimator_is_always_physical_and_approaches_the_truth(noise):
     start = jax.tree.map(lambda x: x[0], jaxleg.perturb(jax.random.key(1), p, 1, com_spread=0.3, mass_spread=0.3,
                                                         inertia_spread=0.3))
     est = jaxleg.rls_physical(p0=1.0)
-    _, states = jax.lax.scan(lambda s, yt: (est.update(s, *yt),) * 2, est.init(jaxleg.inertial_parameters(start)),
+    _, states = jax.lax.scan(lambda s, yt: (est.update(s, jaxleg.Measurement(*yt)),) * 2, est.init(jaxleg.inertial_parameters(start)),
                              (y, tau))
     assert bool(jnp.all(jaxleg.is_physical(states.theta_hat)))
     if noise == 0.0:  # the torques it predicts at other states approach the true leg's (slowly: the early
@@ -102,7 +102,7 @@ def test_physical_estimator_is_always_physical_and_approaches_the_truth(noise):
         assert error(-1) < 2e-3 and error(-1) < 0.8 * error(50) and error(50) < 0.2 * error(0)
     else:  # plain RLS on the same data leaves the physical legs
         plain = jaxleg.rls_sqrt(p0=1.0)
-        _, plain_states = jax.lax.scan(lambda s, yt: (plain.update(s, *yt),) * 2,
+        _, plain_states = jax.lax.scan(lambda s, yt: (plain.update(s, jaxleg.Measurement(*yt)),) * 2,
                                        plain.init(jaxleg.inertial_parameters(start)), (y, tau))
         assert not bool(jnp.all(jaxleg.is_physical(plain_states.theta_hat)))
 

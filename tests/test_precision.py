@@ -104,8 +104,10 @@ def test_monte_carlo_programs_and_statistics_in_float32_use_full_precision_produ
     config = _monte_carlo.MonteCarloConfig(loop=jaxleg.LoopConfig(n_steps=20), trajectory="multisine", legs=4,
                                            spread=0.2, forgetting=1.0, tol=0.05, chunk=4, dtype="float32", seed=0,
                                            mass_spread=0.1, kernel=kernel, hold=10)
-    shared = _monte_carlo._Shared(P_NOM, REF, jaxleg.LoopSettings.default(F32))
+    shared = _monte_carlo._shared(config.loop, P_NOM, REF, jaxleg.LoopSettings.default(F32))
     programs, _ = _monte_carlo._programs(config, shared, None)
+    setup = jax.make_jaxpr(jaxleg.make_setup, static_argnums=0)(config.loop, P_NOM)  # computed once, before the programs
+    assert low_precision_products(setup.jaxpr) == []
     legs = jaxleg.perturb(jax.random.key(0), P_NOM, 4, com_spread=0.2)
     keys = jax.vmap(lambda n: jax.random.fold_in(jax.random.key(0), n))(jnp.arange(4))
     init = jax.make_jaxpr(programs.init)(shared, legs, keys)
@@ -124,14 +126,14 @@ def _tf32(x):
 def test_tf32_rounding_would_spoil_the_truth_and_full_float32_does_not():
     # why the products above must be HIGHEST: the 5-parameter truth of 4 096 legs whose masses and inertias
     # are off too, in float32 at full precision and with every product's operands rounded to TF32, against float64
-    from jaxleg import _closed_loop, _controllers, _inertia
+    from jaxleg import _controllers, _inertia
     p64 = jaxleg.LegParams.default()
     legs64 = jaxleg.perturb(jax.random.key(0), p64, 4096, com_spread=0.2, mass_spread=0.1, inertia_spread=0.2)
     as32 = lambda tree: jax.tree.map(lambda x: x.astype(F32), tree)
 
     def truths(p, legs, matmul):
         model = _controllers.make_model("com", p)
-        truth = _closed_loop._truth(model)
+        truth = jaxleg.make_truth(model)
         ym = matmul(truth.stacked, model.basis)
         u, s, vt = jnp.linalg.svd(ym, full_matrices=False)
         keep = s > max(ym.shape) * jnp.finfo(ym.dtype).eps * s[0] * 10.0

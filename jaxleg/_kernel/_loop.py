@@ -7,13 +7,14 @@ import jax.numpy as jnp
 
 from jaxleg import _xla
 # The step's internals: this module is the closed loop's second driver, beside rollout_segment's scan.
-from jaxleg._closed_loop import (Log, LoopConfig, LoopSettings, LoopState, _estimator, _known_zero, _leg_setup, _setup,
-                                 _step_function, _truth)
+from jaxleg._closed_loop import (Log, LoopConfig, LoopSettings, LoopState, Setup, _leg, _step_function, as_setup,
+                                 make_setup)
 from jaxleg._kernel._leg_map import leg_map
+from jaxleg._measurement import known_zero
 from jaxleg._params import LegParams
 
 
-def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams, reference, settings: LoopSettings,
+def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup, reference, settings: LoopSettings,
                  state: LoopState, k0, *, block: int = 128, interpret: bool = False) -> tuple[LoopState, Log]:
     """``rollout_segment`` for a batch of legs, each control step a few Pallas kernels (``jaxleg.leg_map``).
 
@@ -21,29 +22,28 @@ def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams, refere
     than block and a power of 2); so does the returned Log, whose fields t, qd,
     qdd, tau, trace_p and pred_error are left empty (). p_nom, reference and
     settings are shared by all legs and must be concrete: they are folded into
-    the kernel's code, so a new value compiles a new kernel. Only the "jax" plant,
+    the kernel's code, so a new value compiles a new kernel. p_nom may be its
+    ``Setup``, as in ``rollout``. Only the "jax" plant,
     and no measurement noise (the kernel draws no random numbers); the Monte
     Carlo's ``--kernel pallas``. ``interpret`` runs the kernel in Pallas'
     interpreter (CPU tests).
     """
     if config.plant != "jax":
         raise ValueError(f"config.plant = {config.plant!r}; expected 'jax' for rollout_legs")
-    if not (_known_zero(settings.q_noise) and _known_zero(settings.qd_noise)):
+    if not (known_zero(settings.q_noise) and known_zero(settings.qd_noise)):
         raise ValueError(f"settings.q_noise = {settings.q_noise}, qd_noise = {settings.qd_noise}; expected "
                          "concrete zeros for rollout_legs (it draws no random numbers)")
     if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((p_nom, reference, settings))):
         raise ValueError("p_nom, reference and settings: expected concrete arrays for rollout_legs, not traced ones "
                          "(close over them instead of passing them into jit)")
-    # One program compiled and run now (op by op it compiled some 160 small ones); the kernels fold its results in.
-    arrays = jax.jit(lambda: _setup(config, p_nom, p_nom, reference, settings, None)._replace(estimator=()))
-    shared = arrays.lower().compile(_xla.compiler_options())()._replace(estimator=_estimator(config, settings))
-    # The legs' parameters come from the fit computed in the program, as rollout_segment's do, so that both
-    # paths round alike (shared.truth, computed before the program, differs in the last bits).
-    truth = _truth(shared.model)
-    per_leg = jax.vmap(lambda p: _leg_setup(config, shared.model, truth, p, settings))(p_true)
+    if isinstance(p_nom, Setup):
+        setup = as_setup(config, p_nom)
+    else:  # one program compiled and run now (op by op it compiled some 160 small ones); the kernels fold it in
+        setup = jax.jit(make_setup, static_argnums=0).lower(config, p_nom).compile(_xla.compiler_options())(p_nom)
+    per_leg = jax.vmap(lambda p: _leg(config, setup, p, settings))(p_true)
 
     def one(k, p, leg, st):
-        st, row = _step_function(config, p, p_nom, reference, settings, None, shared._replace(**leg))(st, k)
+        st, row = _step_function(config, setup, leg, p, reference, settings, None)(st, k)
         return st, row._replace(t=(), qd=(), qdd=(), tau=(), trace_p=(), pred_error=())
 
     legs = p_true.mass.shape[0]

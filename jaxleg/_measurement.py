@@ -1,0 +1,118 @@
+"""What the estimator sees: the measured state, and the regression pair (Y, tau) of one control step.
+
+Three ways to form the pair without the plant's true acceleration at hand or with it:
+
+* "true": Y(q, qd, qdd) at the measured state with the plant's true acceleration
+  at the step's start (the ideal sensor);
+* "difference": Y at the hold's mid-point with qdd the difference of measured
+  velocities over the period;
+* "filtered": no acceleration at all. With the momentum regressor Y_p (p = Y_p theta)
+  and the momentum-free one Y_n (tau = d/dt(Y_p theta) + Y_n theta), both sides
+  low-passed by a / (s + a): tau_f = [a (Y_p - Y_p,f) + Y_n,f] theta.
+
+Optional friction columns (``friction_velocity`` not None) append, per joint,
+viscous qd_j, Coulomb tanh(qd_j / v) and a constant offset to Y.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxleg import _controllers, _inertia, _linalg, _newton_euler, _regressors
+from jaxleg._controllers import Model
+
+ACCELERATIONS = ("true", "difference", "filtered")
+# Per joint j, b_j qd_j + f_j tanh(qd_j / v) + o_j appended to the regressor, with the plant's own smoothing
+# speed v (PlantEffects.friction_velocity); o_j absorbs a torque-sensor bias.
+FRICTION_COLUMNS = 12  # b_1..b_4 (N m s/rad), f_1..f_4 (N m), o_1..o_4 (N m)
+
+
+class FilterState(NamedTuple):
+    """The "filtered" mode's low-passed signals and the previous sample's regressors (n columns incl. friction)."""
+
+    torque: jax.Array  # (4,) N m, tau_f
+    momentum: jax.Array  # (4, n) Y_p,f
+    free: jax.Array  # (4, n) Y_n,f
+    momentum_prev: jax.Array  # (4, n) Y_p at the previous sample
+    free_prev: jax.Array  # (4, n) Y_n at the previous sample
+
+
+def known_zero(x) -> bool:
+    """x is a concrete array of zeros (not a tracer): work it would scale can be skipped, exactly."""
+    return not isinstance(x, jax.core.Tracer) and not np.any(np.asarray(x))
+
+
+def measure(q_noise, qd_noise, key: jax.Array, k, q, qd):
+    """The state q, qd (4,) as measured after control step k - 1: Gaussian noise of std q_noise (rad) and
+    qd_noise (rad/s), keyed by key and k (so any split of a run into segments draws the same)."""
+    if known_zero(q_noise) and known_zero(qd_noise):
+        return q, qd
+    kq, kqd = jax.random.split(jax.random.fold_in(key, k))
+    return (q + q_noise * jax.random.normal(kq, q.shape, q.dtype),
+            qd + qd_noise * jax.random.normal(kqd, qd.shape, qd.dtype))
+
+
+def friction_columns(friction_velocity, qd, offset: bool = True) -> jax.Array:
+    """(4, FRICTION_COLUMNS) [diag(qd), diag(tanh(qd / v)), I] (the offset's I zero where offset is False),
+    or (4, 0) where friction_velocity (v, rad/s) is None."""
+    if friction_velocity is None:
+        return jnp.zeros((4, 0), qd.dtype)
+    eye = jnp.eye(4, dtype=qd.dtype)
+    return jnp.concatenate([_regressors.friction_regressor(qd, friction_velocity), eye if offset else 0.0 * eye],
+                           axis=1)
+
+
+def with_friction(friction_velocity, y, qd) -> jax.Array:
+    """The regressor y (4, n) with the friction columns at velocity qd appended."""
+    return jnp.concatenate([y, friction_columns(friction_velocity, qd)], axis=1)
+
+
+def filter_regressors(model: Model, friction_velocity, q, qd) -> tuple[jax.Array, jax.Array]:
+    """Momentum regressor Y_p and momentum-free regressor Y_n, each (4, n [+ FRICTION_COLUMNS]).
+
+    Friction and offset need no acceleration: their columns join Y_n (and zeros Y_p).
+    """
+    p = model.p_nom
+    zero = jnp.zeros(_inertia.N_INERTIAL, q.dtype)
+    yp = jax.jacfwd(lambda pi: _newton_euler.momentum_pi(p, pi, q, qd))(zero)
+    yn = jax.jacfwd(lambda pi: _newton_euler.momentum_free_torque_pi(p, pi, q, qd))(zero)
+    yp, yn = _linalg.matmul(yp, model.basis), _linalg.matmul(yn, model.basis)
+    extra = friction_columns(friction_velocity, qd)
+    return jnp.concatenate([yp, jnp.zeros_like(extra)], axis=1), jnp.concatenate([yn, extra], axis=1)
+
+
+def initial_filter(mode: str, model: Model, friction_velocity, q, qd) -> FilterState | tuple:
+    """The filter's state at the first measured state q, qd: zero torque, the regressors there; () unless "filtered"."""
+    if mode != "filtered":
+        return ()
+    yp, yn = filter_regressors(model, friction_velocity, q, qd)
+    return FilterState(jnp.zeros(4, q.dtype), yp, jnp.zeros_like(yn), yp, yn)
+
+
+def regression_pair(mode: str, model: Model, friction_velocity, bandwidth, dt, filt, before, after, qdd_true,
+                    tau) -> tuple[jax.Array, jax.Array, FilterState | tuple]:
+    """The pair (Y (4, n [+ FRICTION_COLUMNS]), tau (4,) N m) of one control period, and the filter's next state.
+
+    before, after: the measured (q, qd) at the period's start and end; qdd_true (4,)
+    the plant's acceleration at its start (mode "true" only); tau the measured
+    torque held over it; bandwidth a (rad/s) of "filtered"; dt the period (s).
+    """
+    (q0, qd0), (q1, qd1) = before, after
+    if mode == "true":
+        return with_friction(friction_velocity, _controllers.regressor(model, q0, qd0, qdd_true), qd0), tau, filt
+    if mode == "difference":
+        mid_q, mid_qd = 0.5 * (q0 + q1), 0.5 * (qd0 + qd1)
+        y = _controllers.regressor(model, mid_q, mid_qd, (qd1 - qd0) / dt)
+        return with_friction(friction_velocity, y, mid_qd), tau, filt
+    if mode != "filtered":
+        raise ValueError(f"accel = {mode!r}; expected one of {ACCELERATIONS}")
+    beta = jnp.exp(-bandwidth * dt)
+    yp, yn = filter_regressors(model, friction_velocity, q1, qd1)
+    tau_f = beta * filt.torque + (1.0 - beta) * tau
+    yp_f = beta * filt.momentum + (1.0 - beta) * 0.5 * (filt.momentum_prev + yp)
+    yn_f = beta * filt.free + (1.0 - beta) * 0.5 * (filt.free_prev + yn)
+    return bandwidth * (yp - yp_f) + yn_f, tau_f, FilterState(tau_f, yp_f, yn_f, yp, yn)

@@ -1,0 +1,79 @@
+"""The plant's parameters in the model's parametrisation, and the combinations the torques identify.
+
+The model's parameters theta (n,) map to inertial parameters by pi = basis theta.
+Torques see only some combinations of theta (the identifiable subspace, from the
+stacked regressor at fixed random states); estimates are compared with the
+plant's parameters on those combinations alone. Under the paper's 5-parameter
+CoM parametrisation a plant whose masses or inertias differ from the nominal
+leg's has no exact theta: its "truth" is then the least-squares theta whose
+torques best match its own at the same states.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxleg import _inertia, _linalg, _newton_euler, _regressors
+from jaxleg._controllers import Model
+from jaxleg._params import LegParams
+
+N_FIT_STATES = 32  # random states whose stacked regressor defines identifiability and fitted truths
+_FIT_SEED = 20240601
+
+
+@functools.cache
+def _fit_states() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The fixed fit states (q, qd, qdd), each (N_FIT_STATES, 4) float64, in ``random_states``' ranges
+    but drawn by NumPy: constants, so no PRNG is compiled into the loop."""
+    rng = np.random.default_rng(_FIT_SEED)
+    limit = np.array([np.pi, _regressors.Q_Y_MAX, np.pi, np.pi])
+    shape = (N_FIT_STATES, 4)
+    return (rng.uniform(-1, 1, shape) * limit, rng.uniform(-_regressors.QD_MAX, _regressors.QD_MAX, shape),
+            rng.uniform(-_regressors.QDD_MAX, _regressors.QDD_MAX, shape))
+
+
+class Truth(NamedTuple):
+    """The model's identifiable combinations and its least-squares fit of any leg."""
+
+    projector: jax.Array  # (n, n) onto the identifiable combinations of theta
+    stacked: jax.Array  # (4 N_FIT_STATES, 20) the inertial regressor stacked over the fit states
+    pinv: jax.Array  # (n, 4 N_FIT_STATES) pseudo-inverse of the same under the model's parametrisation
+
+
+def make_truth(model: Model) -> Truth:
+    """The projector and the fit of ``model`` (its nominal leg's lengths and gravity, its basis)."""
+    q, qd, qdd = (jnp.asarray(x, model.p_nom.mass.dtype) for x in _fit_states())
+    y = jax.vmap(_newton_euler.inertial_regressor_ne, (None, 0, 0, 0))(model.p_nom, q, qd, qdd)
+    y = y.reshape(-1, _inertia.N_INERTIAL)
+    ym = _linalg.matmul(y, model.basis)
+    u, s, vt = jnp.linalg.svd(ym, full_matrices=False)
+    keep = s > max(ym.shape) * jnp.finfo(ym.dtype).eps * s[0] * 10.0
+    basis = vt * keep[:, None]
+    pinv = _linalg.matmul(vt.T * jnp.where(keep, 1.0 / jnp.where(keep, s, 1.0), 0.0), u.T)
+    return Truth(_linalg.matmul(basis.T, basis), y, pinv)
+
+
+def true_theta(config, model: Model, p: LegParams, truth: Truth | None = None) -> jax.Array:
+    """The plant p's parameters under the model's parametrisation ``config.params``, (n,).
+
+    "inertial": inertial_parameters(p). "com": the least-squares theta whose
+    torques best match p's over fixed random states; exactly
+    com_parameters(p) / com_parameters(p_nom) when p differs from the nominal
+    leg only in its CoM distances. ``truth``: ``make_truth(model)``, computed here if None.
+    """
+    if config.params == "inertial":
+        return _inertia.inertial_parameters(p)
+    truth = make_truth(model) if truth is None else truth
+    return _linalg.matmul(truth.pinv, _linalg.matmul(truth.stacked, _inertia.inertial_parameters(p)))
+
+
+def relative_error(projector, theta_hat, theta_true):
+    """|P (theta_hat - theta_true)| / |P theta_true|, P (n, n) onto the identifiable combinations; (...,)."""
+    project = lambda x: jnp.sum(projector * x[..., None, :], axis=-1)  # elementwise: no matrix product
+    return (jnp.linalg.norm(project(theta_hat - theta_true), axis=-1)
+            / jnp.linalg.norm(project(theta_true), axis=-1))
