@@ -54,7 +54,7 @@ default_steady_s = median_time(lambda: jax.block_until_ready(compiled_default(p_
 
 # --- the same controller + RLS driving MuJoCo C -------------------------------------------------
 model_nom = jaxleg.make_model("com", p_nom)
-estimator = jaxleg.rls_sqrt(p0=settings.p0)
+estimator = jaxleg.rls_sqrt(p0=settings.estimator.p0)
 controller = jaxleg.ctc(hold_compensation=True)
 
 

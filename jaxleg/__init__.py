@@ -7,6 +7,9 @@ from jaxleg._closed_loop import Log as Log
 from jaxleg._closed_loop import LoopState as LoopState
 from jaxleg._closed_loop import LoopConfig as LoopConfig
 from jaxleg._closed_loop import LoopSettings as LoopSettings
+from jaxleg._closed_loop import EstimatorSettings as EstimatorSettings
+from jaxleg._closed_loop import ScenarioSettings as ScenarioSettings
+from jaxleg._closed_loop import SensorSettings as SensorSettings
 from jaxleg._closed_loop import PLANTS as PLANTS
 from jaxleg._inertia import attach_payload as attach_payload
 from jaxleg._closed_loop import Setup as Setup
@@ -173,6 +176,7 @@ __all__ = [
     "default_quintic",
     "Estimator",
     "ESTIMATORS",
+    "EstimatorSettings",
     "FilterState",
     "Fit",
     "FolderError",
@@ -229,8 +233,8 @@ __all__ = [
     "model_regressor",
     "monte_carlo_summary",
     "MonteCarloConfig",
-    "multisine",
     "MultiSine",
+    "multisine",
     "nominal_theta",
     "offline_least_squares",
     "PAIR_ESTIMATORS",
@@ -244,14 +248,14 @@ __all__ = [
     "PlantEffects",
     "PLANTS",
     "potential_energy",
-    "Preset",
     "preset",
+    "Preset",
     "PRESETS",
     "project_physical",
     "pseudo_inertia",
     "quantile_interval",
-    "Quintic",
     "quintic",
+    "Quintic",
     "random_states",
     "Reference",
     "relative_error",
@@ -268,9 +272,11 @@ __all__ = [
     "scenario",
     "Scenario",
     "SCENARIOS",
+    "ScenarioSettings",
     "SENSITIVITY",
     "SENSITIVITY_TABLE_HEADER",
     "SensitivityCell",
+    "SensorSettings",
     "Setup",
     "slotine_li",
     "slotine_li_control",

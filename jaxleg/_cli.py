@@ -591,7 +591,7 @@ def tune(args) -> dict:
         folder = args.out / f"heldout_{name}"
         shutil.rmtree(folder, ignore_errors=True)  # the settings change from run to run: start afresh
         mc = _monte_carlo_config(jaxleg, args, args.heldout, args.heldout, args.tol, eval_steps, label, args.seed + 1)
-        mc = mc._replace(forgetting=float(settings.forgetting))
+        mc = mc._replace(forgetting=float(settings.estimator.forgetting))
         stats, _ = _run("tune", _monte_carlo.run_monte_carlo, mc, p_nom, ref, settings, folder, progress=False)
         table = _monte_carlo.summary_of_table(_monte_carlo.leg_table(stats), mc)
         heldout[name] = {"converged_fraction": table["converged_fraction"],
@@ -604,7 +604,7 @@ def tune(args) -> dict:
     as_list = lambda x: np.asarray(x).tolist()
     describe = lambda ref, st: {"sin_coef": as_list(ref.sin_coef), "cos_coef": as_list(ref.cos_coef),
                                 "kp": as_list(st.gains.kp), "kd": as_list(st.gains.kd),
-                                "forgetting": float(st.forgetting), "p0": float(st.p0)}
+                                "forgetting": float(st.estimator.forgetting), "p0": float(st.estimator.p0)}
     summary = {
         "config": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()},
         "scenario": args.scenario,

@@ -77,32 +77,73 @@ class LoopConfig(NamedTuple):
         return self.control_dt / self.substeps
 
 
-class LoopSettings(NamedTuple):
-    """Traced settings of a closed-loop run: new values reuse the compiled program."""
+class EstimatorSettings(NamedTuple):
+    """The estimator's hyperparameters (each estimator reads those it has; see jaxleg.ESTIMATORS)."""
 
-    gains: Gains
     forgetting: jax.Array  # () lambda in (0, 1]
     noise_weight: jax.Array  # () r > 0
     p0: jax.Array  # () initial covariance scale
     max_trace: jax.Array  # () cap on trace(P); inf for none
-    filter_bandwidth: jax.Array  # () rad/s, the "filtered" mode's low-pass a/(s + a)
+
+
+class SensorSettings(NamedTuple):
+    """What the measurement adds: noise on the measured state, the "filtered" mode's low-pass."""
+
     q_noise: jax.Array  # () rad, std of the position measurement noise
     qd_noise: jax.Array  # () rad/s, std of the velocity measurement noise
+    filter_bandwidth: jax.Array  # () rad/s, the "filtered" mode's low-pass a/(s + a)
+
+
+class ScenarioSettings(NamedTuple):
+    """What happens to the leg during the run."""
+
     payload_mass: jax.Array  # () kg, a point mass grasped at the tip ...
     payload_time: jax.Array  # () s ... from this time on (inf: never)
-    speed_limit: jax.Array  # () rad/s; a joint faster than this marks the leg diverged
+
+
+_GROUPS = {"estimator": EstimatorSettings, "sensor": SensorSettings, "scenario": ScenarioSettings}
+_FLAT = {field: group for group, kind in _GROUPS.items() for field in kind._fields}
+
+
+class LoopSettings(NamedTuple):
+    """Traced settings of a closed-loop run, grouped by meaning: new values reuse the compiled program."""
+
+    gains: Gains
+    estimator: EstimatorSettings
+    sensor: SensorSettings
+    scenario: ScenarioSettings
     effects: PlantEffects  # damping, friction, armature, torque-sensor bias: the plant's alone
+    speed_limit: jax.Array  # () rad/s; a joint faster than this marks the leg diverged
 
     @classmethod
     def default(cls, dtype=None, **overrides) -> "LoopSettings":
-        """No forgetting, r = 1, p0 = 1, no cap, a = 20 rad/s, no noise, no payload, 50 rad/s, no effects."""
+        """No forgetting, r = 1, p0 = 1, no cap, no noise, a = 20 rad/s, no payload, no effects, 50 rad/s.
+
+        overrides as in ``replace``, scalars taken in dtype.
+        """
         f = lambda x: jnp.asarray(x, dtype)
-        values = dict(gains=Gains.default(dtype), forgetting=f(1.0), noise_weight=f(1.0), p0=f(1.0),
-                      max_trace=f(jnp.inf), filter_bandwidth=f(20.0), q_noise=f(0.0), qd_noise=f(0.0),
-                      payload_mass=f(0.0), payload_time=f(jnp.inf), speed_limit=f(50.0),
-                      effects=PlantEffects.none(dtype))
-        values.update({k: v if k in ("gains", "effects") else f(v) for k, v in overrides.items()})
-        return cls(**values)
+        settings = cls(Gains.default(dtype), EstimatorSettings(f(1.0), f(1.0), f(1.0), f(jnp.inf)),
+                       SensorSettings(f(0.0), f(0.0), f(20.0)), ScenarioSettings(f(0.0), f(jnp.inf)),
+                       PlantEffects.none(dtype), f(50.0))
+        return settings.replace(**{k: v if k in cls._fields and k != "speed_limit" else f(v)
+                                   for k, v in overrides.items()})
+
+    def replace(self, **overrides) -> "LoopSettings":
+        """These settings with some replaced: whole groups (gains=, estimator=, sensor=, scenario=, effects=,
+        speed_limit=) or single fields by their own names (p0=, forgetting=, q_noise=, payload_mass=, ...).
+        A Python number takes the dtype of the value it replaces."""
+        groups = {}
+        for name, value in overrides.items():
+            if name in self._fields:
+                groups[name] = value
+            elif name in _FLAT:
+                old = getattr(getattr(self, _FLAT[name]), name)
+                value = value if isinstance(value, jax.Array) else jnp.asarray(value, old.dtype)
+                groups[_FLAT[name]] = groups.get(_FLAT[name], getattr(self, _FLAT[name]))._replace(**{name: value})
+            else:
+                raise ValueError(f"LoopSettings.{name}: no such setting; expected one of "
+                                 f"{self._fields + tuple(_FLAT)}")
+        return self._replace(**groups)
 
 
 class Log(NamedTuple):
@@ -185,7 +226,7 @@ class _Leg(NamedTuple):
 def _leg(config: LoopConfig, setup: Setup, p_true: LegParams, settings: LoopSettings, mjx_model=None) -> _Leg:
     """The plant leg's part of a run. With friction columns the plant's damping, Coulomb friction and sensor bias
     follow the inertial part."""
-    p_payload = _inertia.attach_payload(p_true, settings.payload_mass)
+    p_payload = _inertia.attach_payload(p_true, settings.scenario.payload_mass)
     effects = settings.effects
     extra = (jnp.concatenate([effects.damping, effects.friction, effects.sensor_bias]) if config.friction_columns
              else jnp.zeros(0, p_true.mass.dtype))
@@ -200,8 +241,8 @@ def _leg(config: LoopConfig, setup: Setup, p_true: LegParams, settings: LoopSett
 
 
 def _estimator(config: LoopConfig, settings: LoopSettings) -> _estimators.Estimator:
-    return _estimators.make_estimator(config.estimator, forgetting=settings.forgetting, noise=settings.noise_weight,
-                                      p0=settings.p0, max_trace=settings.max_trace)
+    return _estimators.make_estimator(config.estimator, forgetting=settings.estimator.forgetting, noise=settings.estimator.noise_weight,
+                                      p0=settings.estimator.p0, max_trace=settings.estimator.max_trace)
 
 
 def _controller(config: LoopConfig, setup: Setup, reference) -> _controllers.Controller:
@@ -228,7 +269,7 @@ def initial_state(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setu
     dtype = setup.theta_nom.dtype
     theta0 = setup.theta_nom if theta_hat0 is None else theta_hat0
     ref0 = reference(jnp.zeros((), dtype))
-    q_meas0, qd_meas0 = _measurement.measure(settings.q_noise, settings.qd_noise, key, 0, ref0.q, ref0.qd)
+    q_meas0, qd_meas0 = _measurement.measure(settings.sensor.q_noise, settings.sensor.qd_noise, key, 0, ref0.q, ref0.qd)
     filt = _measurement.initial_filter(config.accel, setup.model, _friction_velocity(config, settings), q_meas0,
                                        qd_meas0)
     # The prior covers the identifiable combinations only, so forgetting cannot wind P up elsewhere. The
@@ -237,7 +278,7 @@ def initial_state(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setu
     # are alike, put several N m into each, and computed torque compensating that much diverged.
     n, extra = setup.truth.projector.shape[0], theta0.shape[0] - setup.truth.projector.shape[0]
     prior = jnp.zeros((n + extra, n + extra), dtype).at[:n, :n].set(setup.truth.projector)
-    friction_scale = jnp.sqrt(FRICTION_PRIOR / settings.p0) * jnp.eye(extra, dtype=dtype)
+    friction_scale = jnp.sqrt(FRICTION_PRIOR / settings.estimator.p0) * jnp.eye(extra, dtype=dtype)
     est0 = _estimator(config, settings).init(theta0, prior.at[n:, n:].set(friction_scale))
     return LoopState(ref0.q, ref0.qd, q_meas0, qd_meas0, est0, filt, jnp.zeros((), bool))
 
@@ -262,7 +303,7 @@ def _step_function(config: LoopConfig, setup: Setup, leg: _Leg, p_true: LegParam
     def step(carry: LoopState, k):
         t = k.astype(dtype) * dt
         ref = reference(t)
-        grasped = t >= settings.payload_time
+        grasped = t >= settings.scenario.payload_time
         theta_true = jnp.where(grasped, leg.theta_after, leg.theta_before)
         theta_hat = carry.est.theta_hat
         tau = controller.torque(model, theta_hat[:n], settings.gains, carry.q_meas, carry.qd_meas, reference, t, dt)
@@ -272,9 +313,9 @@ def _step_function(config: LoopConfig, setup: Setup, leg: _Leg, p_true: LegParam
                            settings.gains.torque_limit)
 
         (q1, qd1), qdd_true = plant(grasped).step((carry.q, carry.qd), tau)
-        q_meas1, qd_meas1 = _measurement.measure(settings.q_noise, settings.qd_noise, key, k + 1, q1, qd1)
+        q_meas1, qd_meas1 = _measurement.measure(settings.sensor.q_noise, settings.sensor.qd_noise, key, k + 1, q1, qd1)
         y, tau_reg, filt = _measurement.regression_pair(
-            config.accel, model, velocity, settings.filter_bandwidth, dt, carry.filt, (carry.q_meas, carry.qd_meas),
+            config.accel, model, velocity, settings.sensor.filter_bandwidth, dt, carry.filt, (carry.q_meas, carry.qd_meas),
             (q_meas1, qd_meas1), qdd_true, tau + effects.sensor_bias)
         measurement = _estimators.Measurement(y, tau_reg)
         if config.controller == "slotine-li":  # its adaptation law reads the tracking signals at the measured state

@@ -51,10 +51,10 @@ class TuneConfig(NamedTuple):
 
 def tunable_from(reference: MultiSine, settings: LoopSettings) -> Tunable:
     """The Tunable of a multi-sine and settings (forgetting 1 maps to a large negative logit)."""
-    lam = jnp.clip(settings.forgetting, 1.0 - FORGETTING_RANGE + 1e-6, 1.0 - 1e-7)
+    lam = jnp.clip(settings.estimator.forgetting, 1.0 - FORGETTING_RANGE + 1e-6, 1.0 - 1e-7)
     u = (1.0 - lam) / FORGETTING_RANGE
     return Tunable(reference.sin_coef, reference.cos_coef, jnp.log(settings.gains.kp), jnp.log(settings.gains.kd),
-                   jnp.log(u) - jnp.log1p(-u), jnp.log(settings.p0))
+                   jnp.log(u) - jnp.log1p(-u), jnp.log(settings.estimator.p0))
 
 
 def apply(tunable: Tunable, reference: MultiSine, settings: LoopSettings) -> tuple[MultiSine, LoopSettings]:
@@ -62,7 +62,7 @@ def apply(tunable: Tunable, reference: MultiSine, settings: LoopSettings) -> tup
     gains = settings.gains._replace(kp=jnp.exp(tunable.log_kp), kd=jnp.exp(tunable.log_kd))
     forgetting = 1.0 - FORGETTING_RANGE * jax.nn.sigmoid(tunable.forgetting_logit)
     return (reference._replace(sin_coef=tunable.sin_coef, cos_coef=tunable.cos_coef),
-            settings._replace(gains=gains, forgetting=forgetting, p0=jnp.exp(tunable.log_p0)))
+            settings.replace(gains=gains, forgetting=forgetting, p0=jnp.exp(tunable.log_p0)))
 
 
 @_xla.jit(static_argnums=1)

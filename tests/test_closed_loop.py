@@ -90,7 +90,7 @@ def test_vmaps_over_legs_and_initial_estimates_and_does_not_retrace():
         np.testing.assert_allclose(logs.theta_hat[i], singles[i].theta_hat, rtol=1e-10)
     after_first = jaxleg.rollout._cache_size()
     # new values, same shapes: no new compilation
-    jaxleg.rollout(config, legs[1], P_NOM, REF, settings._replace(forgetting=jnp.asarray(0.99)), KEY, theta0[0])
+    jaxleg.rollout(config, legs[1], P_NOM, REF, settings.replace(forgetting=jnp.asarray(0.99)), KEY, theta0[0])
     jaxleg.rollout(config, legs[0], P_NOM.replace(upper_length=0.45), REF, settings, jax.random.key(3), theta0[1])
     assert jaxleg.rollout._cache_size() == after_first <= before + 2
 
@@ -213,3 +213,15 @@ def test_config_errors_carry_their_field():
     with pytest.raises(jaxleg.ConfigError) as error:
         jaxleg.LoopConfig(estimator="rls-physical").validate()
     assert error.value.field == "LoopConfig.estimator"
+
+
+def test_settings_are_grouped_and_replace_routes_single_fields():
+    settings = jaxleg.LoopSettings.default(p0=1e4, q_noise=1e-4, payload_mass=0.5)
+    assert float(settings.estimator.p0) == 1e4 and float(settings.sensor.q_noise) == 1e-4
+    assert float(settings.scenario.payload_mass) == 0.5 and float(settings.estimator.forgetting) == 1.0
+    changed = settings.replace(forgetting=0.99, speed_limit=10.0, gains=settings.gains._replace(kp=jnp.ones(4)))
+    assert float(changed.estimator.forgetting) == 0.99 and float(changed.estimator.p0) == 1e4
+    assert changed.estimator.forgetting.dtype == settings.estimator.forgetting.dtype
+    assert float(changed.speed_limit) == 10.0 and float(changed.gains.kp[0]) == 1.0
+    with pytest.raises(ValueError, match="LoopSettings.p_zero: no such setting"):
+        settings.replace(p_zero=1.0)

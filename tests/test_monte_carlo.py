@@ -197,7 +197,7 @@ def test_a_folder_refuses_any_other_configuration_naming_what_differs(tmp_path):
     other_leg = P_NOM.replace(mass=P_NOM.mass * 1.1)
     other_ref = jaxleg.multisine(REF.center, REF.sin_coef * 0.9, REF.cos_coef, 0.5)
     cases = [((config._replace(spread=0.3), P_NOM, REF, settings), "spread"),
-             ((config, P_NOM, REF, settings._replace(p0=jnp.asarray(1e5))), "settings.p0"),
+             ((config, P_NOM, REF, settings.replace(p0=jnp.asarray(1e5))), "settings.estimator.p0"),
              ((config, other_leg, REF, settings), "p_nom.mass"),
              ((config, P_NOM, other_ref, settings), "reference.sin_coef"),
              ((config, P_NOM, jaxleg.default_quintic(0.4), settings), "reference.type"),

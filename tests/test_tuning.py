@@ -58,7 +58,7 @@ def test_limits_hold_for_a_tuned_reference():
     q = np.asarray(jax.vmap(ref)(t).q)
     assert np.all(q >= np.asarray(REF.lower) - 1e-12) and np.all(q <= np.asarray(REF.upper) + 1e-12)
     assert jaxleg._tuning.limit_penalty(CONFIG, ref) > 0  # too fast: the loss is told
-    assert 0.95 < float(settings.forgetting) <= 1.0 and float(settings.p0) > 0
+    assert 0.95 < float(settings.estimator.forgetting) <= 1.0 and float(settings.estimator.p0) > 0
 
 
 def test_tune_command_evaluates_on_held_out_legs(tmp_path):
