@@ -31,11 +31,11 @@ def _rollout_rate(summary: dict, legs: int, duration: float, threads: int, repea
     from mujoco import rollout
 
     import jaxleg
-    config = summary["config"]
+    config, population = summary["config"], summary["config"]["population"]
     p_nom = jaxleg.LegParams.default()
-    legs_p = jaxleg.perturb(jax.random.key(config["seed"]), p_nom, legs, com_spread=config["spread"],
-                            mass_spread=config["mass_spread"], inertia_spread=config["inertia_spread"],
-                            distribution=config["distribution"])
+    legs_p = jaxleg.perturb(jax.random.key(population["seed"]), p_nom, legs, com_spread=population["spread"],
+                            mass_spread=population["mass_spread"], inertia_spread=population["inertia_spread"],
+                            distribution=population["distribution"])
     plant_dt = config["loop"]["control_dt"] / config["loop"]["substeps"]
     one = lambda i: jax.tree.map(lambda x: np.asarray(x[i], np.float64), legs_p)
     models = [mujoco.MjModel.from_xml_string(jaxleg.to_mjcf(one(i), timestep=plant_dt)) for i in range(legs)]

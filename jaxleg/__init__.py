@@ -82,6 +82,9 @@ from jaxleg._mjx_plant import leg_model as mjx_leg_model
 from jaxleg._mjx_plant import mjx_plant as mjx_plant
 from jaxleg._monte_carlo import LegStats as LegStats
 from jaxleg._monte_carlo import MonteCarloConfig as MonteCarloConfig
+from jaxleg._monte_carlo import Convergence as Convergence
+from jaxleg._monte_carlo import Execution as Execution
+from jaxleg._monte_carlo import Population as Population
 from jaxleg._monte_carlo import leg_stats as leg_stats
 from jaxleg._monte_carlo import leg_table as leg_table
 from jaxleg._monte_carlo import quantile_interval as quantile_interval
@@ -168,6 +171,7 @@ __all__ = [
     "ConfigError",
     "Controller",
     "CONTROLLERS",
+    "Convergence",
     "coriolis_matrix",
     "ctc",
     "ctc_paper",
@@ -177,6 +181,7 @@ __all__ = [
     "Estimator",
     "ESTIMATORS",
     "EstimatorSettings",
+    "Execution",
     "FilterState",
     "Fit",
     "FolderError",
@@ -233,8 +238,8 @@ __all__ = [
     "model_regressor",
     "monte_carlo_summary",
     "MonteCarloConfig",
-    "MultiSine",
     "multisine",
+    "MultiSine",
     "nominal_theta",
     "offline_least_squares",
     "PAIR_ESTIMATORS",
@@ -247,6 +252,7 @@ __all__ = [
     "plant_step",
     "PlantEffects",
     "PLANTS",
+    "Population",
     "potential_energy",
     "preset",
     "Preset",

@@ -477,12 +477,11 @@ _OPTIONS = {**{f"LoopConfig.{field}": "--" + field.replace("_", "-") for field i
         "legs", "chunk", "time_chunk", "block", "hold", "kernel", "tol", "mass_spread", "inertia_spread")}}
 
 
-def _monte_carlo_config(jaxleg, args, legs, chunk, tol, n_steps, trajectory, seed):
+def _monte_carlo_config(jaxleg, args, legs, chunk, tol, n_steps, seed):
     from jaxleg import _monte_carlo
     loop = _loop_config(jaxleg, args, n_steps)
-    return _monte_carlo.MonteCarloConfig(
-        loop=loop, trajectory=trajectory, legs=legs, spread=args.spread, forgetting=float(getattr(args, "forgetting", 1.0)),
-        tol=tol, chunk=chunk, dtype=args.dtype, seed=seed,
+    return _monte_carlo.MonteCarloConfig.make(
+        loop, legs=legs, spread=args.spread, tol=tol, chunk=chunk, seed=seed,
         time_chunk=_steps(args.command, "--time-chunk", getattr(args, "time_chunk", 0.0)),
         block=getattr(args, "block", 0), mass_spread=args.mass_spread, inertia_spread=args.inertia_spread,
         kernel=getattr(args, "kernel", "xla"), hold=_steps(args.command, "--hold", args.hold),
@@ -515,7 +514,7 @@ def montecarlo(args) -> dict:
     dtype = jnp.dtype(args.dtype)
     p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
     chunk = args.chunk or _auto_chunk(args.legs, jax.default_backend(), jax.device_count())
-    config = _monte_carlo_config(jaxleg, args, args.legs, chunk, args.tol, n_steps, args.trajectory, args.seed)
+    config = _monte_carlo_config(jaxleg, args, args.legs, chunk, args.tol, n_steps, args.seed)
     _run("montecarlo", config.validate)
     settings = _settings(jaxleg, args, dtype)
     if args.kernel == "pallas" and (args.q_noise or args.qd_noise):
@@ -581,17 +580,16 @@ def tune(args) -> dict:
     tune_s = time.perf_counter() - start
 
     variants = {
-        "before": ("multisine", ref0, settings0),
-        "after": ("multisine-tuned", result.reference, result.settings),
-        "quintic": ("quintic", jaxleg.default_quintic(args.eval_duration, dtype=dtype), settings0),
-        "information": ("multisine-information", info.reference, settings0),
+        "before": (ref0, settings0),
+        "after": (result.reference, result.settings),
+        "quintic": (jaxleg.default_quintic(args.eval_duration, dtype=dtype), settings0),
+        "information": (info.reference, settings0),
     }
     heldout, stats_of = {}, {}
-    for name, (label, ref, settings) in variants.items():
+    for name, (ref, settings) in variants.items():
         folder = args.out / f"heldout_{name}"
         shutil.rmtree(folder, ignore_errors=True)  # the settings change from run to run: start afresh
-        mc = _monte_carlo_config(jaxleg, args, args.heldout, args.heldout, args.tol, eval_steps, label, args.seed + 1)
-        mc = mc._replace(forgetting=float(settings.estimator.forgetting))
+        mc = _monte_carlo_config(jaxleg, args, args.heldout, args.heldout, args.tol, eval_steps, args.seed + 1)
         stats, _ = _run("tune", _monte_carlo.run_monte_carlo, mc, p_nom, ref, settings, folder, progress=False)
         table = _monte_carlo.summary_of_table(_monte_carlo.leg_table(stats), mc)
         heldout[name] = {"converged_fraction": table["converged_fraction"],

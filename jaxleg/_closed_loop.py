@@ -19,6 +19,7 @@ from jaxleg import (_controllers, _estimators, _inertia, _linalg, _measurement, 
                     _plant, _truth)
 from jaxleg._controllers import Gains, Model
 from jaxleg._errors import ConfigError
+from jaxleg._groups import flat_fields, replace_grouped
 from jaxleg._measurement import ACCELERATIONS, FRICTION_COLUMNS, FilterState
 from jaxleg._params import LegParams
 from jaxleg._plant import PlantEffects
@@ -101,8 +102,7 @@ class ScenarioSettings(NamedTuple):
     payload_time: jax.Array  # () s ... from this time on (inf: never)
 
 
-_GROUPS = {"estimator": EstimatorSettings, "sensor": SensorSettings, "scenario": ScenarioSettings}
-_FLAT = {field: group for group, kind in _GROUPS.items() for field in kind._fields}
+_FLAT = flat_fields({"estimator": EstimatorSettings, "sensor": SensorSettings, "scenario": ScenarioSettings})
 
 
 class LoopSettings(NamedTuple):
@@ -132,18 +132,8 @@ class LoopSettings(NamedTuple):
         """These settings with some replaced: whole groups (gains=, estimator=, sensor=, scenario=, effects=,
         speed_limit=) or single fields by their own names (p0=, forgetting=, q_noise=, payload_mass=, ...).
         A Python number takes the dtype of the value it replaces."""
-        groups = {}
-        for name, value in overrides.items():
-            if name in self._fields:
-                groups[name] = value
-            elif name in _FLAT:
-                old = getattr(getattr(self, _FLAT[name]), name)
-                value = value if isinstance(value, jax.Array) else jnp.asarray(value, old.dtype)
-                groups[_FLAT[name]] = groups.get(_FLAT[name], getattr(self, _FLAT[name]))._replace(**{name: value})
-            else:
-                raise ValueError(f"LoopSettings.{name}: no such setting; expected one of "
-                                 f"{self._fields + tuple(_FLAT)}")
-        return self._replace(**groups)
+        as_old = lambda new, old: new if isinstance(new, jax.Array) else jnp.asarray(new, old.dtype)
+        return replace_grouped(self, _FLAT, overrides, as_old)
 
 
 class Log(NamedTuple):

@@ -42,6 +42,7 @@ import numpy as np
 from jaxleg import _closed_loop, _controllers, _folder, _kernel, _perturb, _version, _xla
 from jaxleg._closed_loop import LoopConfig, LoopSettings
 from jaxleg._errors import ConfigError
+from jaxleg._groups import flat_fields, replace_grouped
 from jaxleg._io import write_atomic
 from jaxleg._params import LegParams
 
@@ -83,27 +84,65 @@ class _Partial(NamedTuple):
     diverged: jax.Array  # () bool
 
 
-class MonteCarloConfig(NamedTuple):
-    """Everything that defines a Monte Carlo result (stored in DIR/config.json with the settings)."""
+class Population(NamedTuple):
+    """Which legs: ``legs`` perturbed copies of the nominal leg, drawn from ``seed`` (see jaxleg.perturb)."""
 
-    loop: LoopConfig
-    trajectory: str  # "multisine" or "quintic"
     legs: int
-    spread: float  # CoM-distance spread (see jaxleg.perturb)
-    forgetting: float
-    tol: float
-    chunk: int  # legs per chunk
-    dtype: str
-    seed: int
-    time_chunk: int = 0  # control steps per time chunk, a multiple of ERROR_STRIDE; 0: the whole run
-    block: int = 0  # legs per vectorised block; 0: chunk / device count (fix it for equal results anywhere)
+    spread: float  # CoM-distance spread
+    seed: int = 0
     mass_spread: float = 0.0
     inertia_spread: float = 0.0
     distribution: str = "uniform"
-    kernel: str = "xla"  # "xla": the rollout vmapped; "pallas": each control step a few Pallas kernels (GPU)
-    # control steps a converged leg stays below tol at the end (DEFAULT_HOLD_S at the default control rate)
+
+
+class Convergence(NamedTuple):
+    """When a leg counts as converged: its error stays below tol over at least the run's last hold steps."""
+
+    tol: float  # relative error on the identifiable combinations
+    # control steps (DEFAULT_HOLD_S at the default control rate)
     hold: int = int(round(DEFAULT_HOLD_S / LoopConfig._field_defaults["control_dt"]))
+
+
+class Execution(NamedTuple):
+    """How the work is cut and run. Only block can move a number (float32 rounds per program), so it is pinned."""
+
+    chunk: int  # legs per chunk
+    time_chunk: int = 0  # control steps per time chunk, a multiple of ERROR_STRIDE; 0: the whole run
+    block: int = 0  # legs per vectorised block; 0: chunk / device count (fix it for equal results anywhere)
+    kernel: str = "xla"  # "xla": the rollout vmapped; "pallas": each control step a few Pallas kernels (GPU)
+
+
+_FLAT = flat_fields({"population": Population, "convergence": Convergence, "execution": Execution})
+
+
+class MonteCarloConfig(NamedTuple):
+    """Everything that defines a Monte Carlo result (stored in DIR/config.json with the settings).
+
+    Build it with ``MonteCarloConfig.make(loop, legs=..., spread=..., tol=..., chunk=..., ...)``
+    from single fields, or from its groups.
+    """
+
+    loop: LoopConfig
+    population: Population
+    convergence: Convergence
+    execution: Execution
     scenario: str = "custom"  # the preset the values came from (jaxleg.SCENARIOS), printed with every number
+
+    @classmethod
+    def make(cls, loop: LoopConfig, *, legs: int, spread: float, tol: float, chunk: int,
+             scenario: str = "custom", **fields) -> "MonteCarloConfig":
+        """The configuration from single fields: Population's, Convergence's and Execution's by their names."""
+        config = cls(loop, Population(legs, spread), Convergence(tol), Execution(chunk), scenario)
+        return config.replace(**fields)
+
+    def replace(self, **overrides) -> "MonteCarloConfig":
+        """This configuration with whole groups or single fields (legs=, tol=, block=, ...) replaced."""
+        return replace_grouped(self, _FLAT, overrides)
+
+    def __getattr__(self, name):  # single fields read through their group: config.legs, config.tol, ...
+        if name in _FLAT:
+            return getattr(getattr(self, _FLAT[name]), name)
+        raise AttributeError(f"'MonteCarloConfig' object has no attribute {name!r}")
 
     def validate(self) -> "MonteCarloConfig":
         """Raise ValueError naming the first bad field; return self."""
@@ -134,7 +173,7 @@ class MonteCarloConfig(NamedTuple):
         return self
 
     def to_json(self) -> dict:
-        return {**self._asdict(), "loop": self.loop._asdict()}
+        return {field: value._asdict() if hasattr(value, "_asdict") else value for field, value in self._asdict().items()}
 
     @property
     def truth(self) -> str:
@@ -296,7 +335,7 @@ def _kernel_or_fallback(config: MonteCarloConfig, p_nom: LegParams, reference, s
         return config
     warnings.warn(f"MonteCarloConfig.kernel = 'pallas' runs as 'xla' (the vmapped loop): {reason}", RuntimeWarning,
                   stacklevel=3)
-    return config._replace(kernel="xla")
+    return config.replace(kernel="xla")
 
 
 def _signature(args) -> tuple:
@@ -319,8 +358,8 @@ def pinned(config: MonteCarloConfig, p_nom: LegParams, reference, settings: Loop
     versions = {"jaxleg": _version.__version__, "jax": jax.__version__, "jaxlib": md.version("jaxlib")}
     if config.loop.plant == "mjx":
         versions["mujoco-mjx"] = md.version("mujoco-mjx")
-    return {**config.to_json(), "settings": _settings_json(settings), "p_nom": _as_json(p_nom),
-            "reference": {"type": type(reference).__name__, **_as_json(reference)},
+    return {**config.to_json(), "dtype": np.dtype(p_nom.mass.dtype).name, "settings": _settings_json(settings),
+            "p_nom": _as_json(p_nom), "reference": {"type": type(reference).__name__, **_as_json(reference)},
             "platform": jax.devices()[0].platform, "versions": versions}
 
 
@@ -430,7 +469,7 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
     if config.kernel == "pallas" and block % PALLAS_BLOCK and block & (block - 1):
         raise ConfigError("MonteCarloConfig.block", f"{block} legs per device with kernel 'pallas'; expected a "
                           f"multiple of {PALLAS_BLOCK} or a power of 2 (set chunk or block)")
-    config = config._replace(block=block)  # the block used is part of the result (float32 rounds per program)
+    config = config.replace(block=block)  # the block used is part of the result (float32 rounds per program)
     dtype = p_nom.mass.dtype
     n_params = _controllers.nominal_theta(loop.params, p_nom).shape[0]
     need, have = _estimate_bytes(config, n_params, np.dtype(dtype).itemsize), available_bytes()
@@ -622,7 +661,7 @@ def summarise(stats: LegStats, config: MonteCarloConfig, settings: LoopSettings,
         "compile_s": timing["compile_s"],
         "run_s": timing["run_s"],
         "devices": [f"{d.platform}:{d.device_kind}" for d in jax.devices()],
-        "dtype": config.dtype,
+        "dtype": np.dtype(stats.final_rel_error.dtype).name,
         "seed": config.seed,
         "versions": versions,
     }

@@ -15,7 +15,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import NamedTuple
 
-import jax.numpy as jnp
 
 from jaxleg import _estimators, _monte_carlo, _scenarios, _trajectories
 from jaxleg._closed_loop import LoopConfig, LoopSettings
@@ -84,9 +83,8 @@ def cell_config(cell: Cell, setup: StudySetup) -> tuple[_monte_carlo.MonteCarloC
     settings = LoopSettings.default(dtype, p0=_estimators.DEFAULT_P0[values["estimator"]],
                                     forgetting=values["forgetting"], q_noise=values["q_noise"],
                                     qd_noise=10 * values["q_noise"], effects=effects)
-    config = _monte_carlo.MonteCarloConfig(
-        loop=loop, trajectory=values["trajectory"], legs=setup.legs, spread=0.2, forgetting=values["forgetting"],
-        tol=setup.tol, chunk=setup.chunk or setup.legs, dtype=jnp.dtype(dtype).name, seed=setup.seed,
+    config = _monte_carlo.MonteCarloConfig.make(
+        loop, legs=setup.legs, spread=0.2, tol=setup.tol, chunk=setup.chunk or setup.legs, seed=setup.seed,
         mass_spread=realistic.mass_spread, inertia_spread=realistic.inertia_spread,
         hold=int(round(setup.hold_s / control_dt)), scenario="realistic" if not cell.changes else
         "realistic, " + cell.factor + " " + cell.level)

@@ -16,9 +16,8 @@ from jaxleg import _folder, _monte_carlo
 P_NOM = jaxleg.LegParams.default()
 REF = jaxleg.default_multisine()
 SETTINGS = jaxleg.LoopSettings.default(p0=1e4)
-CONFIG = _monte_carlo.MonteCarloConfig(loop=jaxleg.LoopConfig(n_steps=40), trajectory="multisine", legs=4,
-                                       spread=0.2, forgetting=1.0, tol=0.05, chunk=2, dtype="float64", seed=1,
-                                       time_chunk=20, hold=10)
+CONFIG = _monte_carlo.MonteCarloConfig.make(jaxleg.LoopConfig(n_steps=40), legs=4, spread=0.2, tol=0.05, chunk=2,
+                                            seed=1, time_chunk=20, hold=10)
 
 
 class _Stop(Exception):

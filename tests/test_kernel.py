@@ -126,10 +126,9 @@ def test_leg_map_refuses_what_it_cannot_evaluate():
 
 
 def _mc_config(**overrides):
-    values = dict(loop=jaxleg.LoopConfig(n_steps=20), trajectory="multisine", legs=8, spread=0.2, forgetting=1.0,
-                  tol=0.05, chunk=8, dtype="float64", seed=0, mass_spread=0.1, hold=10)
+    values = dict(legs=8, spread=0.2, tol=0.05, chunk=8, seed=0, mass_spread=0.1, hold=10)
     values.update(overrides)
-    return _monte_carlo.MonteCarloConfig(**values)
+    return _monte_carlo.MonteCarloConfig.make(values.pop("loop", jaxleg.LoopConfig(n_steps=20)), **values)
 
 
 def test_monte_carlo_with_the_pallas_kernel_equals_the_vmapped_run(tmp_path):

@@ -19,10 +19,9 @@ LOOP = jaxleg.LoopConfig(n_steps=40)
 
 
 def _config(**overrides):
-    values = dict(loop=LOOP, trajectory="multisine", legs=6, spread=0.2, forgetting=1.0, tol=0.05, chunk=2,
-                  dtype="float64", seed=3, hold=10)
+    values = dict(legs=6, spread=0.2, tol=0.05, chunk=2, seed=3, hold=10)
     values.update(overrides)
-    return _monte_carlo.MonteCarloConfig(**values)
+    return _monte_carlo.MonteCarloConfig.make(values.pop("loop", LOOP), **values)
 
 
 def _synthetic_log(rel_error, diverged=False):
@@ -196,14 +195,15 @@ def test_a_folder_refuses_any_other_configuration_naming_what_differs(tmp_path):
     _monte_carlo.run_monte_carlo(config, P_NOM, REF, settings, tmp_path, progress=False)
     other_leg = P_NOM.replace(mass=P_NOM.mass * 1.1)
     other_ref = jaxleg.multisine(REF.center, REF.sin_coef * 0.9, REF.cos_coef, 0.5)
-    cases = [((config._replace(spread=0.3), P_NOM, REF, settings), "spread"),
+    cases = [((config.replace(spread=0.3), P_NOM, REF, settings), "population.spread"),
              ((config, P_NOM, REF, settings.replace(p0=jnp.asarray(1e5))), "settings.estimator.p0"),
              ((config, other_leg, REF, settings), "p_nom.mass"),
              ((config, P_NOM, other_ref, settings), "reference.sin_coef"),
              ((config, P_NOM, jaxleg.default_quintic(0.4), settings), "reference.type"),
-             ((config._replace(hold=20), P_NOM, REF, settings), "hold"),
-             ((config._replace(scenario="sensor"), P_NOM, REF, settings), "scenario"),
-             ((config._replace(loop=LOOP._replace(n_steps=41)), P_NOM, REF, settings), "loop.n_steps")]
+             ((config.replace(hold=20), P_NOM, REF, settings), "convergence.hold"),
+             ((config.replace(scenario="sensor"), P_NOM, REF, settings), "scenario"),
+             ((config.replace(loop=LOOP._replace(n_steps=41)), P_NOM, REF, settings), "loop.n_steps"),
+             ((config, jax.tree.map(lambda x: x.astype(jnp.float32), P_NOM), REF, settings), "dtype")]
     for args, differs in cases:
         with pytest.raises(jaxleg.FolderError, match="another configuration") as error:
             _monte_carlo.run_monte_carlo(*args, tmp_path, progress=False)
@@ -276,8 +276,8 @@ import json, sys, numpy as np, jax
 jax.config.update("jax_enable_x64", True)
 import jaxleg
 from jaxleg import _monte_carlo
-config = _monte_carlo.MonteCarloConfig(loop=jaxleg.LoopConfig(n_steps=30), trajectory="multisine", legs=10,
-    spread=0.2, forgetting=1.0, tol=0.05, chunk=8, dtype="float64", seed=5, block=2, kernel=sys.argv[2], hold=10)
+config = _monte_carlo.MonteCarloConfig.make(jaxleg.LoopConfig(n_steps=30), legs=10, spread=0.2, tol=0.05, chunk=8,
+                                            seed=5, block=2, kernel=sys.argv[2], hold=10)
 stats, _ = _monte_carlo.run_monte_carlo(config, jaxleg.LegParams.default(), jaxleg.default_multisine(),
     jaxleg.LoopSettings.default(p0=1e4), sys.argv[1], progress=False)
 print(json.dumps({"devices": jax.device_count(), "theta": np.asarray(stats.rel_error).tolist()}))
@@ -297,3 +297,17 @@ def test_sharded_over_4_cpu_devices_equals_one_device(tmp_path, kernel):
     assert [r["devices"] for r in results] == [1, 4]
     # blocks of 2 legs: the same program per leg on one device or four, so bit for bit
     np.testing.assert_array_equal(results[0]["theta"], results[1]["theta"])
+
+
+def test_config_is_grouped_and_reads_single_fields_through_its_groups():
+    config = _config(block=1, mass_spread=0.1)
+    assert config.population == jaxleg.Population(legs=6, spread=0.2, seed=3, mass_spread=0.1)
+    assert config.convergence == jaxleg.Convergence(tol=0.05, hold=10)
+    assert config.execution == jaxleg.Execution(chunk=2, block=1)
+    assert (config.legs, config.tol, config.block) == (6, 0.05, 1)
+    assert config.replace(tol=0.1, kernel="pallas").convergence.tol == 0.1
+    assert set(config.to_json()) == {"loop", "population", "convergence", "execution", "scenario"}
+    with pytest.raises(ValueError, match="MonteCarloConfig.forgetting: no such setting"):
+        config.replace(forgetting=0.99)  # a loop setting, not the Monte Carlo's
+    with pytest.raises(AttributeError, match="trajectory"):
+        config.trajectory

@@ -101,9 +101,8 @@ def test_rollout_legs_in_float32_uses_full_precision_products():
 
 @pytest.mark.parametrize("kernel", _monte_carlo.KERNELS)
 def test_monte_carlo_programs_and_statistics_in_float32_use_full_precision_products(kernel):
-    config = _monte_carlo.MonteCarloConfig(loop=jaxleg.LoopConfig(n_steps=20), trajectory="multisine", legs=4,
-                                           spread=0.2, forgetting=1.0, tol=0.05, chunk=4, dtype="float32", seed=0,
-                                           mass_spread=0.1, kernel=kernel, hold=10)
+    config = _monte_carlo.MonteCarloConfig.make(jaxleg.LoopConfig(n_steps=20), legs=4, spread=0.2, tol=0.05, chunk=4,
+                                                mass_spread=0.1, kernel=kernel, hold=10)
     shared = _monte_carlo._shared(config.loop, P_NOM, REF, jaxleg.LoopSettings.default(F32))
     programs, _ = _monte_carlo._programs(config, shared, None)
     setup = jax.make_jaxpr(jaxleg.make_setup, static_argnums=0)(config.loop, P_NOM)  # computed once, before the programs
