@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxleg import _cli
+from jaxleg import _cli, _defaults
 from jaxleg._io import write_atomic
 from jaxleg._monte_carlo import read_stats
 
@@ -69,7 +69,7 @@ def main(argv=None) -> int:
     most = max(args.devices)
     if platform != "cpu" and most > int(available):
         parser.error(f"argument --devices: {most} {platform} devices asked for; this host has {available}")
-    chunk = mc.chunk or _cli._auto_chunk(mc.legs, platform, most)
+    chunk = mc.chunk or _defaults.auto_chunk(mc.legs, platform, most)
     if not mc.block and chunk % most:
         parser.error(f"argument --chunk: {chunk} legs per chunk; expected a multiple of {most} (or give --block)")
     block = mc.block or chunk // most

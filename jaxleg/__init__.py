@@ -46,6 +46,7 @@ from jaxleg._dynamics import kinetic_energy as kinetic_energy
 from jaxleg._dynamics import lagrangian as lagrangian
 from jaxleg._dynamics import mass_matrix as mass_matrix
 from jaxleg._dynamics import potential_energy as potential_energy
+from jaxleg._defaults import auto_chunk as auto_chunk
 from jaxleg._errors import ConfigError as ConfigError
 from jaxleg._estimators import DEFAULT_P0 as DEFAULT_P0
 from jaxleg._estimators import ESTIMATORS as ESTIMATORS
@@ -139,6 +140,7 @@ from jaxleg._tuning import TuneConfig as TuneConfig
 from jaxleg._tuning import TuneResult as TuneResult
 from jaxleg._tuning import Tunable as Tunable
 from jaxleg._tuning import apply as apply_tunable
+from jaxleg._tuning import evaluate_heldout as evaluate_heldout
 from jaxleg._tuning import grad_check as grad_check
 from jaxleg._tuning import information_loss as information_loss
 from jaxleg._tuning import loss as tuning_loss
@@ -159,6 +161,7 @@ __all__ = [
     "ACCELERATIONS",
     "apply_tunable",
     "attach_payload",
+    "auto_chunk",
     "bias_torque",
     "bias_torque_ne",
     "com_basis",
@@ -181,6 +184,7 @@ __all__ = [
     "Estimator",
     "ESTIMATORS",
     "EstimatorSettings",
+    "evaluate_heldout",
     "Execution",
     "FilterState",
     "Fit",
@@ -197,8 +201,8 @@ __all__ = [
     "grad_check",
     "gradient_estimator",
     "gravity_torque",
-    "Identifiability",
     "identifiability",
+    "Identifiability",
     "INERTIAL_NAMES",
     "inertial_parameters",
     "inertial_regressor",
@@ -238,8 +242,8 @@ __all__ = [
     "model_regressor",
     "monte_carlo_summary",
     "MonteCarloConfig",
-    "multisine",
     "MultiSine",
+    "multisine",
     "nominal_theta",
     "offline_least_squares",
     "PAIR_ESTIMATORS",
@@ -254,8 +258,8 @@ __all__ = [
     "PLANTS",
     "Population",
     "potential_energy",
-    "preset",
     "Preset",
+    "preset",
     "PRESETS",
     "project_physical",
     "pseudo_inertia",

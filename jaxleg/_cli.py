@@ -12,10 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxleg._defaults import CONTROL_DT, CPU_BLOCK, GPU_CHUNK, auto_chunk
 from jaxleg._io import write_atomic
 
-CPU_BLOCK, GPU_CHUNK = 512, 16384  # the Monte Carlo's default legs per CPU device per chunk, legs per GPU chunk
-CONTROL_DT = 0.01  # s, the commands' zero-order-hold period (LoopConfig's default)
 COMMANDS = {"simulate": "one leg under the adaptive loop: computed torque + RLS",
             "montecarlo": "many perturbed legs under the loop: convergence statistics",
             "tune": "excitation, gains and estimator tuned by gradient descent (optax)"}
@@ -449,15 +448,6 @@ def _reference(jaxleg, name, duration, dtype):
             else jaxleg.default_quintic(duration, dtype=dtype))
 
 
-def _auto_chunk(legs: int, platform: str, devices: int) -> int:
-    """The Monte Carlo's default legs per chunk: on a CPU, up to CPU_BLOCK legs for each of its devices (one
-    per core, all busy); elsewhere a GPU's fill of whole Pallas blocks."""
-    from jaxleg._monte_carlo import PALLAS_BLOCK
-    if platform == "cpu":
-        return min(legs, CPU_BLOCK * devices)
-    return min(GPU_CHUNK, -(-legs // PALLAS_BLOCK) * PALLAS_BLOCK)
-
-
 def _layout(jax, config) -> dict:
     """The devices, chunk and block a Monte Carlo runs on, and why that many devices: printed and recorded."""
     devices = jax.devices()
@@ -513,7 +503,7 @@ def montecarlo(args) -> dict:
 
     dtype = jnp.dtype(args.dtype)
     p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
-    chunk = args.chunk or _auto_chunk(args.legs, jax.default_backend(), jax.device_count())
+    chunk = args.chunk or auto_chunk(args.legs, jax.default_backend(), jax.device_count())
     config = _monte_carlo_config(jaxleg, args, args.legs, chunk, args.tol, n_steps, args.seed)
     _run("montecarlo", config.validate)
     settings = _settings(jaxleg, args, dtype)
@@ -553,12 +543,9 @@ def tune(args) -> dict:
     train_steps = _steps("tune", "--duration", args.duration)
     eval_steps = _steps("tune", "--eval-duration", args.eval_duration)
     jax = _setup_jax(args.dtype, split_cpu=True)
-    import shutil
-
     import jax.numpy as jnp
 
     import jaxleg
-    from jaxleg import _monte_carlo
 
     dtype = jnp.dtype(args.dtype)
     p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
@@ -585,19 +572,8 @@ def tune(args) -> dict:
         "quintic": (jaxleg.default_quintic(args.eval_duration, dtype=dtype), settings0),
         "information": (info.reference, settings0),
     }
-    heldout, stats_of = {}, {}
-    for name, (ref, settings) in variants.items():
-        folder = args.out / f"heldout_{name}"
-        shutil.rmtree(folder, ignore_errors=True)  # the settings change from run to run: start afresh
-        mc = _monte_carlo_config(jaxleg, args, args.heldout, args.heldout, args.tol, eval_steps, args.seed + 1)
-        stats, _ = _run("tune", _monte_carlo.run_monte_carlo, mc, p_nom, ref, settings, folder, progress=False)
-        table = _monte_carlo.summary_of_table(_monte_carlo.leg_table(stats), mc)
-        heldout[name] = {"converged_fraction": table["converged_fraction"],
-                         "converged_ci95": table["converged_ci95"],
-                         "median_convergence_time_s": table["convergence_time_s"]["p50"],  # None: not reached
-                         "final_rel_error_p50": table["final_rel_error"]["p50"],
-                         "diverged": table["diverged"]}
-        stats_of[name] = stats
+    mc = _monte_carlo_config(jaxleg, args, args.heldout, args.heldout, args.tol, eval_steps, args.seed + 1)
+    heldout, stats_of = _run("tune", jaxleg.evaluate_heldout, mc, p_nom, variants, args.out)
 
     as_list = lambda x: np.asarray(x).tolist()
     describe = lambda ref, st: {"sin_coef": as_list(ref.sin_coef), "cos_coef": as_list(ref.cos_coef),

@@ -18,6 +18,7 @@ import jax.numpy as jnp
 from jaxleg import (_controllers, _estimators, _inertia, _linalg, _measurement, _mjx_plant, _newton_euler, _physical,
                     _plant, _truth)
 from jaxleg._controllers import Gains, Model
+from jaxleg._defaults import CONTROL_DT
 from jaxleg._errors import ConfigError
 from jaxleg._groups import flat_fields, replace_grouped
 from jaxleg._measurement import ACCELERATIONS, FRICTION_COLUMNS, FilterState
@@ -37,7 +38,7 @@ class LoopConfig(NamedTuple):
     estimator: str = "rls-sqrt"  # see jaxleg.ESTIMATORS
     accel: str = "true"  # "true" plant acceleration, "difference" of velocities, "filtered" regressor
     integrator: str = "rk4"  # "rk4" or "euler" (semi-implicit)
-    control_dt: float = 0.01  # s, the zero-order-hold period
+    control_dt: float = CONTROL_DT  # s, the zero-order-hold period
     substeps: int = 10  # plant steps per control period (1 kHz by default)
     n_steps: int = 1000  # control steps (10 s by default)
     hold_compensation: bool = True  # "ctc" evaluated at the middle of each hold (see jaxleg.ctc)

@@ -41,13 +41,13 @@ import numpy as np
 
 from jaxleg import _closed_loop, _controllers, _folder, _kernel, _perturb, _version, _xla
 from jaxleg._closed_loop import LoopConfig, LoopSettings
+from jaxleg._defaults import PALLAS_BLOCK
 from jaxleg._errors import ConfigError
 from jaxleg._groups import flat_fields, replace_grouped
 from jaxleg._io import write_atomic
 from jaxleg._params import LegParams
 
 KERNELS = ("xla", "pallas")
-PALLAS_BLOCK = 128  # legs per Pallas program
 ERROR_STRIDE = 10  # control steps between the stored samples of the error history (0.1 s at 100 Hz)
 TRACKING_WINDOW_S = 2.0  # tracking RMS over the run's last 2 s
 DEFAULT_HOLD_S = 1.0  # a converged leg's error stays below tol for at least the run's last second

@@ -203,3 +203,28 @@ def grad_check(config: TuneConfig, p_nom, reference, settings, legs, keys, *, ke
     shifted = lambda s: jax.tree.map(lambda x, d: x + s * d, tunable, direction)
     numeric = (f(shifted(step))[0] - f(shifted(-step))[0]) / (2 * step)
     return float(jnp.abs(analytic - numeric) / jnp.maximum(jnp.abs(numeric), 1e-12))
+
+
+def evaluate_heldout(config, p_nom: LegParams, variants: dict, out) -> tuple[dict, dict]:
+    """Each variant (name: (reference, settings)) run as the Monte Carlo ``config`` on the same held-out legs.
+
+    Each runs afresh in ``out/heldout_<name>`` (its settings change from one tuning to the
+    next, so nothing is resumed). Returns ({name: converged_fraction, converged_ci95,
+    median_convergence_time_s (None: not reached), final_rel_error_p50, diverged},
+    {name: LegStats}), every number over all of config's legs.
+    """
+    import shutil
+    from pathlib import Path
+
+    from jaxleg import _monte_carlo
+    rows, stats_of = {}, {}
+    for name, (reference, settings) in variants.items():
+        folder = Path(out) / f"heldout_{name}"
+        shutil.rmtree(folder, ignore_errors=True)
+        stats, _ = _monte_carlo.run_monte_carlo(config, p_nom, reference, settings, folder, progress=False)
+        table = _monte_carlo.summary_of_table(_monte_carlo.leg_table(stats), config)
+        rows[name] = {"converged_fraction": table["converged_fraction"], "converged_ci95": table["converged_ci95"],
+                      "median_convergence_time_s": table["convergence_time_s"]["p50"],
+                      "final_rel_error_p50": table["final_rel_error"]["p50"], "diverged": table["diverged"]}
+        stats_of[name] = stats
+    return rows, stats_of

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jaxleg import _cli
+from jaxleg import _cli, _defaults
 
 
 @pytest.mark.parametrize("command, argv, option", [
@@ -87,16 +87,17 @@ def test_simulate_writes_log_and_summary(tmp_path):
 
 
 def test_monte_carlo_default_chunk_fills_every_cpu_device_and_a_gpu_without_much_padding():
-    from jaxleg._monte_carlo import PALLAS_BLOCK
-    assert _cli._auto_chunk(65536, "cpu", 2) == 2 * _cli.CPU_BLOCK
+    from jaxleg._defaults import CPU_BLOCK, GPU_CHUNK, PALLAS_BLOCK
+    auto_chunk = _defaults.auto_chunk
+    assert auto_chunk(65536, "cpu", 2) == 2 * CPU_BLOCK
     readme = " ".join((Path(__file__).parents[1] / "README.md").read_text().split())
-    assert f"in chunks of up to {_cli.CPU_BLOCK} legs per device" in readme
-    assert f"picks up to {_cli.CPU_BLOCK} per CPU device on a CPU" in readme
-    assert _cli._auto_chunk(100, "cpu", 2) == 100 and _cli._auto_chunk(3, "cpu", 4) == 3
+    assert f"in chunks of up to {CPU_BLOCK} legs per device" in readme
+    assert f"picks up to {CPU_BLOCK} per CPU device on a CPU" in readme
+    assert auto_chunk(100, "cpu", 2) == 100 and auto_chunk(3, "cpu", 4) == 3
     for legs in (1, 256, 1000, 16384, 65536):
-        chunk = _cli._auto_chunk(legs, "gpu", 1)
-        assert chunk % PALLAS_BLOCK == 0 and chunk <= _cli.GPU_CHUNK  # a whole number of Pallas blocks
-        assert chunk >= min(legs, _cli.GPU_CHUNK) and chunk - legs < PALLAS_BLOCK  # one chunk pads less than a block
+        chunk = auto_chunk(legs, "gpu", 1)
+        assert chunk % PALLAS_BLOCK == 0 and chunk <= GPU_CHUNK  # a whole number of Pallas blocks
+        assert chunk >= min(legs, GPU_CHUNK) and chunk - legs < PALLAS_BLOCK  # one chunk pads less than a block
 
 
 def test_out_naming_a_file_and_impossible_legs_are_refused_before_any_work(tmp_path, capsys):
