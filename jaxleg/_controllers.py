@@ -163,7 +163,7 @@ def ctc_paper() -> Controller:
     """The paper's form as written, tau = Phi'(q + kp e, qd + kd de, qdd_ref) theta_hat, e = q_ref - q.
 
     The model evaluated at a shifted state; it has no explicit feedback term
-    (see the README for when it tracks).
+    (see the docs' closed-loop page, "What the paper's controller form does", for when it tracks).
     """
     def law(model, theta_hat, gains, q, qd, reference, t, hold):
         ref = reference(t)

@@ -78,7 +78,7 @@ PRESETS = {
         deviations=(
             "computed torque in the standard form tau = Phi'(q, qd, qdd_ref + Kd de + Kp e) theta: the paper's "
             "Phi'(q + Kp e, qd + Kd de, qdd_ref) theta has no feedback of its own and diverged in every run "
-            "(README, 'What the paper's controller form does')",
+            "(docs/closed-loop.md, 'What the paper's controller form does')",
             "rigid links with the nominal leg's inertia tensors: point-mass links make M(q) singular",
             "the RLS prior P0 = p0 I on the identifiable combinations, p0 = 1e6 (the paper gives none)",
         )),

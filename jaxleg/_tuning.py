@@ -128,6 +128,8 @@ def information_loss(config: TuneConfig, p_nom: LegParams, reference: MultiSine)
 
 
 class TuneResult(NamedTuple):
+    """What ``tune`` returns: the tuned excitation and settings, their Tunable, and the loss history."""
+
     reference: MultiSine
     settings: LoopSettings
     tunable: Tunable  # the iterate of the lowest loss

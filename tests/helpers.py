@@ -1,5 +1,7 @@
 """Shared test fixtures: random physically valid legs and states."""
 
+from pathlib import Path
+
 import jax
 import numpy as np
 
@@ -40,3 +42,10 @@ def states(seed: int, n: int):
 def over_states(fn):
     """jit(vmap(fn)) over a batch of states for one leg: fn(p, *state_arrays)."""
     return jax.jit(jax.vmap(fn, in_axes=(None, 0, 0, 0)))
+
+
+def documentation() -> str:
+    """The README and every page of docs/, whitespace collapsed: where a stated claim must appear."""
+    root = Path(__file__).parents[1]
+    pages = [root / "README.md", *sorted((root / "docs").glob("*.md"))]
+    return " ".join(" ".join(page.read_text().split()) for page in pages)

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from jaxleg import _cli, _defaults
+from helpers import documentation
 
 
 @pytest.mark.parametrize("command, argv, option", [
@@ -90,7 +91,7 @@ def test_monte_carlo_default_chunk_fills_every_cpu_device_and_a_gpu_without_much
     from jaxleg._defaults import CPU_BLOCK, GPU_CHUNK, PALLAS_BLOCK
     auto_chunk = _defaults.auto_chunk
     assert auto_chunk(65536, "cpu", 2) == 2 * CPU_BLOCK
-    readme = " ".join((Path(__file__).parents[1] / "README.md").read_text().split())
+    readme = documentation()
     assert f"in chunks of up to {CPU_BLOCK} legs per device" in readme
     assert f"picks up to {CPU_BLOCK} per CPU device on a CPU" in readme
     assert auto_chunk(100, "cpu", 2) == 100 and auto_chunk(3, "cpu", 4) == 3

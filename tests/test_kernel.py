@@ -1,7 +1,5 @@
 """leg_map (one-leg functions evaluated element by element over legs) against jax.vmap of the same function."""
 
-from pathlib import Path
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -9,6 +7,7 @@ import pytest
 
 import jaxleg
 from jaxleg import _kernel, _monte_carlo
+from helpers import documentation
 
 
 def _assert_trees_close(a, b, rtol, atol=0.0):
@@ -164,8 +163,7 @@ def test_tested_jax_range_is_inclusive_and_ordered_by_release(monkeypatch):
     assert _kernel.jax_tested("0.11.2.dev20261201")
     for outside in ("0.9.2", "0.10.1", "0.11.3", "0.12.0", "1.0.0"):
         assert not _kernel.jax_tested(outside), outside
-    readme = " ".join((Path(__file__).parents[1] / "README.md").read_text().split())
-    assert f"it is tested on jax {first} to {last}" in readme
+    assert f"it is tested on jax {first} to {last}" in documentation()
 
 
 def test_on_an_untested_jax_a_kernel_that_cannot_trace_falls_back_to_the_vmapped_loop(tmp_path, monkeypatch):
