@@ -232,8 +232,9 @@ def _leg(config: LoopConfig, setup: Setup, p_true: LegParams, settings: LoopSett
 
 
 def _estimator(config: LoopConfig, settings: LoopSettings) -> _estimators.Estimator:
-    return _estimators.make_estimator(config.estimator, forgetting=settings.estimator.forgetting, noise=settings.estimator.noise_weight,
-                                      p0=settings.estimator.p0, max_trace=settings.estimator.max_trace)
+    est = settings.estimator
+    return _estimators.make_estimator(config.estimator, forgetting=est.forgetting, noise=est.noise_weight, p0=est.p0,
+                                      max_trace=est.max_trace)
 
 
 def _controller(config: LoopConfig, setup: Setup, reference) -> _controllers.Controller:
@@ -306,8 +307,8 @@ def _step_function(config: LoopConfig, setup: Setup, leg: _Leg, p_true: LegParam
         (q1, qd1), qdd_true = plant(grasped).step((carry.q, carry.qd), tau)
         q_meas1, qd_meas1 = _measurement.measure(settings.sensor.q_noise, settings.sensor.qd_noise, key, k + 1, q1, qd1)
         y, tau_reg, filt = _measurement.regression_pair(
-            config.accel, model, velocity, settings.sensor.filter_bandwidth, dt, carry.filt, (carry.q_meas, carry.qd_meas),
-            (q_meas1, qd_meas1), qdd_true, tau + effects.sensor_bias)
+            config.accel, model, velocity, settings.sensor.filter_bandwidth, dt, carry.filt,
+            (carry.q_meas, carry.qd_meas), (q_meas1, qd_meas1), qdd_true, tau + effects.sensor_bias)
         measurement = _estimators.Measurement(y, tau_reg)
         if config.controller == "slotine-li":  # its adaptation law reads the tracking signals at the measured state
             qd_r, qdd_r, s = _controllers.slotine_li_signals(settings.gains, carry.q_meas, carry.qd_meas, ref)

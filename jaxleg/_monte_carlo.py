@@ -173,7 +173,8 @@ class MonteCarloConfig(NamedTuple):
         return self
 
     def to_json(self) -> dict:
-        return {field: value._asdict() if hasattr(value, "_asdict") else value for field, value in self._asdict().items()}
+        as_dict = lambda value: value._asdict() if hasattr(value, "_asdict") else value
+        return {field: as_dict(value) for field, value in self._asdict().items()}
 
     @property
     def truth(self) -> str:

@@ -30,8 +30,9 @@ def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup
     """
     if config.plant != "jax":
         raise ValueError(f"config.plant = {config.plant!r}; expected 'jax' for rollout_legs")
-    if not (known_zero(settings.sensor.q_noise) and known_zero(settings.sensor.qd_noise)):
-        raise ValueError(f"settings.sensor.q_noise = {settings.sensor.q_noise}, qd_noise = {settings.sensor.qd_noise}; expected "
+    sensor = settings.sensor
+    if not (known_zero(sensor.q_noise) and known_zero(sensor.qd_noise)):
+        raise ValueError(f"settings.sensor.q_noise = {sensor.q_noise}, qd_noise = {sensor.qd_noise}; expected "
                          "concrete zeros for rollout_legs (it draws no random numbers)")
     if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((p_nom, reference, settings))):
         raise ValueError("p_nom, reference and settings: expected concrete arrays for rollout_legs, not traced ones "
