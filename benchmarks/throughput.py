@@ -10,7 +10,7 @@ Rows (leg plant steps per second = legs x control steps x substeps / wall s, bes
                (every other row's); only where those options are not empty
   jax sharded  the same with the legs split over all JAX devices (shard_map); on CPU, with
                --cpu-devices 2, one device per core as mujoco.rollout's 2 threads
-  jax unrolled the same with LoopConfig(unroll=True): RK4 stages written out
+  jax unrolled the same with rollout(..., unroll=True): RK4 stages written out
   jax pallas   the same loop by jaxleg.rollout_legs: each control step of a block of 128 legs runs as
                five Pallas kernels (GPU only; legs a multiple of 128)
   mjx closed   the same rollout with the MJX plant (LoopConfig(plant="mjx"))
@@ -76,10 +76,10 @@ def leg_keys(legs):
     return jax.random.split(jax.random.key(1), legs.mass.shape[0])
 
 
-def closed_loop(loop, mjx_model=None):
+def closed_loop(loop, mjx_model=None, unroll=False):
     def run(legs, keys=None):
         def one(p, key):
-            log = jaxleg.rollout(loop, p, p_nom, ref, settings, key, None, mjx_model)
+            log = jaxleg.rollout(loop, p, p_nom, ref, settings, key, None, mjx_model, unroll=unroll)
             ok = ~log.diverged[-1] & jnp.all(jnp.isfinite(log.q[-1]))
             return ok, log.rel_error[-1]
         return jax.vmap(one)(legs, leg_keys(legs) if keys is None else keys)
@@ -199,7 +199,7 @@ for n in args.legs:
     variants = {"jax": ("jax closed", closed_loop(config)),
                 "jax-default": ("jax default", closed_loop(config)),
                 "jax-sharded": ("jax sharded", sharded(closed_loop(config))),
-                "jax-unrolled": ("jax unrolled", closed_loop(config._replace(unroll=True))),
+                "jax-unrolled": ("jax unrolled", closed_loop(config, unroll=True)),
                 "jax-pallas": ("jax pallas", pallas_loop),
                 "mjx-closed": ("mjx closed", closed_loop(config._replace(plant="mjx"), base)),
                 "mjx-open": ("mjx open", mjx_open(base))}

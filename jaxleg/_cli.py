@@ -322,7 +322,6 @@ def _check_memory(command: str, option: str, need: int) -> None:
 def _loop_config(jaxleg, args, n_steps: int):
     config = jaxleg.LoopConfig(params=args.params, controller=args.controller, estimator=args.estimator,
                                accel=args.accel, n_steps=n_steps, plant=getattr(args, "plant", "jax"),
-                               unroll=getattr(args, "unroll", False),
                                hold_compensation=getattr(args, "hold_compensation", "on") == "on",
                                friction_columns=args.friction_columns)
     try:
@@ -390,7 +389,7 @@ def simulate(args) -> dict:
     operands = (p_true, p_nom, ref, settings, key, None, mjx_model)
 
     start = time.perf_counter()
-    compiled = jaxleg.rollout.lower(config, *operands).compile(jaxleg.compiler_options())
+    compiled = jaxleg.rollout.lower(config, *operands, unroll=args.unroll).compile(jaxleg.compiler_options())
     compile_s = time.perf_counter() - start
     start = time.perf_counter()
     log = jax.block_until_ready(compiled(*operands))
@@ -462,7 +461,7 @@ def _layout(jax, config) -> dict:
 
 # the options that set each configuration field (ConfigError.field)
 _OPTIONS = {**{f"LoopConfig.{field}": "--" + field.replace("_", "-") for field in (
-    "params", "controller", "estimator", "accel", "plant", "unroll", "friction_columns", "hold_compensation")},
+    "params", "controller", "estimator", "accel", "plant", "friction_columns", "hold_compensation")},
     **{f"MonteCarloConfig.{field}": "--" + field.replace("_", "-") for field in (
         "legs", "chunk", "time_chunk", "block", "hold", "kernel", "tol", "mass_spread", "inertia_spread")}}
 
@@ -474,8 +473,8 @@ def _monte_carlo_config(jaxleg, args, legs, chunk, tol, n_steps, seed):
         loop, legs=legs, spread=args.spread, tol=tol, chunk=chunk, seed=seed,
         time_chunk=_steps(args.command, "--time-chunk", getattr(args, "time_chunk", 0.0)),
         block=getattr(args, "block", 0), mass_spread=args.mass_spread, inertia_spread=args.inertia_spread,
-        kernel=getattr(args, "kernel", "xla"), hold=_steps(args.command, "--hold", args.hold),
-        scenario=args.scenario)
+        kernel=getattr(args, "kernel", "xla"), unroll=getattr(args, "unroll", False),
+        hold=_steps(args.command, "--hold", args.hold), scenario=args.scenario)
 
 
 def _run(command, run, *args, **kwargs):

@@ -43,7 +43,6 @@ class LoopConfig(NamedTuple):
     n_steps: int = 1000  # control steps (10 s by default)
     hold_compensation: bool = True  # "ctc" evaluated at the middle of each hold (see jaxleg.ctc)
     plant: str = "jax"  # "jax" (forward_dynamics_ne integrated here) or "mjx" (MuJoCo MJX steps)
-    unroll: bool = False  # write RK4's four stages out: 1.6x faster on an H100, 2x longer to compile
     friction_columns: bool = False  # estimate viscous, Coulomb and offset torques per joint too (FRICTION_COLUMNS)
 
     def validate(self) -> "LoopConfig":
@@ -63,7 +62,7 @@ class LoopConfig(NamedTuple):
                               "'inertial' (it estimates the 20 inertial parameters in log-Cholesky coordinates)")
         if not self.control_dt > 0:
             raise ConfigError("LoopConfig.control_dt", f"{self.control_dt!r}; expected > 0 s")
-        for field in ("unroll", "friction_columns", "hold_compensation"):
+        for field in ("friction_columns", "hold_compensation"):
             if not isinstance(getattr(self, field), bool):
                 raise ConfigError(f"LoopConfig.{field}", f"{getattr(self, field)!r}; expected True or False")
         if self.friction_columns and self.estimator == "slotine-li":
@@ -276,7 +275,7 @@ def initial_state(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setu
 
 
 def _step_function(config: LoopConfig, setup: Setup, leg: _Leg, p_true: LegParams, reference, settings: LoopSettings,
-                   key: jax.Array, mjx_data=None):
+                   key: jax.Array, mjx_data=None, unroll: bool = False):
     """One leg's control step ``step(state, k) -> (state, Log row)``: ``rollout_segment``'s scan body."""
     model, effects = setup.model, settings.effects
     dtype = setup.theta_nom.dtype
@@ -290,7 +289,7 @@ def _step_function(config: LoopConfig, setup: Setup, leg: _Leg, p_true: LegParam
             return _mjx_plant.mjx_plant(_mjx_plant.choose(grasped, *leg.plant_models), mjx_data, config.substeps,
                                         effects)
         p = jax.tree.map(lambda x, y: jnp.where(grasped, y, x), p_true, leg.p_payload)
-        return _plant.jax_plant(p, config.plant_dt, config.substeps, config.integrator, effects, config.unroll)
+        return _plant.jax_plant(p, config.plant_dt, config.substeps, config.integrator, effects, unroll)
 
     def step(carry: LoopState, k):
         t = k.astype(dtype) * dt
@@ -335,31 +334,32 @@ def _step_function(config: LoopConfig, setup: Setup, leg: _Leg, p_true: LegParam
 
 
 def _segment(config: LoopConfig, setup: Setup, p_true: LegParams, reference, settings: LoopSettings, key: jax.Array,
-             state: LoopState, k0, mjx_model) -> tuple[LoopState, Log]:
+             state: LoopState, k0, mjx_model, unroll: bool) -> tuple[LoopState, Log]:
     leg = _leg(config, setup, p_true, settings, mjx_model)
     mjx_data = None
     if config.plant == "mjx":
         from mujoco import mjx
         mjx_data = mjx.make_data(mjx_model)
-    step = _step_function(config, setup, leg, p_true, reference, settings, key, mjx_data)
+    step = _step_function(config, setup, leg, p_true, reference, settings, key, mjx_data, unroll)
     return jax.lax.scan(step, state, k0 + jnp.arange(config.n_steps))
 
 
-@functools.partial(jax.jit, static_argnames="config")
+@functools.partial(jax.jit, static_argnames=("config", "unroll"))
 def rollout_segment(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup, reference, settings: LoopSettings,
-                    key: jax.Array, state: LoopState, k0, mjx_model=None) -> tuple[LoopState, Log]:
+                    key: jax.Array, state: LoopState, k0, mjx_model=None, *, unroll: bool = False
+                    ) -> tuple[LoopState, Log]:
     """``config.n_steps`` control steps from ``state`` at step k0 (t = k0 control_dt); returns (state, Log).
 
     Segments chain exactly: ``rollout`` is ``initial_state`` followed by one
     segment, and splitting it into several gives the same numbers (the noise is
     keyed by the global step index). Arguments as in ``rollout``.
     """
-    return _segment(config, as_setup(config, p_nom), p_true, reference, settings, key, state, k0, mjx_model)
+    return _segment(config, as_setup(config, p_nom), p_true, reference, settings, key, state, k0, mjx_model, unroll)
 
 
-@functools.partial(jax.jit, static_argnames="config")
+@functools.partial(jax.jit, static_argnames=("config", "unroll"))
 def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup, reference, settings: LoopSettings,
-            key: jax.Array, theta_hat0: jax.Array | None = None, mjx_model=None) -> Log:
+            key: jax.Array, theta_hat0: jax.Array | None = None, mjx_model=None, *, unroll: bool = False) -> Log:
     """Run the adaptive closed loop once; returns its Log.
 
     Args:
@@ -376,6 +376,8 @@ def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup, ref
       theta_hat0: (n,) initial estimate; default the nominal leg's.
       mjx_model: for ``config.plant == "mjx"``, the template from
         ``mjx_base_model(p_nom, config)``; each leg's inertials are written into it.
+      unroll: write RK4's four stages out (static; how it runs, not what: the
+        same numbers, 1.6x faster on an H100, twice the compile time).
 
     Everything runs in one ``lax.scan``; vmap over p_true, theta_hat0 or
     settings for batches. A leg whose state turns non-finite or faster than
@@ -384,4 +386,4 @@ def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup, ref
     """
     setup = as_setup(config, p_nom)
     state = initial_state(config, p_true, setup, reference, settings, key, theta_hat0)
-    return _segment(config, setup, p_true, reference, settings, key, state, 0, mjx_model)[1]
+    return _segment(config, setup, p_true, reference, settings, key, state, 0, mjx_model, unroll)[1]

@@ -110,6 +110,7 @@ class Execution(NamedTuple):
     time_chunk: int = 0  # control steps per time chunk, a multiple of ERROR_STRIDE; 0: the whole run
     block: int = 0  # legs per vectorised block; 0: chunk / device count (fix it for equal results anywhere)
     kernel: str = "xla"  # "xla": the rollout vmapped; "pallas": each control step a few Pallas kernels (GPU)
+    unroll: bool = False  # the vmapped loop's RK4 stages written out (see rollout): the same numbers
 
 
 _FLAT = flat_fields({"population": Population, "convergence": Convergence, "execution": Execution})
@@ -269,7 +270,7 @@ def _programs(config: MonteCarloConfig, shared: _Shared, mjx_model) -> tuple[_Pr
     """
     loop = config.loop
     key = None if (config.kernel == "pallas" or loop.plant == "mjx") else (
-        loop, config.tol, config.hold, tuple(jax.devices()), jax.tree.structure(shared))
+        loop, config.tol, config.hold, config.unroll, tuple(jax.devices()), jax.tree.structure(shared))
     if key is not None and key in _PROGRAMS:
         return _PROGRAMS[key], key
     mesh = jax.sharding.Mesh(np.array(jax.devices()), ("legs",))
@@ -293,7 +294,7 @@ def _programs(config: MonteCarloConfig, shared: _Shared, mjx_model) -> tuple[_Pr
 
     def segment_leg(n, sh, k0, p_true, key, state):
         state, log = _closed_loop.rollout_segment(loop._replace(n_steps=n), p_true, sh.setup, sh.reference,
-                                                  sh.settings, key, state, k0, mjx_model)
+                                                  sh.settings, key, state, k0, mjx_model, unroll=config.unroll)
         return state, _segment_stats(log, k0, loop.n_steps, config.tol, loop.control_dt, com(sh.setup.model.p_nom),
                                      p_true.com[:, 2])
 

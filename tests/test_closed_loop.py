@@ -110,7 +110,7 @@ def test_unrolled_rk4_stages_give_the_looped_numbers():
     config = jaxleg.LoopConfig(n_steps=20, substeps=3)
     settings = jaxleg.LoopSettings.default(p0=1e4)
     looped = jaxleg.rollout(config, P_TRUE, P_NOM, REF, settings, KEY)
-    unrolled = jaxleg.rollout(config._replace(unroll=True), P_TRUE, P_NOM, REF, settings, KEY)
+    unrolled = jaxleg.rollout(config, P_TRUE, P_NOM, REF, settings, KEY, unroll=True)
     for field in ("q", "qd", "qdd", "theta_hat"):
         np.testing.assert_allclose(getattr(unrolled, field), getattr(looped, field), rtol=1e-12, atol=1e-14)
 
@@ -127,7 +127,7 @@ def test_divergent_leg_is_flagged_and_frozen():
 @pytest.mark.parametrize("field, value", [("params", "cm"), ("controller", "lqr"), ("estimator", "kf"),
                                           ("accel", "measured"), ("integrator", "midpoint"),
                                           ("control_dt", 0.0), ("substeps", 0), ("n_steps", 1.5),
-                                          ("unroll", 1)])
+                                          ("friction_columns", 1)])
 def test_loop_config_rejects_bad_fields(field, value):
     with pytest.raises(ValueError, match=f"LoopConfig.{field}"):
         jaxleg.LoopConfig(**{field: value}).validate()

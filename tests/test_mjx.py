@@ -121,6 +121,7 @@ def test_mjx_model_with_effects_matches_mujocos_constants_and_jax_plant(base):
     assert np.abs(np.asarray(clean.q) - np.asarray(on_jax.q)).max() > 1e-3  # the effects act
 
 
+@pytest.mark.slow  # 76 s, MJX's compile; the closed loop on both plants is compared above at every step
 def test_both_plants_step_one_control_period_alike(base):
     """The one plant interface: jaxleg's RK4 and MJX's, 10 substeps of 1 ms under one held torque."""
     from mujoco import mjx

@@ -116,5 +116,5 @@ def test_physical_estimator_in_the_closed_loop_never_leaves_the_physical_legs():
     log = jaxleg.rollout(config, p_true, p_nom, jaxleg.default_multisine(), settings, jax.random.key(0))
     assert bool(jnp.all(log.physical)) and not bool(log.diverged[-1])
     assert float(log.rel_error[-1]) < 0.1 * float(log.rel_error[0])
-    with pytest.raises(ValueError, match="LoopConfig.params = 'com' with estimator = 'rls-physical'"):
+    with pytest.raises(ValueError, match="LoopConfig.estimator = 'rls-physical' with params = 'com'"):
         jaxleg.LoopConfig(params="com", estimator="rls-physical").validate()
