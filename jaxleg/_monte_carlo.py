@@ -104,7 +104,8 @@ class Convergence(NamedTuple):
 
 
 class Execution(NamedTuple):
-    """How the work is cut and run. Only block can move a number (float32 rounds per program), so it is pinned."""
+    """How the work is cut and run, apart from what is computed; pinned all the same: chunk and time_chunk decide
+    the files a resume reads, and in float32 block and kernel move the last bits (rounding per program)."""
 
     chunk: int  # legs per chunk
     time_chunk: int = 0  # control steps per time chunk, a multiple of ERROR_STRIDE; 0: the whole run
