@@ -244,6 +244,20 @@ def _controller(config: LoopConfig, setup: Setup, reference) -> _controllers.Con
     return _controllers.make_controller(config.controller, hold_compensation=config.hold_compensation, inertia=inertia)
 
 
+class _Laws(NamedTuple):
+    """What every leg's step shares: the estimator, the controller, the "filtered" mode's per-period decay."""
+
+    estimator: _estimators.Estimator
+    controller: _controllers.Controller
+    decay: jax.Array  # () exp(-a control_dt)
+
+
+def _laws(config: LoopConfig, setup: Setup, reference, settings: LoopSettings) -> _Laws:
+    dt = jnp.asarray(config.control_dt, setup.theta_nom.dtype)
+    return _Laws(_estimator(config, settings), _controller(config, setup, reference),
+                 jnp.exp(-settings.sensor.filter_bandwidth * dt))
+
+
 def _friction_velocity(config: LoopConfig, settings: LoopSettings):
     """The plant's friction smoothing speed (rad/s) where the regressor has friction columns, else None."""
     return settings.effects.friction_velocity if config.friction_columns else None
@@ -274,13 +288,13 @@ def initial_state(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setu
     return LoopState(ref0.q, ref0.qd, q_meas0, qd_meas0, est0, filt, jnp.zeros((), bool))
 
 
-def _step_function(config: LoopConfig, setup: Setup, leg: _Leg, p_true: LegParams, reference, settings: LoopSettings,
-                   key: jax.Array, mjx_data=None, unroll: bool = False):
+def _step_function(config: LoopConfig, setup: Setup, laws: _Laws, leg: _Leg, p_true: LegParams, reference,
+                   settings: LoopSettings, key: jax.Array, mjx_data=None, unroll: bool = False):
     """One leg's control step ``step(state, k) -> (state, Log row)``: ``rollout_segment``'s scan body."""
     model, effects = setup.model, settings.effects
     dtype = setup.theta_nom.dtype
     dt = jnp.asarray(config.control_dt, dtype)
-    estimator, controller = _estimator(config, settings), _controller(config, setup, reference)
+    estimator, controller = laws.estimator, laws.controller
     velocity = _friction_velocity(config, settings)
     n = model.basis.shape[1]  # the model's parameters; theta_hat's entries past n are the friction columns'
 
@@ -306,7 +320,7 @@ def _step_function(config: LoopConfig, setup: Setup, leg: _Leg, p_true: LegParam
         (q1, qd1), qdd_true = plant(grasped).step((carry.q, carry.qd), tau)
         q_meas1, qd_meas1 = _measurement.measure(settings.sensor.q_noise, settings.sensor.qd_noise, key, k + 1, q1, qd1)
         y, tau_reg, filt = _measurement.regression_pair(
-            config.accel, model, velocity, settings.sensor.filter_bandwidth, dt, carry.filt,
+            config.accel, model, velocity, (settings.sensor.filter_bandwidth, laws.decay), dt, carry.filt,
             (carry.q_meas, carry.qd_meas), (q_meas1, qd_meas1), qdd_true, tau + effects.sensor_bias)
         measurement = _estimators.Measurement(y, tau_reg)
         if config.controller == "slotine-li":  # its adaptation law reads the tracking signals at the measured state
@@ -340,7 +354,8 @@ def _segment(config: LoopConfig, setup: Setup, p_true: LegParams, reference, set
     if config.plant == "mjx":
         from mujoco import mjx
         mjx_data = mjx.make_data(mjx_model)
-    step = _step_function(config, setup, leg, p_true, reference, settings, key, mjx_data, unroll)
+    step = _step_function(config, setup, _laws(config, setup, reference, settings), leg, p_true, reference, settings,
+                          key, mjx_data, unroll)
     return jax.lax.scan(step, state, k0 + jnp.arange(config.n_steps))
 
 

@@ -110,19 +110,14 @@ def _cap(p_trace, max_trace):
     return jax.lax.stop_gradient(jnp.minimum(1.0, max_trace / jnp.maximum(p_trace, jnp.finfo(p_trace.dtype).tiny)))
 
 
-def _full_init(p0, state_type):
-    """``init(theta0, shape=None)`` that starts the matrix state at p0 shape shape^T (default p0 I)."""
+def _init(p0, state_type, square_root: bool = False):
+    """``init(theta0, shape=None)`` starting the matrix state at p0 shape shape^T (default p0 I), or with
+    square_root its root sqrt(p0) shape."""
     def init(theta0, shape=None):
         shape = jnp.eye(theta0.shape[0], dtype=theta0.dtype) if shape is None else shape
-        return state_type(theta0, p0 * _linalg.matmul(shape, shape.T), jnp.zeros((), jnp.int32))
-    return init
-
-
-def _sqrt_init(p0):
-    """``init(theta0, shape=None)`` that starts the square root at sqrt(p0) shape (default sqrt(p0) I)."""
-    def init(theta0, shape=None):
-        shape = jnp.eye(theta0.shape[0], dtype=theta0.dtype) if shape is None else shape
-        return SqrtRLSState(theta0, jnp.sqrt(jnp.asarray(p0, theta0.dtype)) * shape, jnp.zeros((), jnp.int32))
+        p0_ = jnp.asarray(p0, theta0.dtype)
+        matrix = jnp.sqrt(p0_) * shape if square_root else p0_ * _linalg.matmul(shape, shape.T)
+        return state_type(theta0, matrix, jnp.zeros((), jnp.int32))
     return init
 
 
@@ -163,7 +158,7 @@ def rls(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
       p0: initial covariance scale.
       max_trace: trace(P) is scaled down to at most this (inf: never).
     """
-    init = _full_init(p0, RLSState)
+    init = _init(p0, RLSState)
 
     def update(state, measurement):
         y, tau = _fields("rls", measurement, "regressor", "torque")
@@ -205,7 +200,7 @@ def rls_sqrt(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
         y, tau = _fields("rls-sqrt", measurement, "regressor", "torque")
         return _sqrt_update(state, y, tau, forgetting, noise, max_trace)
 
-    return Estimator(_sqrt_init(p0), update, _sqrt_covariance)
+    return Estimator(_init(p0, SqrtRLSState, square_root=True), update, _sqrt_covariance)
 
 
 def _floor_log_diagonal(phi: jax.Array) -> jax.Array:
@@ -254,7 +249,7 @@ def rls_physical(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estima
     def init(theta0, shape=None):
         del shape
         phi = jnp.concatenate([_physical.to_log_cholesky(theta0[:n]), theta0[n:]])
-        return PhysicalRLSState(theta0, _sqrt_init(p0)(phi).sqrt_cov, jnp.zeros((), jnp.int32), phi)
+        return PhysicalRLSState(theta0, _init(p0, SqrtRLSState, square_root=True)(phi).sqrt_cov, jnp.zeros((), jnp.int32), phi)
 
     def update(state, measurement):
         y, tau = _fields("rls-physical", measurement, "regressor", "torque")
@@ -288,7 +283,7 @@ def gradient(p0=1.0, noise=1.0, **_) -> Estimator:
         step = _linalg.matmul(gy, tau - _linalg.matmul(y, state.theta_hat)) / (noise + jnp.sum(y * gy.T))
         return GainState(state.theta_hat + step, state.gain, state.count + 1)
 
-    return Estimator(_full_init(p0, GainState), update, lambda state: state.gain)
+    return Estimator(_init(p0, GainState), update, lambda state: state.gain)
 
 
 def slotine_li(p0=1.0, **_) -> Estimator:
@@ -304,7 +299,7 @@ def slotine_li(p0=1.0, **_) -> Estimator:
         step = _linalg.matmul(state.gain, _linalg.matmul(y.T, dt * s))
         return GainState(state.theta_hat - step, state.gain, state.count + 1)
 
-    return Estimator(_full_init(p0, GainState), update, lambda state: state.gain)
+    return Estimator(_init(p0, GainState), update, lambda state: state.gain)
 
 
 def composite(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
@@ -328,7 +323,7 @@ def composite(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator
         step = _linalg.matmul(root, _linalg.matmul(root.T, _linalg.matmul(y.T, dt * s)))
         return state._replace(theta_hat=state.theta_hat - step)
 
-    return Estimator(_sqrt_init(p0), update, _sqrt_covariance)
+    return Estimator(_init(p0, SqrtRLSState, square_root=True), update, _sqrt_covariance)
 
 
 def make_estimator(name: str, **settings) -> Estimator:

@@ -93,13 +93,13 @@ def initial_filter(mode: str, model: Model, friction_velocity, q, qd) -> FilterS
     return FilterState(jnp.zeros(4, q.dtype), yp, jnp.zeros_like(yn), yp, yn)
 
 
-def regression_pair(mode: str, model: Model, friction_velocity, bandwidth, dt, filt, before, after, qdd_true,
+def regression_pair(mode: str, model: Model, friction_velocity, lowpass, dt, filt, before, after, qdd_true,
                     tau) -> tuple[jax.Array, jax.Array, FilterState | tuple]:
     """The pair (Y (4, n [+ FRICTION_COLUMNS]), tau (4,) N m) of one control period, and the filter's next state.
 
     before, after: the measured (q, qd) at the period's start and end; qdd_true (4,)
     the plant's acceleration at its start (mode "true" only); tau the measured
-    torque held over it; bandwidth a (rad/s) of "filtered"; dt the period (s).
+    torque held over it; lowpass the "filtered" mode's (a rad/s, exp(-a dt)); dt the period (s).
     """
     (q0, qd0), (q1, qd1) = before, after
     if mode == "true":
@@ -110,7 +110,7 @@ def regression_pair(mode: str, model: Model, friction_velocity, bandwidth, dt, f
         return with_friction(friction_velocity, y, mid_qd), tau, filt
     if mode != "filtered":
         raise ValueError(f"accel = {mode!r}; expected one of {ACCELERATIONS}")
-    beta = jnp.exp(-bandwidth * dt)
+    bandwidth, beta = lowpass
     yp, yn = filter_regressors(model, friction_velocity, q1, qd1)
     tau_f = beta * filt.torque + (1.0 - beta) * tau
     yp_f = beta * filt.momentum + (1.0 - beta) * 0.5 * (filt.momentum_prev + yp)

@@ -7,8 +7,8 @@ import jax.numpy as jnp
 
 from jaxleg import _xla
 # The step's internals: this module is the closed loop's second driver, beside rollout_segment's scan.
-from jaxleg._closed_loop import (Log, LoopConfig, LoopSettings, LoopState, Setup, _leg, _step_function, as_setup,
-                                 make_setup)
+from jaxleg._closed_loop import (Log, LoopConfig, LoopSettings, LoopState, Setup, _laws, _leg, _step_function,
+                                 as_setup, make_setup)
 from jaxleg._kernel._leg_map import leg_map
 from jaxleg._measurement import known_zero
 from jaxleg._params import LegParams
@@ -42,9 +42,11 @@ def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup
     else:  # one program compiled and run now (op by op it compiled some 160 small ones); the kernels fold it in
         setup = jax.jit(make_setup, static_argnums=0).lower(config, p_nom).compile(_xla.compiler_options())(p_nom)
     per_leg = jax.vmap(lambda p: _leg(config, setup, p, settings))(p_true)
+    with jax.ensure_compile_time_eval():  # computed now, once (even under jit): the kernels fold the results in
+        laws = _laws(config, setup, reference, settings)
 
     def one(k, p, leg, st):
-        st, row = _step_function(config, setup, leg, p, reference, settings, None)(st, k)
+        st, row = _step_function(config, setup, laws, leg, p, reference, settings, None)(st, k)
         return st, row._replace(t=(), qd=(), qdd=(), tau=(), trace_p=(), pred_error=())
 
     legs = p_true.mass.shape[0]
