@@ -59,19 +59,6 @@ def test_derived_constants_match_mujocos_own_compiler(base):
                                    err_msg=field)
 
 
-def test_closed_loop_on_mjx_matches_the_jax_plant(base):
-    config = jaxleg.LoopConfig(n_steps=300)
-    p_true = P_NOM.replace(com=P_NOM.com.at[:, 2].multiply(1.2))
-    settings = jaxleg.LoopSettings.default(p0=1e4, payload_mass=0.5, payload_time=1.5)
-    ref, key = jaxleg.default_multisine(), jax.random.key(0)
-    on_jax = jaxleg.rollout(config, p_true, P_NOM, ref, settings, key)
-    on_mjx = jaxleg.rollout(config._replace(plant="mjx"), p_true, P_NOM, ref, settings, key, mjx_model=base)
-    np.testing.assert_allclose(on_mjx.q, on_jax.q, atol=1e-9)
-    np.testing.assert_allclose(on_mjx.theta_hat, on_jax.theta_hat, rtol=1e-7, atol=1e-9)
-    with pytest.raises(ValueError, match="mjx_model"):
-        jaxleg.rollout(config._replace(plant="mjx"), p_true, P_NOM, ref, settings, key)
-
-
 def _effects(seed):
     rng = np.random.default_rng(seed)
     return jaxleg.PlantEffects.none(damping=rng.uniform(0.1, 2.0, 4), friction=rng.uniform(0.1, 2.0, 4),
@@ -101,7 +88,7 @@ def test_plant_effects_match_mujoco_c_per_step(integrator):
         np.testing.assert_allclose(qd1[i], data.qvel, rtol=1e-10, atol=1e-10)
 
 
-def test_mjx_model_with_effects_matches_mujocos_constants_and_jax_plant(base):
+def test_mjx_model_with_effects_and_payload_matches_mujocos_constants_and_the_jax_plant(base):
     leg, effects = random_leg(6).replace(lower_length=P_NOM.lower_length), _effects(6)
     ours = jaxleg.mjx_leg_model(base, leg, effects)
     compiled = mujoco.MjModel.from_xml_string(jaxleg.to_mjcf(leg))
@@ -110,15 +97,19 @@ def test_mjx_model_with_effects_matches_mujocos_constants_and_jax_plant(base):
     for field in ("dof_M0", "dof_invweight0", "dof_damping", "dof_armature"):
         np.testing.assert_allclose(getattr(ours, field), getattr(compiled, field), rtol=1e-10, err_msg=field)
 
+    # the closed loop on both plants, with the effects and a payload grasped at 1 s (MJX switches models)
     config = jaxleg.LoopConfig(n_steps=200)
-    settings = jaxleg.LoopSettings.default(p0=1e4, effects=effects)
+    settings = jaxleg.LoopSettings.default(p0=1e4, effects=effects, payload_mass=0.5, payload_time=1.0)
     ref, key = jaxleg.default_multisine(), jax.random.key(0)
     on_jax = jaxleg.rollout(config, leg, P_NOM, ref, settings, key)
     on_mjx = jaxleg.rollout(config._replace(plant="mjx"), leg, P_NOM, ref, settings, key, mjx_model=base)
     np.testing.assert_allclose(on_mjx.q, on_jax.q, atol=1e-9)
     np.testing.assert_allclose(on_mjx.theta_hat, on_jax.theta_hat, rtol=1e-7, atol=1e-9)
+    assert not np.allclose(on_jax.theta_true[0], on_jax.theta_true[-1])  # the grasp changed the plant
     clean = jaxleg.rollout(config, leg, P_NOM, ref, settings._replace(effects=jaxleg.PlantEffects.none()), key)
     assert np.abs(np.asarray(clean.q) - np.asarray(on_jax.q)).max() > 1e-3  # the effects act
+    with pytest.raises(ValueError, match="mjx_model"):
+        jaxleg.rollout(config._replace(plant="mjx"), leg, P_NOM, ref, settings, key)
 
 
 @pytest.mark.slow  # 76 s, MJX's compile; the closed loop on both plants is compared above at every step
