@@ -99,7 +99,8 @@ def _parser() -> argparse.ArgumentParser:
             ("experiment", "experiment"), ("strategy", "controller and estimator"),
             ("scenario", "scenario (sensors, population, plant)"),
             ("effects", "plant-only effects and sensors (all joints; default: the scenario's)"),
-            ("output", "output and precision"), ("performance", "performance"))}
+            ("output", "output and precision"), ("performance", "performance"),
+            ("processes", "several processes (jax.distributed; on Slurm or Open MPI detected without these)"))}
 
     def estimator_options(g):
         g.add_argument("--p0", type=_number("--p0", float, 0.0), default=None, metavar="X",
@@ -198,6 +199,16 @@ def _parser() -> argparse.ArgumentParser:
     g["performance"].add_argument("--kernel", choices=("xla", "pallas"), default="xla",
                                   help="'pallas': each control step of a block of legs runs as a few Pallas kernels "
                                        "(GPU; no noise, jax plant)")
+    g["processes"].add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                                help="process 0's address: every process of the run connects there")
+    g["processes"].add_argument("--num-processes", type=_number("--num-processes", int, 1, 2**20, closed=(True, True)),
+                                default=None, metavar="N", help="processes of the run, all started alike")
+    g["processes"].add_argument("--process-id", type=_number("--process-id", int, 0, 2**20, closed=(True, True)),
+                                default=None, metavar="I", help="this process, 0 to N - 1 (0 writes the results)")
+    g["processes"].add_argument("--connect-timeout", type=_number("--connect-timeout", int, 1, 86400,
+                                                                  closed=(True, True)),
+                                default=300, metavar="S", help="s to wait for every process to connect, and for a "
+                                                               "silent one before the run stops (default 300)")
 
     tune = commands.add_parser("tune", description=COMMANDS["tune"])
     g = groups(tune)
@@ -297,6 +308,53 @@ def _setup_jax(dtype: str, split_cpu: bool = False):
     jax.config.update("jax_compilation_cache_dir", str(cache))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
     return jax
+
+
+CLUSTER_SIZES = ("SLURM_STEP_NUM_TASKS", "OMPI_COMM_WORLD_SIZE")  # a launcher's process count, as JAX detects it
+
+
+def _process_options(args) -> dict | None:
+    """``jax.distributed.initialize``'s arguments: as --coordinator, --num-processes and --process-id say, or {}
+    (JAX detects them) where a Slurm or Open MPI launch of several tasks is found; None for a single process."""
+    given = {"--coordinator": args.coordinator, "--num-processes": args.num_processes,
+             "--process-id": args.process_id}
+    if all(v is None for v in given.values()):
+        return {} if any(int(os.environ.get(name, "1") or 1) > 1 for name in CLUSTER_SIZES) else None
+    missing = [flag for flag, value in given.items() if value is None]
+    if missing:
+        _fail("montecarlo", missing[0], f"missing; expected all of {', '.join(given)} or none of them")
+    host, _, port = args.coordinator.rpartition(":")
+    if not (host and port.isdigit() and 0 < int(port) < 65536):
+        _fail("montecarlo", "--coordinator", f"{args.coordinator!r}; expected HOST:PORT, e.g. localhost:12345")
+    if args.process_id >= args.num_processes:
+        _fail("montecarlo", "--process-id", f"{args.process_id}; expected 0 to --num-processes - 1 = "
+              f"{args.num_processes - 1}")
+    return dict(coordinator_address=args.coordinator, num_processes=args.num_processes, process_id=args.process_id)
+
+
+def _start_processes(jax, options: dict | None, args) -> None:
+    """Join the run's other processes (``jax.distributed.initialize(**options)``), unless options is None."""
+    if options is None:
+        return
+    import threading
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")  # used only where the devices are CPUs
+    where = args.coordinator or "the launcher's coordinator"
+    message = (f"process {args.process_id} could not join the run at {where} within --connect-timeout "
+               f"{args.connect_timeout} s; start every process with the same --coordinator and --num-processes")
+
+    def give_up():  # JAX's runtime aborts the process on its own timeout, with a C++ stack: say why first
+        print(f"jaxleg montecarlo: error: argument --coordinator: {message}", file=sys.stderr, flush=True)
+        os._exit(2)
+    watchdog = threading.Timer(args.connect_timeout, give_up)
+    watchdog.daemon = True
+    watchdog.start()
+    try:
+        jax.distributed.initialize(**options, initialization_timeout=args.connect_timeout + 60,
+                                   heartbeat_timeout_seconds=args.connect_timeout)
+    except Exception as error:  # a refused or malformed address
+        _fail("montecarlo", "--coordinator", f"{message} ({type(error).__name__}: {str(error)[:300]})")
+    finally:
+        watchdog.cancel()
 
 
 def _check_out(command: str, out: Path) -> None:
@@ -453,10 +511,10 @@ def _layout(jax, config) -> dict:
     split = "every local device"
     if devices[0].platform == "cpu":
         wanted, split = _cpu_split()
-        if wanted is not None and wanted != len(devices):  # _setup_jax could not split: JAX had started
+        if wanted is not None and wanted != jax.local_device_count():  # _setup_jax could not split: JAX had started
             split = "JAX's own: it had started before the command"
     return {"devices": len(devices), "platform": devices[0].platform, "devices_from": split, "chunk": config.chunk,
-            "block": config.block or -(-config.chunk // len(devices))}
+            "block": config.block or -(-config.chunk // len(devices)), "processes": jax.process_count()}
 
 
 # the options that set each configuration field (ConfigError.field)
@@ -479,11 +537,14 @@ def _monte_carlo_config(jaxleg, args, legs, chunk, tol, n_steps, seed):
 
 def _run(command, run, *args, **kwargs):
     """run(...), its refusals turned into the one-line error of the option they concern."""
+    from jaxleg._distributed import ProcessMismatch
     from jaxleg._folder import FolderError
     try:
         return run(*args, **kwargs)
     except FolderError as error:
         _fail(command, "--out", str(error))
+    except ProcessMismatch as error:
+        _fail(command, "--process-id", str(error))
     except ValueError as error:
         if getattr(error, "field", None) in _OPTIONS:
             _fail(command, _OPTIONS[error.field], str(error))
@@ -492,9 +553,11 @@ def _run(command, run, *args, **kwargs):
 
 def montecarlo(args) -> dict:
     _resolve(args)
+    processes = _process_options(args)
     _check_out("montecarlo", args.out)
     n_steps = _steps("montecarlo", "--duration", args.duration)
     jax = _setup_jax(args.dtype, split_cpu=True)
+    _start_processes(jax, processes, args)
     import jax.numpy as jnp
 
     import jaxleg
@@ -512,10 +575,16 @@ def montecarlo(args) -> dict:
               "--scenario ideal)")
     ref = _reference(jaxleg, args.trajectory, args.duration, dtype)
     layout = _layout(jax, config)
-    print(f"jaxleg montecarlo: {layout['devices']} {layout['platform']} device(s) ({layout['devices_from']}), "
-          f"chunks of {layout['chunk']} legs, {layout['block']} legs per device", flush=True)
+    processes = f" in {layout['processes']} processes" if layout["processes"] > 1 else ""
+    print(f"jaxleg montecarlo: {layout['devices']} {layout['platform']} device(s){processes} "
+          f"({layout['devices_from']}), chunks of {layout['chunk']} legs, {layout['block']} legs per device",
+          flush=True)
     stats, timing = _run("montecarlo", _monte_carlo.run_monte_carlo, config, p_nom, ref, settings, args.out)
     summary = {**_monte_carlo.summarise(stats, config, settings, timing, _versions()), "layout": layout}
+    if jax.process_index() > 0:
+        print(f"jaxleg montecarlo: process {jax.process_index()} of {jax.process_count()} done; process 0 wrote "
+              f"{args.out}")
+        return summary
     write_atomic(args.out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
     from jaxleg import plotting
     fig = plotting.monte_carlo_figure(stats, config)

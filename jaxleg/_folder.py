@@ -66,13 +66,13 @@ def remove_stale_temporaries(out: Path) -> None:
         tmp.unlink(missing_ok=True)
 
 
-def _differences(found: dict, wanted: dict, prefix: str = "") -> list[str]:
+def differences(found: dict, wanted: dict, prefix: str = "") -> list[str]:
     keys = sorted(set(found) | set(wanted))
     diff = []
     for key in keys:
         a, b = found.get(key, "<absent>"), wanted.get(key, "<absent>")
         if isinstance(a, dict) and isinstance(b, dict):
-            diff += _differences(a, b, f"{prefix}{key}.")
+            diff += differences(a, b, f"{prefix}{key}.")
         elif a != b:
             diff.append(f"{prefix}{key}")
     return diff
@@ -102,7 +102,7 @@ def check_config(out: Path, wanted: dict, results: list[Path]) -> bool:
     wanted = json.loads(json.dumps(wanted))  # tuples as lists, as they were stored
     if found != wanted:
         raise FolderError(f"{out} holds a Monte Carlo run with another configuration (differs in "
-                          f"{_differences(found, wanted)}); use a new folder or delete this one")
+                          f"{differences(found, wanted)}); use a new folder or delete this one")
     return False
 
 

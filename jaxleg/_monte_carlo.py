@@ -29,6 +29,7 @@ percentile that falls on such a leg is reported as null.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 import warnings
@@ -39,7 +40,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import _closed_loop, _controllers, _folder, _kernel, _perturb, _version, _xla
+from jaxleg import _closed_loop, _controllers, _distributed, _folder, _kernel, _perturb, _version, _xla
 from jaxleg._closed_loop import LoopConfig, LoopSettings
 from jaxleg._defaults import PALLAS_BLOCK
 from jaxleg._errors import ConfigError
@@ -169,6 +170,8 @@ class MonteCarloConfig(NamedTuple):
         if self.kernel == "pallas" and self.loop.plant != "jax":
             raise ConfigError("MonteCarloConfig.kernel", f"'pallas' with loop.plant = {self.loop.plant!r}; "
                               "expected the 'jax' plant (the kernel evaluates jaxleg's own dynamics)")
+        if not isinstance(self.unroll, bool):
+            raise ConfigError("MonteCarloConfig.unroll", f"{self.unroll!r}; expected True or False")
         if self.distribution not in _perturb.DISTRIBUTIONS:
             raise ConfigError("MonteCarloConfig.distribution", f"{self.distribution!r}; "
                               f"expected one of {_perturb.DISTRIBUTIONS}")
@@ -461,6 +464,13 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
     Raises ValueError (``FolderError``) naming the file and what to do when the
     folder is in use by another process, pinned to another configuration, or
     holds a damaged file; nothing is computed then.
+
+    Across processes: after ``jax.distributed.initialize()`` (on CPUs with
+    ``jax_cpu_collectives_implementation`` set to "gloo"), every process calls this
+    with the same arguments and the same ``out`` (a shared folder). The legs mesh
+    spans all processes' devices; process 0 writes the folder, every process gets
+    the same LegStats. A process started with other arguments is refused on every
+    process (ValueError naming the fields, before any work).
     """
     from tqdm.auto import tqdm
 
@@ -485,10 +495,10 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
     layout = _Layout(-(-config.legs // config.chunk), block * devices,
                      [(k0, min(span, loop.n_steps - k0)) for k0 in range(0, loop.n_steps, span)])
     n_hist = -(-loop.n_steps // ERROR_STRIDE)
-    with _folder.exclusive(out):
-        _folder.remove_stale_temporaries(out)
-        results = sorted(out.glob("piece_*.npz")) + sorted(out.glob("chunk_*.npz"))
-        unpinned = _folder.check_config(out, wanted, results)
+    _distributed.check_runtime()
+    _distributed.agree(wanted, "configuration", _folder.differences)
+    lead = _distributed.lead()
+    with contextlib.ExitStack() as hold_folder:
         shared = _shared(loop, p_nom, reference, settings)
         mjx_model = _closed_loop.mjx_base_model(p_nom, loop) if loop.plant == "mjx" else None
         programs, cache_key = _programs(config, shared, mjx_model)
@@ -496,9 +506,9 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
                                     mass_spread=config.mass_spread, inertia_spread=config.inertia_spread,
                                     distribution=config.distribution)
         noise_key = jax.random.fold_in(jax.random.key(config.seed), 1)
-        put = lambda x: jax.device_put(x, programs.sharding)
+        put = lambda x: _distributed.put(x, programs.sharding)
         replicated = jax.sharding.NamedSharding(programs.sharding.mesh, jax.sharding.PartitionSpec())
-        shared_dev = jax.device_put(shared, replicated)
+        shared_dev = jax.tree.map(lambda x: _distributed.put(x, replicated), shared)
         leg_rows = lambda i: [np.minimum(np.arange(lo, lo + layout.rounds(config, i) * layout.width), hi - 1)
                               .reshape(-1, layout.width) for lo, hi in [layout.legs(config, i)]][0]  # padded: last leg
         round_args = lambda i: [(jax.tree.map(lambda x: put(x[r]), legs_all),
@@ -506,12 +516,22 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
                                 for r in leg_rows(i)]
         first_legs, first_keys = round_args(0)[0]
         treedef = jax.tree.structure(jax.eval_shape(programs.init, shared_dev, first_legs, first_keys))
-        done = _check_results(out, config, layout, n_hist, treedef.num_leaves)
         timing_path = out / _folder.TIMING
-        timing = ({"compile_s": 0.0, "run_s": 0.0, "plant_steps": 0} if unpinned or not timing_path.exists()
-                  else _folder.read_json(timing_path))
+
+        def open_folder() -> dict:
+            """Lock the folder (process 0's for the whole run), check it, and what it holds already."""
+            hold_folder.enter_context(_folder.exclusive(out))
+            _folder.remove_stale_temporaries(out)
+            results = sorted(out.glob("piece_*.npz")) + sorted(out.glob("chunk_*.npz"))
+            unpinned = _folder.check_config(out, wanted, results)
+            done = _check_results(out, config, layout, n_hist, treedef.num_leaves)
+            timing = ({"compile_s": 0.0, "run_s": 0.0, "plant_steps": 0} if unpinned or not timing_path.exists()
+                      else _folder.read_json(timing_path))
+            return {"unpinned": unpinned, "done": list(done.items()), "timing": timing}
+        opened = _distributed.from_lead(open_folder, (_folder.FolderError,))
+        unpinned, done, timing = opened["unpinned"], dict(opened["done"]), opened["timing"]
         bar = tqdm(total=layout.n_chunks * len(layout.times), initial=sum(done.values()),
-                   desc="Monte Carlo pieces", disable=not progress)
+                   desc="Monte Carlo pieces", disable=not (progress and lead))
 
         def call(name, fn, *args):
             """fn(*args), compiled on first use (every round has the same shapes), the executable kept."""
@@ -530,6 +550,8 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
 
         def write(path, **arrays):
             nonlocal unpinned
+            if not lead:
+                return
             if unpinned:  # the configuration is pinned with the first result, exclusively
                 _folder.pin_config(out, wanted)
                 unpinned = False
@@ -556,26 +578,31 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
                 results = [call(("segment", n), programs.segment(n), shared_dev, jnp.asarray(k0), lg, k, st)
                            for (lg, k), st in zip(rounds, states)]
                 states = [r[0] for r in results]
-                piece = jax.tree.map(lambda *x: np.concatenate([np.asarray(v) for v in x])[:size],
+                piece = jax.tree.map(lambda *x: np.concatenate([_distributed.host(v) for v in x])[:size],
                                      *[r[1] for r in results])
                 timing["run_s"] += time.perf_counter() - start - (timing["compile_s"] - compiling)
                 timing["plant_steps"] += size * n * loop.substeps
                 part = _join(part, piece)
                 if j + 1 < len(layout.times):
-                    leaves = [np.stack([np.asarray(x) for x in xs]) for xs in zip(*map(jax.tree.leaves, states))]
+                    leaves = [np.stack([_distributed.host(x) for x in xs])
+                              for xs in zip(*map(jax.tree.leaves, states))]
                     write(_piece_path(out, i, j), **{f"part_{f}": v for f, v in part._asdict().items()},
                           **{f"state_{n}": x for n, x in enumerate(leaves)})
                 else:
                     stats = _finish(part, loop.n_steps, loop.control_dt, config.hold)
                     write(_chunk_path(out, i), legs=np.arange(lo, hi), **stats._asdict())
-                if j > 0:
+                if j > 0 and lead:
                     _piece_path(out, i, j - 1).unlink(missing_ok=True)
                 bar.update()
                 if after_write is not None:
                     after_write(i, j)
         bar.close()
-        stats = read_stats(out, layout.n_chunks)
-        write_atomic(out / "legs.npz", lambda f: np.savez(f, **leg_table(stats)))
+        if lead:
+            stats = read_stats(out, layout.n_chunks)
+            write_atomic(out / "legs.npz", lambda f: np.savez(f, **leg_table(stats)))
+        _distributed.barrier("jaxleg: the Monte Carlo's files are written")
+        if not lead:  # the shared folder, as process 0 wrote it
+            stats = read_stats(out, layout.n_chunks)
     return stats, dict(timing)
 
 

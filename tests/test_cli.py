@@ -34,6 +34,11 @@ from helpers import documentation
      "--friction-columns"),
     ("montecarlo", ["--out", "/proc/jaxleg"], "--out"), ("simulate", ["--out", "/sys/jaxleg"], "--out"),
     ("simulate", ["--out", "/proc"], "--out"),
+    ("montecarlo", ["--num-processes", "2", "--process-id", "0"], "--coordinator"),
+    ("montecarlo", ["--coordinator", "localhost:1234", "--num-processes", "2", "--process-id", "2"], "--process-id"),
+    ("montecarlo", ["--coordinator", "localhost", "--num-processes", "2", "--process-id", "0"], "--coordinator"),
+    ("montecarlo", ["--coordinator", "localhost:1234", "--num-processes", "0", "--process-id", "0"],
+     "--num-processes"),
 ] + [("simulate", argv, option) for argv, option in [
     (["--duration", "-1"], "--duration"),
     (["--duration", "abc"], "--duration"),
@@ -136,7 +141,7 @@ def test_montecarlo_on_its_defaults_uses_every_core_and_records_the_layout(tmp_p
     assert summary["devices"] == ["cpu:cpu"] * cores  # jax.devices() of the run: one per core
     layout = summary["layout"]
     assert layout == {"devices": cores, "platform": "cpu", "devices_from": "one per core (set JAX_NUM_CPU_DEVICES "
-                      "to choose)", "chunk": 6, "block": -(-6 // cores)}
+                      "to choose)", "chunk": 6, "block": -(-6 // cores), "processes": 1}
     assert f"{cores} cpu device(s) (one per core" in done.stdout and "chunks of 6 legs" in done.stdout
 
 
@@ -158,7 +163,9 @@ def test_version_help_and_option_groups(capsys):
         titles = [g.title for g in sub._action_groups if g._group_actions]
         assert titles[1:] == ["experiment", "controller and estimator", "scenario (sensors, population, plant)",
                               "plant-only effects and sensors (all joints; default: the scenario's)",
-                              "output and precision"] + (["performance"] if command != "tune" else []), command
+                              "output and precision"] + {"simulate": ["performance"], "tune": [], "montecarlo": [
+                                  "performance", "several processes (jax.distributed; on Slurm or Open MPI detected "
+                                  "without these)"]}[command], command
         assert [a.dest for a in sub._action_groups[1]._group_actions] == ["help"]  # no option left ungrouped
 
 

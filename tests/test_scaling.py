@@ -49,10 +49,22 @@ def test_difference_tells_equal_from_unequal_statistics():
 
 
 def test_bad_options_are_refused_naming_them(tmp_path):
-    for counts in (["0"], ["2", "2"]):
-        done = _run("--devices", *counts, "--out", str(tmp_path))
-        assert done.returncode == 2 and "--devices" in done.stderr and "distinct positive" in done.stderr
+    for option in ("--devices", "--processes"):
+        for counts in (["0"], ["2", "2"]):
+            done = _run(option, *counts, "--out", str(tmp_path))
+            assert done.returncode == 2 and option in done.stderr and "distinct positive" in done.stderr
     done = _run("--devices", "1", "3", "--out", str(tmp_path), "--legs", "8", "--chunk", "8")
     assert done.returncode == 2 and "--chunk" in done.stderr and "multiple of 3" in done.stderr
     done = _run("--out", str(tmp_path), "--legs", "-4")
     assert done.returncode == 2 and "--legs" in done.stderr
+
+
+@pytest.mark.slow  # 60 s; tests/test_distributed.py checks the same identity through the command
+def test_one_and_two_processes_give_identical_statistics(tmp_path):
+    done = _run("--processes", "1", "2", "--devices", "1", "--out", str(tmp_path), "--legs", "8", "--duration",
+                "0.2", "--chunk", "8", "--hold", "0.1", "--scenario", "ideal")
+    assert done.returncode == 0, done.stderr[-2000:]
+    result = json.loads((tmp_path / "scaling.json").read_text())
+    assert [(r["processes"], r["devices"], len(r["device_names"])) for r in result["rows"]] == [(1, 1, 1), (2, 1, 2)]
+    assert [r["statistics"] for r in result["rows"]] == ["baseline", "identical"]
+    assert (tmp_path / "processes_2_devices_1" / "legs.npz").exists()

@@ -1,0 +1,148 @@
+"""The Monte Carlo as two cooperating processes (jax.distributed, gloo on this CPU) against one process.
+
+Every run is ``python -m jaxleg montecarlo`` in subprocesses on localhost, one CPU device each, the same
+--block: the per-leg results must be those of the single process bit for bit.
+"""
+
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.xdist_group("distributed")  # one worker: the runs share the cache and the reference
+
+RUN = ["montecarlo", "--legs", "32", "--chunk", "16", "--block", "8", "--duration", "0.2", "--time-chunk", "0.1",
+       "--hold", "0.1", "--dtype", "float64", "--connect-timeout", "10"]
+# process 1 kills itself right after the first piece of the run has been gathered (and process 0 writes it)
+KILLED = """
+import os, sys
+import jax
+from jaxleg import _cli, _monte_carlo
+run = _monte_carlo.run_monte_carlo
+def after_write(i, j):
+    if jax.process_index() == 1:
+        os._exit(9)
+_monte_carlo.run_monte_carlo = lambda *args, **kwargs: run(*args, after_write=after_write, **kwargs)
+sys.exit(_cli.main(sys.argv[1:]))
+"""
+
+
+def _port() -> int:
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]
+
+
+def _env(cache: Path) -> dict:
+    return {"JAXLEG_CACHE_DIR": str(cache), "PATH": "/usr/bin:/bin", "JAX_NUM_CPU_DEVICES": "1",
+            "PYTHONUNBUFFERED": "1"}
+
+
+def _start(cache: Path, args: list, script: str | None = None) -> subprocess.Popen:
+    head = [sys.executable, "-c", script] if script else [sys.executable, "-m", "jaxleg"]
+    return subprocess.Popen(head + args, env=_env(cache), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _processes(cache: Path, out: Path, args: list = (), *, second: list | None = None, script: str | None = None,
+               timeout: float = 300) -> list[tuple[int, str, float]]:
+    """Two processes of one run; (exit status, output, seconds) of each."""
+    coordinator = ["--coordinator", f"localhost:{_port()}", "--num-processes", "2"]
+    start = time.perf_counter()
+    procs = [_start(cache, [*RUN, *args, *coordinator, "--process-id", "0", "--out", str(out)]),
+             _start(cache, [*RUN, *(args if second is None else second), *coordinator, "--process-id", "1",
+                            "--out", str(out)], script)]
+    done = []
+    for p in procs:
+        output, _ = p.communicate(timeout=timeout)
+        done.append((p.returncode, output, time.perf_counter() - start))
+    return done
+
+
+def _legs(out: Path) -> dict:
+    with np.load(out / "legs.npz") as data:
+        return {k: data[k] for k in data.files}
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("jax-cache")
+
+
+@pytest.fixture(scope="module")
+def single(cache, tmp_path_factory):
+    """The per-leg table of the run in one process."""
+    out = tmp_path_factory.mktemp("single")
+    done = subprocess.run([sys.executable, "-m", "jaxleg", *RUN, "--out", str(out)], env=_env(cache),
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    return _legs(out)
+
+
+def _assert_same(found: dict, expected: dict):
+    assert found.keys() == expected.keys()
+    for name in expected:
+        np.testing.assert_array_equal(found[name], expected[name], err_msg=name)
+
+
+def test_two_processes_equal_one_bit_for_bit(cache, single, tmp_path):
+    done = _processes(cache, tmp_path)
+    for status, output, _ in done:
+        assert status == 0, output
+    assert "2 cpu device(s) in 2 processes" in done[0][1]
+    assert "process 1 of 2 done" in done[1][1]
+    _assert_same(_legs(tmp_path), single)
+    assert sorted(p.name for p in tmp_path.glob("*.npz")) == ["chunk_00000.npz", "chunk_00001.npz", "legs.npz"]
+
+
+def test_a_killed_process_stops_the_run_and_it_resumes_to_the_same_results(cache, single, tmp_path):
+    (status0, output0, seconds0), (status1, _, _) = _processes(cache, tmp_path, script=KILLED)
+    assert status1 == 9
+    assert status0 != 0, output0  # process 0 stops itself (the coordinator misses process 1), it does not hang
+    assert seconds0 < 120
+    written = sorted(p.name for p in tmp_path.glob("*.npz"))
+    assert written and "legs.npz" not in written  # the piece or chunk the run had finished, kept
+    for status, output, _ in _processes(cache, tmp_path):
+        assert status == 0, output
+    _assert_same(_legs(tmp_path), single)
+
+
+def test_processes_started_unlike_are_refused_naming_the_difference(cache, tmp_path):
+    done = _processes(cache, tmp_path, second=["--legs", "16"], timeout=120)
+    for status, output, seconds in done:
+        assert status == 2, output
+        assert "argument --process-id: process 1 was started with another configuration" in output, output
+        assert "population.legs" in output
+        assert seconds < 120
+    assert not list(tmp_path.glob("*.npz"))
+
+
+def test_a_missing_process_times_out_naming_the_coordinator(cache, tmp_path):
+    args = [*RUN, "--coordinator", f"localhost:{_port()}", "--num-processes", "2", "--process-id", "0",
+            "--connect-timeout", "3", "--out", str(tmp_path)]
+    start = time.perf_counter()
+    done = subprocess.run([sys.executable, "-m", "jaxleg", *args], env=_env(cache), capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert "argument --coordinator: process 0 could not join the run at localhost:" in done.stderr
+    assert "within --connect-timeout 3 s" in done.stderr
+    assert time.perf_counter() - start < 60
+
+
+def test_a_launch_of_several_tasks_is_detected(monkeypatch):
+    import argparse
+
+    from jaxleg import _cli
+    args = argparse.Namespace(coordinator=None, num_processes=None, process_id=None)
+    for name in _cli.CLUSTER_SIZES:
+        monkeypatch.delenv(name, raising=False)
+    assert _cli._process_options(args) is None  # one process: jax.distributed is not started
+    monkeypatch.setenv("SLURM_STEP_NUM_TASKS", "1")  # a batch script's own step, or srun -n 1
+    assert _cli._process_options(args) is None
+    monkeypatch.setenv("OMPI_COMM_WORLD_SIZE", "4")  # mpirun -n 4: JAX reads the rest from the launcher
+    assert _cli._process_options(args) == {}
+    given = argparse.Namespace(coordinator="node1:1234", num_processes=2, process_id=1)
+    assert _cli._process_options(given) == dict(coordinator_address="node1:1234", num_processes=2, process_id=1)
