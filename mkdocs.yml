@@ -29,6 +29,7 @@ nav:
       - 04 Adaptive laws: notebooks/04_adaptive_laws.ipynb
       - 05 Convergence statistics: notebooks/05_convergence_statistics.ipynb
   - API reference: api.md
+  - Changelog: changelog.md
 plugins:
   - search
   - mkdocs-jupyter:

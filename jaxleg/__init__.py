@@ -154,6 +154,23 @@ from jaxleg._trajectories import default_multisine as default_multisine
 from jaxleg._trajectories import default_quintic as default_quintic
 from jaxleg._trajectories import multisine as multisine
 from jaxleg._trajectories import quintic as quintic
+from jaxleg._types import ComBasis as ComBasis
+from jaxleg._types import ComDistances as ComDistances
+from jaxleg._types import ComParameters as ComParameters
+from jaxleg._types import ComRegressor as ComRegressor
+from jaxleg._types import Flag as Flag
+from jaxleg._types import Inertial as Inertial
+from jaxleg._types import InertialRegressor as InertialRegressor
+from jaxleg._types import Joints as Joints
+from jaxleg._types import Key as Key
+from jaxleg._types import LinkInertial as LinkInertial
+from jaxleg._types import MassMatrix as MassMatrix
+from jaxleg._types import Projector as Projector
+from jaxleg._types import PseudoInertia as PseudoInertia
+from jaxleg._types import Regressor as Regressor
+from jaxleg._types import Scalar as Scalar
+from jaxleg._types import Theta as Theta
+from jaxleg._types import TipJacobian as TipJacobian
 
 from jaxleg._version import __version__ as __version__
 
@@ -169,8 +186,12 @@ __all__ = [
     "COM_NAMES",
     "com_parameters",
     "com_regressor",
+    "ComBasis",
+    "ComDistances",
+    "ComParameters",
     "compiler_options",
     "composite",
+    "ComRegressor",
     "ConfigError",
     "Controller",
     "CONTROLLERS",
@@ -188,6 +209,7 @@ __all__ = [
     "Execution",
     "FilterState",
     "Fit",
+    "Flag",
     "FolderError",
     "format_sensitivity_row",
     "forward_dynamics",
@@ -203,10 +225,12 @@ __all__ = [
     "gravity_torque",
     "identifiability",
     "Identifiability",
+    "Inertial",
     "INERTIAL_NAMES",
     "inertial_parameters",
     "inertial_regressor",
     "inertial_regressor_ne",
+    "InertialRegressor",
     "information_loss",
     "initial_state",
     "integrate_step",
@@ -215,6 +239,8 @@ __all__ = [
     "is_physical",
     "jax_plant",
     "JOINT_NAMES",
+    "Joints",
+    "Key",
     "Kinematics",
     "kinetic_energy",
     "lagrangian",
@@ -223,6 +249,7 @@ __all__ = [
     "leg_table",
     "LegParams",
     "LegStats",
+    "LinkInertial",
     "Log",
     "LoopConfig",
     "LoopSettings",
@@ -234,6 +261,7 @@ __all__ = [
     "make_truth",
     "mass_matrix",
     "mass_matrix_ne",
+    "MassMatrix",
     "Measurement",
     "mjx_base_model",
     "mjx_leg_model",
@@ -262,12 +290,15 @@ __all__ = [
     "preset",
     "PRESETS",
     "project_physical",
+    "Projector",
     "pseudo_inertia",
+    "PseudoInertia",
     "quantile_interval",
     "quintic",
     "Quintic",
     "random_states",
     "Reference",
+    "Regressor",
     "relative_error",
     "rls",
     "RLS_ESTIMATORS",
@@ -279,6 +310,7 @@ __all__ = [
     "rollout_segment",
     "run_monte_carlo",
     "run_sensitivity_cell",
+    "Scalar",
     "scenario",
     "Scenario",
     "SCENARIOS",
@@ -294,7 +326,9 @@ __all__ = [
     "stacked_regressor",
     "StudySetup",
     "summary_of_table",
+    "Theta",
     "tip_jacobian",
+    "TipJacobian",
     "to_log_cholesky",
     "to_mjcf",
     "TRACKING_ESTIMATORS",

@@ -25,6 +25,7 @@ from jaxleg._measurement import ACCELERATIONS, FRICTION_COLUMNS, FilterState
 from jaxleg._params import LegParams
 from jaxleg._plant import PlantEffects
 from jaxleg._truth import Truth
+from jaxleg._types import Key, Theta
 
 PLANTS = ("jax", "mjx")
 FRICTION_PRIOR = 1.0  # prior variance of each friction coefficient, (N m s/rad)^2 or (N m)^2, whatever p0 is
@@ -264,7 +265,7 @@ def _friction_velocity(config: LoopConfig, settings: LoopSettings):
 
 
 def initial_state(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup, reference, settings: LoopSettings,
-                  key: jax.Array, theta_hat0: jax.Array | None = None) -> LoopState:
+                  key: Key, theta_hat0: Theta | None = None) -> LoopState:
     """The loop's state at t = 0: the plant at reference(0), the estimate at theta_hat0 (default nominal).
 
     Arguments as in ``rollout`` (p_true is not read: every plant starts at the reference).
@@ -361,7 +362,7 @@ def _segment(config: LoopConfig, setup: Setup, p_true: LegParams, reference, set
 
 @functools.partial(jax.jit, static_argnames=("config", "unroll"))
 def rollout_segment(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup, reference, settings: LoopSettings,
-                    key: jax.Array, state: LoopState, k0, mjx_model=None, *, unroll: bool = False
+                    key: Key, state: LoopState, k0, mjx_model=None, *, unroll: bool = False
                     ) -> tuple[LoopState, Log]:
     """``config.n_steps`` control steps from ``state`` at step k0 (t = k0 control_dt); returns (state, Log).
 
@@ -374,7 +375,7 @@ def rollout_segment(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Se
 
 @functools.partial(jax.jit, static_argnames=("config", "unroll"))
 def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup, reference, settings: LoopSettings,
-            key: jax.Array, theta_hat0: jax.Array | None = None, mjx_model=None, *, unroll: bool = False) -> Log:
+            key: Key, theta_hat0: Theta | None = None, mjx_model=None, *, unroll: bool = False) -> Log:
     """Run the adaptive closed loop once; returns its Log.
 
     Args:

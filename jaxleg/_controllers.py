@@ -16,6 +16,7 @@ import jax.numpy as jnp
 from jaxleg import _inertia, _linalg, _newton_euler, _regressors
 from jaxleg._params import LegParams
 from jaxleg._trajectories import Reference
+from jaxleg._types import ComDistances, Joints, Regressor, Theta
 
 CONTROLLERS = ("ctc", "ctc-paper", "pd-gravity", "slotine-li")
 PARAMETRISATIONS = ("com", "inertial")
@@ -50,14 +51,14 @@ def make_model(params: str, p_nom: LegParams) -> Model:
     raise ValueError(f"params = {params!r}; expected one of {PARAMETRISATIONS}")
 
 
-def nominal_theta(params: str, p_nom: LegParams) -> jax.Array:
+def nominal_theta(params: str, p_nom: LegParams) -> Theta:
     """theta of the nominal leg: ones (5,) for "com", inertial_parameters(p_nom) (20,) for "inertial"."""
     if params == "com":
         return jnp.ones(_regressors.N_COM, p_nom.mass.dtype)
     return _inertia.inertial_parameters(p_nom)
 
 
-def com_distances(params: str, p_nom: LegParams, theta) -> jax.Array:
+def com_distances(params: str, p_nom: LegParams, theta: Theta) -> ComDistances:
     """The CoM distances (Lc1, Lc2) along each link, (2,) m, that an estimate theta of parametrisation params means.
 
     "com": theta = theta'(p) / theta'(p_nom), so Lc_i = theta_b Lc1_nom and theta_d Lc2_nom
@@ -74,7 +75,7 @@ def com_distances(params: str, p_nom: LegParams, theta) -> jax.Array:
     raise ValueError(f"params = {params!r}; expected one of {PARAMETRISATIONS}")
 
 
-def regressor(model: Model, q, qd, qdd) -> jax.Array:
+def regressor(model: Model, q: Joints, qd: Joints, qdd: Joints) -> Regressor:
     """Y (4, n) with tau = Y theta under the model.
 
     The torque is linear in theta, so column j is the torque of theta = e_j: one
@@ -83,7 +84,7 @@ def regressor(model: Model, q, qd, qdd) -> jax.Array:
     return _newton_euler.torque_columns(model.p_nom, model.basis, q, qd, qdd)
 
 
-def model_torque(model: Model, theta, q, qd, qdd) -> jax.Array:
+def model_torque(model: Model, theta: Theta, q: Joints, qd: Joints, qdd: Joints) -> Joints:
     """Y(q, qd, qdd) theta, by one Newton-Euler pass (no regressor needed), (4,) N m."""
     return _newton_euler.inverse_dynamics_pi(model.p_nom, _linalg.matmul(model.basis, theta), q, qd, qdd)
 

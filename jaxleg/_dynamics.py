@@ -14,6 +14,7 @@ import jax.numpy as jnp
 
 from jaxleg import _kinematics, _linalg
 from jaxleg._params import LegParams
+from jaxleg._types import Joints, MassMatrix, Scalar
 
 Lagrangian = Callable[[jax.Array, jax.Array], jax.Array]
 
@@ -22,7 +23,7 @@ Lagrangian = Callable[[jax.Array, jax.Array], jax.Array]
 _PIVOT_RTOL_EPS = 1e4
 
 
-def kinetic_energy(p: LegParams, q: jax.Array, qd: jax.Array) -> jax.Array:
+def kinetic_energy(p: LegParams, q: Joints, qd: Joints) -> Scalar:
     """K = sum over links of 1/2 m v_c.v_c + 1/2 w.I_c w, J."""
     com = lambda q: _kinematics.forward_kinematics(p, q).com
     v_com = jax.jvp(com, (q,), (qd,))[1]
@@ -31,41 +32,41 @@ def kinetic_energy(p: LegParams, q: jax.Array, qd: jax.Array) -> jax.Array:
                   + _linalg.einsum("li,lij,lj->", omega, p.inertia, omega))
 
 
-def potential_energy(p: LegParams, q: jax.Array) -> jax.Array:
+def potential_energy(p: LegParams, q: Joints) -> Scalar:
     """P = -sum over links of m g.r_c, J."""
     com = _kinematics.forward_kinematics(p, q).com
     return -jnp.sum(p.mass * _linalg.matmul(com, p.gravity))
 
 
-def lagrangian(p: LegParams, q: jax.Array, qd: jax.Array) -> jax.Array:
+def lagrangian(p: LegParams, q: Joints, qd: Joints) -> Scalar:
     """L = K - P, J."""
     return kinetic_energy(p, q, qd) - potential_energy(p, q)
 
 
-def euler_lagrange(lag: Lagrangian, q: jax.Array, qd: jax.Array, qdd: jax.Array) -> jax.Array:
+def euler_lagrange(lag: Lagrangian, q: Joints, qd: Joints, qdd: Joints) -> Joints:
     """d/dt dL/dqd - dL/dq along (q, qd, qdd): the generalised force, (4,)."""
     dl_dqd = jax.grad(lag, argnums=1)
     ddt_dl_dqd = jax.jvp(dl_dqd, (q, qd), (qd, qdd))[1]
     return ddt_dl_dqd - jax.grad(lag, argnums=0)(q, qd)
 
 
-def inverse_dynamics(p: LegParams, q: jax.Array, qd: jax.Array, qdd: jax.Array) -> jax.Array:
+def inverse_dynamics(p: LegParams, q: Joints, qd: Joints, qdd: Joints) -> Joints:
     """The paper's W(q, qd, qdd) = tau, (4,) N m."""
     return euler_lagrange(lambda q, qd: lagrangian(p, q, qd), q, qd, qdd)
 
 
-def mass_matrix(p: LegParams, q: jax.Array) -> jax.Array:
+def mass_matrix(p: LegParams, q: Joints) -> MassMatrix:
     """M(q) = d^2 K / d qd^2, (4, 4) kg m^2."""
     zero = jnp.zeros_like(q)
     return jax.hessian(lambda qd: kinetic_energy(p, q, qd))(zero)
 
 
-def gravity_torque(p: LegParams, q: jax.Array) -> jax.Array:
+def gravity_torque(p: LegParams, q: Joints) -> Joints:
     """G(q) = dP/dq, (4,) N m."""
     return jax.grad(lambda q: potential_energy(p, q))(q)
 
 
-def coriolis_matrix(p: LegParams, q: jax.Array, qd: jax.Array) -> jax.Array:
+def coriolis_matrix(p: LegParams, q: Joints, qd: Joints) -> MassMatrix:
     """C(q, qd) in the Christoffel form, (4, 4) N m s.
 
     C_ij = sum_k 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) qd_k, so that
@@ -76,12 +77,12 @@ def coriolis_matrix(p: LegParams, q: jax.Array, qd: jax.Array) -> jax.Array:
                   - _linalg.einsum("jki,k->ij", dm, qd))
 
 
-def bias_torque(p: LegParams, q: jax.Array, qd: jax.Array) -> jax.Array:
+def bias_torque(p: LegParams, q: Joints, qd: Joints) -> Joints:
     """C(q, qd) qd + G(q), (4,) N m: the torque that holds zero acceleration."""
     return inverse_dynamics(p, q, qd, jnp.zeros_like(q))
 
 
-def forward_dynamics(p: LegParams, q: jax.Array, qd: jax.Array, tau: jax.Array) -> jax.Array:
+def forward_dynamics(p: LegParams, q: Joints, qd: Joints, tau: Joints) -> Joints:
     """qdd = M(q)^-1 (tau - C qd - G), (4,) rad/s^2.
 
     M is factorised by Cholesky. Where M is singular to working precision, at or

@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxleg._params import LegParams, replace_unchecked
+from jaxleg._types import Inertial
 
 N_INERTIAL = 20
 INERTIAL_NAMES = tuple(
@@ -31,7 +32,7 @@ def link_inertial(mass, com, inertia):
     return jnp.concatenate([mass[None], mass * com, second])
 
 
-def inertial_parameters(p: LegParams) -> jax.Array:
+def inertial_parameters(p: LegParams) -> Inertial:
     """The 20 inertial parameters of a leg, (20,) in kg, kg m, kg m^2."""
     return jnp.concatenate([link_inertial(p.mass[i], p.com[i], p.inertia[i]) for i in range(2)])
 

@@ -15,6 +15,7 @@ import jax.numpy as jnp
 
 from jaxleg import _linalg
 from jaxleg._params import LegParams
+from jaxleg._types import Joints, TipJacobian
 
 
 class Kinematics(NamedTuple):
@@ -38,7 +39,7 @@ def _rot(axis: int, angle: jax.Array) -> jax.Array:
     return jnp.stack([jnp.stack(r) for r in rows])
 
 
-def link_frames(p: LegParams, q: jax.Array) -> tuple[jax.Array, jax.Array]:
+def link_frames(p: LegParams, q: Joints) -> tuple[jax.Array, jax.Array]:
     """Link-to-world rotations (2, 3, 3) and link-frame origins (2, 3) in m."""
     r1 = _linalg.matmul(_linalg.matmul(_rot(2, q[0]), _rot(1, -q[1])), _rot(0, q[2]))
     r2 = _linalg.matmul(r1, _rot(1, q[3]))
@@ -47,7 +48,7 @@ def link_frames(p: LegParams, q: jax.Array) -> tuple[jax.Array, jax.Array]:
     return jnp.stack([r1, r2]), origins
 
 
-def forward_kinematics(p: LegParams, q: jax.Array) -> Kinematics:
+def forward_kinematics(p: LegParams, q: Joints) -> Kinematics:
     """Rotations, knee, tip and centre-of-mass positions for joint angles q (4,) rad."""
     rot, origins = link_frames(p, q)
     tip = origins[1] + rot[1, :, 2] * p.lower_length
@@ -55,12 +56,12 @@ def forward_kinematics(p: LegParams, q: jax.Array) -> Kinematics:
     return Kinematics(rotations=rot, knee=origins[1], tip=tip, com=com)
 
 
-def tip_jacobian(p: LegParams, q: jax.Array) -> jax.Array:
+def tip_jacobian(p: LegParams, q: Joints) -> TipJacobian:
     """d tip / d q, (3, 4) m/rad."""
     return jax.jacfwd(lambda q: forward_kinematics(p, q).tip)(q)
 
 
-def link_velocities(p: LegParams, q: jax.Array, qd: jax.Array):
+def link_velocities(p: LegParams, q: Joints, qd: Joints):
     """Frames and velocities of both links.
 
     Returns:

@@ -28,6 +28,7 @@ import jax.numpy as jnp
 
 from jaxleg import _dynamics, _inertia, _linalg
 from jaxleg._params import LegParams
+from jaxleg._types import Inertial, InertialRegressor, Joints, MassMatrix
 
 
 def _add(*vs):
@@ -78,7 +79,7 @@ class _Frames(NamedTuple):
     knee: tuple  # m
 
 
-def _sin_cos(q: jax.Array):
+def _sin_cos(q: Joints):
     """(sin q, cos q), computed once.
 
     On CPU, XLA would fuse (and so recompute) the sines and cosines into each of the
@@ -90,7 +91,7 @@ def _sin_cos(q: jax.Array):
     return jax.lax.platform_dependent(q, cpu=once, default=lambda q: (jnp.sin(q), jnp.cos(q)))
 
 
-def _frames(p: LegParams, q: jax.Array) -> _Frames:
+def _frames(p: LegParams, q: Joints) -> _Frames:
     sin, cos = _sin_cos(q)
     c1, c2, c3, c4 = (cos[i] for i in range(4))
     s1, s2, s3, s4 = (sin[i] for i in range(4))
@@ -150,18 +151,18 @@ def _mass_matrix(fr: _Frames, links) -> jax.Array:
     return jnp.stack([jnp.stack(r) for r in rows])
 
 
-def inverse_dynamics_pi(p: LegParams, pi: jax.Array, q: jax.Array, qd: jax.Array,
-                        qdd: jax.Array) -> jax.Array:
+def inverse_dynamics_pi(p: LegParams, pi: Inertial, q: Joints, qd: Joints,
+                        qdd: Joints) -> jax.Array:
     """tau (4,) N m of the leg whose 20 inertial parameters are pi; p gives lengths and gravity."""
     return _rnea(_frames(p, q), _links(pi), p.gravity, qd, qdd)
 
 
-def inverse_dynamics_ne(p: LegParams, q: jax.Array, qd: jax.Array, qdd: jax.Array) -> jax.Array:
+def inverse_dynamics_ne(p: LegParams, q: Joints, qd: Joints, qdd: Joints) -> Joints:
     """Fast ``inverse_dynamics``: tau (4,) N m."""
     return inverse_dynamics_pi(p, _inertia.inertial_parameters(p), q, qd, qdd)
 
 
-def torque_columns(p: LegParams, pis: jax.Array, q: jax.Array, qd: jax.Array, qdd: jax.Array) -> jax.Array:
+def torque_columns(p: LegParams, pis: jax.Array, q: Joints, qd: Joints, qdd: Joints) -> jax.Array:
     """(4, k) N m: column j the torque of the leg whose inertial parameters are pis[:, j], pis (20, k).
 
     tau is linear in pi, so with pis = B this is the regressor of theta in pi = B theta.
@@ -170,22 +171,22 @@ def torque_columns(p: LegParams, pis: jax.Array, q: jax.Array, qd: jax.Array, qd
     return jax.vmap(lambda pi: inverse_dynamics_pi(p, pi, q, qd, qdd), in_axes=1, out_axes=1)(pis)
 
 
-def inertial_regressor_ne(p: LegParams, q: jax.Array, qd: jax.Array, qdd: jax.Array) -> jax.Array:
+def inertial_regressor_ne(p: LegParams, q: Joints, qd: Joints, qdd: Joints) -> InertialRegressor:
     """Fast ``inertial_regressor``: Y (4, 20), exact because tau is linear in pi."""
     return torque_columns(p, jnp.eye(_inertia.N_INERTIAL, dtype=q.dtype), q, qd, qdd)
 
 
-def bias_torque_ne(p: LegParams, q: jax.Array, qd: jax.Array) -> jax.Array:
+def bias_torque_ne(p: LegParams, q: Joints, qd: Joints) -> Joints:
     """Fast ``bias_torque``: C(q, qd) qd + G(q), (4,) N m."""
     return inverse_dynamics_ne(p, q, qd, jnp.zeros_like(q))
 
 
-def mass_matrix_pi(p: LegParams, pi: jax.Array, q: jax.Array) -> jax.Array:
+def mass_matrix_pi(p: LegParams, pi: Inertial, q: Joints) -> jax.Array:
     """M(q) (4, 4) kg m^2 of the leg whose inertial parameters are pi."""
     return _mass_matrix(_frames(p, q), _links(pi))
 
 
-def mass_matrix_ne(p: LegParams, q: jax.Array) -> jax.Array:
+def mass_matrix_ne(p: LegParams, q: Joints) -> MassMatrix:
     """Fast ``mass_matrix``: M(q) (4, 4) kg m^2."""
     return mass_matrix_pi(p, _inertia.inertial_parameters(p), q)
 
@@ -215,7 +216,7 @@ def cholesky_solve_4(m: jax.Array, b: jax.Array):
     return jnp.stack(x), pivot
 
 
-def forward_dynamics_ne(p: LegParams, q: jax.Array, qd: jax.Array, tau: jax.Array,
+def forward_dynamics_ne(p: LegParams, q: Joints, qd: Joints, tau: Joints,
                         armature: jax.Array | None = None) -> jax.Array:
     """Fast ``forward_dynamics``: qdd (4,) rad/s^2, NaN where M is singular (gimbal lock).
 
@@ -229,12 +230,12 @@ def forward_dynamics_ne(p: LegParams, q: jax.Array, qd: jax.Array, tau: jax.Arra
     return jnp.where(pivot > _dynamics.singular_pivot_threshold(m), qdd, jnp.nan)
 
 
-def momentum_pi(p: LegParams, pi: jax.Array, q: jax.Array, qd: jax.Array) -> jax.Array:
+def momentum_pi(p: LegParams, pi: jax.Array, q: Joints, qd: Joints) -> jax.Array:
     """Generalised momentum dK/dqd = M(q) qd, (4,) N m s, for inertial parameters pi."""
     return _linalg.matmul(mass_matrix_pi(p, pi, q), qd)
 
 
-def momentum_free_torque_pi(p: LegParams, pi: jax.Array, q: jax.Array, qd: jax.Array) -> jax.Array:
+def momentum_free_torque_pi(p: LegParams, pi: jax.Array, q: Joints, qd: Joints) -> jax.Array:
     """n(q, qd) = tau - d/dt(M qd) = G(q) - C(q, qd)^T qd, (4,) N m: what needs no acceleration."""
     dp_dq_qd = jax.jvp(lambda q: momentum_pi(p, pi, q, qd), (q,), (qd,))[1]
     return inverse_dynamics_pi(p, pi, q, qd, jnp.zeros_like(q)) - dp_dq_qd

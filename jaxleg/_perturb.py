@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxleg._params import LegParams, replace_unchecked
+from jaxleg._types import Key
 
 DISTRIBUTIONS = ("uniform", "normal")
 _MIN_FACTOR = 0.05  # a perturbed CoM distance, mass or inertia keeps at least 5% of its nominal value
@@ -20,7 +21,7 @@ def _factors(key, shape, spread, distribution, dtype):
     return jnp.maximum(1.0 + spread * u.astype(dtype), _MIN_FACTOR)
 
 
-def perturb(key: jax.Array, p_nom: LegParams, n: int, *, com_spread=0.2, mass_spread=0.0,
+def perturb(key: Key, p_nom: LegParams, n: int, *, com_spread=0.2, mass_spread=0.0,
             inertia_spread=0.0, distribution: str = "uniform") -> LegParams:
     """n legs (a LegParams with leading axis n) around the single leg p_nom.
 

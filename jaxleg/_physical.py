@@ -23,13 +23,14 @@ import jax.numpy as jnp
 
 from jaxleg import _inertia, _linalg
 from jaxleg._params import LegParams, replace_unchecked
+from jaxleg._types import Flag, Inertial, LinkInertial, PseudoInertia
 
 N_LOG_CHOLESKY = 20  # 10 per link: 4 log-diagonal and 6 off-diagonal entries of U
 _UPPER = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))
 MIN_EIGENVALUE = 1e-5  # ``project_physical``'s floor, relative to J's largest eigenvalue
 
 
-def pseudo_inertia(pi_link: jax.Array) -> jax.Array:
+def pseudo_inertia(pi_link: LinkInertial) -> PseudoInertia:
     """J (4, 4) of one link's (10,) parameters, in kg m^2 (Sigma), kg m (h) and kg (m)."""
     mass, first, i_origin = _inertia.unpack_link(pi_link)
     sigma = 0.5 * jnp.trace(i_origin) * jnp.eye(3, dtype=pi_link.dtype) - i_origin
@@ -61,7 +62,7 @@ def _link_pivots(pi_link: jax.Array) -> list:
     return pivots
 
 
-def is_physical(pi: jax.Array) -> jax.Array:
+def is_physical(pi: Inertial) -> Flag:
     """Whether the 20 parameters pi (..., 20) are a physical leg: both pseudo-inertias positive definite, (...) bool.
 
     Closed form (four elimination pivots per link, no LAPACK call), so it fuses
@@ -72,7 +73,7 @@ def is_physical(pi: jax.Array) -> jax.Array:
     return jnp.all(pivots > 0, axis=-1) & jnp.all(jnp.isfinite(pi), axis=-1)
 
 
-def project_physical(pi: jax.Array, min_eigenvalue=MIN_EIGENVALUE) -> jax.Array:
+def project_physical(pi: Inertial, min_eigenvalue=MIN_EIGENVALUE) -> jax.Array:
     """pi (20,) moved to the nearest physical leg: each J's eigenvalues raised to >= min_eigenvalue max|lambda|.
 
     Nearest in the Frobenius norm of J, per link; a physical pi whose pseudo-
@@ -119,7 +120,7 @@ def to_log_cholesky(pi: jax.Array) -> jax.Array:
     return jnp.concatenate([link(pi[10 * i:10 * i + 10]) for i in range(2)])
 
 
-def params_from_inertial(p: LegParams, pi: jax.Array) -> LegParams:
+def params_from_inertial(p: LegParams, pi: Inertial) -> LegParams:
     """The leg with p's lengths and gravity and the inertial parameters pi (20,), unchecked (traceable).
 
     Per link: mass m, CoM c = h / m, inertia about the CoM I_o - m (c.c 1 - c c^T).

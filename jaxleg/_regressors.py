@@ -18,12 +18,13 @@ import jax.numpy as jnp
 
 from jaxleg import _dynamics, _inertia, _kinematics, _linalg, _newton_euler
 from jaxleg._params import LegParams, replace_unchecked
+from jaxleg._types import ComBasis, ComParameters, ComRegressor, InertialRegressor, Joints, Key
 
 N_COM = 5
 COM_NAMES = ("a", "b", "c", "d", "e")
 
 
-def _inertial_lagrangian(p: LegParams, pi: jax.Array, q: jax.Array, qd: jax.Array) -> jax.Array:
+def _inertial_lagrangian(p: LegParams, pi: jax.Array, q: Joints, qd: Joints) -> jax.Array:
     """L = K - P written linearly in the inertial parameters pi (20,).
 
     Per link, with v_o the frame origin's velocity in the link frame and w the
@@ -42,7 +43,7 @@ def _inertial_lagrangian(p: LegParams, pi: jax.Array, q: jax.Array, qd: jax.Arra
     return total
 
 
-def inertial_regressor(p: LegParams, q: jax.Array, qd: jax.Array, qdd: jax.Array) -> jax.Array:
+def inertial_regressor(p: LegParams, q: Joints, qd: Joints, qdd: Joints) -> InertialRegressor:
     """Y (4, 20) with inverse_dynamics(p, q, qd, qdd) == Y @ _inertia.inertial_parameters(p).
 
     Depends on p only through its lengths and gravity.
@@ -52,14 +53,14 @@ def inertial_regressor(p: LegParams, q: jax.Array, qd: jax.Array, qdd: jax.Array
     return jax.jacfwd(tau)(jnp.zeros(_inertia.N_INERTIAL, q.dtype))
 
 
-def com_parameters(p: LegParams) -> jax.Array:
+def com_parameters(p: LegParams) -> ComParameters:
     """The paper's theta' = (Lc1^2, Lc1, Lc2^2, Lc2, 1), (5,) in m^2, m, m^2, m, 1."""
     lc = p.com[..., 2]
     return jnp.stack([lc[..., 0]**2, lc[..., 0], lc[..., 1]**2, lc[..., 1], jnp.ones_like(lc[..., 0])],
                      axis=-1)
 
 
-def com_basis(p_nom: LegParams) -> jax.Array:
+def com_basis(p_nom: LegParams) -> ComBasis:
     """T (20, 5) with inertial_parameters(p) == T @ theta, theta = com_parameters(p) / com_parameters(p_nom),
     for every leg p that shares p_nom's masses, inertias and lateral CoM offsets.
 
@@ -77,7 +78,7 @@ def com_basis(p_nom: LegParams) -> jax.Array:
     return basis * com_parameters(p_nom)
 
 
-def com_regressor(p_nom: LegParams, q: jax.Array, qd: jax.Array, qdd: jax.Array) -> jax.Array:
+def com_regressor(p_nom: LegParams, q: Joints, qd: Joints, qdd: Joints) -> ComRegressor:
     """The paper's Phi' = Phi(p_nom) diag(theta'(p_nom)), (4, 5).
 
     For any leg p_true that differs from p_nom only in its CoM distances,
@@ -93,7 +94,7 @@ def com_regressor(p_nom: LegParams, q: jax.Array, qd: jax.Array, qdd: jax.Array)
 N_FRICTION = 8  # viscous b_j and Coulomb f_j per joint
 
 
-def friction_regressor(qd: jax.Array, friction_velocity) -> jax.Array:
+def friction_regressor(qd: Joints, friction_velocity) -> jax.Array:
     """Columns (4, 8) for joint friction tau_f = b qd + f tanh(qd / v): [diag(qd), diag(tanh(qd / v))].
 
     The same smooth Coulomb model as ``PlantEffects`` (v = friction_velocity, rad/s).
@@ -112,7 +113,7 @@ class Identifiability(NamedTuple):
 Q_Y_MAX, QD_MAX, QDD_MAX = 1.2, 3.0, 10.0  # rad, rad/s, rad/s^2: the ranges of random_states
 
 
-def random_states(key: jax.Array, n: int, dtype=None, *, q_y_max: float = Q_Y_MAX):
+def random_states(key: Key, n: int, dtype=None, *, q_y_max: float = Q_Y_MAX):
     """n random (q, qd, qdd), each (n, 4), with |q_y_hip| <= q_y_max rad, away from gimbal lock,
     |qd| <= QD_MAX and |qdd| <= QDD_MAX."""
     dtype = jnp.zeros(()).dtype if dtype is None else dtype
@@ -124,7 +125,7 @@ def random_states(key: jax.Array, n: int, dtype=None, *, q_y_max: float = Q_Y_MA
     return q, qd, qdd
 
 
-def identifiability(p: LegParams, key: jax.Array, n_samples: int = 200) -> Identifiability:
+def identifiability(p: LegParams, key: Key, n_samples: int = 200) -> Identifiability:
     """Numerical rank and base parameters of the 20-parameter regressor.
 
     Stacks Y over n_samples random states (see ``random_states``), takes its SVD,

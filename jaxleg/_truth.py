@@ -21,6 +21,7 @@ import numpy as np
 from jaxleg import _inertia, _linalg, _newton_euler, _regressors
 from jaxleg._controllers import Model
 from jaxleg._params import LegParams
+from jaxleg._types import Projector, Scalar, Theta
 
 N_FIT_STATES = 32  # random states whose stacked regressor defines identifiability and fitted truths
 _FIT_SEED = 20240601
@@ -72,7 +73,7 @@ def true_theta(config, model: Model, p: LegParams, truth: Truth | None = None) -
     return _linalg.matmul(truth.pinv, _linalg.matmul(truth.stacked, _inertia.inertial_parameters(p)))
 
 
-def relative_error(projector, theta_hat, theta_true):
+def relative_error(projector: Projector, theta_hat: Theta, theta_true: Theta) -> Scalar:
     """|P (theta_hat - theta_true)| / |P theta_true|, P (n, n) onto the identifiable combinations; (...,)."""
     project = lambda x: jnp.sum(projector * x[..., None, :], axis=-1)  # elementwise: no matrix product
     return (jnp.linalg.norm(project(theta_hat - theta_true), axis=-1)
