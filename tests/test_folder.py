@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import jaxleg
-from jaxleg import _folder, _monte_carlo
+from jaxleg import _monte_carlo
 
 P_NOM = jaxleg.LegParams.default()
 REF = jaxleg.default_multisine()

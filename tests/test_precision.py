@@ -5,8 +5,6 @@ On NVIDIA GPUs a float32 ``dot_general`` at default precision runs in TF32 (abou
 on any floating-point ``dot_general`` whose precision is not ``HIGHEST``.
 """
 
-import itertools
-
 import jax
 import jax.numpy as jnp
 import numpy as np

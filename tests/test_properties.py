@@ -101,8 +101,9 @@ CASES = [(command, option) for command in ("simulate", "montecarlo", "tune") for
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                  HealthCheck.too_slow])
 @given(value=VALUES)
-def test_any_option_value_is_accepted_or_refused_in_one_line_naming_it(dry_run, tmp_path, capsys, command, option,
-                                                                       value):
+def test_any_option_value_is_accepted_or_refused_in_one_line_naming_it(dry_run, tmp_path, capsys, monkeypatch,
+                                                                       command, option, value):
+    monkeypatch.chdir(tmp_path)  # a relative --out value is made here, not in the repository
     flags = {a.option_strings[-1]: a for a in _cli._parser()._subparsers._group_actions[0].choices[command]._actions
              if a.option_strings}
     takes_value = flags[option].nargs != 0
