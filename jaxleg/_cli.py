@@ -198,7 +198,7 @@ def _parser() -> argparse.ArgumentParser:
              "bit-identical results on any number of devices (float32 on a CPU: any number above one)")
     g["performance"].add_argument("--kernel", choices=("xla", "pallas"), default="xla",
                                   help="'pallas': each control step of a block of legs runs as a few Pallas kernels "
-                                       "(GPU; no noise, jax plant)")
+                                       "(GPU; the jax plant)")
     g["processes"].add_argument("--coordinator", default=None, metavar="HOST:PORT",
                                 help="process 0's address: every process of the run connects there")
     g["processes"].add_argument("--num-processes", type=_number("--num-processes", int, 1, 2**20, closed=(True, True)),
@@ -569,10 +569,6 @@ def montecarlo(args) -> dict:
     config = _monte_carlo_config(jaxleg, args, args.legs, chunk, args.tol, n_steps, args.seed)
     _run("montecarlo", config.validate)
     settings = _settings(jaxleg, args, dtype)
-    if args.kernel == "pallas" and (args.q_noise or args.qd_noise):
-        _fail("montecarlo", "--kernel", f"'pallas' with --q-noise {args.q_noise:g} --qd-noise {args.qd_noise:g}; "
-              "expected no measurement noise (the kernel draws no random numbers: use --kernel xla, or "
-              "--scenario ideal)")
     ref = _reference(jaxleg, args.trajectory, args.duration, dtype)
     layout = _layout(jax, config)
     processes = f" in {layout['processes']} processes" if layout["processes"] > 1 else ""

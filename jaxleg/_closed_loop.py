@@ -275,7 +275,8 @@ def initial_state(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setu
     dtype = setup.theta_nom.dtype
     theta0 = setup.theta_nom if theta_hat0 is None else theta_hat0
     ref0 = reference(jnp.zeros((), dtype))
-    q_meas0, qd_meas0 = _measurement.measure(settings.sensor.q_noise, settings.sensor.qd_noise, key, 0, ref0.q, ref0.qd)
+    q_meas0, qd_meas0 = _measurement.measure(settings.sensor.q_noise, settings.sensor.qd_noise,
+                                             lambda k: _measurement.standard_noise(key, k, dtype), 0, ref0.q, ref0.qd)
     filt = _measurement.initial_filter(config.accel, setup.model, _friction_velocity(config, settings), q_meas0,
                                        qd_meas0)
     # The prior covers the identifiable combinations only, so forgetting cannot wind P up elsewhere. The
@@ -290,8 +291,11 @@ def initial_state(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setu
 
 
 def _step_function(config: LoopConfig, setup: Setup, laws: _Laws, leg: _Leg, p_true: LegParams, reference,
-                   settings: LoopSettings, key: jax.Array, mjx_data=None, unroll: bool = False):
-    """One leg's control step ``step(state, k) -> (state, Log row)``: ``rollout_segment``'s scan body."""
+                   settings: LoopSettings, draw, mjx_data=None, unroll: bool = False):
+    """One leg's control step ``step(state, k) -> (state, Log row)``: ``rollout_segment``'s scan body.
+
+    draw(k): the standard normal draws of the measurement after step k - 1 (``_measurement.standard_noise``).
+    """
     model, effects = setup.model, settings.effects
     dtype = setup.theta_nom.dtype
     dt = jnp.asarray(config.control_dt, dtype)
@@ -319,7 +323,8 @@ def _step_function(config: LoopConfig, setup: Setup, laws: _Laws, leg: _Leg, p_t
                            settings.gains.torque_limit)
 
         (q1, qd1), qdd_true = plant(grasped).step((carry.q, carry.qd), tau)
-        q_meas1, qd_meas1 = _measurement.measure(settings.sensor.q_noise, settings.sensor.qd_noise, key, k + 1, q1, qd1)
+        q_meas1, qd_meas1 = _measurement.measure(settings.sensor.q_noise, settings.sensor.qd_noise, draw, k + 1, q1,
+                                                 qd1)
         y, tau_reg, filt = _measurement.regression_pair(
             config.accel, model, velocity, (settings.sensor.filter_bandwidth, laws.decay), dt, carry.filt,
             (carry.q_meas, carry.qd_meas), (q_meas1, qd_meas1), qdd_true, tau + effects.sensor_bias)
@@ -355,8 +360,9 @@ def _segment(config: LoopConfig, setup: Setup, p_true: LegParams, reference, set
     if config.plant == "mjx":
         from mujoco import mjx
         mjx_data = mjx.make_data(mjx_model)
+    draw = lambda k: _measurement.standard_noise(key, k, setup.theta_nom.dtype)
     step = _step_function(config, setup, _laws(config, setup, reference, settings), leg, p_true, reference, settings,
-                          key, mjx_data, unroll)
+                          draw, mjx_data, unroll)
     return jax.lax.scan(step, state, k0 + jnp.arange(config.n_steps))
 
 

@@ -46,14 +46,20 @@ def known_zero(x) -> bool:
     return not isinstance(x, jax.core.Tracer) and not np.any(np.asarray(x))
 
 
-def measure(q_noise, qd_noise, key: jax.Array, k, q, qd):
+def standard_noise(key: jax.Array, k, dtype) -> tuple[jax.Array, jax.Array]:
+    """The standard normal draws (4,), (4,) of the measurement after control step k - 1, keyed by key and k
+    (so any split of a run into segments, and any driver of the loop, draws the same)."""
+    kq, kqd = jax.random.split(jax.random.fold_in(key, k))
+    return jax.random.normal(kq, (4,), dtype), jax.random.normal(kqd, (4,), dtype)
+
+
+def measure(q_noise, qd_noise, draw, k, q, qd):
     """The state q, qd (4,) as measured after control step k - 1: Gaussian noise of std q_noise (rad) and
-    qd_noise (rad/s), keyed by key and k (so any split of a run into segments draws the same)."""
+    qd_noise (rad/s), the standard draws from ``draw(k)`` (``standard_noise`` of the leg's key)."""
     if known_zero(q_noise) and known_zero(qd_noise):
         return q, qd
-    kq, kqd = jax.random.split(jax.random.fold_in(key, k))
-    return (q + q_noise * jax.random.normal(kq, q.shape, q.dtype),
-            qd + qd_noise * jax.random.normal(kqd, qd.shape, qd.dtype))
+    zq, zqd = draw(k)
+    return q + q_noise * zq, qd + qd_noise * zqd
 
 
 def friction_columns(friction_velocity, qd, offset: bool = True) -> jax.Array:

@@ -288,9 +288,10 @@ def _programs(config: MonteCarloConfig, shared: _Shared, mjx_model) -> tuple[_Pr
         return _closed_loop.initial_state(loop, p_true, sh.setup, sh.reference, sh.settings, key)
 
     def segment_kernel(n, sh, k0, p_true, key, state):
-        del sh, key  # the kernels fold in the shared values; no measurement noise (rollout_legs refuses it)
+        del sh  # the kernels fold in the shared values
         state, log = _kernel.rollout_legs(loop._replace(n_steps=n), p_true, fixed.setup, fixed.reference,
-                                          fixed.settings, state, k0, block=min(PALLAS_BLOCK, p_true.mass.shape[0]),
+                                          fixed.settings, state, k0, keys=key,
+                                          block=min(PALLAS_BLOCK, p_true.mass.shape[0]),
                                           interpret=jax.devices()[0].platform == "cpu")
         stats = lambda lg, p: _segment_stats(lg, k0, loop.n_steps, config.tol, loop.control_dt,
                                              com(fixed.setup.model.p_nom), p.com[:, 2])
@@ -335,7 +336,8 @@ def _kernel_or_fallback(config: MonteCarloConfig, p_nom: LegParams, reference, s
         leg = _perturb.perturb(jax.random.key(config.seed), p_nom, 1)
         state = jax.vmap(lambda p: _closed_loop.initial_state(loop, p, p_nom, reference, settings,
                                                               jax.random.key(0)))(leg)
-        return _kernel.rollout_legs(loop, leg, p_nom, reference, settings, state, 0, block=1, interpret=True)
+        return _kernel.rollout_legs(loop, leg, p_nom, reference, settings, state, 0, keys=jax.random.split(
+            jax.random.key(0), 1), block=1, interpret=True)
     reason = _kernel.fallback_reason(lambda: jax.eval_shape(trace))
     if reason is None:
         return config

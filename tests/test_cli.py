@@ -19,7 +19,6 @@ from helpers import documentation
     ("montecarlo", ["--plant", "ode"], "--plant"), ("montecarlo", ["--estimator", "ekf"], "--estimator"),
     ("montecarlo", ["--time-chunk", "0.25"], "--time-chunk"), ("montecarlo", ["--block", "7"], "--block"),
     ("montecarlo", ["--mass-spread", "-0.1"], "--mass-spread"), ("montecarlo", ["--friction", "-1"], "--friction"),
-    ("montecarlo", ["--kernel", "pallas", "--q-noise", "1e-3"], "--kernel"),
     ("montecarlo", ["--kernel", "pallas", "--plant", "mjx"], "--kernel"),
     ("montecarlo", ["--kernel", "cuda"], "--kernel"),
     ("montecarlo", ["--kernel", "pallas", "--legs", "6", "--chunk", "6", "--duration", "0.1", "--hold", "0",

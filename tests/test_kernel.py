@@ -89,6 +89,15 @@ def test_a_program_cut_into_several_kernels_equals_vmap(max_ops):
     assert _kernels(fn, *args, backend="pallas", block=4, interpret=True, max_ops=10**6) == 1
 
 
+def test_forward_mode_derivatives_run_in_the_kernels():
+    """jacfwd sums tangents with add_any (the "filtered" mode's regressors are jacfwd's)."""
+    fn = lambda x: jax.jacfwd(lambda y: jnp.sin(y) * y)(x)
+    x = jnp.linspace(-1.0, 1.0, 8, dtype=jnp.float64)
+    assert "add_any" in str(jax.make_jaxpr(fn)(x[0]))
+    got = _kernel.leg_map(fn, x, backend="pallas", block=4, interpret=True)
+    np.testing.assert_allclose(got, jnp.cos(x) * x + jnp.sin(x), rtol=1e-14)
+
+
 def test_cuts_keep_runs_within_max_ops_and_cut_where_fewest_values_are_live():
     def fn(x):
         for _ in range(6):  # a chain: one value live after each step
@@ -130,21 +139,35 @@ def _mc_config(**overrides):
     return _monte_carlo.MonteCarloConfig.make(values.pop("loop", jaxleg.LoopConfig(n_steps=20)), **values)
 
 
-def test_monte_carlo_with_the_pallas_kernel_equals_the_vmapped_run(tmp_path):
-    settings = jaxleg.LoopSettings.default(p0=1e6)
+REALISTIC = dict(q_noise=1e-4, qd_noise=1e-3, effects=jaxleg.PlantEffects.none(damping=0.05, friction=0.1,
+                                                                                 sensor_bias=0.05))
+
+
+@pytest.mark.parametrize("scenario", ["ideal", "realistic"])
+def test_monte_carlo_with_the_pallas_kernel_equals_the_vmapped_run(scenario, tmp_path):
+    """The realistic scenario's values (noise, velocity-difference acceleration, plant effects, mass and inertia
+    spread) by hand: the kernels see the same noise draws as the vmapped loop."""
+    realistic = scenario == "realistic"
+    settings = jaxleg.LoopSettings.default(p0=1e6, **(REALISTIC if realistic else {}))
+    extra = dict(loop=jaxleg.LoopConfig(n_steps=20, accel="difference"), inertia_spread=0.2) if realistic else {}
     p_nom, ref = jaxleg.LegParams.default(), jaxleg.default_multisine()
-    xla, _ = _monte_carlo.run_monte_carlo(_mc_config(), p_nom, ref, settings, tmp_path / "xla", progress=False)
-    kernel, _ = _monte_carlo.run_monte_carlo(_mc_config(kernel="pallas"), p_nom, ref, settings, tmp_path / "pallas",
-                                             progress=False)
+    xla, _ = _monte_carlo.run_monte_carlo(_mc_config(**extra), p_nom, ref, settings, tmp_path / "xla", progress=False)
+    kernel, _ = _monte_carlo.run_monte_carlo(_mc_config(kernel="pallas", **extra), p_nom, ref, settings,
+                                             tmp_path / "pallas", progress=False)
     for field in _monte_carlo.LegStats._fields:
         np.testing.assert_allclose(getattr(kernel, field), getattr(xla, field), rtol=1e-9, atol=1e-14, err_msg=field)
+    noiseless, _ = _monte_carlo.run_monte_carlo(_mc_config(**extra), p_nom, ref, settings.replace(q_noise=0.0,
+                                                qd_noise=0.0), tmp_path / "noiseless", progress=False)
+    assert realistic != np.allclose(noiseless.final_rel_error, xla.final_rel_error, rtol=1e-6)  # the noise acts
 
 
-def test_pallas_kernel_refuses_noise_and_the_mjx_plant(tmp_path):
+def test_pallas_kernel_refuses_the_mjx_plant_and_noise_without_keys(tmp_path):
     p_nom, ref = jaxleg.LegParams.default(), jaxleg.default_multisine()
-    with pytest.raises(ValueError, match="q_noise"):
-        _monte_carlo.run_monte_carlo(_mc_config(kernel="pallas"), p_nom, ref,
-                                     jaxleg.LoopSettings.default(q_noise=1e-4), tmp_path / "noise", progress=False)
+    settings, config = jaxleg.LoopSettings.default(q_noise=1e-4), jaxleg.LoopConfig(n_steps=2)
+    legs = jaxleg.perturb(jax.random.key(0), p_nom, 2)
+    state = jax.vmap(lambda p: jaxleg.initial_state(config, p, p_nom, ref, settings, jax.random.key(0)))(legs)
+    with pytest.raises(ValueError, match="keys = None with settings.sensor.q_noise"):
+        jaxleg.rollout_legs(config, legs, p_nom, ref, settings, state, 0, block=2, interpret=True)
     with pytest.raises(ValueError, match="MonteCarloConfig.kernel = 'pallas' with loop.plant = 'mjx'"):
         _mc_config(kernel="pallas", loop=jaxleg.LoopConfig(plant="mjx")).validate()
     with pytest.raises(ValueError, match="MonteCarloConfig.kernel = 'triton'"):

@@ -154,6 +154,8 @@ class Evaluator:
 
     def eqn(self, eqn, ins):
         prim, params = eqn.primitive, eqn.params
+        if prim.name == "add_any":  # the sum of tangents that jacfwd and jvp write: an add
+            prim = jax.lax.add_p
         name = prim.name
         out_avals = [v.aval for v in eqn.outvars]
         dtype = out_avals[0].dtype if out_avals else None

@@ -10,30 +10,33 @@ from jaxleg import _xla
 from jaxleg._closed_loop import (Log, LoopConfig, LoopSettings, LoopState, Setup, _laws, _leg, _step_function,
                                  as_setup, make_setup)
 from jaxleg._kernel._leg_map import leg_map
-from jaxleg._measurement import known_zero
+from jaxleg._measurement import known_zero, standard_noise
 from jaxleg._params import LegParams
 
 
 def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup, reference, settings: LoopSettings,
-                 state: LoopState, k0, *, block: int = 128, interpret: bool = False) -> tuple[LoopState, Log]:
+                 state: LoopState, k0, *, keys: jax.Array | None = None, block: int = 128,
+                 interpret: bool = False) -> tuple[LoopState, Log]:
     """``rollout_segment`` for a batch of legs, each control step a few Pallas kernels (``jaxleg.leg_map``).
 
-    p_true and state lead with the legs axis (a multiple of block, or fewer legs
-    than block and a power of 2); so does the returned Log, whose fields t, qd,
-    qdd, tau, trace_p and pred_error are left empty (). p_nom, reference and
+    p_true, state and keys (each leg's measurement-noise key, as ``rollout``'s key;
+    needed only with noise) lead with the legs axis (a multiple of block, or fewer
+    legs than block and a power of 2); so does the returned Log, whose fields t,
+    qd, qdd, tau, trace_p and pred_error are left empty (). p_nom, reference and
     settings are shared by all legs and must be concrete: they are folded into
     the kernel's code, so a new value compiles a new kernel. p_nom may be its
-    ``Setup``, as in ``rollout``. Only the "jax" plant,
-    and no measurement noise (the kernel draws no random numbers); the Monte
-    Carlo's ``--kernel pallas``. ``interpret`` runs the kernel in Pallas'
-    interpreter (CPU tests).
+    ``Setup``, as in ``rollout``. Only the "jax" plant; the Monte Carlo's
+    ``--kernel pallas``. The noise is drawn outside the kernels, each step's for
+    all legs at once, from the same keys as ``rollout``'s: the same draws.
+    ``interpret`` runs the kernel in Pallas' interpreter (CPU tests).
     """
     if config.plant != "jax":
         raise ValueError(f"config.plant = {config.plant!r}; expected 'jax' for rollout_legs")
     sensor = settings.sensor
-    if not (known_zero(sensor.q_noise) and known_zero(sensor.qd_noise)):
-        raise ValueError(f"settings.sensor.q_noise = {sensor.q_noise}, qd_noise = {sensor.qd_noise}; expected "
-                         "concrete zeros for rollout_legs (it draws no random numbers)")
+    noisy = not (known_zero(sensor.q_noise) and known_zero(sensor.qd_noise))
+    if noisy and keys is None:
+        raise ValueError(f"keys = None with settings.sensor.q_noise = {sensor.q_noise}, qd_noise = {sensor.qd_noise}; "
+                         "expected each leg's noise key (legs,) for a run with measurement noise")
     if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((p_nom, reference, settings))):
         raise ValueError("p_nom, reference and settings: expected concrete arrays for rollout_legs, not traced ones "
                          "(close over them instead of passing them into jit)")
@@ -44,14 +47,18 @@ def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup
     per_leg = jax.vmap(lambda p: _leg(config, setup, p, settings))(p_true)
     with jax.ensure_compile_time_eval():  # computed now, once (even under jit): the kernels fold the results in
         laws = _laws(config, setup, reference, settings)
+    dtype = setup.theta_nom.dtype
 
-    def one(k, p, leg, st):
-        st, row = _step_function(config, setup, laws, leg, p, reference, settings, None)(st, k)
+    def one(k, p, leg, st, z):
+        st, row = _step_function(config, setup, laws, leg, p, reference, settings, lambda _: z)(st, k)
         return st, row._replace(t=(), qd=(), qdd=(), tau=(), trace_p=(), pred_error=())
 
     legs = p_true.mass.shape[0]
 
     def step(st, k):
-        return leg_map(one, jnp.full((legs,), k, jnp.int32), p_true, per_leg, st, block=block, interpret=interpret)
+        z = (jax.vmap(lambda key: standard_noise(key, k + 1, dtype))(keys) if noisy
+             else (jnp.zeros((legs, 4), dtype), jnp.zeros((legs, 4), dtype)))
+        return leg_map(one, jnp.full((legs,), k, jnp.int32), p_true, per_leg, st, z, block=block,
+                       interpret=interpret)
     state, rows = jax.lax.scan(step, state, k0 + jnp.arange(config.n_steps))
     return state, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), rows)
