@@ -73,7 +73,7 @@ def agree(value: dict, what: str, differences: Callable[[dict, dict], list]) -> 
     for index, other in enumerate(values[1:], start=1):
         if other != values[0]:
             raise ProcessMismatch(f"process {index} was started with another {what} than process 0 (differs in "
-                             f"{differences(values[0], other)}); start every process with the same options")
+                                  f"{differences(values[0], other)}); start every process with the same options")
 
 
 def from_lead(fn: Callable[[], dict], errors: tuple[type[Exception], ...]) -> dict:
