@@ -163,6 +163,7 @@ from jaxleg._types import Inertial as Inertial
 from jaxleg._types import InertialRegressor as InertialRegressor
 from jaxleg._types import Joints as Joints
 from jaxleg._types import Key as Key
+from jaxleg._types import Keys as Keys
 from jaxleg._types import LinkInertial as LinkInertial
 from jaxleg._types import MassMatrix as MassMatrix
 from jaxleg._types import Projector as Projector
@@ -241,6 +242,7 @@ __all__ = [
     "JOINT_NAMES",
     "Joints",
     "Key",
+    "Keys",
     "Kinematics",
     "kinetic_energy",
     "lagrangian",

@@ -217,7 +217,7 @@ def cholesky_solve_4(m: jax.Array, b: jax.Array):
 
 
 def forward_dynamics_ne(p: LegParams, q: Joints, qd: Joints, tau: Joints,
-                        armature: jax.Array | None = None) -> jax.Array:
+                        armature: Joints | None = None) -> Joints:
     """Fast ``forward_dynamics``: qdd (4,) rad/s^2, NaN where M is singular (gimbal lock).
 
     ``armature`` (4,) kg m^2, if given, is added to M's diagonal (rotor inertia).

@@ -73,7 +73,7 @@ def is_physical(pi: Inertial) -> Flag:
     return jnp.all(pivots > 0, axis=-1) & jnp.all(jnp.isfinite(pi), axis=-1)
 
 
-def project_physical(pi: Inertial, min_eigenvalue=MIN_EIGENVALUE) -> jax.Array:
+def project_physical(pi: Inertial, min_eigenvalue=MIN_EIGENVALUE) -> Inertial:
     """pi (20,) moved to the nearest physical leg: each J's eigenvalues raised to >= min_eigenvalue max|lambda|.
 
     Nearest in the Frobenius norm of J, per link; a physical pi whose pseudo-
@@ -93,7 +93,7 @@ def project_physical(pi: Inertial, min_eigenvalue=MIN_EIGENVALUE) -> jax.Array:
     return jnp.concatenate([link(pi[10 * i:10 * i + 10]) for i in range(2)])
 
 
-def from_log_cholesky(phi: jax.Array) -> jax.Array:
+def from_log_cholesky(phi: Inertial) -> Inertial:
     """The 20 inertial parameters of log-Cholesky coordinates phi (20,): physical for every finite phi.
 
     Per link, phi[0:4] are the logarithms of U's diagonal and phi[4:10] its
@@ -107,7 +107,7 @@ def from_log_cholesky(phi: jax.Array) -> jax.Array:
     return jnp.concatenate([link(phi[10 * i:10 * i + 10]) for i in range(2)])
 
 
-def to_log_cholesky(pi: jax.Array) -> jax.Array:
+def to_log_cholesky(pi: Inertial) -> Inertial:
     """The log-Cholesky coordinates (20,) of a physical pi (20,); the inverse of ``from_log_cholesky``.
 
     U = R L R with L L^T = R J R the Cholesky factor of J with rows and columns

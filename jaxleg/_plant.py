@@ -9,6 +9,7 @@ import jax.numpy as jnp
 
 from jaxleg import _newton_euler
 from jaxleg._params import LegParams
+from jaxleg._types import Joints
 
 INTEGRATORS = ("rk4", "euler")
 Accel = Callable[[jax.Array, jax.Array], jax.Array]
@@ -42,7 +43,7 @@ class PlantEffects(NamedTuple):
         return self.friction * jnp.tanh(qd / self.friction_velocity)
 
 
-def integrate_step(accel: Accel, q: jax.Array, qd: jax.Array, dt, method: str = "rk4", unroll: bool = False):
+def integrate_step(accel: Accel, q: Joints, qd: Joints, dt, method: str = "rk4", unroll: bool = False):
     """One step of qdd = accel(q, qd) over dt s.
 
     ``method`` is "rk4" (classic fourth order) or "euler" (semi-implicit:
@@ -73,7 +74,7 @@ def integrate_step(accel: Accel, q: jax.Array, qd: jax.Array, dt, method: str = 
     return q + dq, qd + dqd, stages[0]
 
 
-def plant_step(p: LegParams, q: jax.Array, qd: jax.Array, tau: jax.Array, dt, method: str = "rk4",
+def plant_step(p: LegParams, q: Joints, qd: Joints, tau: Joints, dt, method: str = "rk4",
                effects: PlantEffects | None = None, unroll: bool = False):
     """Advance the leg p by dt s under constant motor torque tau (4,) N m.
 

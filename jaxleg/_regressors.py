@@ -18,7 +18,7 @@ import jax.numpy as jnp
 
 from jaxleg import _dynamics, _inertia, _kinematics, _linalg, _newton_euler
 from jaxleg._params import LegParams, replace_unchecked
-from jaxleg._types import ComBasis, ComParameters, ComRegressor, InertialRegressor, Joints, Key
+from jaxleg._types import ComBasis, ComParameters, ComRegressor, InertialRegressor, Joints, Key, Regressor
 
 N_COM = 5
 COM_NAMES = ("a", "b", "c", "d", "e")
@@ -94,7 +94,7 @@ def com_regressor(p_nom: LegParams, q: Joints, qd: Joints, qdd: Joints) -> ComRe
 N_FRICTION = 8  # viscous b_j and Coulomb f_j per joint
 
 
-def friction_regressor(qd: Joints, friction_velocity) -> jax.Array:
+def friction_regressor(qd: Joints, friction_velocity) -> Regressor:
     """Columns (4, 8) for joint friction tau_f = b qd + f tanh(qd / v): [diag(qd), diag(tanh(qd / v))].
 
     The same smooth Coulomb model as ``PlantEffects`` (v = friction_velocity, rad/s).

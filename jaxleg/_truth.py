@@ -59,7 +59,7 @@ def make_truth(model: Model) -> Truth:
     return Truth(_linalg.matmul(basis.T, basis), y, pinv)
 
 
-def true_theta(config, model: Model, p: LegParams, truth: Truth | None = None) -> jax.Array:
+def true_theta(config, model: Model, p: LegParams, truth: Truth | None = None) -> Theta:
     """The plant p's parameters under the model's parametrisation ``config.params``, (n,).
 
     "inertial": inertial_parameters(p). "com": the least-squares theta whose

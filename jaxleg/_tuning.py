@@ -22,6 +22,7 @@ from jaxleg import _closed_loop, _controllers, _linalg, _perturb, _truth, _xla
 from jaxleg._closed_loop import LoopConfig, LoopSettings
 from jaxleg._params import LegParams
 from jaxleg._trajectories import MultiSine
+from jaxleg._types import Keys, Scalar
 
 LOSSES = ("error", "information")
 FORGETTING_RANGE = 0.05  # lambda = 1 - FORGETTING_RANGE * sigmoid(x): lambda in (0.95, 1)
@@ -87,7 +88,7 @@ def limit_penalty(config: TuneConfig, reference: MultiSine, tau=None) -> jax.Arr
 
 
 def loss(tunable: Tunable, config: TuneConfig, p_nom: LegParams, reference: MultiSine, settings: LoopSettings,
-         legs: LegParams, keys: jax.Array) -> jax.Array:
+         legs: LegParams, keys: Keys) -> Scalar:
     """The tuning loss over a batch of legs (leading axis of ``legs`` and ``keys``).
 
     "error": mean over legs of log10 of the final relative parameter error, plus
@@ -113,7 +114,7 @@ def loss(tunable: Tunable, config: TuneConfig, p_nom: LegParams, reference: Mult
             + config.limit_weight * limit_penalty(config, ref, tau))
 
 
-def information_loss(config: TuneConfig, p_nom: LegParams, reference: MultiSine) -> jax.Array:
+def information_loss(config: TuneConfig, p_nom: LegParams, reference: MultiSine) -> Scalar:
     """-mean log eigenvalue of (sum_k Y_k^T Y_k) / K on the identifiable combinations (the D-optimal design)."""
     model = _controllers.make_model(config.loop.params, p_nom)
     samples = _reference_samples(config, reference)
@@ -146,7 +147,7 @@ def training_legs(p_nom: LegParams, legs: int, spread: float, seed: int, *, mass
 
 
 def tune(config: TuneConfig, p_nom: LegParams, reference: MultiSine, settings: LoopSettings, legs: LegParams,
-         keys: jax.Array, *, iters: int = 50, learning_rate: float = 0.02, progress: bool = True,
+         keys: Keys, *, iters: int = 50, learning_rate: float = 0.02, progress: bool = True,
          callback: Callable[[int, float], None] | None = None) -> TuneResult:
     """Adam (optax) on ``loss`` for ``iters`` steps from the given multi-sine and settings.
 

@@ -27,3 +27,4 @@ ComRegressor = Float[Array, "4 5"]
 PseudoInertia = Float[Array, "4 4"]  # kg m^2, one link's
 ComDistances = Float[Array, "2"]  # m, (Lc1, Lc2)
 Key = jaxtyping.Key[Array, ""]  # a typed PRNG key, jax.random.key(seed)
+Keys = jaxtyping.Key[Array, "legs"]  # one per leg of a batch

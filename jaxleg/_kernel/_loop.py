@@ -12,10 +12,11 @@ from jaxleg._closed_loop import (Log, LoopConfig, LoopSettings, LoopState, Setup
 from jaxleg._kernel._leg_map import leg_map
 from jaxleg._measurement import known_zero, standard_noise
 from jaxleg._params import LegParams
+from jaxleg._types import Keys
 
 
 def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup, reference, settings: LoopSettings,
-                 state: LoopState, k0, *, keys: jax.Array | None = None, block: int = 128,
+                 state: LoopState, k0, *, keys: Keys | None = None, block: int = 128,
                  interpret: bool = False) -> tuple[LoopState, Log]:
     """``rollout_segment`` for a batch of legs, each control step a few Pallas kernels (``jaxleg.leg_map``).
 
