@@ -514,7 +514,8 @@ def _layout(jax, config) -> dict:
         if wanted is not None and wanted != jax.local_device_count():  # _setup_jax could not split: JAX had started
             split = "JAX's own: it had started before the command"
     return {"devices": len(devices), "platform": devices[0].platform, "devices_from": split, "chunk": config.chunk,
-            "block": config.block or -(-config.chunk // len(devices)), "processes": jax.process_count()}
+            "block": config.block or -(-min(config.chunk, config.legs) // len(devices)),
+            "processes": jax.process_count()}
 
 
 # the options that set each configuration field (ConfigError.field)

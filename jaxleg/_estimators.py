@@ -249,7 +249,8 @@ def rls_physical(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estima
     def init(theta0, shape=None):
         del shape
         phi = jnp.concatenate([_physical.to_log_cholesky(theta0[:n]), theta0[n:]])
-        return PhysicalRLSState(theta0, _init(p0, SqrtRLSState, square_root=True)(phi).sqrt_cov, jnp.zeros((), jnp.int32), phi)
+        root = _init(p0, SqrtRLSState, square_root=True)(phi).sqrt_cov
+        return PhysicalRLSState(theta0, root, jnp.zeros((), jnp.int32), phi)
 
     def update(state, measurement):
         y, tau = _fields("rls-physical", measurement, "regressor", "torque")

@@ -40,9 +40,8 @@ def inertial_parameters(p: LegParams) -> Inertial:
 def unpack_link(pi: jax.Array):
     """One link's (10,) parameters -> mass (), first moment m c (3,), inertia about the origin (3, 3)."""
     mass, first = pi[0], pi[1:4]
-    i_origin = jnp.zeros((3, 3), pi.dtype)
-    for value, (i, j) in zip(pi[4:], _TRIU):
-        i_origin = i_origin.at[i, j].set(value).at[j, i].set(value)
+    entries = dict(zip(_TRIU, pi[4:]))  # assembled entry by entry: no scatter (the Pallas kernels have none)
+    i_origin = jnp.stack([jnp.stack([entries[min(i, j), max(i, j)] for j in range(3)]) for i in range(3)])
     return mass, first, i_origin
 
 

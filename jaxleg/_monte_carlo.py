@@ -480,7 +480,7 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
     if config.kernel == "pallas":
         config = _kernel_or_fallback(config, p_nom, reference, settings)
     loop, devices = config.loop, jax.device_count()
-    block = config.block or -(-config.chunk // devices)
+    block = config.block or -(-min(config.chunk, config.legs) // devices)  # no block wider than the legs need
     if config.kernel == "pallas" and block % PALLAS_BLOCK and block & (block - 1):
         raise ConfigError("MonteCarloConfig.block", f"{block} legs per device with kernel 'pallas'; expected a "
                           f"multiple of {PALLAS_BLOCK} or a power of 2 (set chunk or block)")
@@ -500,7 +500,19 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
     _distributed.check_runtime()
     _distributed.agree(wanted, "configuration", _folder.differences)
     lead = _distributed.lead()
+    timing_path = out / _folder.TIMING
     with contextlib.ExitStack() as hold_folder:
+        def open_folder() -> dict:
+            """Lock the folder (process 0, for the whole run) and check its configuration, before any work."""
+            hold_folder.enter_context(_folder.exclusive(out))
+            _folder.remove_stale_temporaries(out)
+            results = sorted(out.glob("piece_*.npz")) + sorted(out.glob("chunk_*.npz"))
+            unpinned = _folder.check_config(out, wanted, results)
+            timing = ({"compile_s": 0.0, "run_s": 0.0, "plant_steps": 0} if unpinned or not timing_path.exists()
+                      else _folder.read_json(timing_path))
+            return {"unpinned": unpinned, "timing": timing}
+        opened = _distributed.from_lead(open_folder, (_folder.FolderError,))
+        unpinned, timing = opened["unpinned"], opened["timing"]
         shared = _shared(loop, p_nom, reference, settings)
         mjx_model = _closed_loop.mjx_base_model(p_nom, loop) if loop.plant == "mjx" else None
         programs, cache_key = _programs(config, shared, mjx_model)
@@ -518,20 +530,8 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
                                 for r in leg_rows(i)]
         first_legs, first_keys = round_args(0)[0]
         treedef = jax.tree.structure(jax.eval_shape(programs.init, shared_dev, first_legs, first_keys))
-        timing_path = out / _folder.TIMING
-
-        def open_folder() -> dict:
-            """Lock the folder (process 0's for the whole run), check it, and what it holds already."""
-            hold_folder.enter_context(_folder.exclusive(out))
-            _folder.remove_stale_temporaries(out)
-            results = sorted(out.glob("piece_*.npz")) + sorted(out.glob("chunk_*.npz"))
-            unpinned = _folder.check_config(out, wanted, results)
-            done = _check_results(out, config, layout, n_hist, treedef.num_leaves)
-            timing = ({"compile_s": 0.0, "run_s": 0.0, "plant_steps": 0} if unpinned or not timing_path.exists()
-                      else _folder.read_json(timing_path))
-            return {"unpinned": unpinned, "done": list(done.items()), "timing": timing}
-        opened = _distributed.from_lead(open_folder, (_folder.FolderError,))
-        unpinned, done, timing = opened["unpinned"], dict(opened["done"]), opened["timing"]
+        check = lambda: {"done": list(_check_results(out, config, layout, n_hist, treedef.num_leaves).items())}
+        done = dict(_distributed.from_lead(check, (_folder.FolderError,))["done"])  # every file read first
         bar = tqdm(total=layout.n_chunks * len(layout.times), initial=sum(done.values()),
                    desc="Monte Carlo pieces", disable=not (progress and lead))
 

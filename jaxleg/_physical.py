@@ -99,10 +99,10 @@ def from_log_cholesky(phi: Inertial) -> Inertial:
     Per link, phi[0:4] are the logarithms of U's diagonal and phi[4:10] its
     upper off-diagonal entries (0,1), (0,2), (0,3), (1,2), (1,3), (2,3); J = U U^T.
     """
-    def link(phi_link):
-        u = jnp.diag(jnp.exp(phi_link[:4]))
-        for value, (i, k) in zip(phi_link[4:], _UPPER):
-            u = u.at[i, k].set(value)
+    def link(phi_link):  # U assembled entry by entry (no scatter, so it runs in the Pallas kernels too)
+        entries = {(i, i): x for i, x in enumerate(jnp.exp(phi_link[:4]))} | dict(zip(_UPPER, phi_link[4:]))
+        zero = jnp.zeros((), phi_link.dtype)
+        u = jnp.stack([jnp.stack([entries.get((i, k), zero) for k in range(4)]) for i in range(4)])
         return link_from_pseudo_inertia(_linalg.matmul(u, u.T))
     return jnp.concatenate([link(phi[10 * i:10 * i + 10]) for i in range(2)])
 

@@ -172,7 +172,7 @@ def test_layout_says_when_the_cpu_could_not_be_split(monkeypatch):
     import types
 
     import jax
-    config = types.SimpleNamespace(chunk=8, block=0)
+    config = types.SimpleNamespace(chunk=8, block=0, legs=8)
     n = jax.device_count()
     monkeypatch.setattr(_cli, "_cpu_split", lambda: (n, "one per core (set JAX_NUM_CPU_DEVICES to choose)"))
     assert _cli._layout(jax, config)["devices_from"].startswith("one per core")

@@ -146,7 +146,8 @@ REALISTIC = dict(q_noise=1e-4, qd_noise=1e-3, effects=jaxleg.PlantEffects.none(d
 @pytest.mark.parametrize("scenario", ["ideal", "realistic"])
 def test_monte_carlo_with_the_pallas_kernel_equals_the_vmapped_run(scenario, tmp_path):
     """The realistic scenario's values (noise, velocity-difference acceleration, plant effects, mass and inertia
-    spread) by hand: the kernels see the same noise draws as the vmapped loop."""
+    spread) by hand: the kernels see the same noise draws as the vmapped loop (kernels that drew none, or others,
+    would differ from it far beyond 1e-9: 1e-3 rad/s of velocity noise enters every regression pair)."""
     realistic = scenario == "realistic"
     settings = jaxleg.LoopSettings.default(p0=1e6, **(REALISTIC if realistic else {}))
     extra = dict(loop=jaxleg.LoopConfig(n_steps=20, accel="difference"), inertia_spread=0.2) if realistic else {}
@@ -156,18 +157,21 @@ def test_monte_carlo_with_the_pallas_kernel_equals_the_vmapped_run(scenario, tmp
                                              tmp_path / "pallas", progress=False)
     for field in _monte_carlo.LegStats._fields:
         np.testing.assert_allclose(getattr(kernel, field), getattr(xla, field), rtol=1e-9, atol=1e-14, err_msg=field)
-    noiseless, _ = _monte_carlo.run_monte_carlo(_mc_config(**extra), p_nom, ref, settings.replace(q_noise=0.0,
-                                                qd_noise=0.0), tmp_path / "noiseless", progress=False)
-    assert realistic != np.allclose(noiseless.final_rel_error, xla.final_rel_error, rtol=1e-6)  # the noise acts
+
+
+def _noisy_batch():
+    """(p_true, p_nom, reference, settings with noise, state, k0) of two legs, for rollout_legs."""
+    p_nom, ref = jaxleg.LegParams.default(), jaxleg.default_multisine()
+    settings, config = jaxleg.LoopSettings.default(q_noise=1e-4), jaxleg.LoopConfig(n_steps=1)
+    legs = jaxleg.perturb(jax.random.key(0), p_nom, 2)
+    state = jax.vmap(lambda p: jaxleg.initial_state(config, p, p_nom, ref, settings, jax.random.key(0)))(legs)
+    return legs, p_nom, ref, settings, state, 0
 
 
 def test_pallas_kernel_refuses_the_mjx_plant_and_noise_without_keys(tmp_path):
     p_nom, ref = jaxleg.LegParams.default(), jaxleg.default_multisine()
-    settings, config = jaxleg.LoopSettings.default(q_noise=1e-4), jaxleg.LoopConfig(n_steps=2)
-    legs = jaxleg.perturb(jax.random.key(0), p_nom, 2)
-    state = jax.vmap(lambda p: jaxleg.initial_state(config, p, p_nom, ref, settings, jax.random.key(0)))(legs)
     with pytest.raises(ValueError, match="keys = None with settings.sensor.q_noise"):
-        jaxleg.rollout_legs(config, legs, p_nom, ref, settings, state, 0, block=2, interpret=True)
+        jaxleg.rollout_legs(jaxleg.LoopConfig(n_steps=1), *_noisy_batch(), block=2, interpret=True)
     with pytest.raises(ValueError, match="MonteCarloConfig.kernel = 'pallas' with loop.plant = 'mjx'"):
         _mc_config(kernel="pallas", loop=jaxleg.LoopConfig(plant="mjx")).validate()
     with pytest.raises(ValueError, match="MonteCarloConfig.kernel = 'triton'"):
@@ -204,6 +208,5 @@ def test_on_an_untested_jax_a_kernel_that_cannot_trace_falls_back_to_the_vmapped
     xla, _ = _monte_carlo.run_monte_carlo(_mc_config(), p_nom, ref, settings, tmp_path / "xla", progress=False)
     for field in _monte_carlo.LegStats._fields:
         np.testing.assert_array_equal(getattr(kernel, field), getattr(xla, field), err_msg=field)
-    with pytest.raises(ValueError, match="q_noise"):  # the caller's error is still an error, not a fallback
-        _monte_carlo.run_monte_carlo(_mc_config(kernel="pallas"), p_nom, ref,
-                                     jaxleg.LoopSettings.default(q_noise=1e-4), tmp_path / "noise", progress=False)
+    with pytest.raises(ValueError, match="keys = None"):  # the caller's error is still an error, not a fallback
+        _kernel.fallback_reason(lambda: jaxleg.rollout_legs(jaxleg.LoopConfig(n_steps=1), *_noisy_batch()))

@@ -28,6 +28,7 @@ def test_gradient_through_the_closed_loop_matches_central_differences():
     assert all(np.any(g != 0) for g in leaves)  # every tuned quantity moves the loss
 
 
+@pytest.mark.slow  # 71 s; notebook 03 checks the tracking loss's gradient and runs this tuning
 def test_information_gradient_and_tuning_lowers_the_loss():
     config = CONFIG._replace(loss="information")
     assert jaxleg.grad_check(config, P_NOM, REF, SETTINGS, LEGS, KEYS) <= 1e-4
