@@ -10,12 +10,12 @@ python -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__
 case "$1" in
 ideal)
   for dt in float32 float64; do
-    python -m jaxleg montecarlo --scenario ideal --legs 16384 --duration 10 --dtype $dt --out /tmp/ideal_$dt 2>&1 \
+    python -m jaxleg montecarlo --scenario ideal --legs 16384 --duration 10 --dtype $dt --kernel xla --out /tmp/ideal_$dt 2>&1 \
       | grep -v "it/s\]" | tee $OUT/ideal_$dt.log
     cp /tmp/ideal_$dt/summary.json $OUT/ideal_${dt}_summary.json; cp /tmp/ideal_$dt/legs.npz $OUT/ideal_${dt}_legs.npz
   done ;;
 sensitivity)
-  timeout "${STUDY_TIMEOUT:-540}" python benchmarks/sensitivity.py --legs 16384 --duration 5 --dtype float32 \
+  timeout "${STUDY_TIMEOUT:-540}" python benchmarks/sensitivity.py --legs 16384 --duration 5 --dtype float32 --kernel xla \
     --tune-loss information --out runs/sensitivity 2>&1 | grep -v "it/s\]" | tee -a $OUT/sensitivity.log
   cp runs/sensitivity/sensitivity.json $OUT/ ;;
 *) echo "usage: bash benchmarks/issue16_gpu.sh ideal|sensitivity" >&2; exit 2 ;;

@@ -40,6 +40,8 @@ def main(argv=None) -> int:
     parser.add_argument("--tune-loss", choices=("error", "information"), default="error",
                         help="tune through the closed loop (default) or by the information-based design")
     parser.add_argument("--chunk", type=int, default=0, help="legs per chunk (0: all)")
+    parser.add_argument("--kernel", choices=("auto", "xla", "pallas"), default="auto",
+                        help="as montecarlo's --kernel")
     parser.add_argument("--out", type=Path, default=Path("runs/sensitivity"))
     args = parser.parse_args(argv)
     if args.legs < 1:
@@ -54,11 +56,12 @@ def main(argv=None) -> int:
 
     dtype = jnp.dtype(args.dtype)
     p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
-    setup = _study.StudySetup(p_nom, args.legs, args.duration, None, seed=args.seed, chunk=args.chunk)
+    setup = _study.StudySetup(p_nom, args.legs, args.duration, None, seed=args.seed, chunk=args.chunk,
+                              kernel=args.kernel)
     device = jax.devices()[0]
     versions = {n: md.version(n) for n in ("jax", "jaxlib")} | {"jaxleg": jaxleg.__version__}
     settings = {"device": f"{device.platform}:{device.device_kind}", "dtype": args.dtype, "seed": args.seed,
-                "legs": args.legs, "duration_s": args.duration, "versions": versions,
+                "legs": args.legs, "duration_s": args.duration, "kernel": args.kernel, "versions": versions,
                 "tuned_from": str(args.tuned) if args.tuned else f"{args.tune_loss}, {args.tune_iters} iters"}
     path = args.out / "sensitivity.json"
     previous = json.loads(path.read_text()) if path.exists() else None

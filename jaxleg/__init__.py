@@ -91,6 +91,7 @@ from jaxleg._monte_carlo import leg_table as leg_table
 from jaxleg._monte_carlo import quantile_interval as quantile_interval
 from jaxleg._monte_carlo import summary_of_table as summary_of_table
 from jaxleg._monte_carlo import wilson_interval as wilson_interval
+from jaxleg._monte_carlo import kernel_choice as kernel_choice
 from jaxleg._monte_carlo import run_monte_carlo as run_monte_carlo
 from jaxleg._monte_carlo import summarise as monte_carlo_summary
 from jaxleg._folder import FolderError as FolderError
@@ -241,6 +242,7 @@ __all__ = [
     "jax_plant",
     "JOINT_NAMES",
     "Joints",
+    "kernel_choice",
     "Key",
     "Keys",
     "Kinematics",

@@ -196,9 +196,10 @@ def _parser() -> argparse.ArgumentParser:
         "--block", type=_number("--block", int, 0, 2**31, closed=(True, False)), default=0, metavar="N",
         help="legs per vectorised block, a divisor of --chunk (0: chunk / devices); fix it for "
              "bit-identical results on any number of devices (float32 on a CPU: any number above one)")
-    g["performance"].add_argument("--kernel", choices=("xla", "pallas"), default="xla",
+    g["performance"].add_argument("--kernel", choices=("auto", "xla", "pallas"), default="auto",
                                   help="'pallas': each control step of a block of legs runs as a few Pallas kernels "
-                                       "(GPU; the jax plant)")
+                                       "(GPU; the jax plant); 'xla': the vmapped loop; 'auto': 'pallas' where it "
+                                       "applies, else 'xla' (the line 'kernel: ...' says why)")
     g["processes"].add_argument("--coordinator", default=None, metavar="HOST:PORT",
                                 help="process 0's address: every process of the run connects there")
     g["processes"].add_argument("--num-processes", type=_number("--num-processes", int, 1, 2**20, closed=(True, True)),
@@ -514,7 +515,7 @@ def _layout(jax, config) -> dict:
         if wanted is not None and wanted != jax.local_device_count():  # _setup_jax could not split: JAX had started
             split = "JAX's own: it had started before the command"
     return {"devices": len(devices), "platform": devices[0].platform, "devices_from": split, "chunk": config.chunk,
-            "block": config.block or -(-min(config.chunk, config.legs) // len(devices)),
+            "block": config.block_on(len(devices)),
             "processes": jax.process_count()}
 
 
@@ -532,8 +533,18 @@ def _monte_carlo_config(jaxleg, args, legs, chunk, tol, n_steps, seed):
         loop, legs=legs, spread=args.spread, tol=tol, chunk=chunk, seed=seed,
         time_chunk=_steps(args.command, "--time-chunk", getattr(args, "time_chunk", 0.0)),
         block=getattr(args, "block", 0), mass_spread=args.mass_spread, inertia_spread=args.inertia_spread,
-        kernel=getattr(args, "kernel", "xla"), unroll=getattr(args, "unroll", False),
+        kernel=getattr(args, "kernel", "auto"), unroll=getattr(args, "unroll", False),
         hold=_steps(args.command, "--hold", args.hold), scenario=args.scenario)
+
+
+def _pick_kernel(command, config, p_nom, reference, settings):
+    """config with its kernel chosen (``kernel_choice``), the choice printed in one line."""
+    from jaxleg import _monte_carlo
+    kernel, reason = _monte_carlo.kernel_choice(config, p_nom, reference, settings)
+    names = {"xla": "the vmapped loop", "pallas": "Pallas kernels"}
+    why = "as --kernel asked" if config.kernel != "auto" else (reason or "it applies here")
+    print(f"jaxleg {command}: kernel {kernel} ({names[kernel]}): {why}", flush=True)
+    return config.replace(kernel=kernel)
 
 
 def _run(command, run, *args, **kwargs):
@@ -554,11 +565,11 @@ def _run(command, run, *args, **kwargs):
 
 def montecarlo(args) -> dict:
     _resolve(args)
-    processes = _process_options(args)
+    process_options = _process_options(args)
     _check_out("montecarlo", args.out)
     n_steps = _steps("montecarlo", "--duration", args.duration)
     jax = _setup_jax(args.dtype, split_cpu=True)
-    _start_processes(jax, processes, args)
+    _start_processes(jax, process_options, args)
     import jax.numpy as jnp
 
     import jaxleg
@@ -571,6 +582,7 @@ def montecarlo(args) -> dict:
     _run("montecarlo", config.validate)
     settings = _settings(jaxleg, args, dtype)
     ref = _reference(jaxleg, args.trajectory, args.duration, dtype)
+    config = _pick_kernel("montecarlo", config, p_nom, ref, settings)
     layout = _layout(jax, config)
     processes = f" in {layout['processes']} processes" if layout["processes"] > 1 else ""
     print(f"jaxleg montecarlo: {layout['devices']} {layout['platform']} device(s){processes} "
@@ -638,6 +650,7 @@ def tune(args) -> dict:
         "information": (info.reference, settings0),
     }
     mc = _monte_carlo_config(jaxleg, args, args.heldout, args.heldout, args.tol, eval_steps, args.seed + 1)
+    mc = _pick_kernel("tune", mc, p_nom, ref0, settings0)
     heldout, stats_of = _run("tune", jaxleg.evaluate_heldout, mc, p_nom, variants, args.out)
 
     as_list = lambda x: np.asarray(x).tolist()

@@ -276,7 +276,7 @@ def initial_state(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setu
     theta0 = setup.theta_nom if theta_hat0 is None else theta_hat0
     ref0 = reference(jnp.zeros((), dtype))
     q_meas0, qd_meas0 = _measurement.measure(settings.sensor.q_noise, settings.sensor.qd_noise,
-                                             lambda k: _measurement.standard_noise(key, k, dtype), 0, ref0.q, ref0.qd)
+                                             _measurement.noise_source(key, dtype), 0, ref0.q, ref0.qd)
     filt = _measurement.initial_filter(config.accel, setup.model, _friction_velocity(config, settings), q_meas0,
                                        qd_meas0)
     # The prior covers the identifiable combinations only, so forgetting cannot wind P up elsewhere. The
@@ -360,9 +360,8 @@ def _segment(config: LoopConfig, setup: Setup, p_true: LegParams, reference, set
     if config.plant == "mjx":
         from mujoco import mjx
         mjx_data = mjx.make_data(mjx_model)
-    draw = lambda k: _measurement.standard_noise(key, k, setup.theta_nom.dtype)
     step = _step_function(config, setup, _laws(config, setup, reference, settings), leg, p_true, reference, settings,
-                          draw, mjx_data, unroll)
+                          _measurement.noise_source(key, setup.theta_nom.dtype), mjx_data, unroll)
     return jax.lax.scan(step, state, k0 + jnp.arange(config.n_steps))
 
 

@@ -53,6 +53,11 @@ def standard_noise(key: jax.Array, k, dtype) -> tuple[jax.Array, jax.Array]:
     return jax.random.normal(kq, (4,), dtype), jax.random.normal(kqd, (4,), dtype)
 
 
+def noise_source(key: jax.Array, dtype):
+    """``draw(k) = standard_noise(key, k, dtype)``: one leg's draws, as ``measure`` reads them."""
+    return lambda k: standard_noise(key, k, dtype)
+
+
 def measure(q_noise, qd_noise, draw, k, q, qd):
     """The state q, qd (4,) as measured after control step k - 1: Gaussian noise of std q_noise (rad) and
     qd_noise (rad/s), the standard draws from ``draw(k)`` (``standard_noise`` of the leg's key)."""

@@ -48,7 +48,7 @@ from jaxleg._groups import flat_fields, replace_grouped
 from jaxleg._io import write_atomic
 from jaxleg._params import LegParams
 
-KERNELS = ("xla", "pallas")
+KERNELS = ("auto", "xla", "pallas")
 ERROR_STRIDE = 10  # control steps between the stored samples of the error history (0.1 s at 100 Hz)
 TRACKING_WINDOW_S = 2.0  # tracking RMS over the run's last 2 s
 DEFAULT_HOLD_S = 1.0  # a converged leg's error stays below tol for at least the run's last second
@@ -111,7 +111,8 @@ class Execution(NamedTuple):
     chunk: int  # legs per chunk
     time_chunk: int = 0  # control steps per time chunk, a multiple of ERROR_STRIDE; 0: the whole run
     block: int = 0  # legs per vectorised block; 0: chunk / device count (fix it for equal results anywhere)
-    kernel: str = "xla"  # "xla": the rollout vmapped; "pallas": each control step a few Pallas kernels (GPU)
+    kernel: str = "auto"  # "xla": the rollout vmapped; "pallas": each control step a few Pallas kernels (GPU);
+    # "auto": "pallas" where it applies, else "xla" (kernel_choice)
     unroll: bool = False  # the vmapped loop's RK4 stages written out (see rollout): the same numbers
 
 
@@ -180,6 +181,11 @@ class MonteCarloConfig(NamedTuple):
     def to_json(self) -> dict:
         as_dict = lambda value: value._asdict() if hasattr(value, "_asdict") else value
         return {field: as_dict(value) for field, value in self._asdict().items()}
+
+    def block_on(self, devices: int) -> int:
+        """The legs per device of each program: ``block``, or where 0 the chunk (or all the legs, if fewer)
+        split over the devices."""
+        return self.block or -(-min(self.chunk, self.legs) // devices)
 
     @property
     def truth(self) -> str:
@@ -327,9 +333,36 @@ def _programs(config: MonteCarloConfig, shared: _Shared, mjx_model) -> tuple[_Pr
     return programs, key
 
 
-def _kernel_or_fallback(config: MonteCarloConfig, p_nom: LegParams, reference, settings: LoopSettings
-                        ) -> MonteCarloConfig:
-    """config, or with kernel "xla" and a warning saying why, where the Pallas kernels cannot trace (untested JAX)."""
+def _pallas_fits(block: int) -> bool:
+    return block % PALLAS_BLOCK == 0 or block & (block - 1) == 0
+
+
+def kernel_choice(config: MonteCarloConfig, p_nom: LegParams, reference, settings: LoopSettings,
+                  devices: int | None = None) -> tuple[str, str]:
+    """The kernel a ``kernel="auto"`` configuration runs on ``devices`` (default all), and why.
+
+    ("pallas", "") on a GPU for a float32 run of the JAX plant whose block (see
+    ``MonteCarloConfig.block_on``) suits the kernels and whose kernels trace on this
+    JAX; otherwise ("xla", the first reason it does not apply). A configuration
+    naming its kernel gets that one and "".
+    """
+    if config.kernel != "auto":
+        return config.kernel, ""
+    platform = jax.default_backend()
+    block = config.block_on(devices or jax.device_count())
+    if platform != "gpu":
+        return "xla", f"the Pallas kernels run on GPUs, this is {platform}"
+    if config.loop.plant != "jax":
+        return "xla", f"loop.plant = {config.loop.plant!r}: the kernels evaluate jaxleg's own plant"
+    if p_nom.mass.dtype != jnp.float32:
+        return "xla", f"{p_nom.mass.dtype}: the kernels are measured in float32 only"
+    if not _pallas_fits(block):
+        return "xla", f"{block} legs per device: the kernels need a multiple of {PALLAS_BLOCK} or a power of 2"
+    reason = _kernel.fallback_reason(lambda: jax.eval_shape(_one_kernel_step(config, p_nom, reference, settings)))
+    return ("xla", reason) if reason else ("pallas", "")
+
+
+def _one_kernel_step(config: MonteCarloConfig, p_nom: LegParams, reference, settings: LoopSettings):
     loop = config.loop._replace(n_steps=1)
 
     def trace():  # one leg, one control step: what the kernels need of this JAX
@@ -338,7 +371,13 @@ def _kernel_or_fallback(config: MonteCarloConfig, p_nom: LegParams, reference, s
                                                               jax.random.key(0)))(leg)
         return _kernel.rollout_legs(loop, leg, p_nom, reference, settings, state, 0, keys=jax.random.split(
             jax.random.key(0), 1), block=1, interpret=True)
-    reason = _kernel.fallback_reason(lambda: jax.eval_shape(trace))
+    return trace
+
+
+def _kernel_or_fallback(config: MonteCarloConfig, p_nom: LegParams, reference, settings: LoopSettings
+                        ) -> MonteCarloConfig:
+    """config, or with kernel "xla" and a warning saying why, where the Pallas kernels cannot trace (untested JAX)."""
+    reason = _kernel.fallback_reason(lambda: jax.eval_shape(_one_kernel_step(config, p_nom, reference, settings)))
     if reason is None:
         return config
     warnings.warn(f"MonteCarloConfig.kernel = 'pallas' runs as 'xla' (the vmapped loop): {reason}", RuntimeWarning,
@@ -480,8 +519,9 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
     if config.kernel == "pallas":
         config = _kernel_or_fallback(config, p_nom, reference, settings)
     loop, devices = config.loop, jax.device_count()
-    block = config.block or -(-min(config.chunk, config.legs) // devices)  # no block wider than the legs need
-    if config.kernel == "pallas" and block % PALLAS_BLOCK and block & (block - 1):
+    config = config.replace(kernel=kernel_choice(config, p_nom, reference, settings, devices)[0])
+    block = config.block_on(devices)
+    if config.kernel == "pallas" and not _pallas_fits(block):
         raise ConfigError("MonteCarloConfig.block", f"{block} legs per device with kernel 'pallas'; expected a "
                           f"multiple of {PALLAS_BLOCK} or a power of 2 (set chunk or block)")
     config = config.replace(block=block)  # the block used is part of the result (float32 rounds per program)

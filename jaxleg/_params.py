@@ -169,9 +169,26 @@ def _first_bad(name: str, value: np.ndarray, bad: np.ndarray, batch: tuple, unit
     """'LegParams.name[i] = v' for the first leg of a batch where bad holds (the whole field for one leg)."""
     if not batch:
         return f"LegParams.{name} = {value.tolist()}{unit}"
-    index = tuple(int(i) for i in np.argwhere(bad.reshape(batch + (-1,)).any(axis=-1))[0])
+    index = _first(bad.reshape(batch + (-1,)).any(axis=-1))
     label = ", ".join(map(str, index))
     return f"LegParams.{name}[{label}] = {value[index].tolist()}{unit} (leg {label} of a batch of shape {batch})"
+
+
+def _first(bad: np.ndarray) -> tuple:
+    return tuple(int(i) for i in np.argwhere(bad)[0])
+
+
+def _floats(x) -> str:
+    x = np.asarray(x)
+    return f"{x:.6g}" if x.ndim == 0 else "[" + ", ".join(map(_floats, x)) + "]"
+
+
+def _bad_link(inertia: np.ndarray, bad: np.ndarray, batch: tuple) -> str:
+    """'LegParams.inertia[i, link] = tensor kg m^2 (...)' for the first link where bad (batch + (2,)) holds."""
+    index = _first(bad)
+    where = f"link {index[-1]}" + (f" of leg {', '.join(map(str, index[:-1]))} of a batch of shape {batch}"
+                                   if batch else "")
+    return f"LegParams.inertia[{', '.join(map(str, index))}] = {_floats(inertia[index])} kg m^2 ({where})"
 
 
 def _validate(values: dict[str, np.ndarray]) -> None:
@@ -193,23 +210,19 @@ def _validate(values: dict[str, np.ndarray]) -> None:
             unit = "m" if "length" in name else "kg"
             raise ValueError(f"{_first_bad(name, values[name], ~positive, batch)}; expected > 0 {unit} "
                              f"(and representable in {values[name].dtype})")
-    value = values["inertia"]
-    inertia = value.astype(np.float64)
-    scale = np.abs(inertia).max(axis=(-1, -2), keepdims=True)
-    asym = np.abs(inertia - np.swapaxes(inertia, -1, -2))
-    bad = np.any(asym > _INERTIA_RTOL * scale, axis=(-1, -2))
+    value = values["inertia"].astype(np.float64)
+    scale = np.abs(value).max(axis=(-1, -2), keepdims=True)  # per link
+    unit = value / np.where(scale > 0, scale, 1.0)  # scaled to 1: no overflow in the eigenvalues near float max
+    bad = np.any(np.abs(unit - np.swapaxes(unit, -1, -2)) > _INERTIA_RTOL, axis=(-1, -2))
     if np.any(bad):
-        raise ValueError(f"{_first_bad('inertia', value, bad, batch)} is not symmetric")
-    eig = np.linalg.eigvalsh(0.5 * (inertia + np.swapaxes(inertia, -1, -2)))
-    tol = _INERTIA_RTOL * scale[..., 0]
-    bad = np.any(eig <= tol, axis=-1)
+        raise ValueError(f"{_bad_link(value, bad, batch)} is not symmetric")
+    eig = np.linalg.eigvalsh(0.5 * (unit + np.swapaxes(unit, -1, -2)))
+    moments = lambda bad: _floats(eig[_first(bad)] * scale[_first(bad)][0])
+    bad = np.any(eig <= _INERTIA_RTOL, axis=-1)
     if np.any(bad):
-        raise ValueError(f"{_first_bad('inertia', value, bad, batch)} has principal moments "
-                         f"{eig[np.unravel_index(np.argmax(bad), bad.shape)].tolist()}; expected a positive "
-                         "definite tensor (kg m^2)")
-    total = eig.sum(axis=-1, keepdims=True)
-    bad = np.any(total - 2.0 * eig < -tol, axis=-1)
+        raise ValueError(f"{_bad_link(value, bad, batch)} has principal moments {moments(bad)}; expected a "
+                         "positive definite tensor")
+    bad = np.any(eig.sum(axis=-1, keepdims=True) - 2.0 * eig < -_INERTIA_RTOL, axis=-1)
     if np.any(bad):
-        raise ValueError(f"{_first_bad('inertia', value, bad, batch)} has principal moments "
-                         f"{eig[np.unravel_index(np.argmax(bad), bad.shape)].tolist()}; expected each to be at "
-                         "most the sum of the other two (triangle inequality)")
+        raise ValueError(f"{_bad_link(value, bad, batch)} has principal moments {moments(bad)}; expected each "
+                         "to be at most the sum of the other two (triangle inequality)")

@@ -64,6 +64,7 @@ class StudySetup(NamedTuple):
     tol: float = 0.05
     hold_s: float = _monte_carlo.DEFAULT_HOLD_S
     chunk: int = 0  # legs per chunk; 0: all legs in one chunk
+    kernel: str = "auto"  # MonteCarloConfig.kernel
 
 
 def cell_config(cell: Cell, setup: StudySetup) -> tuple[_monte_carlo.MonteCarloConfig, object, LoopSettings]:
@@ -86,7 +87,7 @@ def cell_config(cell: Cell, setup: StudySetup) -> tuple[_monte_carlo.MonteCarloC
     config = _monte_carlo.MonteCarloConfig.make(
         loop, legs=setup.legs, spread=0.2, tol=setup.tol, chunk=setup.chunk or setup.legs, seed=setup.seed,
         mass_spread=realistic.mass_spread, inertia_spread=realistic.inertia_spread,
-        hold=int(round(setup.hold_s / control_dt)), scenario="realistic" if not cell.changes else
+        hold=int(round(setup.hold_s / control_dt)), kernel=setup.kernel, scenario="realistic" if not cell.changes else
         "realistic, " + cell.factor + " " + cell.level)
     return config, reference, settings
 

@@ -142,6 +142,9 @@ def test_montecarlo_on_its_defaults_uses_every_core_and_records_the_layout(tmp_p
     assert layout == {"devices": cores, "platform": "cpu", "devices_from": "one per core (set JAX_NUM_CPU_DEVICES "
                       "to choose)", "chunk": 6, "block": -(-6 // cores), "processes": 1}
     assert f"{cores} cpu device(s) (one per core" in done.stdout and "chunks of 6 legs" in done.stdout
+    # --kernel auto: the vmapped loop here, the reason printed, the kernel run pinned in the folder
+    assert "jaxleg montecarlo: kernel xla (the vmapped loop): the Pallas kernels run on GPUs, this is cpu" in done.stdout
+    assert json.loads((out / "config.json").read_text())["execution"]["kernel"] == "xla"
 
 
 def test_version_help_and_option_groups(capsys):
@@ -169,10 +172,10 @@ def test_version_help_and_option_groups(capsys):
 
 
 def test_layout_says_when_the_cpu_could_not_be_split(monkeypatch):
-    import types
-
     import jax
-    config = types.SimpleNamespace(chunk=8, block=0, legs=8)
+
+    import jaxleg
+    config = jaxleg.MonteCarloConfig.make(jaxleg.LoopConfig(), legs=8, spread=0.2, tol=0.05, chunk=8)
     n = jax.device_count()
     monkeypatch.setattr(_cli, "_cpu_split", lambda: (n, "one per core (set JAX_NUM_CPU_DEVICES to choose)"))
     assert _cli._layout(jax, config)["devices_from"].startswith("one per core")

@@ -159,6 +159,32 @@ def test_monte_carlo_with_the_pallas_kernel_equals_the_vmapped_run(scenario, tmp
         np.testing.assert_allclose(getattr(kernel, field), getattr(xla, field), rtol=1e-9, atol=1e-14, err_msg=field)
 
 
+# the strategies beside the realistic scenario's: (LoopConfig fields, LoopSettings fields)
+STRATEGIES = {"filtered": (dict(accel="filtered"), dict(q_noise=1e-4, qd_noise=1e-3)),
+              "payload": (dict(), dict(payload_mass=0.3, payload_time=0.05)),
+              "composite": (dict(controller="slotine-li", estimator="composite"), dict(q_noise=1e-4))}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("strategy", list(STRATEGIES))
+def test_rollout_legs_in_the_interpreter_equals_the_vmapped_segment(strategy):
+    """Each strategy's kernels against ``rollout_segment`` vmapped over the same 2 legs and keys, 10 steps."""
+    loop, fields = STRATEGIES[strategy]
+    config = jaxleg.LoopConfig(n_steps=10, **loop)
+    settings = jaxleg.LoopSettings.default(p0=1e6, **fields)
+    p_nom, ref = jaxleg.LegParams.default(), jaxleg.default_multisine()
+    legs = jaxleg.perturb(jax.random.key(1), p_nom, 2)
+    keys = jax.random.split(jax.random.key(2), 2)
+    state = jax.vmap(lambda p, key: jaxleg.initial_state(config, p, p_nom, ref, settings, key))(legs, keys)
+    want_state, want = jax.vmap(lambda p, key, st: jaxleg.rollout_segment(config, p, p_nom, ref, settings, key, st, 0)
+                                )(legs, keys, state)
+    got_state, got = jaxleg.rollout_legs(config, legs, p_nom, ref, settings, state, 0, keys=keys, block=2,
+                                         interpret=True)
+    _assert_trees_close(got_state, want_state, rtol=1e-9, atol=1e-12)
+    for field in ("q", "q_ref", "theta_hat", "rel_error", "physical", "diverged"):
+        np.testing.assert_allclose(getattr(got, field), getattr(want, field), rtol=1e-9, atol=1e-12, err_msg=field)
+
+
 def _noisy_batch():
     """(p_true, p_nom, reference, settings with noise, state, k0) of two legs, for rollout_legs."""
     p_nom, ref = jaxleg.LegParams.default(), jaxleg.default_multisine()
@@ -180,6 +206,25 @@ def test_pallas_kernel_refuses_the_mjx_plant_and_noise_without_keys(tmp_path):
         _monte_carlo.run_monte_carlo(_mc_config(kernel="pallas", legs=6, chunk=6), p_nom, ref,
                                      jaxleg.LoopSettings.default(), tmp_path / "block", progress=False)
     assert not (tmp_path / "block").exists()  # refused before its folder pins a configuration
+
+
+def test_auto_kernel_is_pallas_only_where_it_applies_and_says_why(monkeypatch):
+    p64, ref, settings = jaxleg.LegParams.default(), jaxleg.default_multisine(), jaxleg.LoopSettings.default()
+    p32 = jax.tree.map(lambda x: x.astype(jnp.float32), p64)
+    auto = _mc_config(legs=256, chunk=256)
+    assert auto.kernel == "auto"
+    kernel, reason = jaxleg.kernel_choice(auto, p32, ref, settings)
+    assert kernel == "xla" and reason == f"the Pallas kernels run on GPUs, this is {jax.default_backend()}"
+    assert jaxleg.kernel_choice(auto.replace(kernel="pallas"), p32, ref, settings) == ("pallas", "")
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")  # what it would choose there
+    assert jaxleg.kernel_choice(auto, p32, ref, settings, devices=1) == ("pallas", "")
+    assert jaxleg.kernel_choice(auto, p32, ref, settings, devices=2) == ("pallas", "")  # 128 legs a device
+    assert jaxleg.kernel_choice(auto, p64, ref, settings, devices=1) == (
+        "xla", "float64: the kernels are measured in float32 only")
+    assert jaxleg.kernel_choice(auto.replace(loop=jaxleg.LoopConfig(plant="mjx")), p32, ref, settings) == (
+        "xla", "loop.plant = 'mjx': the kernels evaluate jaxleg's own plant")
+    assert jaxleg.kernel_choice(auto.replace(block=96, chunk=192), p32, ref, settings) == (
+        "xla", "96 legs per device: the kernels need a multiple of 128 or a power of 2")
 
 
 def test_tested_jax_range_is_inclusive_and_ordered_by_release(monkeypatch):

@@ -47,6 +47,23 @@ def test_leg_params_accept_or_refuse_naming_the_field(case):
     assert np.all(np.asarray(p.mass) > 0) and float(p.upper_length) > 0 and float(p.lower_length) > 0
 
 
+def test_inertia_near_float_max_is_refused_naming_the_link():
+    """Hypothesis' find: principal moments of tensors near 1e300 overflowed numpy's eigvalsh (LinAlgError)."""
+    huge = np.diag([1e16, 1e300, 3.8e16])
+    odd = np.array([[2.3e25, 1e16, 1e15], [8e-231, 1e-306, 0.0], [0.0, 0.0, 0.0]])
+    with pytest.raises(ValueError, match=r"LegParams.inertia\[0\] = \[\[1e\+16, 0, 0\], \[0, 1e\+300, 0\], .*"
+                       r"\(link 0\) has principal moments \[1e\+16, 3.8e\+16, 1e\+300\]") as error:
+        jaxleg.LegParams(**{**jaxleg.LegParams.default()._asdict(), "inertia": np.stack([huge, odd])})
+    assert len(str(error.value)) < 250
+    batch = jaxleg.perturb(jax.random.key(0), jaxleg.LegParams.default(), 3)
+    inertia = np.array(batch.inertia)
+    inertia[2, 1] = np.diag([1.0, 1.0, 3.0])
+    with pytest.raises(ValueError, match=r"LegParams.inertia\[2, 1\] = \[\[1, 0, 0\], \[0, 1, 0\], \[0, 0, 3\]\] kg m\^2 "
+                       r"\(link 1 of leg 2 of a batch of shape \(3,\)\) has principal moments \[1, 1, 3\]; "
+                       "expected each to be at most the sum of the other two"):
+        jaxleg.LegParams(**{**batch._asdict(), "inertia": inertia})
+
+
 def test_a_batch_with_one_bad_leg_names_that_leg_and_integers_become_floats():
     batch = jaxleg.perturb(jax.random.key(0), jaxleg.LegParams.default(), 3000)
     mass = np.array(batch.mass)

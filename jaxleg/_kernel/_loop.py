@@ -57,8 +57,7 @@ def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup
     legs = p_true.mass.shape[0]
 
     def step(st, k):
-        z = (jax.vmap(lambda key: standard_noise(key, k + 1, dtype))(keys) if noisy
-             else (jnp.zeros((legs, 4), dtype), jnp.zeros((legs, 4), dtype)))
+        z = jax.vmap(lambda key: standard_noise(key, k + 1, dtype))(keys) if noisy else ()  # () is never read
         return leg_map(one, jnp.full((legs,), k, jnp.int32), p_true, per_leg, st, z, block=block,
                        interpret=interpret)
     state, rows = jax.lax.scan(step, state, k0 + jnp.arange(config.n_steps))
