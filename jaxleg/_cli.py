@@ -199,7 +199,7 @@ def _parser() -> argparse.ArgumentParser:
     g["performance"].add_argument("--kernel", choices=("auto", "xla", "pallas"), default="auto",
                                   help="'pallas': each control step of a block of legs runs as a few Pallas kernels "
                                        "(GPU; the jax plant); 'xla': the vmapped loop; 'auto': 'pallas' where it "
-                                       "applies, else 'xla' (the line 'kernel: ...' says why)")
+                                       "applies, else 'xla' (a printed line says which and why)")
     g["processes"].add_argument("--coordinator", default=None, metavar="HOST:PORT",
                                 help="process 0's address: every process of the run connects there")
     g["processes"].add_argument("--num-processes", type=_number("--num-processes", int, 1, 2**20, closed=(True, True)),

@@ -2,12 +2,7 @@
 
 import os
 
-# The suite is compile-bound: LLVM's optimisation level 0 cuts the CPU time of the notebooks' compiles by a
-# fifth (notebook 04: 287 -> 221 CPU s) and leaves IEEE arithmetic as it is (no fast-math at any level). The
-# notebooks' kernels and the CLI's subprocesses inherit it; benchmarks and users compile at XLA's default.
-os.environ.setdefault("XLA_FLAGS", "--xla_backend_optimization_level=0")
-
-import jax  # noqa: E402
+import jax
 import pytest
 
 jax.config.update("jax_enable_x64", os.environ.get("JAXLEG_X64", "1") == "1")

@@ -285,7 +285,7 @@ print(json.dumps({"devices": jax.device_count(), "theta": np.asarray(stats.rel_e
 
 
 @pytest.mark.parametrize("kernel", [k if k != "pallas" else pytest.param(k, marks=pytest.mark.slow)
-                                    for k in _monte_carlo.KERNELS])  # pallas: 170 s here
+                                    for k in ("xla", "pallas")])  # pallas: 170 s here; "auto" is one of them
 def test_sharded_over_4_cpu_devices_equals_one_device(tmp_path, kernel):
     results = []
     for count in (1, 4):

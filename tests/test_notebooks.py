@@ -1,5 +1,6 @@
 """Every notebook runs top to bottom (public API only, CPU-sized)."""
 
+import os
 from pathlib import Path
 
 import nbformat
@@ -10,7 +11,12 @@ NOTEBOOKS = sorted((Path(__file__).parent.parent / "notebooks").glob("*.ipynb"))
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.name for p in NOTEBOOKS])
-def test_notebook_executes(path, tmp_path):
+def test_notebook_executes(path, tmp_path, monkeypatch):
+    # The notebooks are compile-bound: at LLVM's optimisation level 0 their kernels compile faster (notebook 04
+    # alone: 287 -> 221 CPU s) and IEEE arithmetic is as it is (no fast-math at any level). Not for the suite:
+    # its longer-running tests ran slower so.
+    if "XLA_FLAGS" not in os.environ:
+        monkeypatch.setenv("XLA_FLAGS", "--xla_backend_optimization_level=0")
     nb = nbformat.read(path, as_version=4)
     source = "\n".join(cell.source for cell in nb.cells if cell.cell_type == "code")
     assert "jaxleg._" not in source, "notebooks use the public API only"

@@ -97,7 +97,7 @@ def test_rollout_legs_in_float32_uses_full_precision_products():
     assert low_precision_products(jaxpr.jaxpr) == []
 
 
-@pytest.mark.parametrize("kernel", _monte_carlo.KERNELS)
+@pytest.mark.parametrize("kernel", ["xla", "pallas"])  # what "auto" resolves to
 def test_monte_carlo_programs_and_statistics_in_float32_use_full_precision_products(kernel):
     config = _monte_carlo.MonteCarloConfig.make(jaxleg.LoopConfig(n_steps=20), legs=4, spread=0.2, tol=0.05, chunk=4,
                                                 mass_spread=0.1, kernel=kernel, hold=10)
