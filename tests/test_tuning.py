@@ -62,10 +62,12 @@ def test_limits_hold_for_a_tuned_reference():
     assert 0.95 < float(settings.estimator.forgetting) <= 1.0 and float(settings.estimator.p0) > 0
 
 
-def test_tune_command_evaluates_on_held_out_legs(tmp_path):
+def test_tune_command_evaluates_on_held_out_legs(tmp_path, capsys):
     out = tmp_path / "tune"
     _cli.main(["tune", "--legs", "2", "--iters", "2", "--duration", "0.3", "--heldout", "4", "--eval-duration",
                "0.5", "--hold", "0.2", "--scenario", "ideal", "--out", str(out)])
+    assert (f"jaxleg tune: kernel xla (the vmapped loop): the Pallas kernels run on GPUs, this is "
+            f"{jax.default_backend()}") in capsys.readouterr().out
     summary = json.loads((out / "summary.json").read_text())
     for key in ("loss_initial", "loss_final", "grad_check_rel_error", "tuned", "heldout", "versions"):
         assert key in summary
