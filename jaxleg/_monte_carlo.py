@@ -358,11 +358,12 @@ def kernel_choice(config: MonteCarloConfig, p_nom: LegParams, reference, setting
         return "xla", f"{p_nom.mass.dtype}: the kernels are measured in float32 only"
     if not _pallas_fits(block):
         return "xla", f"{block} legs per device: the kernels need a multiple of {PALLAS_BLOCK} or a power of 2"
-    reason = _kernel.fallback_reason(lambda: jax.eval_shape(_one_kernel_step(config, p_nom, reference, settings)))
+    reason = _kernel_failure(config, p_nom, reference, settings)
     return ("xla", reason) if reason else ("pallas", "")
 
 
-def _one_kernel_step(config: MonteCarloConfig, p_nom: LegParams, reference, settings: LoopSettings):
+def _kernel_failure(config: MonteCarloConfig, p_nom: LegParams, reference, settings: LoopSettings) -> str | None:
+    """Why the kernels cannot trace on this (untested) JAX, or None (``_kernel.fallback_reason``)."""
     loop = config.loop._replace(n_steps=1)
 
     def trace():  # one leg, one control step: what the kernels need of this JAX
@@ -371,13 +372,13 @@ def _one_kernel_step(config: MonteCarloConfig, p_nom: LegParams, reference, sett
                                                               jax.random.key(0)))(leg)
         return _kernel.rollout_legs(loop, leg, p_nom, reference, settings, state, 0, keys=jax.random.split(
             jax.random.key(0), 1), block=1, interpret=True)
-    return trace
+    return _kernel.fallback_reason(lambda: jax.eval_shape(trace))
 
 
 def _kernel_or_fallback(config: MonteCarloConfig, p_nom: LegParams, reference, settings: LoopSettings
                         ) -> MonteCarloConfig:
     """config, or with kernel "xla" and a warning saying why, where the Pallas kernels cannot trace (untested JAX)."""
-    reason = _kernel.fallback_reason(lambda: jax.eval_shape(_one_kernel_step(config, p_nom, reference, settings)))
+    reason = _kernel_failure(config, p_nom, reference, settings)
     if reason is None:
         return config
     warnings.warn(f"MonteCarloConfig.kernel = 'pallas' runs as 'xla' (the vmapped loop): {reason}", RuntimeWarning,

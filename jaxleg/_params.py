@@ -217,7 +217,11 @@ def _validate(values: dict[str, np.ndarray]) -> None:
     if np.any(bad):
         raise ValueError(f"{_bad_link(value, bad, batch)} is not symmetric")
     eig = np.linalg.eigvalsh(0.5 * (unit + np.swapaxes(unit, -1, -2)))
-    moments = lambda bad: _floats(eig[_first(bad)] * scale[_first(bad)][0])
+
+    def moments(bad):  # of the first bad link, in kg m^2
+        index = _first(bad)
+        return _floats(eig[index] * scale[index][0])
+
     bad = np.any(eig <= _INERTIA_RTOL, axis=-1)
     if np.any(bad):
         raise ValueError(f"{_bad_link(value, bad, batch)} has principal moments {moments(bad)}; expected a "
