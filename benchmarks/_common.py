@@ -8,9 +8,18 @@ import time
 import jax
 
 
+def _installed(name: str) -> bool:
+    try:
+        md.version(name)
+        return True
+    except md.PackageNotFoundError:
+        return False
+
+
 def banner(dtype) -> str:
     dev = jax.devices()[0]
-    versions = ", ".join(f"{n} {md.version(n)}" for n in ("jax", "jaxlib", "mujoco", "mujoco-mjx"))
+    names = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "warp-lang")
+    versions = ", ".join(f"{n} {md.version(n)}" for n in names if n != "warp-lang" or _installed(n))
     return (f"device: {dev.platform} {dev.device_kind} ({jax.device_count()} device(s)), "
             f"host: {platform.processor() or platform.machine()}, dtype: {dtype}, {versions}")
 

@@ -167,9 +167,13 @@ class LoopState(NamedTuple):
     diverged: jax.Array  # () bool
 
 
-def mjx_base_model(p_nom: LegParams, config: LoopConfig):
-    """The MJX model template for ``rollout(..., mjx_model=...)``: ``to_mjcf(p_nom)`` at config's plant rate."""
-    return _mjx_plant.base_model(p_nom, config.plant_dt, config.integrator)
+def mjx_base_model(p_nom: LegParams, config: LoopConfig, impl: str = "jax"):
+    """The MJX model template for ``rollout(..., mjx_model=...)``: ``to_mjcf(p_nom)`` at config's plant rate.
+
+    ``impl`` is MJX's implementation: "jax", or "warp" (MuJoCo Warp, float32 only;
+    needs the ``warp-lang`` package that mujoco-mjx names).
+    """
+    return _mjx_plant.base_model(p_nom, config.plant_dt, config.integrator, impl)
 
 
 class Setup(NamedTuple):
@@ -356,10 +360,7 @@ def _step_function(config: LoopConfig, setup: Setup, laws: _Laws, leg: _Leg, p_t
 def _segment(config: LoopConfig, setup: Setup, p_true: LegParams, reference, settings: LoopSettings, key: jax.Array,
              state: LoopState, k0, mjx_model, unroll: bool) -> tuple[LoopState, Log]:
     leg = _leg(config, setup, p_true, settings, mjx_model)
-    mjx_data = None
-    if config.plant == "mjx":
-        from mujoco import mjx
-        mjx_data = mjx.make_data(mjx_model)
+    mjx_data = _mjx_plant.make_data(mjx_model, config.plant_dt, config.integrator) if config.plant == "mjx" else None
     step = _step_function(config, setup, _laws(config, setup, reference, settings), leg, p_true, reference, settings,
                           _measurement.noise_source(key, setup.theta_nom.dtype), mjx_data, unroll)
     return jax.lax.scan(step, state, k0 + jnp.arange(config.n_steps))

@@ -21,6 +21,7 @@ from jaxleg._params import LegParams
 from jaxleg._plant import Plant, PlantEffects
 
 MJX_INTEGRATORS = {"rk4": "RK4", "euler": "Euler"}
+MJX_IMPLS = ("jax", "warp")
 
 
 def _quat_from_matrix(r: jax.Array) -> jax.Array:
@@ -44,14 +45,32 @@ def principal_inertia(inertia: jax.Array):
     return moments, _quat_from_matrix(axes)
 
 
-def base_model(p: LegParams, plant_dt: float, integrator: str = "rk4"):
-    """The MJX model of leg p (concrete, single), stepped at plant_dt s; a template for leg_model."""
+def base_model(p: LegParams, plant_dt: float, integrator: str = "rk4", impl: str = "jax"):
+    """The MJX model of leg p (concrete, single), stepped at plant_dt s by MJX's ``impl``; a template for leg_model."""
     import mujoco
     from mujoco import mjx
     if integrator not in MJX_INTEGRATORS:
         raise ValueError(f"integrator = {integrator!r}; expected one of {tuple(MJX_INTEGRATORS)}")
+    if impl not in MJX_IMPLS:
+        raise ValueError(f"impl = {impl!r}; expected one of {MJX_IMPLS}")
     mj = mujoco.MjModel.from_xml_string(_mjcf.to_mjcf(p, timestep=plant_dt, integrator=MJX_INTEGRATORS[integrator]))
-    return mjx.put_model(mj)
+    return mjx.put_model(mj, impl=impl)
+
+
+def make_data(model, plant_dt: float, integrator: str = "rk4"):
+    """MJX data for ``model`` (a ``base_model`` or ``leg_model``, of either implementation), all state zero.
+
+    MJX builds Warp data only from a ``mujoco.MjModel``; every jaxleg model has the
+    ``to_mjcf`` leg's structure, and data depends on the structure alone.
+    """
+    import mujoco
+    from mujoco import mjx
+    if model.impl == mjx.Impl.JAX:
+        return mjx.make_data(model)
+    with jax.ensure_compile_time_eval():  # concrete numbers, also where this is traced
+        xml = _mjcf.to_mjcf(LegParams.default(), timestep=plant_dt, integrator=MJX_INTEGRATORS[integrator])
+    mj = mujoco.MjModel.from_xml_string(xml)
+    return mjx.make_data(mj, impl=model.impl)
 
 
 def leg_model(base, p: LegParams, effects: PlantEffects | None = None):

@@ -129,3 +129,26 @@ def test_both_plants_step_one_control_period_alike(base):
     np.testing.assert_allclose(qd_a, qd_b, atol=1e-8)
     np.testing.assert_allclose(qdd_a, qdd_b, rtol=1e-8, atol=1e-8)
     np.testing.assert_allclose(qdd_a, jaxleg.forward_dynamics(leg, *state, tau), rtol=1e-8)  # at the start
+
+
+def test_an_unknown_mjx_implementation_is_refused_by_name():
+    with pytest.raises(ValueError, match=r"impl = 'cuda'; expected one of \('jax', 'warp'\)"):
+        jaxleg.mjx_base_model(P_NOM, jaxleg.LoopConfig(), impl="cuda")
+
+
+def test_the_closed_loop_on_mjx_warp_follows_the_jax_plant_per_leg():
+    """MJX's Warp implementation (float32) as the plant, vmapped over legs of their own inertials."""
+    pytest.importorskip("warp", reason="MJX's Warp implementation needs warp-lang (mujoco-mjx[warp])")
+    f32 = lambda tree: jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), tree)
+    p_nom = f32(P_NOM)
+    legs = jaxleg.perturb(jax.random.key(3), p_nom, 3, com_spread=0.3, mass_spread=0.3, inertia_spread=0.3)
+    config = jaxleg.LoopConfig(n_steps=20)
+    settings = jaxleg.LoopSettings.default(jnp.float32, p0=1e4)
+    ref, keys = jaxleg.default_multisine(dtype=jnp.float32), jax.random.split(jax.random.key(0), 3)
+    warp = jaxleg.mjx_base_model(p_nom, config, impl="warp")
+    run = lambda config, base: jax.jit(jax.vmap(lambda p, k: jaxleg.rollout(config, p, p_nom, ref, settings, k,
+                                                                            mjx_model=base)))(legs, keys)
+    on_warp, on_jax = run(config._replace(plant="mjx"), warp), run(config, None)
+    assert on_warp.q.dtype == jnp.float32
+    np.testing.assert_allclose(on_warp.q, on_jax.q, atol=2e-5)
+    assert np.abs(np.asarray(on_jax.q[0] - on_jax.q[1])).max() > 1e-4  # the legs differ, and each is followed

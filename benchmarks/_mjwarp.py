@@ -1,0 +1,128 @@
+"""Native MuJoCo Warp (MJWarp) as a throughput peer: the leg's open loop, one world per leg.
+
+Needs ``warp-lang`` (``pip install "mujoco-mjx[warp]"``). MJWarp steps in float32. Each world gets its
+leg's inertials (``jaxleg``'s MJX ``leg_model``, so the same principal frames) and MJWarp's
+``set_const`` recomputes the constants derived from them (subtree masses, inverse weights) per world.
+"""
+
+import time
+
+import jax
+import mujoco
+import numpy as np
+
+import jaxleg
+from jaxleg import _mjx_plant
+
+try:
+    import warp as wp
+except ImportError:  # open_loop says so; the other rows run without warp
+    wp = None
+
+LEG_FIELDS = ("body_pos", "body_mass", "body_ipos", "body_inertia", "body_iquat")
+DERIVED = ("body_subtreemass", "body_invweight0", "dof_invweight0", "actuator_acc0")
+
+
+def pd_gains(p_nom, ref, gains):
+    """(kp, kd) (4,) N m/rad, N m s/rad: the CTC gains times M's diagonal at the reference's start."""
+    inertia = np.diagonal(np.asarray(jaxleg.mass_matrix_ne(p_nom, ref(0.0).q)))
+    return inertia * np.asarray(gains.kp), inertia * np.asarray(gains.kd)
+
+
+def c_reference(p, ref, gains_pd, config):
+    """Final (q, qd) of one leg p under the same PD hold loop in MuJoCo C, float64: the oracle."""
+    model = mujoco.MjModel.from_xml_string(jaxleg.to_mjcf(p, timestep=config.plant_dt))
+    data = mujoco.MjData(model)
+    r0 = ref(0.0)
+    data.qpos[:], data.qvel[:] = np.asarray(r0.q), np.asarray(r0.qd)
+    kp, kd = gains_pd
+    for k in range(config.n_steps):
+        data.ctrl[:] = kp * (np.asarray(ref(k * config.control_dt).q) - data.qpos) - kd * data.qvel
+        mujoco.mj_step(model, data, config.substeps)
+    return data.qpos.copy(), data.qvel.copy()
+
+
+def open_loop(legs, p_nom, ref, gains, config, repeat: int, check_legs: int = 4) -> dict:
+    """Time MJWarp's open loop over legs (a batched LegParams): a PD torque held over each control period.
+
+    On a GPU one control period (the torque kernel, ``config.substeps`` RK4 steps, the step counter) is
+    captured as a CUDA graph and launched ``config.n_steps`` times. Returns run_s (best of repeat),
+    setup_s (model, data and, on a GPU, the graph), finite (legs with finite final state) and
+    c_gap_rad (max |q - MuJoCo C's| at the end over the first check_legs legs).
+    """
+    if wp is None:
+        raise ImportError("the mjwarp row needs warp-lang: pip install 'mujoco-mjx[warp]'")
+    from mujoco.mjx.third_party import mujoco_warp as mjw
+
+    start = time.perf_counter()
+    n = int(legs.mass.shape[0])
+    mj = mujoco.MjModel.from_xml_string(jaxleg.to_mjcf(p_nom, timestep=config.plant_dt))
+    base = _mjx_plant.base_model(p_nom, config.plant_dt)
+    per_leg = jax.vmap(lambda p: _mjx_plant.leg_model(base, p))(legs)
+    model = mjw.put_model(mj, batch_sizes={f: n for f in LEG_FIELDS + DERIVED})
+    for f in LEG_FIELDS:
+        getattr(model, f).assign(np.asarray(getattr(per_leg, f), np.float32))
+    if not np.allclose(np.asarray(legs.gravity), np.asarray(p_nom.gravity)):
+        raise ValueError("the MJWarp row shares gravity between worlds; these legs' gravity differs")
+    data = mjw.make_data(mj, nworld=n)
+    mjw.set_const(model, data)
+
+    r0 = ref(0.0)
+    q0 = np.tile(np.asarray(r0.q, np.float32), (n, 1))
+    qd0 = np.tile(np.asarray(r0.qd, np.float32), (n, 1))
+    kp_np, kd_np = pd_gains(p_nom, ref, gains)
+    kp, kd = (wp.array(g.astype(np.float32), dtype=float) for g in (kp_np, kd_np))
+    q_ref = wp.array(np.stack([np.asarray(ref(k * config.control_dt).q) for k in range(config.n_steps)])
+                     .astype(np.float32), dtype=float)
+    step = wp.zeros(1, dtype=int)
+
+    def period():
+        wp.launch(pd_torque, dim=(n, 4), inputs=[step, q_ref, kp, kd, data.qpos, data.qvel, data.ctrl])
+        for _ in range(config.substeps):
+            mjw.step(model, data)
+        wp.launch(advance, dim=1, inputs=[step])
+
+    def reset():
+        data.qpos.assign(q0)
+        data.qvel.assign(qd0)
+        step.zero_()
+
+    graph = None
+    if wp.get_device().is_cuda:
+        reset()
+        period()  # compiles and loads every kernel before the capture
+        with wp.ScopedCapture() as capture:
+            period()
+        graph = capture.graph
+    wp.synchronize()
+    setup_s = time.perf_counter() - start
+
+    best = np.inf
+    for _ in range(repeat):
+        reset()
+        wp.synchronize()
+        start = time.perf_counter()
+        for _ in range(config.n_steps):
+            wp.capture_launch(graph) if graph is not None else period()
+        wp.synchronize()
+        best = min(best, time.perf_counter() - start)
+    q = data.qpos.numpy()
+    finite = int(np.sum(np.all(np.isfinite(q), axis=1) & np.all(np.isfinite(data.qvel.numpy()), axis=1)))
+    gap = max(np.max(np.abs(c_reference(jax.tree.map(lambda x: np.asarray(x[i], np.float64), legs), ref,
+                                        (kp_np, kd_np), config)[0] - q[i]))
+              for i in range(min(check_legs, n)))
+    return dict(run_s=best, setup_s=setup_s, finite=finite, c_gap_rad=float(gap))
+
+
+if wp is not None:
+    @wp.kernel
+    def pd_torque(step: wp.array(dtype=int), q_ref: wp.array2d(dtype=float), kp: wp.array(dtype=float),
+                  kd: wp.array(dtype=float), qpos: wp.array2d(dtype=float), qvel: wp.array2d(dtype=float),
+                  ctrl: wp.array2d(dtype=float)):
+        """ctrl = kp (q_ref[step] - qpos) - kd qvel, a world and a joint per thread."""
+        world, joint = wp.tid()
+        ctrl[world, joint] = kp[joint] * (q_ref[step[0], joint] - qpos[world, joint]) - kd[joint] * qvel[world, joint]
+
+    @wp.kernel
+    def advance(step: wp.array(dtype=int)):
+        step[0] = step[0] + 1
