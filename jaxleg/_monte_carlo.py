@@ -498,7 +498,8 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
     ``after_write(i, j)`` is called after each file is written (tests use it to
     interrupt a run). Measurement noise is keyed per leg by (seed, leg index).
     The timing (compile_s, run_s, plant_steps) is the folder's total over all the
-    runs that computed it, so a rerun of a finished folder reports the original.
+    runs that computed it, so a rerun of a finished folder reports the original; it
+    also names the kernel and block that ran (what "auto" and block 0 resolved to).
     With ``kernel="pallas"`` on a JAX release outside ``jaxleg._kernel.TESTED_JAX``, the
     kernels are traced on one leg first; where that fails the run warns (RuntimeWarning,
     with the error) and runs the vmapped loop, pinned as ``kernel="xla"``.
@@ -646,7 +647,7 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
         _distributed.barrier("jaxleg: the Monte Carlo's files are written")
         if not lead:  # the shared folder, as process 0 wrote it
             stats = read_stats(out, layout.n_chunks)
-    return stats, dict(timing)
+    return stats, dict(timing, kernel=config.kernel, block=config.block)
 
 
 def leg_table(stats: LegStats) -> dict:
@@ -724,10 +725,14 @@ def quantile_interval(x, q: float = 0.5, level: float = 0.95) -> list[float | No
 
 def summarise(stats: LegStats, config: MonteCarloConfig, settings: LoopSettings, timing: dict,
               versions: dict) -> dict:
-    """The summary.json dictionary, every number over all legs (see ``summary_of_table``)."""
+    """The summary.json dictionary, every number over all legs (see ``summary_of_table``).
+
+    ``timing`` is ``run_monte_carlo``'s; its kernel and block (those that ran) replace config's.
+    """
     summary = summary_of_table(leg_table(stats), config)
+    ran = {field: timing[field] for field in ("kernel", "block") if field in timing}
     return {
-        "config": config.to_json(),
+        "config": config.replace(**ran).to_json(),
         "settings": _settings_json(settings),
         **summary,
         "plant_steps_per_s": timing["plant_steps"] / timing["run_s"] if timing["run_s"] > 0 else None,

@@ -124,6 +124,9 @@ def test_legs_npz_holds_what_the_summary_is_computed_from(tmp_path):
     settings = jaxleg.LoopSettings.default(p0=1e4, q_noise=1e-4, qd_noise=1e-3)
     stats, timing = _monte_carlo.run_monte_carlo(config, P_NOM, REF, settings, tmp_path, progress=False)
     summary = _monte_carlo.summarise(stats, config, settings, timing, {})
+    assert config.kernel == "auto" and summary["config"]["execution"]["kernel"] == "xla"  # what ran, on this CPU
+    assert config.block == 0 and summary["config"]["execution"]["block"] == json.loads(
+        (tmp_path / "config.json").read_text())["execution"]["block"] > 0
     legs = dict(np.load(tmp_path / "legs.npz"))
     assert set(legs) >= {"index", "true_com_distance", "convergence_time", "initial_rel_error", "final_rel_error",
                          "com_distance_error_mm", "tracking_rms", "diverged", "nonphysical_fraction"}
