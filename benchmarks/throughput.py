@@ -12,7 +12,7 @@ Rows (leg plant steps per second = legs x control steps x substeps / wall s, bes
                --cpu-devices 2, one device per core as mujoco.rollout's 2 threads
   jax unrolled the same with rollout(..., unroll=True): RK4 stages written out
   jax pallas   the same loop by jaxleg.rollout_legs: each control step of a block of 128 legs runs as
-               five Pallas kernels (GPU only; legs a multiple of 128)
+               six Pallas kernels (GPU only; legs a multiple of 128)
   mjx closed   the same rollout with the MJX plant (LoopConfig(plant="mjx"))
   mjx open     MJX alone: a PD torque (the CTC gains times M's diagonal) per 10 ms hold, then 10
                mjx.step; no model, no estimator

@@ -159,6 +159,24 @@ def test_monte_carlo_with_the_pallas_kernel_equals_the_vmapped_run(scenario, tmp
         np.testing.assert_allclose(getattr(kernel, field), getattr(xla, field), rtol=1e-9, atol=1e-14, err_msg=field)
 
 
+def _pallas_calls(jaxpr) -> int:
+    """pallas_call equations in jaxpr and the jaxprs inside it (a scan's body)."""
+    inner = [v.jaxpr for e in jaxpr.eqns for v in e.params.values() if hasattr(v, "jaxpr") and hasattr(v, "consts")]
+    return sum(e.primitive.name == "pallas_call" for e in jaxpr.eqns) + sum(map(_pallas_calls, inner))
+
+
+def test_the_papers_strategy_runs_as_six_kernels_a_control_step():
+    """The count docs/monte-carlo.md and benchmarks/throughput.py state: "com" with rls-sqrt, 1 000 operations
+    a kernel at most."""
+    config, settings = jaxleg.LoopConfig(n_steps=1), jaxleg.LoopSettings.default(p0=1e6)
+    p_nom, ref = jaxleg.LegParams.default(), jaxleg.default_multisine()
+    legs = jaxleg.perturb(jax.random.key(1), p_nom, 2)
+    state = jax.vmap(lambda p: jaxleg.initial_state(config, p, p_nom, ref, settings, jax.random.key(0)))(legs)
+    jaxpr = jax.make_jaxpr(lambda st: jaxleg.rollout_legs(config, legs, p_nom, ref, settings, st, 0, block=2,
+                                                          interpret=True))(state).jaxpr
+    assert _pallas_calls(jaxpr) == 6
+
+
 # the strategies beside the realistic scenario's: (LoopConfig fields, LoopSettings fields)
 STRATEGIES = {"filtered": (dict(accel="filtered"), dict(q_noise=1e-4, qd_noise=1e-3)),
               "payload": (dict(), dict(payload_mass=0.3, payload_time=0.05)),
