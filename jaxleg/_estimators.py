@@ -150,7 +150,8 @@ def rls(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
     With lambda = forgetting = 1 and r = noise = 1 this is the paper's
     K = P Phi^T (I + Phi P Phi^T)^-1. P starts at p0 I and is symmetrised after
     each update. In float32 the subtraction P - K Y P loses definiteness after
-    many well-excited updates; use ``rls_sqrt`` there.
+    many well-excited updates (a leg whose r I + Phi P Phi^T is then no longer
+positive definite turns NaN and is flagged diverged); use ``rls_sqrt`` there.
 
     Args:
       forgetting: lambda in (0, 1]; the data's memory is about 1 / (1 - lambda) updates.
@@ -166,7 +167,7 @@ def rls(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
         p = state.cov
         pyt = _linalg.matmul(p, y.T)
         s = forgetting * noise * jnp.eye(m, dtype=y.dtype) + _linalg.matmul(y, pyt)
-        gain = jnp.linalg.solve(s, pyt.T).T
+        gain = _linalg.cholesky_solve(s, pyt.T)[0].T  # s >= r I: positive definite while P is
         theta = state.theta_hat + _linalg.matmul(gain, tau - _linalg.matmul(y, state.theta_hat))
         p = (p - _linalg.matmul(gain, pyt.T)) / forgetting
         p = 0.5 * (p + p.T)

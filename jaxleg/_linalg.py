@@ -1,4 +1,4 @@
-"""Matrix products at full precision.
+"""Matrix products at full precision, and small solves in plain arithmetic.
 
 On NVIDIA GPUs a float32 ``dot_general`` at JAX's default precision runs on the
 tensor cores in TF32 (a 10-bit mantissa, about 1e-3 relative), whatever the
@@ -29,3 +29,30 @@ def dot(a, b):
 def einsum(subscripts: str, *operands):
     """``jnp.einsum`` at ``Precision.HIGHEST``."""
     return jnp.einsum(subscripts, *operands, precision=HIGHEST)
+
+
+def cholesky_solve(m: jax.Array, b: jax.Array):
+    """Solve m x = b for a small symmetric positive definite (n, n) m by a Cholesky written out.
+
+    b is (n,) or (n, k). Scalar arithmetic only (no LAPACK call, no matrix
+    product): it fuses under vmap on any backend and runs in the Pallas kernels.
+    Returns (x, the smallest pivot L_ii^2); a matrix that is not positive
+    definite gives NaN.
+    """
+    n = m.shape[-1]
+    low = [[None] * n for _ in range(n)]
+    for j in range(n):
+        d = m[j, j] - sum(low[j][k] ** 2 for k in range(j))
+        low[j][j] = jnp.sqrt(d)
+        for i in range(j + 1, n):
+            low[i][j] = (m[i, j] - sum(low[i][k] * low[j][k] for k in range(j))) / low[j][j]
+    y = [None] * n
+    for i in range(n):
+        y[i] = (b[i] - sum(low[i][k] * y[k] for k in range(i))) / low[i][i]
+    x = [None] * n
+    for i in reversed(range(n)):
+        x[i] = (y[i] - sum(low[k][i] * x[k] for k in range(i + 1, n))) / low[i][i]
+    pivot = low[0][0] ** 2
+    for i in range(1, n):
+        pivot = jnp.minimum(pivot, low[i][i] ** 2)
+    return jnp.stack(x), pivot

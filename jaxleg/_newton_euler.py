@@ -191,31 +191,6 @@ def mass_matrix_ne(p: LegParams, q: Joints) -> MassMatrix:
     return mass_matrix_pi(p, _inertia.inertial_parameters(p), q)
 
 
-def cholesky_solve_4(m: jax.Array, b: jax.Array):
-    """Solve m x = b for a symmetric positive definite (4, 4) m by an unrolled Cholesky.
-
-    Plain scalar arithmetic (no LAPACK call), so it fuses under vmap on any
-    backend. Returns (x (4,), smallest pivot L_ii^2).
-    """
-    n = 4
-    low = [[None] * n for _ in range(n)]
-    for j in range(n):
-        d = m[j, j] - sum(low[j][k] ** 2 for k in range(j))
-        low[j][j] = jnp.sqrt(d)
-        for i in range(j + 1, n):
-            low[i][j] = (m[i, j] - sum(low[i][k] * low[j][k] for k in range(j))) / low[j][j]
-    y = [None] * n
-    for i in range(n):
-        y[i] = (b[i] - sum(low[i][k] * y[k] for k in range(i))) / low[i][i]
-    x = [None] * n
-    for i in reversed(range(n)):
-        x[i] = (y[i] - sum(low[k][i] * x[k] for k in range(i + 1, n))) / low[i][i]
-    pivot = low[0][0] ** 2
-    for i in range(1, n):
-        pivot = jnp.minimum(pivot, low[i][i] ** 2)
-    return jnp.stack(x), pivot
-
-
 def forward_dynamics_ne(p: LegParams, q: Joints, qd: Joints, tau: Joints,
                         armature: Joints | None = None) -> Joints:
     """Fast ``forward_dynamics``: qdd (4,) rad/s^2, NaN where M is singular (gimbal lock).
@@ -226,7 +201,7 @@ def forward_dynamics_ne(p: LegParams, q: Joints, qd: Joints, tau: Joints,
     m = _mass_matrix(fr, links)
     if armature is not None:
         m = m + jnp.diag(armature)
-    qdd, pivot = cholesky_solve_4(m, tau - _rnea(fr, links, p.gravity, qd, jnp.zeros_like(qd)))
+    qdd, pivot = _linalg.cholesky_solve(m, tau - _rnea(fr, links, p.gravity, qd, jnp.zeros_like(qd)))
     return jnp.where(pivot > _dynamics.singular_pivot_threshold(m), qdd, jnp.nan)
 
 

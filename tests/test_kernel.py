@@ -180,7 +180,11 @@ def test_the_papers_strategy_runs_as_six_kernels_a_control_step():
 # the strategies beside the realistic scenario's: (LoopConfig fields, LoopSettings fields)
 STRATEGIES = {"filtered": (dict(accel="filtered"), dict(q_noise=1e-4, qd_noise=1e-3)),
               "payload": (dict(), dict(payload_mass=0.3, payload_time=0.05)),
-              "composite": (dict(controller="slotine-li", estimator="composite"), dict(q_noise=1e-4))}
+              "composite": (dict(controller="slotine-li", estimator="composite"), dict(q_noise=1e-4)),
+              "slotine-li": (dict(controller="slotine-li", estimator="slotine-li"), dict(p0=0.5, q_noise=1e-4)),
+              # plain RLS at p0 = 1e6 amplifies the kernels' other summation order to 2e-9 relative
+              "rls": (dict(estimator="rls", accel="difference"), dict(p0=1e3, q_noise=1e-4, qd_noise=1e-3)),
+              "gradient": (dict(estimator="gradient"), dict(p0=1.0, q_noise=1e-4))}
 
 
 @pytest.mark.slow
@@ -189,7 +193,7 @@ def test_rollout_legs_in_the_interpreter_equals_the_vmapped_segment(strategy):
     """Each strategy's kernels against ``rollout_segment`` vmapped over the same 2 legs and keys, 10 steps."""
     loop, fields = STRATEGIES[strategy]
     config = jaxleg.LoopConfig(n_steps=10, **loop)
-    settings = jaxleg.LoopSettings.default(p0=1e6, **fields)
+    settings = jaxleg.LoopSettings.default(**{"p0": 1e6, **fields})
     p_nom, ref = jaxleg.LegParams.default(), jaxleg.default_multisine()
     legs = jaxleg.perturb(jax.random.key(1), p_nom, 2)
     keys = jax.random.split(jax.random.key(2), 2)
@@ -201,6 +205,7 @@ def test_rollout_legs_in_the_interpreter_equals_the_vmapped_segment(strategy):
     _assert_trees_close(got_state, want_state, rtol=1e-9, atol=1e-12)
     for field in ("q", "q_ref", "theta_hat", "rel_error", "physical", "diverged"):
         np.testing.assert_allclose(getattr(got, field), getattr(want, field), rtol=1e-9, atol=1e-12, err_msg=field)
+    assert not np.any(want.diverged) and np.abs(np.asarray(want.theta_hat[:, -1] - want.theta_hat[:, 0])).min() > 0
 
 
 def _noisy_batch():
