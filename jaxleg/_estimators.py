@@ -151,7 +151,7 @@ def rls(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
     K = P Phi^T (I + Phi P Phi^T)^-1. P starts at p0 I and is symmetrised after
     each update. In float32 the subtraction P - K Y P loses definiteness after
     many well-excited updates (a leg whose r I + Phi P Phi^T is then no longer
-positive definite turns NaN and is flagged diverged); use ``rls_sqrt`` there.
+    positive definite turns NaN and is flagged diverged); use ``rls_sqrt`` there.
 
     Args:
       forgetting: lambda in (0, 1]; the data's memory is about 1 / (1 - lambda) updates.
