@@ -33,6 +33,17 @@ def test_rls_equals_regularised_batch_least_squares(name):
     np.testing.assert_allclose(est.covariance(state), np.linalg.inv(a), rtol=1e-8, atol=1e-14)
 
 
+def test_plain_rls_turns_nan_where_its_innovation_matrix_is_indefinite():
+    """The rls docstring: r I + Y P Y^T not positive definite (a P gone indefinite) gives NaN, not a gain."""
+    y, tau, _ = _leg_regressors(1, 3)
+    est = jaxleg.rls(noise=1.0)
+    sick = est.init(jnp.ones(5))._replace(cov=-1e3 * jnp.eye(5))  # r I + Y P Y^T = I - 1e3 Y Y^T
+    assert not np.all(np.linalg.eigvalsh(np.eye(4) - 1e3 * np.asarray(y[0] @ y[0].T)) > 0)
+    assert np.all(np.isnan(np.asarray(est.update(sick, jaxleg.Measurement(y[0], tau[0])).theta_hat)))
+    healthy = est.update(est.init(jnp.ones(5)), jaxleg.Measurement(y[0], tau[0]))
+    assert np.all(np.isfinite(np.asarray(healthy.theta_hat)))
+
+
 @pytest.mark.parametrize("name", jaxleg.RLS_ESTIMATORS)
 def test_forgetting_weights_old_data_down(name):
     y, tau, _ = _leg_regressors(40, 1)
