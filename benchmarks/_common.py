@@ -19,7 +19,7 @@ def _installed(name: str) -> bool:
 def banner(dtype) -> str:
     dev = jax.devices()[0]
     names = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "warp-lang")
-    versions = ", ".join(f"{n} {md.version(n)}" for n in names if n != "warp-lang" or _installed(n))
+    versions = ", ".join(f"{n} {md.version(n)}" for n in names if _installed(n))
     return (f"device: {dev.platform} {dev.device_kind} ({jax.device_count()} device(s)), "
             f"host: {platform.processor() or platform.machine()}, dtype: {dtype}, {versions}")
 

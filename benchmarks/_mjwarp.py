@@ -24,7 +24,8 @@ DERIVED = ("body_subtreemass", "body_invweight0", "dof_invweight0", "actuator_ac
 
 
 def pd_gains(p_nom, ref, gains):
-    """(kp, kd) (4,) N m/rad, N m s/rad: the CTC gains times M's diagonal at the reference's start."""
+    """(kp, kd) (4,) N m/rad, N m s/rad: the CTC gains times M's diagonal at the reference's start (PD in
+    acceleration units, as the CTC gains); the open-loop rows' torque law."""
     inertia = np.diagonal(np.asarray(jaxleg.mass_matrix_ne(p_nom, ref(0.0).q)))
     return inertia * np.asarray(gains.kp), inertia * np.asarray(gains.kd)
 
@@ -54,6 +55,8 @@ def open_loop(legs, p_nom, ref, gains, config, repeat: int, check_legs: int = 4)
         raise ImportError("the mjwarp row needs warp-lang: pip install 'mujoco-mjx[warp]'")
     from mujoco.mjx.third_party import mujoco_warp as mjw
 
+    if not np.allclose(np.asarray(legs.gravity), np.asarray(p_nom.gravity)):
+        raise ValueError("the MJWarp row shares gravity between worlds; these legs' gravity differs")
     start = time.perf_counter()
     n = int(legs.mass.shape[0])
     mj = mujoco.MjModel.from_xml_string(jaxleg.to_mjcf(p_nom, timestep=config.plant_dt))
@@ -62,8 +65,6 @@ def open_loop(legs, p_nom, ref, gains, config, repeat: int, check_legs: int = 4)
     model = mjw.put_model(mj, batch_sizes={f: n for f in LEG_FIELDS + DERIVED})
     for f in LEG_FIELDS:
         getattr(model, f).assign(np.asarray(getattr(per_leg, f), np.float32))
-    if not np.allclose(np.asarray(legs.gravity), np.asarray(p_nom.gravity)):
-        raise ValueError("the MJWarp row shares gravity between worlds; these legs' gravity differs")
     data = mjw.make_data(mj, nworld=n)
     mjw.set_const(model, data)
 

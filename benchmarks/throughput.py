@@ -124,8 +124,7 @@ def pallas_loop(legs):
 
 def mjx_open(base):
     r0 = ref(jnp.zeros((), dtype))
-    inertia = jnp.diagonal(jaxleg.mass_matrix_ne(p_nom, r0.q))  # PD in acceleration units, as the CTC gains
-    kp, kd = inertia * settings.gains.kp, inertia * settings.gains.kd
+    kp, kd = (jnp.asarray(g, dtype) for g in _mjwarp.pd_gains(p_nom, ref, settings.gains))
 
     def run(legs):
         def one(p):

@@ -360,7 +360,7 @@ def _step_function(config: LoopConfig, setup: Setup, laws: _Laws, leg: _Leg, p_t
 def _segment(config: LoopConfig, setup: Setup, p_true: LegParams, reference, settings: LoopSettings, key: jax.Array,
              state: LoopState, k0, mjx_model, unroll: bool) -> tuple[LoopState, Log]:
     leg = _leg(config, setup, p_true, settings, mjx_model)
-    mjx_data = _mjx_plant.make_data(mjx_model, config.plant_dt, config.integrator) if config.plant == "mjx" else None
+    mjx_data = _mjx_plant.make_data(mjx_model) if config.plant == "mjx" else None
     step = _step_function(config, setup, _laws(config, setup, reference, settings), leg, p_true, reference, settings,
                           _measurement.noise_source(key, setup.theta_nom.dtype), mjx_data, unroll)
     return jax.lax.scan(step, state, k0 + jnp.arange(config.n_steps))

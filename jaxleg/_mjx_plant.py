@@ -57,7 +57,7 @@ def base_model(p: LegParams, plant_dt: float, integrator: str = "rk4", impl: str
     return mjx.put_model(mj, impl=impl)
 
 
-def make_data(model, plant_dt: float, integrator: str = "rk4"):
+def make_data(model):
     """MJX data for ``model`` (a ``base_model`` or ``leg_model``, of either implementation), all state zero.
 
     MJX builds Warp data only from a ``mujoco.MjModel``; every jaxleg model has the
@@ -68,9 +68,8 @@ def make_data(model, plant_dt: float, integrator: str = "rk4"):
     if model.impl == mjx.Impl.JAX:
         return mjx.make_data(model)
     with jax.ensure_compile_time_eval():  # concrete numbers, also where this is traced
-        xml = _mjcf.to_mjcf(LegParams.default(), timestep=plant_dt, integrator=MJX_INTEGRATORS[integrator])
-    mj = mujoco.MjModel.from_xml_string(xml)
-    return mjx.make_data(mj, impl=model.impl)
+        xml = _mjcf.to_mjcf(LegParams.default())
+    return mjx.make_data(mujoco.MjModel.from_xml_string(xml), impl=model.impl)
 
 
 def leg_model(base, p: LegParams, effects: PlantEffects | None = None):
