@@ -1,0 +1,44 @@
+# The GPU runs of issue 19 (benchmarks/README.md), from the repository root with OUT set; float32, one GPU:
+#   bash benchmarks/issue19_gpu.sh targets      the Monte Carlo's default (Pallas where it applies), 65 536 legs, 10 s:
+#                                               ideal, realistic, inertial + rls-physical, slotine-li + composite
+#   bash benchmarks/issue19_gpu.sh agree        the compiled kernels against the vmapped loop, leg by leg, 4 096 legs
+#   bash benchmarks/issue19_gpu.sh throughput   throughput.py at 65 536 legs, 10 s (the MuJoCo Warp rows need warp-lang)
+#   bash benchmarks/issue19_gpu.sh scaling      throughput.py from 1 024 to 1 048 576 legs in chunks of 65 536, 1 s
+set -o pipefail
+export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1 JAXLEG_CACHE_DIR=/tmp/jaxcache
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
+python -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"
+mc() {  # name, montecarlo options
+  name=$1; shift
+  python -m jaxleg montecarlo --legs 65536 --duration 10 --dtype float32 --out /tmp/mc_$name "$@" 2>&1 \
+    | grep -v "it/s\]" | tee $OUT/mc_$name.log
+  cp /tmp/mc_$name/summary.json $OUT/mc_${name}_summary.json
+}
+agree() {  # name, montecarlo options
+  name=$1; shift
+  python benchmarks/kernel_agreement.py --out /tmp/agree_$name -- --legs 4096 --duration 2 "$@" 2>&1 \
+    | grep -v "it/s\]" | tee $OUT/agree_$name.log
+  cp /tmp/agree_$name/agreement.json $OUT/agree_${name}.json
+}
+case "$1" in
+targets)
+  mc ideal --scenario ideal
+  mc realistic --scenario realistic
+  mc rls_physical --scenario realistic --params inertial --estimator rls-physical
+  mc composite --scenario realistic --controller slotine-li --estimator composite ;;
+agree)
+  agree realistic32 --scenario realistic --dtype float32
+  agree realistic64 --scenario realistic --dtype float64
+  agree paper32 --preset paper --dtype float32
+  agree rls_physical32 --scenario realistic --params inertial --estimator rls-physical --dtype float32
+  agree composite32 --scenario realistic --controller slotine-li --estimator composite --dtype float32 ;;
+throughput)
+  python benchmarks/throughput.py --legs 65536 --duration 10 --repeat 1 --peak-flops 6.7e13 \
+    --skip jax-default jax-sharded jax-unrolled mjx-open rollout ${SKIP:-} --out $OUT/throughput.json 2>&1 \
+    | grep -v "it/s\]" | tee $OUT/throughput.log ;;
+scaling)
+  python benchmarks/throughput.py --legs 1024 4096 16384 65536 262144 1048576 --chunk 65536 --duration 1 --repeat 1 \
+    --peak-flops 6.7e13 --skip jax-default jax-sharded jax-unrolled mjx-closed mjx-open mjx-warp-closed rollout ${SKIP:-} \
+    --out $OUT/scaling.json 2>&1 | grep -v "it/s\]" | tee $OUT/scaling.log ;;
+*) echo "usage: bash benchmarks/issue19_gpu.sh targets|agree|throughput|scaling" >&2; exit 2 ;;
+esac
