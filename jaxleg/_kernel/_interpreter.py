@@ -47,6 +47,56 @@ def const_array(value) -> np.ndarray:
     return out
 
 
+def _integer_pow(x, y: int):
+    """x ** y as XLA computes it (jax.lax's square-and-multiply), in x's dtype."""
+    if y == 0:
+        return np.ones((), x.dtype)[()]
+    acc, n = None, abs(y)
+    while n:
+        if n & 1:
+            acc = x if acc is None else acc * x
+        n >>= 1
+        if n:
+            x = x * x
+    return np.ones((), acc.dtype)[()] / acc if y < 0 else acc
+
+
+def _exact_convert(x, dtype) -> bool:
+    """Whether numpy's astype is XLA's convert_element_type here (no float to integer rounding questions)."""
+    src, dst = np.dtype(x.dtype), np.dtype(dtype)
+    return src == np.bool_ or dst == np.bool_ or (src.kind == dst.kind) or (src.kind in "iu" and dst.kind == "f")
+
+
+# Constant folding in numpy where numpy's IEEE result is XLA's bit for bit (correctly rounded or exact): an
+# eager XLA op on the CPU costs a dispatch and, per new shape and dtype, a compile (a second a trace in all).
+_NUMPY = {
+    "add": lambda a, b: a + b, "sub": lambda a, b: a - b, "mul": lambda a, b: a * b, "div": lambda a, b: a / b,
+    "neg": lambda a: -a, "abs": np.abs, "sqrt": np.sqrt, "max": np.maximum, "min": np.minimum,
+    "eq": np.equal, "ne": np.not_equal, "lt": np.less, "le": np.less_equal, "gt": np.greater,
+    "ge": np.greater_equal, "and": np.logical_and, "or": np.logical_or, "not": np.logical_not,
+    "is_finite": np.isfinite, "stop_gradient": lambda a: a,
+}
+
+
+def _fold(name, args, params, dtype):
+    """The constant result of an elementwise primitive on numpy scalars, or None where XLA must compute it."""
+    kinds = {np.dtype(a.dtype).kind for a in args}
+    if name in ("and", "or", "not") and kinds != {"b"}:
+        return None  # bitwise on integers
+    if name in ("div",) and kinds & set("iu"):
+        return None  # integer division rounds toward zero in XLA
+    with np.errstate(all="ignore"):
+        if name in _NUMPY:
+            return np.asarray(_NUMPY[name](*args), dtype)[()]
+        if name == "integer_pow":
+            return np.asarray(_integer_pow(args[0], params["y"]), dtype)[()]
+        if name == "convert_element_type" and _exact_convert(args[0], dtype):
+            return np.asarray(args[0]).astype(dtype)[()]
+        if name == "select_n":
+            return np.asarray(args[1 + int(args[0])], dtype)[()]
+    return None
+
+
 class Evaluator:
     """Evaluates jaxprs on object arrays whose elements are numpy scalars or (B,) leg vectors."""
 
@@ -63,6 +113,9 @@ class Evaluator:
     def elementwise(self, prim, args, params, dtype):
         name = prim.name
         if all(_is_const(a) for a in args):
+            folded = _fold(name, args, params, dtype)
+            if folded is not None:
+                return folded
             with jax.ensure_compile_time_eval(), jax.default_device(jax.devices("cpu")[0]):
                 out = prim.bind(*[jnp.asarray(a) for a in args], **params)
             return np.asarray(out)[()]
