@@ -24,8 +24,8 @@ case "$1" in
 targets)
   mc ideal --scenario ideal
   mc realistic --scenario realistic
-  mc rls_physical --scenario realistic --params inertial --estimator rls-physical
-  mc composite --scenario realistic --controller slotine-li --estimator composite ;;
+  mc composite --scenario realistic --controller slotine-li --estimator composite
+  mc rls_physical --scenario realistic --params inertial --estimator rls-physical ;;
 agree)
   agree realistic32 --scenario realistic --dtype float32
   agree realistic64 --scenario realistic --dtype float64
