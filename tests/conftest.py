@@ -2,10 +2,17 @@
 
 import os
 
+import hypothesis
 import jax
 import pytest
 
 jax.config.update("jax_enable_x64", os.environ.get("JAXLEG_X64", "1") == "1")
+
+# The same examples on every run (CI's result is the clone's, not the draw's); HYPOTHESIS_PROFILE=explore
+# draws new ones and keeps the failures found in .hypothesis/.
+hypothesis.settings.register_profile("reproducible", derandomize=True, database=None)
+hypothesis.settings.register_profile("explore", derandomize=False)
+hypothesis.settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "reproducible"))
 
 # The notebooks take longest (minutes each, in a kernel of their own): each is a group of its own and they
 # start first, slowest first, so that the two xdist workers run two at once and finish together.
