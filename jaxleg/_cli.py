@@ -267,10 +267,13 @@ def _resolve(args) -> None:
 
 
 def _versions() -> dict:
-    """The installed versions of what the numbers depend on (None: not installed), without importing them."""
+    """The installed versions of what the numbers depend on (None: not installed), without importing them;
+    jaxleg's is the running source's (also when it runs from a checkout on PYTHONPATH, not installed)."""
     import importlib.metadata as md
-    out = {"jax": md.version("jax"), "jaxlib": md.version("jaxlib")}
-    for name in ("mujoco", "mujoco-mjx", "jaxleg"):
+
+    from jaxleg._version import __version__
+    out = {"jax": md.version("jax"), "jaxlib": md.version("jaxlib"), "jaxleg": __version__}
+    for name in ("mujoco", "mujoco-mjx"):
         try:
             out[name] = md.version(name)
         except md.PackageNotFoundError:
