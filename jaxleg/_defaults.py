@@ -4,7 +4,7 @@ from __future__ import annotations
 
 CONTROL_DT = 0.01  # s, LoopConfig's default zero-order-hold period (100 Hz)
 PALLAS_BLOCK = 128  # legs per Pallas program
-CPU_BLOCK, GPU_CHUNK = 512, 16384  # the Monte Carlo's default legs per CPU device per chunk, legs per GPU chunk
+CPU_BLOCK, GPU_CHUNK = 512, 65536  # the Monte Carlo's default legs per CPU device per chunk, legs per GPU chunk
 
 
 def auto_chunk(legs: int, platform: str, devices: int) -> int:
