@@ -133,6 +133,7 @@ from jaxleg._study import TABLE_HEADER as SENSITIVITY_TABLE_HEADER
 from jaxleg._study import Cell as SensitivityCell
 from jaxleg._study import StudySetup as StudySetup
 from jaxleg._study import format_row as format_sensitivity_row
+from jaxleg._study import reading as sensitivity_reading
 from jaxleg._study import run_cell as run_sensitivity_cell
 from jaxleg._study import tune_excitation as tune_excitation
 from jaxleg._trajectories import MultiSine as MultiSine
@@ -322,6 +323,7 @@ __all__ = [
     "SENSITIVITY",
     "SENSITIVITY_TABLE_HEADER",
     "SensitivityCell",
+    "sensitivity_reading",
     "SensorSettings",
     "Setup",
     "slotine_li",

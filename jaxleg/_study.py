@@ -119,6 +119,52 @@ def format_row(row: dict) -> str:
             f"{pair(row['com_error_mm_p95'])} | {fmt(row['final_rel_error_p50'], '.2g')} | {row['diverged']} |")
 
 
+def reading(rows: list[dict]) -> dict[str, bool]:
+    """The study's reading (docs/statistics.md, notebook 05) as checks: {statement: whether rows bear it out}.
+
+    rows: one per cell of ``SENSITIVITY`` (``run_sensitivity_cell``'s dicts, or sensitivity.json's "rows"),
+    whatever their size: notebook 05 asserts every statement on its CPU-sized rows, tests/test_docs.py on the
+    GPU table's.
+    """
+    cell = {(r["factor"], r["level"]): r for r in rows}
+    base = cell[("strategy", "com + rls-sqrt")]
+    upper = lambda key: cell[key]["com_error_mm_p50"][0]  # the upper link's CoM-distance error p50, mm
+    noise = lambda level: upper(("noise", level))
+    strategy = lambda name: cell[("strategy", name)]
+    fixed = strategy("com + rls-sqrt, friction columns")
+    physical = "inertial + rls-physical"
+    return {
+        "the paper's strategy converges on no leg; its truth is the best 5-parameter fit":
+            base["converged_fraction"] == 0.0 and base["truth"] == "best 5-parameter fit",
+        "its CoM distances end centimetres off (upper link > 10 mm)": upper(("strategy", "com + rls-sqrt")) > 10.0,
+        "without noise the CoM error is within 25 % of the one at 1e-4 rad":
+            abs(noise("0 rad, 0 rad/s") / noise("0.0001 rad, 0.001 rad/s") - 1) < 0.25,
+        "1e-3 rad makes it more than 1.5x worse": noise("0.001 rad, 0.01 rad/s") > 1.5 * noise("0.0001 rad, 0.001 rad/s"),
+        "the quintic ends further off than the multi-sine":
+            upper(("excitation", "quintic")) > upper(("excitation", "multisine")),
+        "forgetting 0.99 makes it worse": upper(("forgetting", "0.99")) > upper(("forgetting", "1")),
+        "friction columns never lower a strategy's converged fraction and always lower its CoM error": all(
+            strategy(name + ", friction columns")["converged_fraction"] >= strategy(name)["converged_fraction"]
+            and strategy(name + ", friction columns")["com_error_mm_p50"][0] < strategy(name)["com_error_mm_p50"][0]
+            for name in ("com + rls-sqrt", physical, "slotine-li + composite")),
+        "with friction columns the paper's RLS converges on part of the legs, its CoM error less than half":
+            0 < fixed["converged_fraction"] < 1 and upper(("strategy", "com + rls-sqrt")) > 2 * fixed["com_error_mm_p50"][0],
+        "the velocity difference ends closer than the filtered acceleration":
+            cell[("acceleration", "difference")]["final_rel_error_p50"]
+            < cell[("acceleration", "filtered")]["final_rel_error_p50"],
+        "the physically consistent estimator converges on every leg, with and without friction columns":
+            all(strategy(name)["converged_fraction"] == 1.0 for name in (physical, physical + ", friction columns")),
+        "the physically consistent estimator converges faster with friction columns": (strategy(physical + ", friction columns")["convergence_time_p50_s"]
+                                 < strategy(physical)["convergence_time_p50_s"]),
+        "slotine-li + composite with friction columns converges on fewer than half the legs":
+            strategy("slotine-li + composite, friction columns")["converged_fraction"] < 0.5,
+        "both CoM distances stay more than 5 mm off in every cell": all(
+            min(r["com_error_mm_p50"][link] for r in rows if r["com_error_mm_p50"][link] is not None) > 5.0
+            for link in (0, 1)),
+        "no leg diverged": all(r["diverged"] == 0 for r in rows),
+    }
+
+
 TABLE_HEADER = ("| factor | level | converged [95 %] | median t s | CoM error p50 mm (upper / lower) | "
                 "CoM error p95 mm | final rel. error p50 | diverged |\n|---|---|---|---|---|---|---|---|")
 

@@ -12,23 +12,77 @@ ROOT = Path(__file__).parent.parent
 PAGES = [ROOT / "README.md", ROOT / "docs" / "statistics.md"]
 
 
-def _table(lines):
-    start = next(i for i, line in enumerate(lines) if line.startswith("| factor | level |"))
-    end = next((i for i in range(start, len(lines)) if not lines[i].startswith("|")), len(lines))
-    return lines[start:end]
+GPU_RESULTS = ROOT / "benchmarks" / "results" / "2026-12-17-h100"
 
 
-@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.name)
-def test_sensitivity_table_is_notebook_05s_output(page):
+def _tables(text: str) -> list[list[str]]:
+    """Every sensitivity table of a page, in order: its header, separator and rows."""
+    lines, tables = text.splitlines(), []
+    for start, line in enumerate(lines):
+        if line.startswith("| factor | level |"):
+            end = next((i for i in range(start, len(lines)) if not lines[i].startswith("|")), len(lines))
+            tables.append(lines[start:end])
+    return tables
+
+
+def _notebook_05_output() -> list[str]:
     nb = json.loads((ROOT / "notebooks" / "05_convergence_statistics.ipynb").read_text())
     printed = ["".join(out.get("text", "")) for cell in nb["cells"] if cell["cell_type"] == "code"
                and "SENSITIVITY_TABLE_HEADER" in "".join(cell["source"]) for out in cell["outputs"]]
-    notebook = "".join(printed).splitlines()
-    text = page.read_text()
-    assert _table(text.splitlines()) == _table(notebook)
+    return "".join(printed).splitlines()
+
+
+def _gpu_rows() -> list[dict]:
+    return json.loads((GPU_RESULTS / "sensitivity.json").read_text())["rows"]
+
+
+def test_sensitivity_tables_are_the_gpu_runs_and_notebook_05s_output():
+    """README: the GPU table; docs/statistics.md: the GPU table, then notebook 05's (its stored output)."""
+    import jaxleg
+    gpu = (jaxleg.SENSITIVITY_TABLE_HEADER + "\n" + "\n".join(map(jaxleg.format_sensitivity_row, _gpu_rows()))
+           ).splitlines()
+    notebook = _notebook_05_output()
+    [cpu] = _tables("\n".join(notebook))
+    assert _tables((ROOT / "README.md").read_text()) == [gpu]
+    statistics = (ROOT / "docs" / "statistics.md").read_text()
+    assert _tables(statistics) == [gpu, cpu]
     settings = notebook[0]  # "32 legs a cell, 3 s, tol 0.05, hold 1 s, seed 0, ..."
     legs, duration = settings.split(" legs a cell, ")[0], settings.split(", ")[1]
-    assert f"(notebook 05: {legs} legs a cell, {duration}, " in " ".join(text.split())
+    assert f"the same study in notebook 05 ({legs} legs a cell, {duration}, " in " ".join(statistics.split())
+
+
+def test_the_gpu_table_bears_out_the_reading():
+    """The statements of the README and docs/statistics.md, on the GPU table's rows."""
+    import jaxleg
+    rows, run = _gpu_rows(), json.loads((GPU_RESULTS / "sensitivity.json").read_text())["settings"]
+    failed = [claim for claim, holds in jaxleg.sensitivity_reading(rows).items() if not holds]
+    assert not failed, failed
+    assert {r["legs"] for r in rows} == {run["legs"]} == {16384} and run["dtype"] == "float32"
+    paper = next(r for r in rows if (r["factor"], r["level"]) == ("strategy", "com + rls-sqrt"))
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    assert f"converges on none of the 16 384 legs (95 % interval [0, {paper['converged_ci95'][1]:.1g}])" in readme
+    for page in ("README.md", "docs/statistics.md"):
+        text = " ".join((ROOT / page).read_text().split())
+        assert (f"16 384 legs a cell, {run['duration_s']:g} s, tol 5 % held for the last 1 s, float32, seed "
+                f"{run['seed']}" in text), page
+        assert f"jax {run['versions']['jax']}" in text and "H100" in run["device"], page
+
+
+def test_float32_against_float64_on_the_gpu_meets_the_criterion():
+    """benchmarks/README.md's issue-16 table: the same 16 384 legs, ideal scenario; float32's median final error
+    within 10x of float64's, the converged fractions equal."""
+    f32, f64 = (json.loads((GPU_RESULTS / f"ideal_{d}_summary.json").read_text()) for d in ("float32", "float64"))
+    assert f32["scenario"] == f64["scenario"] == "ideal" and f32["legs"] == f64["legs"] == 16384
+    assert (f32["dtype"], f64["dtype"]) == ("float32", "float64") and f32["seed"] == f64["seed"]
+    ratio = f32["final_rel_error"]["p50"] / f64["final_rel_error"]["p50"]
+    assert ratio < 10 and f32["converged_fraction"] == f64["converged_fraction"]
+    text = (ROOT / "benchmarks" / "README.md").read_text()
+    for s in (f32, f64):
+        e = s["final_rel_error"]
+        row = (f"| {s['dtype']} | 16 384 | {s['converged_fraction']:.3f} [{s['converged_ci95'][0]:.3f}, "
+               f"{s['converged_ci95'][1]:.3f}] | {e['p50']:.3g} [{e['p50_ci95'][0]:.3g}, {e['p50_ci95'][1]:.3g}]")
+        assert row.replace("e-0", "e-") in text, row
+    assert f"({ratio:.1f}x float64's)" in text
 
 
 def test_readme_library_example_prints_what_its_comment_says():
