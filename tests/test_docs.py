@@ -102,3 +102,37 @@ def test_every_page_of_the_site_is_in_its_navigation_and_every_link_of_the_readm
             assert str(page.relative_to(ROOT / "docs")) in nav, page
     for target in re.findall(r"\]\(([^)#]+)\)", (ROOT / "README.md").read_text()):
         assert (ROOT / target).exists(), target
+
+
+@pytest.mark.parametrize("run, options", [("ideal", "`--scenario ideal`"), ("realistic", "`--scenario realistic`"),
+                                          ("composite", "`--controller slotine-li --estimator composite`"),
+                                          ("rls_physical", "`--params inertial --estimator rls-physical`")])
+def test_issue_19s_gpu_rows_are_the_stored_runs(run, options):
+    """benchmarks/README.md's targets table, each row against the summary its run wrote (65 536 legs, 10 s,
+    float32, the Pallas kernels that --kernel auto chose)."""
+    s = json.loads((GPU_RESULTS / f"mc_{run}_summary.json").read_text())
+    assert (s["legs"], s["dtype"], s["config"]["execution"]["kernel"], s["config"]["loop"]["n_steps"]) == (
+        65536, "float32", "pallas", 1000)
+    row = next(line for line in (ROOT / "benchmarks" / "README.md").read_text().splitlines()
+               if line.startswith("| ") and f"| {options} |" in line)
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[3] == f"{s['plant_steps_per_s']:.3g} (chunks of 16 384)".replace("e+0", "e")
+    assert cells[4] == f"{s['compile_s']:.1f}" and s["layout"]["chunk"] == 16384
+    assert f"converged {s['converged_fraction']:.3f}, final p50 {s['final_rel_error']['p50']:.3g}".replace("e-0", "e-") == cells[6]
+
+
+def test_the_chunk_size_claim_is_the_second_machines_runs():
+    """docs/monte-carlo.md's ratio and benchmarks/README.md's one-chunk row, from the log of those two runs."""
+    log = (GPU_RESULTS / "second_machine.log").read_text()
+    chunks = [int(c) for c in re.findall(r"chunks of (\d+) legs", log)]
+    speed = [float(x) for x in re.findall(r"throughput ([0-9.e+]+) leg plant steps/s", log)]
+    compile_s = re.findall(r"compile ([0-9.]+) s", log)
+    assert chunks == [16384, 65536] and len(speed) == 2
+    docs = " ".join((ROOT / "docs" / "monte-carlo.md").read_text().split())
+    assert f"ran at {speed[0] / speed[1]:.2f}x the speed of one chunk of 65 536" in docs
+    bench = (ROOT / "benchmarks" / "README.md").read_text()
+    assert f"| `--scenario realistic --chunk 65536` | >= 3e9 | **{speed[1]:.2g}** | {compile_s[1]} |".replace(
+        "e+0", "e") in bench
+    assert f"went from {speed[0]:.3g} (chunks of 16 384, the same call) to\n  {speed[1]:.2g}".replace("e+0", "e") in bench
+    changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
+    assert f"realistic scenario {speed[1] / speed[0]:.2f}x faster in one chunk of 65 536" in changelog
