@@ -17,7 +17,6 @@ tuning, versions, device) is refused, not mixed in.
 """
 
 import argparse
-import importlib.metadata as md
 import json
 import sys
 import time
@@ -25,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxleg._cli import _versions
 from jaxleg._io import write_atomic
 
 
@@ -59,7 +59,7 @@ def main(argv=None) -> int:
     setup = _study.StudySetup(p_nom, args.legs, args.duration, None, seed=args.seed, chunk=args.chunk,
                               kernel=args.kernel)
     device = jax.devices()[0]
-    versions = {n: md.version(n) for n in ("jax", "jaxlib")} | {"jaxleg": jaxleg.__version__}
+    versions = _versions()  # jax, jaxlib, jaxleg, mujoco, mujoco-mjx: the Monte Carlo's summary.json's
     settings = {"device": f"{device.platform}:{device.device_kind}", "dtype": args.dtype, "seed": args.seed,
                 "legs": args.legs, "duration_s": args.duration, "kernel": args.kernel, "versions": versions,
                 "tuned_from": str(args.tuned) if args.tuned else f"{args.tune_loss}, {args.tune_iters} iters"}

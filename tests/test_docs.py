@@ -37,13 +37,15 @@ def _gpu_rows() -> list[dict]:
 
 
 def test_sensitivity_tables_are_the_gpu_runs_and_notebook_05s_output():
-    """README: the GPU table; docs/statistics.md: the GPU table, then notebook 05's (its stored output)."""
+    """README and benchmarks/README.md: the GPU table; docs/statistics.md: the GPU table, then notebook 05's (its
+    stored output)."""
     import jaxleg
     gpu = (jaxleg.SENSITIVITY_TABLE_HEADER + "\n" + "\n".join(map(jaxleg.format_sensitivity_row, _gpu_rows()))
            ).splitlines()
     notebook = _notebook_05_output()
     [cpu] = _tables("\n".join(notebook))
     assert _tables((ROOT / "README.md").read_text()) == [gpu]
+    assert _tables((ROOT / "benchmarks" / "README.md").read_text()) == [gpu]
     statistics = (ROOT / "docs" / "statistics.md").read_text()
     assert _tables(statistics) == [gpu, cpu]
     settings = notebook[0]  # "32 legs a cell, 3 s, tol 0.05, hold 1 s, seed 0, ..."
