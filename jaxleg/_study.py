@@ -139,7 +139,8 @@ def reading(rows: list[dict]) -> dict[str, bool]:
         "its CoM distances end centimetres off (upper link > 10 mm)": upper(("strategy", "com + rls-sqrt")) > 10.0,
         "without noise the CoM error is within 25 % of the one at 1e-4 rad":
             abs(noise("0 rad, 0 rad/s") / noise("0.0001 rad, 0.001 rad/s") - 1) < 0.25,
-        "1e-3 rad makes it more than 1.5x worse": noise("0.001 rad, 0.01 rad/s") > 1.5 * noise("0.0001 rad, 0.001 rad/s"),
+        "1e-3 rad makes it more than 1.5x worse":
+            noise("0.001 rad, 0.01 rad/s") > 1.5 * noise("0.0001 rad, 0.001 rad/s"),
         "the quintic ends further off than the multi-sine":
             upper(("excitation", "quintic")) > upper(("excitation", "multisine")),
         "forgetting 0.99 makes it worse": upper(("forgetting", "0.99")) > upper(("forgetting", "1")),
@@ -148,14 +149,16 @@ def reading(rows: list[dict]) -> dict[str, bool]:
             and strategy(name + ", friction columns")["com_error_mm_p50"][0] < strategy(name)["com_error_mm_p50"][0]
             for name in ("com + rls-sqrt", physical, "slotine-li + composite")),
         "with friction columns the paper's RLS converges on part of the legs, its CoM error less than half":
-            0 < fixed["converged_fraction"] < 1 and upper(("strategy", "com + rls-sqrt")) > 2 * fixed["com_error_mm_p50"][0],
+            0 < fixed["converged_fraction"] < 1
+            and upper(("strategy", "com + rls-sqrt")) > 2 * fixed["com_error_mm_p50"][0],
         "the velocity difference ends closer than the filtered acceleration":
             cell[("acceleration", "difference")]["final_rel_error_p50"]
             < cell[("acceleration", "filtered")]["final_rel_error_p50"],
         "the physically consistent estimator converges on every leg, with and without friction columns":
             all(strategy(name)["converged_fraction"] == 1.0 for name in (physical, physical + ", friction columns")),
-        "the physically consistent estimator converges faster with friction columns": (strategy(physical + ", friction columns")["convergence_time_p50_s"]
-                                 < strategy(physical)["convergence_time_p50_s"]),
+        "the physically consistent estimator converges faster with friction columns":
+            (strategy(physical + ", friction columns")["convergence_time_p50_s"]
+             < strategy(physical)["convergence_time_p50_s"]),
         "slotine-li + composite with friction columns converges on fewer than half the legs":
             strategy("slotine-li + composite, friction columns")["converged_fraction"] < 0.5,
         "both CoM distances stay more than 5 mm off in every cell": all(

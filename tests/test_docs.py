@@ -32,6 +32,11 @@ def _notebook_05_output() -> list[str]:
     return "".join(printed).splitlines()
 
 
+def _short(x: float, spec: str) -> str:
+    """x formatted as the tables write it: 1.1e9 and 4.29e-6, not 1.1e+09 and 4.29e-06."""
+    return format(x, spec).replace("e+0", "e").replace("e-0", "e-").replace("e+", "e")
+
+
 def _gpu_rows() -> list[dict]:
     return json.loads((GPU_RESULTS / "sensitivity.json").read_text())["rows"]
 
@@ -82,8 +87,9 @@ def test_float32_against_float64_on_the_gpu_meets_the_criterion():
     for s in (f32, f64):
         e = s["final_rel_error"]
         row = (f"| {s['dtype']} | 16 384 | {s['converged_fraction']:.3f} [{s['converged_ci95'][0]:.3f}, "
-               f"{s['converged_ci95'][1]:.3f}] | {e['p50']:.3g} [{e['p50_ci95'][0]:.3g}, {e['p50_ci95'][1]:.3g}]")
-        assert row.replace("e-0", "e-") in text, row
+               f"{s['converged_ci95'][1]:.3f}] | {_short(e['p50'], '.3g')} [{_short(e['p50_ci95'][0], '.3g')}, "
+               f"{_short(e['p50_ci95'][1], '.3g')}]")
+        assert row in text, row
     assert f"({ratio:.1f}x float64's)" in text
 
 
@@ -118,9 +124,9 @@ def test_issue_19s_gpu_rows_are_the_stored_runs(run, options):
     row = next(line for line in (ROOT / "benchmarks" / "README.md").read_text().splitlines()
                if line.startswith("| ") and f"| {options} |" in line)
     cells = [c.strip() for c in row.strip("|").split("|")]
-    assert cells[3] == f"{s['plant_steps_per_s']:.3g} (chunks of 16 384)".replace("e+0", "e")
+    assert cells[3] == f"{_short(s['plant_steps_per_s'], '.3g')} (chunks of 16 384)"
     assert cells[4] == f"{s['compile_s']:.1f}" and s["layout"]["chunk"] == 16384
-    assert f"converged {s['converged_fraction']:.3f}, final p50 {s['final_rel_error']['p50']:.3g}".replace("e-0", "e-") == cells[6]
+    assert cells[6] == f"converged {s['converged_fraction']:.3f}, final p50 {_short(s['final_rel_error']['p50'], '.3g')}"
 
 
 def test_the_chunk_size_claim_is_the_second_machines_runs():
@@ -133,8 +139,7 @@ def test_the_chunk_size_claim_is_the_second_machines_runs():
     docs = " ".join((ROOT / "docs" / "monte-carlo.md").read_text().split())
     assert f"ran at {speed[0] / speed[1]:.2f}x the speed of one chunk of 65 536" in docs
     bench = (ROOT / "benchmarks" / "README.md").read_text()
-    assert f"| `--scenario realistic --chunk 65536` | >= 3e9 | **{speed[1]:.2g}** | {compile_s[1]} |".replace(
-        "e+0", "e") in bench
-    assert f"went from {speed[0]:.3g} (chunks of 16 384, the same call) to\n  {speed[1]:.2g}".replace("e+0", "e") in bench
+    assert f"| `--scenario realistic --chunk 65536` | >= 3e9 | **{_short(speed[1], '.2g')}** | {compile_s[1]} |" in bench
+    assert f"went from {_short(speed[0], '.3g')} (chunks of 16 384, the same call) to\n  {_short(speed[1], '.2g')}" in bench
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
     assert f"realistic scenario {speed[1] / speed[0]:.2f}x faster in one chunk of 65 536" in changelog

@@ -68,7 +68,8 @@ def _exact_convert(x, dtype) -> bool:
 
 
 # Constant folding in numpy where numpy's IEEE result is XLA's bit for bit (correctly rounded or exact): an
-# eager XLA op on the CPU costs a dispatch and, per new shape and dtype, a compile (a second a trace in all).
+# eager XLA op on the CPU costs a dispatch and, per new primitive and dtype, a compile (about 0.5 s of the
+# paper strategy's 4.2 s trace here). sin, exp and the like stay with XLA: their last bit is the library's.
 _NUMPY = {
     "add": lambda a, b: a + b, "sub": lambda a, b: a - b, "mul": lambda a, b: a * b, "div": lambda a, b: a / b,
     "neg": lambda a: -a, "abs": np.abs, "sqrt": np.sqrt, "max": np.maximum, "min": np.minimum,
