@@ -1,0 +1,128 @@
+"""What the Pallas kernels of one control step cost a leg, per strategy: traced here, no GPU needed.
+
+    python benchmarks/kernel_cost.py                       # every strategy of the sensitivity study
+    python benchmarks/kernel_cost.py --max-ops 1000 4000   # the same with other kernel lengths
+
+For each strategy (the sensitivity study's cells: the realistic baseline and its strategies,
+plus the ideal scenario), the control step that ``jaxleg.rollout_legs`` runs is traced in
+Pallas' interpreter on one block of legs, and its kernels are read: how many a control step,
+the arithmetic inside them (weighted as ``throughput.py`` weighs a jaxpr: sin, cos, exp, tanh,
+log 20, sqrt, rsqrt, div 10, other arithmetic 1; loops counted per trip; after the
+interpreter's constant folding, so what the GPU executes), and the bytes of leg values the
+kernels read and write (their operands: the state, and the values live across each cut). With
+--peak-flops and --bandwidth (an H100's by default), the two limits on leg plant steps per
+second that follow: arithmetic / peak, and bytes / bandwidth.
+"""
+
+import argparse
+import functools
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxleg
+from jaxleg import _study
+from jaxleg._defaults import PALLAS_BLOCK
+from jaxleg._kernel import _leg_map, _loop
+
+WEIGHTS = {"sin": 20, "cos": 20, "exp": 20, "tanh": 20, "log": 20, "sqrt": 10, "rsqrt": 10, "div": 10}
+MOVES = {"broadcast_in_dim", "reshape", "squeeze", "convert_element_type", "copy", "copy_p", "get", "swap", "load",
+         "store", "iota", "concatenate", "slice", "dynamic_slice"}  # data movement, not arithmetic
+
+
+def _inner(eqn) -> list:
+    """The jaxprs inside an equation (a scan's body, a cond's branches, a kernel's body)."""
+    out = []
+    for value in eqn.params.values():
+        for v in value if isinstance(value, (tuple, list)) else [value]:
+            if hasattr(v, "consts") and hasattr(v, "jaxpr"):
+                out.append(v.jaxpr)
+            elif hasattr(v, "eqns"):
+                out.append(v)
+    return out
+
+
+def cost(jaxpr, block: int, in_kernel: bool = False) -> tuple[int, int, float]:
+    """(kernels launched, weighted operations a leg, bytes a leg through kernel operands) of running jaxpr."""
+    kernels, ops, moved = 0, 0, 0.0
+    for eqn in jaxpr.eqns:
+        name, inner = eqn.primitive.name, _inner(eqn)
+        if name == "pallas_call":
+            _, body_ops, _ = cost(inner[0], block, in_kernel=True)
+            operands = list(eqn.invars) + list(eqn.outvars)
+            kernels, ops = kernels + 1, ops + body_ops
+            moved += sum(int(np.prod(v.aval.shape)) * v.aval.dtype.itemsize for v in operands) / block
+        elif inner:
+            parts = [cost(j, block, in_kernel) for j in inner]
+            trips = eqn.params.get("length", 1) if name == "scan" else 1
+            pick = max if name == "cond" else sum
+            kernels += trips * pick(p[0] for p in parts)
+            ops += trips * pick(p[1] for p in parts)
+            moved += trips * pick(p[2] for p in parts)
+        elif in_kernel and name not in MOVES:
+            ops += WEIGHTS.get(name, 1)
+    return kernels, ops, moved
+
+
+def strategies() -> dict:
+    """{name: (LoopConfig, reference, LoopSettings)}: the ideal scenario and the study's strategy cells."""
+    setup = _study.StudySetup(jaxleg.LegParams.default(), legs=1, duration=0.01, tuned=None)
+    cells = {cell.level: cell for cell in jaxleg.SENSITIVITY if cell.factor == "strategy"}
+    out = {}
+    for level, cell in cells.items():
+        config, reference, settings = _study.cell_config(cell, setup)
+        out[f"realistic, {level}"] = (config.loop, reference, settings)
+    ideal = jaxleg.scenario("ideal")
+    config, reference, _ = _study.cell_config(cells["com + rls-sqrt"], setup)
+    out["ideal, com + rls-sqrt"] = (config.loop._replace(accel=ideal.accel), reference,
+                                    jaxleg.LoopSettings.default(p0=jaxleg.DEFAULT_P0["rls-sqrt"]))
+    return out
+
+
+def control_step_cost(loop, reference, settings, block: int, max_ops: int) -> tuple[int, int, float]:
+    """cost() of one control step of rollout_legs on block legs, its kernels at most max_ops long."""
+    loop = loop._replace(n_steps=1)
+    p_nom = jaxleg.LegParams.default()
+    legs = jaxleg.perturb(jax.random.key(1), p_nom, block)
+    keys = jax.random.split(jax.random.key(2), block)
+    state = jax.vmap(lambda p, k: jaxleg.initial_state(loop, p, p_nom, reference, settings, k))(legs, keys)
+    run = lambda st: jaxleg.rollout_legs(loop, legs, p_nom, reference, settings, st, 0, keys=keys, block=block,
+                                         interpret=True)
+    cut = functools.partial(_leg_map.leg_map, max_ops=max_ops)
+    original, _loop.leg_map = _loop.leg_map, cut  # rollout_legs' kernels at this length
+    try:
+        return cost(jax.make_jaxpr(run)(state).jaxpr, block)
+    finally:
+        _loop.leg_map = original
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--max-ops", type=int, nargs="+", default=[_leg_map.KERNEL_OPS],
+                        help="operations on leg vectors per kernel at most (jaxleg's default: %(default)s)")
+    parser.add_argument("--only", nargs="*", default=None, help="strategies whose name contains one of these")
+    parser.add_argument("--peak-flops", type=float, default=6.7e13, help="FLOP/s (default: an H100's float32, "
+                        "CUDA cores, a fused multiply-add as 2)")
+    parser.add_argument("--bandwidth", type=float, default=3.35e12, help="bytes/s (default: an H100's HBM3)")
+    args = parser.parse_args(argv)
+    substeps = jaxleg.LoopConfig().substeps
+    print(f"jax {jax.__version__}, float32 unless x64 is on ({jnp.zeros(()).dtype}); limits at {args.peak_flops:.3g} "
+          f"FLOP/s and {args.bandwidth:.3g} B/s; {substeps} plant steps a control step")
+    print("| strategy | max_ops | kernels a control step | operations a leg plant step | bytes a leg plant step "
+          "| compute limit | memory limit | trace s |\n|---|---|---|---|---|---|---|---|")
+    for name, (loop, reference, settings) in strategies().items():
+        if args.only and not any(o in name for o in args.only):
+            continue
+        for max_ops in args.max_ops:
+            start = time.perf_counter()
+            kernels, ops, moved = control_step_cost(loop, reference, settings, PALLAS_BLOCK, max_ops)
+            ops_step, bytes_step = ops / substeps, moved / substeps
+            print(f"| {name} | {max_ops} | {kernels} | {ops_step:.0f} | {bytes_step:.0f} | "
+                  f"{args.peak_flops / ops_step:.3g} | {args.bandwidth / bytes_step:.3g} | "
+                  f"{time.perf_counter() - start:.1f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
