@@ -91,6 +91,10 @@ def test_float32_against_float64_on_the_gpu_meets_the_criterion():
                f"{_short(e['p50_ci95'][1], '.3g')}]")
         assert row in text, row
     assert f"({ratio:.1f}x float64's)" in text
+    precision = " ".join((ROOT / "docs" / "precision.md").read_text().split())
+    assert (f"median final error of {_short(f32['final_rel_error']['p50'], '.3g')} in float32 and "
+            f"{_short(f64['final_rel_error']['p50'], '.3g')} in float64, every leg converged in both") in precision
+    assert f32["converged_fraction"] == 1.0
 
 
 def test_readme_library_example_prints_what_its_comment_says():
