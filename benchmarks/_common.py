@@ -24,6 +24,23 @@ def banner(dtype) -> str:
             f"host: {platform.processor() or platform.machine()}, dtype: {dtype}, {versions}")
 
 
+# An operation's weight in the op counts of throughput.py and kernel_cost.py: a transcendental as 20, a square
+# root or division as 10, any other arithmetic as 1.
+OP_WEIGHTS = {"sin": 20, "cos": 20, "exp": 20, "tanh": 20, "log": 20, "sqrt": 10, "rsqrt": 10, "div": 10}
+
+
+def inner_jaxprs(eqn) -> list:
+    """The jaxprs inside an equation (a scan's body, a cond's branches, a Pallas kernel's body)."""
+    out = []
+    for value in eqn.params.values():
+        for v in value if isinstance(value, (tuple, list)) else [value]:
+            if hasattr(v, "consts") and hasattr(v, "jaxpr"):  # a ClosedJaxpr
+                out.append(v.jaxpr)
+            elif hasattr(v, "eqns"):
+                out.append(v)
+    return out
+
+
 def median_time(fn, repeat=5, number=1) -> float:
     """Median wall time of fn() in s over `repeat` runs of `number` calls (fn must block)."""
     times = []

@@ -6,9 +6,8 @@
 For each strategy (the sensitivity study's cells: the realistic baseline and its strategies,
 plus the ideal scenario), the control step that ``jaxleg.rollout_legs`` runs is traced in
 Pallas' interpreter on one block of legs, and its kernels are read: how many a control step,
-the arithmetic inside them (weighted as ``throughput.py`` weighs a jaxpr: sin, cos, exp, tanh,
-log 20, sqrt, rsqrt, div 10, other arithmetic 1; loops counted per trip; after the
-interpreter's constant folding, so what the GPU executes), and the bytes of leg values the
+the arithmetic inside them (``_common.OP_WEIGHTS``, as ``throughput.py`` weighs a jaxpr; loops
+counted per trip; after the interpreter's constant folding, so what the GPU executes), and the bytes of leg values the
 kernels read and write (their operands: the state, and the values live across each cut). With
 --peak-flops and --bandwidth (an H100's by default), the two limits on leg plant steps per
 second that follow: arithmetic / peak, and bytes / bandwidth.
@@ -27,28 +26,17 @@ from jaxleg import _study
 from jaxleg._defaults import PALLAS_BLOCK
 from jaxleg._kernel import _leg_map, _loop
 
-WEIGHTS = {"sin": 20, "cos": 20, "exp": 20, "tanh": 20, "log": 20, "sqrt": 10, "rsqrt": 10, "div": 10}
+from _common import OP_WEIGHTS, inner_jaxprs
+
 MOVES = {"broadcast_in_dim", "reshape", "squeeze", "convert_element_type", "copy", "copy_p", "get", "swap", "load",
          "store", "iota", "concatenate", "slice", "dynamic_slice"}  # data movement, not arithmetic
-
-
-def _inner(eqn) -> list:
-    """The jaxprs inside an equation (a scan's body, a cond's branches, a kernel's body)."""
-    out = []
-    for value in eqn.params.values():
-        for v in value if isinstance(value, (tuple, list)) else [value]:
-            if hasattr(v, "consts") and hasattr(v, "jaxpr"):
-                out.append(v.jaxpr)
-            elif hasattr(v, "eqns"):
-                out.append(v)
-    return out
 
 
 def cost(jaxpr, block: int, in_kernel: bool = False) -> tuple[int, int, float]:
     """(kernels launched, weighted operations a leg, bytes a leg through kernel operands) of running jaxpr."""
     kernels, ops, moved = 0, 0, 0.0
     for eqn in jaxpr.eqns:
-        name, inner = eqn.primitive.name, _inner(eqn)
+        name, inner = eqn.primitive.name, inner_jaxprs(eqn)
         if name == "pallas_call":
             _, body_ops, _ = cost(inner[0], block, in_kernel=True)
             operands = list(eqn.invars) + list(eqn.outvars)
@@ -62,7 +50,7 @@ def cost(jaxpr, block: int, in_kernel: bool = False) -> tuple[int, int, float]:
             ops += trips * pick(p[1] for p in parts)
             moved += trips * pick(p[2] for p in parts)
         elif in_kernel and name not in MOVES:
-            ops += WEIGHTS.get(name, 1)
+            ops += OP_WEIGHTS.get(name, 1)
     return kernels, ops, moved
 
 
@@ -102,7 +90,7 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--max-ops", type=int, nargs="+", default=[_leg_map.KERNEL_OPS],
                         help="operations on leg vectors per kernel at most (jaxleg's default: %(default)s)")
-    parser.add_argument("--only", nargs="*", default=None, help="strategies whose name contains one of these")
+    parser.add_argument("--only", nargs="*", default=None, help="these strategies alone, by their names")
     parser.add_argument("--peak-flops", type=float, default=6.7e13, help="FLOP/s (default: an H100's float32, "
                         "CUDA cores, a fused multiply-add as 2)")
     parser.add_argument("--bandwidth", type=float, default=3.35e12, help="bytes/s (default: an H100's HBM3)")
@@ -113,7 +101,7 @@ def main(argv=None) -> None:
     print("| strategy | max_ops | kernels a control step | operations a leg plant step | bytes a leg plant step "
           "| compute limit | memory limit | trace s |\n|---|---|---|---|---|---|---|---|")
     for name, (loop, reference, settings) in strategies().items():
-        if args.only and not any(o in name for o in args.only):
+        if args.only and name not in args.only:
             continue
         for max_ops in args.max_ops:
             start = time.perf_counter()

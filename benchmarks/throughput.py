@@ -61,7 +61,7 @@ from mujoco import mjx  # noqa: E402
 
 import jaxleg  # noqa: E402
 import _mjwarp  # noqa: E402
-from _common import banner  # noqa: E402
+from _common import OP_WEIGHTS, banner, inner_jaxprs  # noqa: E402
 
 dtype = jnp.dtype(args.dtype)
 p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
@@ -164,22 +164,12 @@ def mj_rollout(n_legs):
 
 def plant_step_flops() -> dict:
     """Arithmetic operations of one leg's RK4 plant step and of one control period's controller + RLS."""
-    weights = {"sin": 20, "cos": 20, "sqrt": 10, "div": 10, "tanh": 20, "exp": 20}
     arith = {"add", "sub", "mul", "neg", "max", "min", "abs", "select_n", "dot_general"}
-
-    def inner(value):
-        if hasattr(value, "jaxpr") and hasattr(value, "consts"):  # a ClosedJaxpr
-            return [value.jaxpr]
-        if hasattr(value, "eqns"):
-            return [value]
-        if isinstance(value, (tuple, list)):
-            return [j for v in value for j in inner(v)]
-        return []
 
     def count(jaxpr):
         total = 0
         for eqn in jaxpr.eqns:
-            subs = [count(j) for v in eqn.params.values() for j in inner(v)]
+            subs = [count(j) for j in inner_jaxprs(eqn)]
             if subs:  # a cond runs one branch; a scan its body `length` times
                 reps = eqn.params.get("length", 1) if eqn.primitive.name == "scan" else 1
                 total += reps * (max(subs) if eqn.primitive.name == "cond" else sum(subs))
@@ -189,8 +179,8 @@ def plant_step_flops() -> dict:
                 (lc, _), _ = eqn.params["dimension_numbers"]
                 size *= 2 * int(np.prod([eqn.invars[0].aval.shape[d] for d in lc]))
                 total += size
-            elif name in weights:
-                total += weights[name] * size
+            elif name in OP_WEIGHTS:
+                total += OP_WEIGHTS[name] * size
             elif name in arith:
                 total += size
         return total
