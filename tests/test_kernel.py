@@ -278,3 +278,40 @@ def test_on_an_untested_jax_a_kernel_that_cannot_trace_falls_back_to_the_vmapped
         np.testing.assert_array_equal(getattr(kernel, field), getattr(xla, field), err_msg=field)
     with pytest.raises(ValueError, match="keys = None"):  # the caller's error is still an error, not a fallback
         _kernel.fallback_reason(lambda: jaxleg.rollout_legs(jaxleg.LoopConfig(n_steps=1), *_noisy_batch()))
+
+
+def test_constants_folded_in_numpy_are_xlas_bit_for_bit():
+    """The interpreter's numpy folding (_interpreter._fold) against the primitive run by XLA on the same constants:
+    every pair of edge and ordinary values, float32, float64 and int32."""
+    from jaxleg._kernel import _interpreter
+    floats = [0.0, -0.0, 1.0, -2.5, 3.0, 1e-30, 1e30, 7.1e-39, np.inf, -np.inf, np.nan]
+    values = {np.float32: floats, np.float64: floats + [1e-310], np.int32: [0, 1, -3, 7, 2**31 - 1]}
+    unary = {"neg", "abs", "sqrt", "not", "is_finite", "stop_gradient"}
+    folded = 0
+    for dtype, xs in values.items():
+        xs = [dtype(x) for x in xs]
+        for name in _interpreter._NUMPY:
+            prim = getattr(jax.lax, f"{name}_p", None)
+            if prim is None or (dtype == np.int32 and name in ("sqrt", "is_finite")):
+                continue
+            for args in ([(x,) for x in xs] if name in unary else [(x, y) for x in xs for y in xs]):
+                if name in ("and", "or", "not") or (name == "div" and dtype == np.int32):
+                    continue  # bitwise and integer division stay with XLA (_fold returns None)
+                want = np.asarray(prim.bind(*[jnp.asarray(a) for a in args]))
+                got = _interpreter._fold(name, args, {}, want.dtype)
+                if got is None:  # a subnormal operand or result, or max / min of two signed zeros: left to XLA
+                    continue
+                folded += 1
+                assert np.asarray(got).dtype == want.dtype, (name, args)
+                assert np.array_equal(np.asarray(got), want, equal_nan=True), (name, args, got, want)
+                assert np.signbit(np.asarray(got)) == np.signbit(want) or want != want, (name, args)
+        for y in (0, 1, 2, 3, 5, -1, -2, 7):
+            for x in xs:
+                want = np.asarray(jax.lax.integer_pow(jnp.asarray(x), y)) if dtype != np.int32 or y >= 0 else None
+                if want is None:
+                    continue
+                got = _interpreter._fold("integer_pow", (x,), {"y": y}, want.dtype)
+                if got is None:
+                    continue  # a subnormal operand or result: left to XLA
+                assert np.array_equal(np.asarray(got), want, equal_nan=True), ("integer_pow", x, y, got, want)
+    assert folded > 2000  # the ordinary values are folded, not all left to XLA

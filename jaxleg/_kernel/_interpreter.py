@@ -79,8 +79,23 @@ _NUMPY = {
 }
 
 
+def _subnormal(x) -> bool:
+    return np.dtype(x.dtype).kind == "f" and x != 0 and abs(x) < np.finfo(x.dtype).tiny
+
+
 def _fold(name, args, params, dtype):
-    """The constant result of an elementwise primitive on numpy scalars, or None where XLA must compute it."""
+    """The constant result of an elementwise primitive on numpy scalars, or None where XLA must compute it:
+    also wherever an operand or the result is subnormal (XLA flushes those to zero in some primitives only)
+    and for the max or min of two zeros of opposite sign."""
+    if any(_subnormal(a) for a in args):
+        return None
+    if name in ("max", "min") and args[0] == args[1] and np.signbit(args[0]) != np.signbit(args[1]):
+        return None  # max(0.0, -0.0): XLA's choice of zero is its own
+    out = _fold_exact(name, args, params, dtype)
+    return None if out is None or _subnormal(out) else out
+
+
+def _fold_exact(name, args, params, dtype):
     kinds = {np.dtype(a.dtype).kind for a in args}
     if name in ("and", "or", "not") and kinds != {"b"}:
         return None  # bitwise on integers
