@@ -6,6 +6,7 @@ import re
 from contextlib import redirect_stdout
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).parent.parent
@@ -35,6 +36,11 @@ def _notebook_05_output() -> list[str]:
 def _short(x: float, spec: str) -> str:
     """x formatted as the tables write it: 1.1e9 and 4.29e-6, not 1.1e+09 and 4.29e-06."""
     return format(x, spec).replace("e+0", "e").replace("e-0", "e-").replace("e+", "e")
+
+
+def _two(x: float) -> str:
+    """x to two figures as the tables write it: 0.36, 9.3e-4, 5.0e-14."""
+    return _short(x, ".2g" if abs(x) >= 0.01 else ".1e")
 
 
 def _gpu_rows() -> list[dict]:
@@ -147,3 +153,61 @@ def test_the_chunk_size_claim_is_the_second_machines_runs():
     assert f"went from {_short(speed[0], '.3g')} (chunks of 16 384, the same call) to\n  {_short(speed[1], '.2g')}" in bench
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
     assert f"realistic scenario {speed[1] / speed[0]:.2f}x faster in one chunk of 65 536" in changelog
+
+
+CPU_RESULTS = ROOT / "benchmarks" / "results" / "2026-12-17-cpu"
+
+
+def test_the_kernel_agreement_table_is_the_stored_runs():
+    """benchmarks/README.md's leg-by-leg table and its reading, from the runs' agreement.json (the GPU's from its
+    log) and the CPU run's per-leg final errors."""
+    text = (ROOT / "benchmarks" / "README.md").read_text()
+    log = (GPU_RESULTS / "second_machine.log").read_text()
+    gpu = {k: v for k, v in re.findall(r"^  (\w+): (\S+)$", log, re.M)}
+    assert (f"| one H100 (compiled Triton kernels) | 4 096 | float32 | {float(gpu['final_rel_error']):.2g} | "
+            f"{float(gpu['tracking_rms']):.2g} | the same | {gpu['xla_final_p50']} / {gpu['pallas_final_p50']} |") in text
+    assert gpu["converged_equal"] == "True"
+    for name, legs, dtype in (("realistic32_4096", "4 096", "float32"), ("realistic32_32", "32", "float32")):
+        run = json.loads((CPU_RESULTS / f"agreement_{name}_legs.json").read_text())
+        assert run["converged_equal"] and run["dtype"] == dtype
+        assert (f"| this CPU (Pallas' interpreter) | {legs} | {dtype} | {_two(run['final_rel_error'])} | "
+                f"{_two(run['tracking_rms'])} | the same | {run['xla_final_p50']:.3g} / "
+                f"{run['pallas_final_p50']:.3g} |") in text, name
+    run = json.loads((CPU_RESULTS / "agreement_realistic64_8_legs.json").read_text())
+    assert run["converged_equal"] and run["legs"] == 8
+    assert (f"| 8 (0.05 s) | float64 | {_two(run['final_rel_error'])} | {_two(run['tracking_rms'])} "
+            "| the same |") in text
+    legs = np.load(CPU_RESULTS / "agreement_realistic32_4096_legs.npz")
+    d = np.abs(legs["pallas_final_rel_error"] - legs["xla_final_rel_error"]) / legs["xla_final_rel_error"]
+    p50, p90 = np.percentile(d, [50, 90])
+    reading = " ".join(text.split())
+    assert (f"error p50 {_two(p50)}, p90 {_two(p90)}) but {int(np.sum(d > 0.01))} of the 4 096 legs "
+            "differ by more than 1 %") in reading
+
+
+def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
+    """benchmarks/README.md's kernel-cost rows of the paper's ideal strategy and of rls-physical, from
+    benchmarks/kernel_cost.py (the counts are jax 0.10.2's, the table's; on another JAX the claim that
+    rls-physical is memory-bound below its 1e9 target is checked alone)."""
+    import subprocess
+    import sys
+
+    import jax
+    names = ["ideal, com + rls-sqrt", "realistic, inertial + rls-physical"]
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "kernel_cost.py"), "--only", *names],
+                         capture_output=True, text=True, timeout=600, check=True).stdout
+    rows = {cells[0]: cells for cells in ([c.strip() for c in line.strip("|").split("|")]
+                                          for line in out.splitlines() if line.startswith("| ") and "," in line)}
+    assert set(rows) == set(names)
+    paper, physical = rows[names[0]], rows[names[1]]
+    assert float(physical[6]) < 1e9 < float(paper[6]) and float(physical[4]) > 10 * float(paper[4])
+    if jax.__version__ != "0.10.2":
+        return
+    text = (ROOT / "benchmarks" / "README.md").read_text()
+    for name, cells in rows.items():
+        kernels, ops, moved, compute, memory = cells[2:7]
+        grouped = lambda x: f"{int(x):,}".replace(",", " ")
+        figure = lambda x: _short(float(x), ".3g")
+        memory_cell = f"**{figure(memory)}**" if "rls-physical" in name else figure(memory)
+        assert (f"| {name} | {kernels} | {grouped(ops)} | {grouped(moved)} | {figure(compute)} | {memory_cell} |"
+                in text), cells
