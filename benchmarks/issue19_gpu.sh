@@ -3,6 +3,7 @@
 #                                               ideal, realistic, inertial + rls-physical, slotine-li + composite
 #   bash benchmarks/issue19_gpu.sh agree        the compiled kernels against the vmapped loop, leg by leg, 4 096 legs
 #   bash benchmarks/issue19_gpu.sh throughput   throughput.py at 65 536 legs, 10 s (the MuJoCo Warp rows need warp-lang)
+#   bash benchmarks/issue19_gpu.sh mjx          the MJX plants (JAX and Warp implementations) closed loop at 65 536 legs, 1 s
 #   bash benchmarks/issue19_gpu.sh scaling      throughput.py from 1 024 to 1 048 576 legs in chunks of 65 536, 1 s
 set -o pipefail
 export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1 JAXLEG_CACHE_DIR=/tmp/jaxcache
@@ -36,9 +37,13 @@ throughput)
   python benchmarks/throughput.py --legs 65536 --duration 10 --repeat 1 --peak-flops 6.7e13 \
     --skip jax-default jax-sharded jax-unrolled mjx-open rollout ${SKIP:-} --out $OUT/throughput.json 2>&1 \
     | grep -v "it/s\]" | tee $OUT/throughput.log ;;
+mjx)
+  python benchmarks/throughput.py --legs 65536 --duration 1 --repeat 1 --peak-flops 6.7e13 \
+    --skip jax-default jax-sharded jax-unrolled jax-pallas mjx-open mjwarp-open rollout ${SKIP:-} --out $OUT/mjx.json 2>&1 \
+    | grep -v "it/s\]" | tee $OUT/mjx.log ;;
 scaling)
   python benchmarks/throughput.py --legs 1024 4096 16384 65536 262144 1048576 --chunk 65536 --duration 1 --repeat 1 \
     --peak-flops 6.7e13 --skip jax-default jax-sharded jax-unrolled mjx-closed mjx-open mjx-warp-closed rollout ${SKIP:-} \
     --out $OUT/scaling.json 2>&1 | grep -v "it/s\]" | tee $OUT/scaling.log ;;
-*) echo "usage: bash benchmarks/issue19_gpu.sh targets|agree|throughput|scaling" >&2; exit 2 ;;
+*) echo "usage: bash benchmarks/issue19_gpu.sh targets|agree|throughput|mjx|scaling" >&2; exit 2 ;;
 esac
