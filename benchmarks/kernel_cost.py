@@ -14,7 +14,6 @@ second that follow: arithmetic / peak, and bytes / bandwidth.
 """
 
 import argparse
-import functools
 import time
 
 import jax
@@ -24,7 +23,7 @@ import numpy as np
 import jaxleg
 from jaxleg import _study
 from jaxleg._defaults import PALLAS_BLOCK
-from jaxleg._kernel import _leg_map, _loop
+from jaxleg._kernel import _leg_map
 
 from _common import OP_WEIGHTS, inner_jaxprs
 
@@ -77,13 +76,8 @@ def control_step_cost(loop, reference, settings, block: int, max_ops: int) -> tu
     keys = jax.random.split(jax.random.key(2), block)
     state = jax.vmap(lambda p, k: jaxleg.initial_state(loop, p, p_nom, reference, settings, k))(legs, keys)
     run = lambda st: jaxleg.rollout_legs(loop, legs, p_nom, reference, settings, st, 0, keys=keys, block=block,
-                                         interpret=True)
-    cut = functools.partial(_leg_map.leg_map, max_ops=max_ops)
-    original, _loop.leg_map = _loop.leg_map, cut  # rollout_legs' kernels at this length
-    try:
-        return cost(jax.make_jaxpr(run)(state).jaxpr, block)
-    finally:
-        _loop.leg_map = original
+                                         interpret=True, max_ops=max_ops)
+    return cost(jax.make_jaxpr(run)(state).jaxpr, block)
 
 
 def main(argv=None) -> None:

@@ -9,7 +9,7 @@ from jaxleg import _xla
 # The step's internals: this module is the closed loop's second driver, beside rollout_segment's scan.
 from jaxleg._closed_loop import (Log, LoopConfig, LoopSettings, LoopState, Setup, _laws, _leg, _step_function,
                                  as_setup, make_setup)
-from jaxleg._kernel._leg_map import leg_map
+from jaxleg._kernel._leg_map import KERNEL_OPS, leg_map
 from jaxleg._measurement import known_zero, standard_noise
 from jaxleg._params import LegParams
 from jaxleg._types import Keys
@@ -17,7 +17,7 @@ from jaxleg._types import Keys
 
 def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup, reference, settings: LoopSettings,
                  state: LoopState, k0, *, keys: Keys | None = None, block: int = 128,
-                 interpret: bool = False) -> tuple[LoopState, Log]:
+                 interpret: bool = False, max_ops: int = KERNEL_OPS) -> tuple[LoopState, Log]:
     """``rollout_segment`` for a batch of legs, each control step a few Pallas kernels (``jaxleg.leg_map``).
 
     p_true, state and keys (each leg's measurement-noise key, as ``rollout``'s key;
@@ -29,7 +29,8 @@ def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup
     ``Setup``, as in ``rollout``. Only the "jax" plant; the Monte Carlo's
     ``--kernel pallas``. The noise is drawn outside the kernels, each step's for
     all legs at once, from the same keys as ``rollout``'s: the same draws.
-    ``interpret`` runs the kernel in Pallas' interpreter (CPU tests).
+    ``interpret`` runs the kernel in Pallas' interpreter (CPU tests); ``max_ops``
+    is ``leg_map``'s longest kernel (operations on leg vectors).
     """
     if config.plant != "jax":
         raise ValueError(f"config.plant = {config.plant!r}; expected 'jax' for rollout_legs")
@@ -59,6 +60,6 @@ def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup
     def step(st, k):
         z = jax.vmap(lambda key: standard_noise(key, k + 1, dtype))(keys) if noisy else ()  # () is never read
         return leg_map(one, jnp.full((legs,), k, jnp.int32), p_true, per_leg, st, z, block=block,
-                       interpret=interpret)
+                       interpret=interpret, max_ops=max_ops)
     state, rows = jax.lax.scan(step, state, k0 + jnp.arange(config.n_steps))
     return state, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), rows)

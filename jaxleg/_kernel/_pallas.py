@@ -49,7 +49,7 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
         later.update(v for eqn in work[lo:hi] for v in eqn.invars if not isinstance(v, Literal))
     arrays = dict(zip(jaxpr.invars, in_arrays))
     spec = pl.BlockSpec((block,), lambda i: (i,))
-    for (lo, hi), after in zip(runs, needed_after):
+    for n, ((lo, hi), after) in enumerate(zip(runs, needed_after)):
         eqns = work[lo:hi]
         made = {v for eqn in eqns for v in eqn.outvars}
         ins = list(dict.fromkeys(v for eqn in eqns for v in eqn.invars
@@ -65,7 +65,7 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
         results = pl.pallas_call(
             kernel, grid=(legs // block,), in_specs=[spec] * len(ins), out_specs=[spec] * len(outs),
             out_shape=[jax.ShapeDtypeStruct((legs,), storage(v.aval.dtype)) for v in outs],
-            interpret=interpret, **({"compiler_params": compiler_params} if compiler_params else {}))(
+            name=f"leg_map_{n}", interpret=interpret, **({"compiler_params": compiler_params} if compiler_params else {}))(
                 *[arrays[v] for v in ins])
         arrays.update(zip(outs, results))
     constant_outs = [v for v in jaxpr.outvars if not isinstance(v, Literal) and v in const]
