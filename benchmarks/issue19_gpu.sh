@@ -4,6 +4,8 @@
 #   bash benchmarks/issue19_gpu.sh agree        the compiled kernels against the vmapped loop, leg by leg, 4 096 legs
 #   bash benchmarks/issue19_gpu.sh throughput   throughput.py at 65 536 legs, 10 s (the MuJoCo Warp rows need warp-lang)
 #   bash benchmarks/issue19_gpu.sh mjx          the MJX plants (JAX and Warp implementations) closed loop at 65 536 legs, 1 s
+#   bash benchmarks/issue19_gpu.sh profile      kernel_times.py (JAX's profiler) on four strategies, then Nsight Compute (ncu) on
+#                                               one control step's Pallas kernels: registers, occupancy, throughputs
 #   bash benchmarks/issue19_gpu.sh scaling      throughput.py from 1 024 to 1 048 576 legs in chunks of 65 536, 1 s
 set -o pipefail
 export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1 JAXLEG_CACHE_DIR=/tmp/jaxcache
@@ -41,9 +43,20 @@ mjx)
   python benchmarks/throughput.py --legs 65536 --duration 1 --repeat 1 --peak-flops 6.7e13 \
     --skip jax-default jax-sharded jax-unrolled jax-pallas mjx-open mjwarp-open rollout ${SKIP:-} --out $OUT/mjx.json 2>&1 \
     | grep -v "it/s\]" | tee $OUT/mjx.log ;;
+profile)
+  python benchmarks/kernel_times.py --legs 65536 --steps 50 --only "ideal, com + rls-sqrt" "realistic, com + rls-sqrt" \
+    "realistic, slotine-li + composite" "realistic, inertial + rls-physical" --out $OUT/kernel_times.json 2>&1 \
+    | grep -v "it/s\]" | tee $OUT/kernel_times.log
+  for name in "ideal, com + rls-sqrt" "realistic, inertial + rls-physical"; do
+    file=$OUT/ncu_$(echo "$name" | tr -c 'a-z0-9\n' '_').csv
+    ncu --csv --clock-control none --kernel-name regex:leg_map --launch-count 24 --section LaunchStats \
+      --section Occupancy --section SpeedOfLight --section MemoryWorkloadAnalysis \
+      python benchmarks/kernel_times.py --legs 65536 --steps 1 --only "$name" > $file 2> $OUT/ncu.err
+    python benchmarks/ncu_summary.py $file | tee -a $OUT/ncu_summary.log
+  done ;;
 scaling)
   python benchmarks/throughput.py --legs 1024 4096 16384 65536 262144 1048576 --chunk 65536 --duration 1 --repeat 1 \
     --peak-flops 6.7e13 --skip jax-default jax-sharded jax-unrolled mjx-closed mjx-open mjx-warp-closed rollout ${SKIP:-} \
     --out $OUT/scaling.json 2>&1 | grep -v "it/s\]" | tee $OUT/scaling.log ;;
-*) echo "usage: bash benchmarks/issue19_gpu.sh targets|agree|throughput|mjx|scaling" >&2; exit 2 ;;
+*) echo "usage: bash benchmarks/issue19_gpu.sh targets|agree|throughput|mjx|profile|scaling" >&2; exit 2 ;;
 esac

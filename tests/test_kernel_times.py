@@ -41,3 +41,26 @@ def test_summary_splits_pallas_from_other_kernels_per_control_step():
     assert row["wall_us"] == 20.0 and row["busy_us"] == 5.0
     assert row["pallas_us"] == 3.0 and row["other_us"] == 3.0 and row["launches"] == 0.6
     assert [name for name, _, _ in row["top"]] == ["loop_fusion", "leg_map_0", "leg_map_1"]
+
+
+def test_ncu_summary_reads_each_kernels_metrics_from_the_csv():
+    spec = importlib.util.spec_from_file_location("ncu_summary", BENCHMARKS / "ncu_summary.py")
+    ncu = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ncu)
+    head = ('"ID","Process ID","Process Name","Host Name","Kernel Name","Context","Stream","Block Size","Grid Size",'
+            '"Device","CC","Section Name","Metric Name","Metric Unit","Metric Value"')
+    row = lambda kid, name, section, metric, unit, value: (
+        f'"{kid}","1","python","h","{name}","1","7","(128, 1, 1)","(512, 1, 1)","0","9.0","{section}","{metric}",'
+        f'"{unit}","{value}"')
+    sol = "GPU Speed Of Light Throughput"
+    lines = ["==PROF== Connected to process 1", "program output", head,
+             row(0, "leg_map_0", sol, "Duration", "us", "1,234.5"),
+             row(0, "leg_map_0", sol, "Memory Throughput", "%", "12.5"),
+             row(0, "leg_map_0", "Memory Workload Analysis", "Memory Throughput", "Gbyte/s", "400"),
+             row(0, "leg_map_0", "Launch Statistics", "Registers Per Thread", "register/thread", "255"),
+             row(1, "leg_map_1", "Occupancy", "Achieved Occupancy", "%", "11.9"),
+             row(1, "leg_map_1", "Occupancy", "Waves Per SM", "", "1.9")]
+    kernels = ncu.read(lines)
+    assert kernels == {(0, "leg_map_0"): {"duration": ("1234.5", "us"), "mem_pct": ("12.5", "%"),
+                                          "regs": ("255", "register/thread")},
+                       (1, "leg_map_1"): {"occ": ("11.9", "%")}}
