@@ -22,11 +22,11 @@ at constant indices are supported: enough for the closed loop's step (see
 ``_interpreter._OPS``). Anything else raises NotImplementedError naming the primitive.
 
 The package, in the order a call goes through it:
-  _leg_map     leg_map: trace one leg, pack the legs' arrays into rows, run, unpack
+  _leg_map     leg_map and row_map: trace one leg, pack the legs' arrays into rows, run, unpack
   _interpreter the jaxpr evaluated on object arrays of leg vectors (the flat program)
   _partition   where that program is cut into kernels
   _pallas      the chain of Pallas kernels
-  _loop        rollout_legs: the closed loop, each control step one leg_map call
+  _loop        rollout_legs: the closed loop, each control step one row_map call on rows it carries
   _compat      the only module touching JAX internals (jaxpr classes, loop and call
                parameters), with TESTED_JAX, the releases it was checked on
 Outside TESTED_JAX, ``fallback_reason`` tells a caller (the Monte Carlo) why the kernels

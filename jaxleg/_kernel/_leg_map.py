@@ -16,16 +16,83 @@ BACKENDS = ("pallas", "xla")
 KERNEL_OPS = 1000  # leg_map's default max_ops
 
 
-def _pack(leaves, legs):
-    """Leaves (legs, ...) -> {storage dtype: (rows, legs)} and, per leaf, (storage dtype, first row, shape, dtype)."""
-    groups, where = {}, []
-    for x in leaves:
-        key = storage(x.dtype)
-        rows = x.reshape(legs, -1).astype(key).T
-        start = sum(g.shape[0] for g in groups.get(key, []))
-        groups.setdefault(key, []).append(rows)
-        where.append((key, start, x.shape[1:], x.dtype))
-    return {k: jnp.concatenate(v) for k, v in groups.items()}, where
+def rows_of(tree) -> list:
+    """A pytree's leaves (legs, ...) as (legs,) rows in their storage dtype: leaf by leaf, each in C order."""
+    rows = []
+    for x in jax.tree.leaves(tree):
+        rows.extend(x.reshape(x.shape[0], -1).astype(storage(x.dtype)).T)
+    return rows
+
+
+def tree_of(rows: list, shapes, batch: tuple):
+    """rows_of's inverse: rows of shape batch (legs, or steps x legs) and shapes, a pytree of one leg's
+    ShapeDtypeStructs, give that pytree with leaves batch + shape."""
+    leaves, treedef = jax.tree.flatten(shapes)
+    out, at = [], 0
+    for aval in leaves:
+        size = math.prod(aval.shape)
+        part = jnp.stack(rows[at:at + size], axis=-1) if size else jnp.zeros(batch + (0,), aval.dtype)
+        out.append(part.reshape(batch + aval.shape).astype(aval.dtype))
+        at += size
+    return jax.tree.unflatten(treedef, out)
+
+
+def one_leg(tree):
+    """The ShapeDtypeStructs of one leg of a pytree whose leaves lead with the legs axis."""
+    return jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape[1:], x.dtype), tree)
+
+
+def row_map(fn: Callable, *shapes, backend: str = "pallas", block: int = 128, interpret: bool = False,
+            compiler_params=None, max_ops: int = KERNEL_OPS) -> tuple[Callable, object]:
+    """``leg_map`` on rows: (run, out_shapes), run(rows) taking and returning ``rows_of``'s (legs,) rows.
+
+    shapes are one leg's arguments as pytrees of ShapeDtypeStructs; out_shapes is one
+    leg's result, as ``tree_of`` wants it. A loop over legs' state (``rollout_legs``)
+    carries the rows from call to call, so it packs and unpacks its arrays only once.
+    The arguments as in ``leg_map``.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"backend = {backend!r}; expected one of {BACKENDS}")
+    if isinstance(max_ops, bool) or not isinstance(max_ops, int) or max_ops < 1:
+        raise ValueError(f"max_ops = {max_ops!r}; expected a positive integer")
+    leaves, treedef = jax.tree.flatten(shapes)
+    closed, out_shape = jax.make_jaxpr(lambda *flat: fn(*jax.tree.unflatten(treedef, flat)),
+                                       return_shape=True)(*leaves)
+    out_leaves = jax.tree.leaves(out_shape)
+    consts = [const_array(c) for c in closed.consts]
+
+    def program(width, load):
+        """The jaxpr on leg vectors of size width, load(n) reading input row n; the output rows."""
+        ev, ins, at = Evaluator(width), [], 0
+        for aval in leaves:
+            arr = np.empty(aval.shape, object)
+            for idx in np.ndindex(aval.shape):
+                row = load(at)
+                arr[idx] = row != 0 if aval.dtype == np.bool_ else row
+                at += 1
+            ins.append(arr)
+        outs = ev.run(closed.jaxpr, consts, ins)
+        return [ev.vector(x, aval.dtype).astype(storage(aval.dtype)) for arr, aval in zip(outs, out_leaves)
+                for x in arr.flat]
+
+    in_types = [storage(aval.dtype) for aval in leaves for _ in range(math.prod(aval.shape))]
+    flat = None
+    if backend == "pallas":
+        flat = jax.make_jaxpr(lambda *rows: program(block, rows.__getitem__))(
+            *[jax.ShapeDtypeStruct((block,), t) for t in in_types])
+
+    def run(rows: list) -> list:
+        legs = rows[0].shape[0]
+        if len(rows) != len(in_types) or any(r.shape != (legs,) for r in rows):
+            raise ValueError(f"rows: expected {len(in_types)} rows of the same shape (legs,); got "
+                             f"{len(rows)} of shapes {sorted({r.shape for r in rows})}")
+        if backend == "xla":
+            return program(legs, rows.__getitem__)
+        if legs % block:
+            raise ValueError(f"legs = {legs}; expected a multiple of block = {block} for backend 'pallas'")
+        return pallas_program(flat, list(rows), block, interpret, compiler_params, max_ops)
+
+    return run, out_shape
 
 
 def leg_map(fn: Callable, *args, backend: str = "pallas", block: int = 128, interpret: bool = False,
@@ -47,71 +114,11 @@ def leg_map(fn: Callable, *args, backend: str = "pallas", block: int = 128, inte
 
     Returns the pytree fn returns, with the legs leading.
     """
-    if backend not in BACKENDS:
-        raise ValueError(f"backend = {backend!r}; expected one of {BACKENDS}")
-    if isinstance(max_ops, bool) or not isinstance(max_ops, int) or max_ops < 1:
-        raise ValueError(f"max_ops = {max_ops!r}; expected a positive integer")
-    leaves, treedef = jax.tree.flatten(args)
+    leaves = jax.tree.leaves(args)
     legs = leaves[0].shape[0]
     if any(x.shape[:1] != (legs,) for x in leaves):
         raise ValueError(f"args: every leaf must lead with the legs axis ({legs}); got "
                          f"{sorted({x.shape for x in leaves})}")
-    one = [jax.ShapeDtypeStruct(x.shape[1:], x.dtype) for x in leaves]
-    closed, out_shape = jax.make_jaxpr(lambda *flat: fn(*jax.tree.unflatten(treedef, flat)), return_shape=True)(*one)
-    out_leaves, out_tree = jax.tree.flatten(out_shape)
-    consts = [const_array(c) for c in closed.consts]
-
-    def program(width, load):
-        """Run the jaxpr on leg vectors of size width; load(key, row) reads an input row."""
-        ev = Evaluator(width)
-        ins = []
-        for key, start, shape, dtype in where_in:
-            arr = np.empty(shape, object)
-            for n, idx in enumerate(np.ndindex(shape)):
-                row = load(key, start + n)
-                arr[idx] = row != 0 if dtype == np.bool_ else row
-            ins.append(arr)
-        outs = ev.run(closed.jaxpr, consts, ins)
-        rows = {}
-        for arr, aval in zip(outs, out_leaves):
-            key = storage(aval.dtype)
-            rows.setdefault(key, []).extend(ev.vector(x, aval.dtype).astype(key) for x in arr.flat)
-        return rows
-
-    packed, where_in = _pack(leaves, legs)
-    out_keys = []
-    for aval in out_leaves:
-        if storage(aval.dtype) not in out_keys:
-            out_keys.append(storage(aval.dtype))
-    out_rows = {k: sum(math.prod(a.shape) for a in out_leaves if storage(a.dtype) == k) for k in out_keys}
-    in_keys = list(packed)
-
-    if backend == "xla":
-        results = program(legs, lambda key, row: packed[key][row])
-        result = {k: jnp.stack(results[k]) for k in out_keys}
-    else:
-        if legs % block:
-            raise ValueError(f"legs = {legs}; expected a multiple of block = {block} for backend 'pallas'")
-        # One 1-D operand per row: every load and store is a contiguous run of block legs.
-        in_rows = [(k, r) for k in in_keys for r in range(packed[k].shape[0])]
-        index = {kr: n for n, kr in enumerate(in_rows)}
-
-        def rows_program(*rows):
-            results = program(block, lambda key, row: rows[index[(key, row)]])
-            return [value for key in out_keys for value in results[key]]
-
-        flat = jax.make_jaxpr(rows_program)(*[jax.ShapeDtypeStruct((block,), k) for k, _ in in_rows])
-        flat_out = pallas_program(flat, [packed[k][r] for k, r in in_rows], block, interpret, compiler_params,
-                                   max_ops)
-        result, at = {}, 0
-        for k in out_keys:
-            result[k] = jnp.stack(flat_out[at:at + out_rows[k]])
-            at += out_rows[k]
-
-    outs, at = [], {k: 0 for k in out_keys}
-    for aval in out_leaves:
-        key, size = storage(aval.dtype), math.prod(aval.shape)
-        rows = result[key][at[key]:at[key] + size]
-        at[key] += size
-        outs.append(rows.T.reshape((legs,) + aval.shape).astype(aval.dtype))
-    return jax.tree.unflatten(out_tree, outs)
+    run, out_shape = row_map(fn, *one_leg(args), backend=backend, block=block, interpret=interpret,
+                             compiler_params=compiler_params, max_ops=max_ops)
+    return tree_of(run(rows_of(args)), out_shape, (legs,))

@@ -1,4 +1,4 @@
-"""The closed loop driven by kernels: each control step of a batch of legs one ``leg_map`` call."""
+"""The closed loop driven by kernels: each control step of a batch of legs one ``row_map`` call."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from jaxleg import _xla
 # The step's internals: this module is the closed loop's second driver, beside rollout_segment's scan.
 from jaxleg._closed_loop import (Log, LoopConfig, LoopSettings, LoopState, Setup, _laws, _leg, _step_function,
                                  as_setup, make_setup)
-from jaxleg._kernel._leg_map import KERNEL_OPS, leg_map
+from jaxleg._kernel._leg_map import KERNEL_OPS, one_leg, row_map, rows_of, tree_of
 from jaxleg._measurement import known_zero, standard_noise
 from jaxleg._params import LegParams
 from jaxleg._types import Keys
@@ -19,6 +19,9 @@ def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup
                  state: LoopState, k0, *, keys: Keys | None = None, block: int = 128,
                  interpret: bool = False, max_ops: int = KERNEL_OPS) -> tuple[LoopState, Log]:
     """``rollout_segment`` for a batch of legs, each control step a few Pallas kernels (``jaxleg.leg_map``).
+
+    The loop carries the state in the kernels' layout, a (legs,) row per element
+    (``_leg_map.row_map``), so only the noise is made between two steps' kernels.
 
     p_true, state and keys (each leg's measurement-noise key, as ``rollout``'s key;
     needed only with noise) lead with the legs axis (a multiple of block, or fewer
@@ -56,10 +59,16 @@ def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup
         return st, row._replace(t=(), qd=(), qdd=(), tau=(), trace_p=(), pred_error=())
 
     legs = p_true.mass.shape[0]
+    noise = lambda k: jax.vmap(lambda key: standard_noise(key, k + 1, dtype))(keys)
+    z_shape = one_leg(jax.eval_shape(noise, 0)) if noisy else ()  # () is never read
+    run, (state_shape, row_shape) = row_map(one, jax.ShapeDtypeStruct((), jnp.int32), one_leg(p_true),
+                                            one_leg(per_leg), one_leg(state), z_shape, block=block,
+                                            interpret=interpret, max_ops=max_ops)
+    fixed, state_rows = rows_of((p_true, per_leg)), rows_of(state)
 
-    def step(st, k):
-        z = jax.vmap(lambda key: standard_noise(key, k + 1, dtype))(keys) if noisy else ()  # () is never read
-        return leg_map(one, jnp.full((legs,), k, jnp.int32), p_true, per_leg, st, z, block=block,
-                       interpret=interpret, max_ops=max_ops)
-    state, rows = jax.lax.scan(step, state, k0 + jnp.arange(config.n_steps))
-    return state, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), rows)
+    def step(rows, k):  # the state stays in the kernels' layout, a (legs,) row per element, from step to step
+        out = run([jnp.full((legs,), k, jnp.int32)] + fixed + rows + (rows_of(noise(k)) if noisy else []))
+        return out[:len(rows)], out[len(rows):]
+    state_rows, log_rows = jax.lax.scan(step, state_rows, k0 + jnp.arange(config.n_steps))
+    rows = tree_of(log_rows, row_shape, (config.n_steps, legs))
+    return tree_of(state_rows, state_shape, (legs,)), jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), rows)
