@@ -37,6 +37,21 @@ def _mixed_args(legs, dtype):
             jax.random.normal(jax.random.fold_in(key, 1), (legs, 3), dtype), jnp.arange(legs, dtype=jnp.int32))
 
 
+def test_rows_of_and_tree_of_invert_each_other_with_bools_empty_leaves_and_a_steps_axis():
+    from jaxleg._kernel._leg_map import one_leg, rows_of, tree_of
+    tree = {"m": jnp.arange(24.0).reshape(4, 2, 3), "flag": jnp.array([True, False, True, True]),
+            "none": jnp.zeros((4, 0)), "k": jnp.arange(4, dtype=jnp.int32)}
+    rows = rows_of(tree)
+    assert len(rows) == 6 + 1 + 0 + 1 and all(r.shape == (4,) for r in rows)
+    assert rows[0].dtype == jnp.int32  # leaves in the pytree's order (flag, k, m, none); a bool as int32
+    np.testing.assert_array_equal(rows[3], tree["m"][:, 0, 1])  # C order within a leaf
+    back = tree_of(rows, one_leg(tree), (4,))
+    _assert_trees_close(back, tree, rtol=0)
+    stacked = tree_of([jnp.stack([r, r]) for r in rows], one_leg(tree), (2, 4))  # as a scan stacks them
+    assert stacked["m"].shape == (2, 4, 2, 3) and stacked["none"].shape == (2, 4, 0)
+    np.testing.assert_array_equal(stacked["flag"][1], tree["flag"])
+
+
 @pytest.mark.parametrize("backend", ["xla", "pallas"])
 def test_leg_map_equals_vmap_on_every_primitive_the_leg_uses(backend):
     args = _mixed_args(8, jnp.float64)
