@@ -25,6 +25,8 @@ from jaxleg import _study
 from jaxleg._defaults import PALLAS_BLOCK
 from jaxleg._kernel import _leg_map
 
+from jaxleg._kernel._compat import Literal
+
 from _common import OP_WEIGHTS, inner_jaxprs
 
 MOVES = {"broadcast_in_dim", "reshape", "squeeze", "convert_element_type", "copy", "copy_p", "get", "swap", "load",
@@ -53,6 +55,34 @@ def cost(jaxpr, block: int, in_kernel: bool = False) -> tuple[int, int, float]:
     return kernels, ops, moved
 
 
+def most_live(jaxpr) -> int:
+    """The most values live at once in jaxpr, in its order (a loop adds its body's most): a kernel's
+    register demand, a value of a leg a register of its thread (Triton may reorder; ptxas spills past 255)."""
+    last = {}
+    for n, eqn in enumerate(jaxpr.eqns):
+        last.update((v, n) for v in eqn.invars if not isinstance(v, Literal))
+    last.update((v, len(jaxpr.eqns)) for v in jaxpr.outvars if not isinstance(v, Literal))
+    live = {v for v in jaxpr.invars if v in last}
+    most = len(live)
+    for n, eqn in enumerate(jaxpr.eqns):
+        most = max(most, len(live) + max((most_live(j) for j in inner_jaxprs(eqn)), default=0))
+        live = {v for v in live | set(eqn.outvars) if last.get(v, -1) > n}
+        most = max(most, len(live))
+    return most
+
+
+def kernel_live(jaxpr) -> list[int]:
+    """most_live of each Pallas kernel in jaxpr, in launch order (a loop's kernels once)."""
+    out = []
+    for eqn in jaxpr.eqns:
+        if eqn.primitive.name == "pallas_call":
+            out.append(most_live(inner_jaxprs(eqn)[0]))
+        else:
+            for inner in inner_jaxprs(eqn):
+                out.extend(kernel_live(inner))
+    return out
+
+
 def strategies() -> dict:
     """{name: (LoopConfig, reference, LoopSettings)}: the ideal scenario and the study's strategy cells."""
     setup = _study.StudySetup(jaxleg.LegParams.default(), legs=1, duration=0.01, tuned=None)
@@ -68,8 +98,9 @@ def strategies() -> dict:
     return out
 
 
-def control_step_cost(loop, reference, settings, block: int, max_ops: int) -> tuple[int, int, float]:
-    """cost() of one control step of rollout_legs on block legs, its kernels at most max_ops long."""
+def control_step_cost(loop, reference, settings, block: int, max_ops: int) -> tuple[int, int, float, list[int]]:
+    """cost() of one control step of rollout_legs on block legs, its kernels at most max_ops long, and
+    each kernel's most_live."""
     loop = loop._replace(n_steps=1)
     p_nom = jaxleg.LegParams.default()
     legs = jaxleg.perturb(jax.random.key(1), p_nom, block)
@@ -77,7 +108,8 @@ def control_step_cost(loop, reference, settings, block: int, max_ops: int) -> tu
     state = jax.vmap(lambda p, k: jaxleg.initial_state(loop, p, p_nom, reference, settings, k))(legs, keys)
     run = lambda st: jaxleg.rollout_legs(loop, legs, p_nom, reference, settings, st, 0, keys=keys, block=block,
                                          interpret=True, max_ops=max_ops)
-    return cost(jax.make_jaxpr(run)(state).jaxpr, block)
+    jaxpr = jax.make_jaxpr(run)(state).jaxpr
+    return (*cost(jaxpr, block), kernel_live(jaxpr))
 
 
 def main(argv=None) -> None:
@@ -93,17 +125,18 @@ def main(argv=None) -> None:
     print(f"jax {jax.__version__}, float32 unless x64 is on ({jnp.zeros(()).dtype}); limits at {args.peak_flops:.3g} "
           f"FLOP/s and {args.bandwidth:.3g} B/s; {substeps} plant steps a control step")
     print("| strategy | max_ops | kernels a control step | operations a leg plant step | bytes a leg plant step "
-          "| compute limit | memory limit | trace s |\n|---|---|---|---|---|---|---|---|")
+          "| compute limit | memory limit | trace s | most live values in a kernel |\n|---|---|---|---|---|---|---|---|---|")
     for name, (loop, reference, settings) in strategies().items():
         if args.only and name not in args.only:
             continue
         for max_ops in args.max_ops:
             start = time.perf_counter()
-            kernels, ops, moved = control_step_cost(loop, reference, settings, PALLAS_BLOCK, max_ops)
+            kernels, ops, moved, live = control_step_cost(loop, reference, settings, PALLAS_BLOCK, max_ops)
             ops_step, bytes_step = ops / substeps, moved / substeps
             print(f"| {name} | {max_ops} | {kernels} | {ops_step:.0f} | {bytes_step:.0f} | "
                   f"{args.peak_flops / ops_step:.3g} | {args.bandwidth / bytes_step:.3g} | "
-                  f"{time.perf_counter() - start:.1f} |", flush=True)
+                  f"{time.perf_counter() - start:.1f} | {max(live)} ({sum(x > 255 for x in live)} of {len(live)} "
+                  "over 255) |", flush=True)
 
 
 if __name__ == "__main__":
