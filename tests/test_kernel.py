@@ -190,6 +190,10 @@ def test_the_papers_strategy_runs_as_six_kernels_a_control_step():
     jaxpr = jax.make_jaxpr(lambda st: jaxleg.rollout_legs(config, legs, p_nom, ref, settings, st, 0, block=2,
                                                           interpret=True))(state).jaxpr
     assert _pallas_calls(jaxpr) == 6
+    # the loop carries the kernels' rows: between two steps' kernels only the step index is made (CHANGELOG)
+    body = next(e for e in jaxpr.eqns if e.primitive.name == "scan").params["jaxpr"].jaxpr
+    glue = [e.primitive.name for e in body.eqns if e.primitive.name != "pallas_call"]
+    assert set(glue) <= {"convert_element_type", "broadcast_in_dim"} and len(glue) <= 2, glue
 
 
 # the strategies beside the realistic scenario's: (LoopConfig fields, LoopSettings fields)
