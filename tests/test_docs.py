@@ -209,5 +209,9 @@ def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
         grouped = lambda x: f"{int(x):,}".replace(",", " ")
         figure = lambda x: _short(float(x), ".3g")
         memory_cell = f"**{figure(memory)}**" if "rls-physical" in name else figure(memory)
-        assert (f"| {name} | {kernels} | {grouped(ops)} | {grouped(moved)} | {figure(compute)} | {memory_cell} |"
-                in text), cells
+        row = next(line for line in text.splitlines() if line.strip().startswith(f"| {name} |"))
+        assert row.strip().startswith(f"| {name} | {kernels} | {grouped(ops)} | {grouped(moved)} | "
+                                      f"{figure(compute)} | {memory_cell} |"), cells
+        most, over, of = (int(x) for x in re.match(r"(\d+) \((\d+) of (\d+) over 255\)", cells[8]).groups())
+        assert row.strip().endswith(f"| {grouped(most)} ({over} of {of}{' kernels over 255' if 'ideal' in name else ''}) |")
+        assert f"the most {grouped(most)}" in text and f"{over} of its {of}" in text
