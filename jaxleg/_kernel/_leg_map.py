@@ -77,7 +77,7 @@ def row_map(fn: Callable, *shapes, backend: str = "pallas", block: int = 128, in
 
     in_types = [storage(aval.dtype) for aval in leaves for _ in range(math.prod(aval.shape))]
     flat = None
-    if backend == "pallas":
+    if backend == "pallas":  # one 1-D operand a row: every load and store is a contiguous run of block legs
         flat = jax.make_jaxpr(lambda *rows: program(block, rows.__getitem__))(
             *[jax.ShapeDtypeStruct((block,), t) for t in in_types])
 

@@ -65,8 +65,8 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
         results = pl.pallas_call(
             kernel, grid=(legs // block,), in_specs=[spec] * len(ins), out_specs=[spec] * len(outs),
             out_shape=[jax.ShapeDtypeStruct((legs,), storage(v.aval.dtype)) for v in outs],
-            name=f"leg_map_{n}", interpret=interpret, **({"compiler_params": compiler_params} if compiler_params else {}))(
-                *[arrays[v] for v in ins])
+            name=f"leg_map_{n}", interpret=interpret,
+            **({"compiler_params": compiler_params} if compiler_params else {}))(*[arrays[v] for v in ins])
         arrays.update(zip(outs, results))
     constant_outs = [v for v in jaxpr.outvars if not isinstance(v, Literal) and v in const]
     arrays.update(zip(constant_outs, [jnp.tile(x, legs // block) for x in as_fun([], [], constant_outs)()]))
