@@ -8,9 +8,9 @@ cells), ``jaxleg.rollout_legs`` runs --steps control steps on --legs legs, compi
 before a second run is traced with ``jax.profiler``. The trace's device events (CUDA kernels and
 copies, on the GPU's streams) give per control step: the wall time, the time the GPU was busy
 (the union of its events), the Pallas kernels' time, XLA's other kernels' time (the glue between
-the Pallas calls: noise, packing, the scan), the launches, and the longest kernels by name (the Pallas kernels are
-``leg_map_<n>``, the n-th of a control step). A
-wall time well above the busy time means the loop waits on launches, not on arithmetic or memory.
+the Pallas calls: the noise's draws, the scan), the launches, and the longest kernels by name (the
+Pallas kernels are ``leg_map_<n>``, the n-th of a control step). A wall time well above the busy
+time means the loop waits on launches, not on arithmetic or memory.
 No NVIDIA profiler is needed (Nsight Systems is not on the device machines).
 """
 
