@@ -193,7 +193,8 @@ def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
     import sys
 
     import jax
-    names = ["ideal, com + rls-sqrt", "realistic, inertial + rls-physical"]
+    names = ["ideal, com + rls-sqrt", "realistic, inertial + rls-physical", "realistic, com + rls-sqrt",
+             "realistic, slotine-li + composite"]
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "kernel_cost.py"), "--only", *names],
                          capture_output=True, text=True, timeout=600, check=True).stdout
     rows = {cells[0]: cells for cells in ([c.strip() for c in line.strip("|").split("|")]
@@ -214,4 +215,45 @@ def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
                                       f"{figure(compute)} | {memory_cell} |"), cells
         most, over, of = (int(x) for x in re.match(r"(\d+) \((\d+) of (\d+) over 255\)", cells[8]).groups())
         assert row.strip().endswith(f"| {grouped(most)} ({over} of {of}{' kernels over 255' if 'ideal' in name else ''}) |")
-        assert f"the most {grouped(most)}" in text and f"{over} of its {of}" in text
+        if name in names[:2]:
+            assert f"the most {grouped(most)}" in text and f"{over} of its {of}" in text
+    _assert_the_kernel_cost_reading(rows, text)
+
+
+def _assert_the_kernel_cost_reading(rows: dict, text: str):
+    """The prose below the kernel-cost table, from kernel_cost.py's rows and the table's measured column."""
+    flat = " ".join(text.split())
+    table = {line.strip().strip("|").split("|")[0].strip(): [c.strip() for c in line.strip().strip("|").split("|")]
+             for line in text.splitlines() if line.strip().startswith("| ") and line.strip().strip("|").split("|")[0]
+             .strip() in rows}
+    measured = {name: float(cells[6]) for name, cells in table.items()}
+    ops, moved, compute, memory = ({n: float(c[i]) for n, c in rows.items()} for i in (3, 4, 5, 6))
+    physical, paper = "realistic, inertial + rls-physical", "realistic, com + rls-sqrt"
+    assert (f"rls-physical has only {ops[physical] / ops[paper]:.2g}x the paper's arithmetic but "
+            f"{moved[physical] / moved[paper]:.0f}x its memory traffic") in flat
+    assert f"live across each of its {int(rows[physical][2]) - 1} cuts" in flat
+    ratio = measured[physical] / memory[physical]
+    assert f"It ran at {100 * ratio:.0f} % of that memory limit" in flat and measured[physical] < 1e9
+    assert 0.2 < ratio < 0.3 and "measured speed is a quarter of its HBM limit" in flat
+    one_chunk = float(re.search(r"\| realistic, one chunk \|[^\n]*?\| \*\*(\S+)\*\* \|", text).group(1))
+    shares = [measured[n] / compute[n] for n in rows if n != physical] + [one_chunk / compute[paper]]
+    assert (f"ran at {100 * min(shares):.0f} to {100 * max(shares):.0f} % of their compute limit "
+            f"({_short(one_chunk, '.2g')} in one chunk: {100 * one_chunk / compute[paper]:.0f} %)") in flat
+
+
+@pytest.mark.slow  # four traces of rls-physical, about 90 s
+def test_the_longer_kernels_claim_is_what_kernel_cost_prints():
+    import subprocess
+    import sys
+
+    import jax
+    if jax.__version__ != "0.10.2":
+        pytest.skip("the counts are jax 0.10.2's")
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "kernel_cost.py"), "--only",
+                          "realistic, inertial + rls-physical", "--max-ops", "2000", "4000", "8000"],
+                         capture_output=True, text=True, timeout=900, check=True).stdout
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in out.splitlines() if line.startswith("| real")]
+    (k2, m2), (k4, m4), (k8, m8) = ((cells[2], _short(float(cells[6]), ".3g")) for cells in rows)
+    flat = " ".join((ROOT / "benchmarks" / "README.md").read_text().split())
+    assert (f"2 000 operations a kernel give {k2} kernels and a memory limit of {m2}, 4 000 give {k4} and {m4}, "
+            f"8 000 give {k8} and {m8}") in flat
