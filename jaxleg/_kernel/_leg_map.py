@@ -106,7 +106,7 @@ def leg_map(fn: Callable, *args, backend: str = "pallas", block: int = 128, inte
         "xla" (the same elementwise program left to XLA).
       block: legs per Pallas program instance.
       interpret: run the Pallas kernels in interpret mode (CPU tests).
-      compiler_params: passed to ``pallas_call`` (e.g. Triton's num_warps).
+      compiler_params: passed to ``pallas_call``; default Triton's (``pallas.triton.CompilerParams()``).
       max_ops: most operations on leg vectors per Pallas kernel. A longer
         program runs as a chain of kernels that pass the values live across
         each cut through memory: Triton's compile time grows faster than the

@@ -23,6 +23,9 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
     on no input are recomputed in each kernel that uses them instead.
     """
     from jax.experimental import pallas as pl
+    from jax.experimental.pallas import triton as pltriton
+    if compiler_params is None and not interpret:  # Triton by name: JAX's default GPU lowering may be Mosaic GPU
+        compiler_params = pltriton.CompilerParams()
     jaxpr, legs = flat.jaxpr, in_arrays[0].shape[0]
     if any(np.ndim(c) for c in flat.consts):
         raise NotImplementedError("leg_map: the kernel's program captured an array constant")
@@ -65,8 +68,7 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
         results = pl.pallas_call(
             kernel, grid=(legs // block,), in_specs=[spec] * len(ins), out_specs=[spec] * len(outs),
             out_shape=[jax.ShapeDtypeStruct((legs,), storage(v.aval.dtype)) for v in outs],
-            name=f"leg_map_{n}", interpret=interpret,
-            **({"compiler_params": compiler_params} if compiler_params else {}))(*[arrays[v] for v in ins])
+            name=f"leg_map_{n}", interpret=interpret, compiler_params=compiler_params)(*[arrays[v] for v in ins])
         arrays.update(zip(outs, results))
     constant_outs = [v for v in jaxpr.outvars if not isinstance(v, Literal) and v in const]
     arrays.update(zip(constant_outs, [jnp.tile(x, legs // block) for x in as_fun([], [], constant_outs)()]))
