@@ -134,6 +134,16 @@ def test_cuts_keep_runs_within_max_ops_and_cut_where_fewest_values_are_live():
     assert _kernel._partition.cuts(loop.eqns, loop.outvars, set(), max_ops=5) == list(range(len(loop.eqns) + 1))
 
 
+def test_the_kernels_lower_to_triton_where_jaxs_default_would_be_mosaic_gpu():
+    """Lowered for CUDA on this CPU with JAX's Mosaic GPU switch on (jax 0.10's default): still Triton's kernels."""
+    from jax._src import config
+    x = jnp.ones((8,))
+    with config.jax_pallas_use_mosaic_gpu(True):
+        text = jax.jit(lambda x: _kernel.leg_map(jnp.sin, x, block=4)).trace(x).lower(
+            lowering_platforms=("cuda",)).as_text()
+    assert text.count("xla.gpu.triton") == 1
+
+
 def test_leg_map_refuses_what_it_cannot_evaluate():
     x = jnp.ones((4, 3))
     with pytest.raises(NotImplementedError, match="cumsum"):
@@ -206,12 +216,10 @@ STRATEGIES = {"filtered": (dict(accel="filtered"), dict(q_noise=1e-4, qd_noise=1
               "gradient": (dict(estimator="gradient"), dict(p0=1.0, q_noise=1e-4))}
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("strategy", list(STRATEGIES))
-def test_rollout_legs_in_the_interpreter_equals_the_vmapped_segment(strategy):
-    """Each strategy's kernels against ``rollout_segment`` vmapped over the same 2 legs and keys, 10 steps."""
-    loop, fields = STRATEGIES[strategy]
-    config = jaxleg.LoopConfig(n_steps=10, **loop)
+def _assert_kernels_equal_the_vmapped_segment(loop: dict, fields: dict, n_steps: int, backend: str = "pallas",
+                                              eager: bool = False):
+    """rollout_legs against ``rollout_segment`` vmapped over the same 2 legs and keys; eager evaluates op by op."""
+    config = jaxleg.LoopConfig(n_steps=n_steps, **loop)
     settings = jaxleg.LoopSettings.default(**{"p0": 1e6, **fields})
     p_nom, ref = jaxleg.LegParams.default(), jaxleg.default_multisine()
     legs = jaxleg.perturb(jax.random.key(1), p_nom, 2)
@@ -219,12 +227,41 @@ def test_rollout_legs_in_the_interpreter_equals_the_vmapped_segment(strategy):
     state = jax.vmap(lambda p, key: jaxleg.initial_state(config, p, p_nom, ref, settings, key))(legs, keys)
     want_state, want = jax.vmap(lambda p, key, st: jaxleg.rollout_segment(config, p, p_nom, ref, settings, key, st, 0)
                                 )(legs, keys, state)
-    got_state, got = jaxleg.rollout_legs(config, legs, p_nom, ref, settings, state, 0, keys=keys, block=2,
-                                         interpret=True)
+    setup = jaxleg.make_setup(config, p_nom)  # made before: jax.disable_jit cannot run rollout_legs' compiled one
+    with jax.disable_jit(eager):
+        got_state, got = jaxleg.rollout_legs(config, legs, setup, ref, settings, state, 0, keys=keys, block=2,
+                                             interpret=True, backend=backend)
     _assert_trees_close(got_state, want_state, rtol=1e-9, atol=1e-12)
     for field in ("q", "q_ref", "theta_hat", "rel_error", "physical", "diverged"):
         np.testing.assert_allclose(getattr(got, field), getattr(want, field), rtol=1e-9, atol=1e-12, err_msg=field)
     assert not np.any(want.diverged) and np.abs(np.asarray(want.theta_hat[:, -1] - want.theta_hat[:, 0])).min() > 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("strategy", list(STRATEGIES))
+def test_rollout_legs_in_the_interpreter_equals_the_vmapped_segment(strategy):
+    """Each strategy's kernels against the vmapped loop, 10 steps."""
+    _assert_kernels_equal_the_vmapped_segment(*STRATEGIES[strategy], n_steps=10)
+
+
+# Two strategies whose control step XLA's CPU compiler cannot compile within this 24 GB machine (rls-physical's
+# kernels hold 19 856 equations; compiled, in Pallas' interpreter or not, it passed 20 GB): evaluated op by op.
+EAGER = {"rls-physical": (dict(params="inertial", estimator="rls-physical", accel="difference"),
+                          dict(q_noise=1e-4, qd_noise=1e-3)),
+         "friction-columns": (dict(friction_columns=True), dict(q_noise=1e-4))}
+
+
+@pytest.mark.parametrize("strategy", list(EAGER))
+def test_the_largest_programs_op_by_op_equal_the_vmapped_segment(strategy):
+    """The kernels' element-by-element program (leg_map's "xla" backend), 2 steps."""
+    _assert_kernels_equal_the_vmapped_segment(*EAGER[strategy], n_steps=2, backend="xla", eager=True)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("strategy", list(EAGER))
+def test_the_largest_programs_in_the_interpreter_op_by_op_equal_the_vmapped_segment(strategy):
+    """The same in Pallas' interpreter, cut into kernels: 2 steps."""
+    _assert_kernels_equal_the_vmapped_segment(*EAGER[strategy], n_steps=2, eager=True)
 
 
 def _noisy_batch():

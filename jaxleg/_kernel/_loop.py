@@ -17,7 +17,7 @@ from jaxleg._types import Keys
 
 def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup, reference, settings: LoopSettings,
                  state: LoopState, k0, *, keys: Keys | None = None, block: int = 128,
-                 interpret: bool = False, max_ops: int = KERNEL_OPS) -> tuple[LoopState, Log]:
+                 interpret: bool = False, max_ops: int = KERNEL_OPS, backend: str = "pallas") -> tuple[LoopState, Log]:
     """``rollout_segment`` for a batch of legs, each control step a few Pallas kernels (``jaxleg.leg_map``).
 
     The loop carries the state in the kernels' layout, a (legs,) row per element
@@ -33,7 +33,8 @@ def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup
     ``--kernel pallas``. The noise is drawn outside the kernels, each step's for
     all legs at once, from the same keys as ``rollout``'s: the same draws.
     ``interpret`` runs the kernel in Pallas' interpreter (CPU tests); ``max_ops``
-    is ``leg_map``'s longest kernel (operations on leg vectors).
+    is ``leg_map``'s longest kernel (operations on leg vectors); ``backend="xla"``
+    runs the same element-by-element program without Pallas (``leg_map``'s).
     """
     if config.plant != "jax":
         raise ValueError(f"config.plant = {config.plant!r}; expected 'jax' for rollout_legs")
@@ -63,7 +64,7 @@ def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup
     z_shape = one_leg(jax.eval_shape(noise, 0)) if noisy else ()  # () is never read
     run, (state_shape, row_shape) = row_map(one, jax.ShapeDtypeStruct((), jnp.int32), one_leg(p_true),
                                             one_leg(per_leg), one_leg(state), z_shape, block=block,
-                                            interpret=interpret, max_ops=max_ops)
+                                            interpret=interpret, max_ops=max_ops, backend=backend)
     fixed, state_rows = rows_of((p_true, per_leg)), rows_of(state)
 
     def step(rows, k):  # the state stays in the kernels' layout, a (legs,) row per element, from step to step
