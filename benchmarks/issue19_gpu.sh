@@ -4,7 +4,8 @@
 #   bash benchmarks/issue19_gpu.sh agree        the compiled kernels against the vmapped loop, leg by leg, 4 096 legs
 #   bash benchmarks/issue19_gpu.sh throughput   throughput.py at 65 536 legs, 10 s (the MuJoCo Warp rows need warp-lang)
 #   bash benchmarks/issue19_gpu.sh mjx          the MJX plants (JAX and Warp implementations) closed loop at 65 536 legs, 1 s
-#   bash benchmarks/issue19_gpu.sh profile      kernel_times.py (JAX's profiler) on four strategies, then Nsight Compute (ncu) on
+#   bash benchmarks/issue19_gpu.sh profile      lowering_time.py (trace, lower, compile), kernel_times.py (JAX's profiler) on
+#                                               four strategies, then Nsight Compute (ncu) on
 #                                               the ideal loop's six kernels: registers, occupancy, throughputs
 #   bash benchmarks/issue19_gpu.sh scaling      throughput.py from 1 024 to 1 048 576 legs in chunks of 65 536, 1 s
 set -o pipefail
@@ -44,6 +45,7 @@ mjx)
     --skip jax-default jax-sharded jax-unrolled jax-pallas mjx-open mjwarp-open rollout ${SKIP:-} --out $OUT/mjx.json 2>&1 \
     | grep -v "it/s\]" | tee $OUT/mjx.log ;;
 profile)
+  python benchmarks/lowering_time.py --out $OUT/lowering_time.json 2>&1 | tee $OUT/lowering_time.log
   python benchmarks/kernel_times.py --legs 65536 --steps 50 --only "ideal, com + rls-sqrt" "realistic, com + rls-sqrt" \
     "realistic, slotine-li + composite" "realistic, inertial + rls-physical" --out $OUT/kernel_times.json 2>&1 \
     | grep -v "it/s\]" | tee $OUT/kernel_times.log

@@ -9,6 +9,10 @@ interpreter by the tests, on a GPU by one run of ``benchmarks/throughput.py``.
 
 from __future__ import annotations
 
+import importlib.util
+import sys
+import types
+
 import jax
 from jax.extend import core as jax_core
 from jax.extend.core import Literal
@@ -19,7 +23,9 @@ TESTED_JAX = ("0.10.2", "0.11.2")
 CALLS = ("jit", "pjit", "closed_call", "core_call", "remat", "checkpoint", "custom_jvp_call", "custom_vjp_call",
          "custom_vjp_call_jaxpr")
 
-__all__ = ["CALLS", "Literal", "TESTED_JAX", "call_body", "closed_fun", "jax_tested", "jaxprs_in", "scan_layout"]
+__all__ = ["CALLS", "Literal", "TESTED_JAX", "call_body", "closed_fun", "jax_tested", "jaxprs_in", "remember_no_tt_module",
+           "scan_layout"]
+TT_MODULE = "jaxlib.mlir.dialects.tt"  # the first place MLIR's Python bindings look for the "tt" dialect's module
 
 
 def _release(version: str) -> tuple[int, ...]:
@@ -30,6 +36,20 @@ def jax_tested(version: str | None = None) -> bool:
     """Whether JAX ``version`` (default: the running one) lies in ``TESTED_JAX``."""
     v = _release(version or jax.__version__)
     return _release(TESTED_JAX[0]) <= v <= _release(TESTED_JAX[1])
+
+
+def remember_no_tt_module() -> None:
+    """Make MLIR's search for a Python module of Triton's "tt" dialect succeed, once, with an empty one.
+
+    MLIR looks for a dialect's module each time a value of that dialect is made and
+    remembers only a search that succeeded. jaxlib ships none for "tt", so every
+    Triton value of the Pallas lowering searched sys.path for three modules that do
+    not exist: rls-physical's control step (23 kernels, 285 000 searches) took 32 s
+    to lower on a 2-core CPU, and takes 9 s with this. The lowered program is the
+    same. Does nothing where such a module exists.
+    """
+    if TT_MODULE not in sys.modules and importlib.util.find_spec(TT_MODULE) is None:
+        sys.modules[TT_MODULE] = types.ModuleType(TT_MODULE, "empty: MLIR's search for a 'tt' dialect module")
 
 
 def jaxprs_in(params) -> list:

@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg._kernel._compat import Literal, closed_fun
+from jaxleg._kernel._compat import Literal, closed_fun, remember_no_tt_module
 from jaxleg._kernel._partition import constants, cuts as cuts_of
 
 
@@ -24,8 +24,10 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
     """
     from jax.experimental import pallas as pl
     from jax.experimental.pallas import triton as pltriton
-    if compiler_params is None and not interpret:  # Triton by name: JAX's default GPU lowering may be Mosaic GPU
-        compiler_params = pltriton.CompilerParams()
+    if not interpret:
+        remember_no_tt_module()
+        if compiler_params is None:  # Triton by name: JAX's default GPU lowering may be Mosaic GPU
+            compiler_params = pltriton.CompilerParams()
     jaxpr, legs = flat.jaxpr, in_arrays[0].shape[0]
     if any(np.ndim(c) for c in flat.consts):
         raise NotImplementedError("leg_map: the kernel's program captured an array constant")

@@ -1,0 +1,80 @@
+"""How long the Pallas loop takes to trace, lower and compile, per strategy; the lowering with and without
+``_compat.remember_no_tt_module`` (the remembered search for a "tt" dialect module), in one process.
+
+    python benchmarks/lowering_time.py                                   # every strategy
+    python benchmarks/lowering_time.py --only "realistic, inertial + rls-physical"
+
+For each strategy (``kernel_cost.py``'s), ``jaxleg.rollout_legs`` over --steps control steps of --legs
+legs is traced and lowered for CUDA (no GPU needed: the Triton kernels are lowered on the host), first
+with MLIR searching sys.path for the dialect module at every Triton value, as jax does by itself, then
+with the search remembered. On a GPU the second lowering is also compiled; the compile time is the
+host's lowering plus XLA's and Triton's compilers.
+"""
+
+import argparse
+import json
+import pathlib
+import time
+
+import jax
+
+import jaxleg
+from jaxleg._defaults import PALLAS_BLOCK
+from jaxleg._kernel import _pallas
+
+from _common import banner
+from kernel_cost import strategies
+
+
+def lowered(loop, reference, settings, legs: int, steps: int):
+    """(trace s, lower s, the Lowered) of rollout_legs for one strategy, lowered for CUDA."""
+    loop = loop._replace(n_steps=steps)
+    p_nom = jaxleg.LegParams.default()
+    p_true = jaxleg.perturb(jax.random.key(1), p_nom, legs)
+    keys = jax.random.split(jax.random.key(2), legs)
+    state = jax.vmap(lambda p, k: jaxleg.initial_state(loop, p, p_nom, reference, settings, k))(p_true, keys)
+    run = jax.jit(lambda st: jaxleg.rollout_legs(loop, p_true, p_nom, reference, settings, st, 0, keys=keys,
+                                                 block=PALLAS_BLOCK))
+    start = time.perf_counter()
+    traced = run.trace(state)
+    middle = time.perf_counter()
+    low = traced.lower(lowering_platforms=("cuda",))
+    return middle - start, time.perf_counter() - middle, low
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--legs", type=int, default=PALLAS_BLOCK * 2)
+    parser.add_argument("--steps", type=int, default=5, help="control steps (the scan's length; its body is "
+                        "lowered once)")
+    parser.add_argument("--only", nargs="*", default=None, help="these strategies alone, by their names")
+    parser.add_argument("--out", default=None, help="write the rows as JSON here")
+    args = parser.parse_args(argv)
+    gpu = jax.default_backend() == "gpu"
+    print(banner("float32"))
+    chosen = {k: v for k, v in strategies().items() if not args.only or k in args.only}
+    remember = _pallas.remember_no_tt_module
+    rows = {name: {} for name in chosen}
+    for mode in ("searched", "remembered"):  # the search can be remembered, not forgotten: this order
+        _pallas.remember_no_tt_module = remember if mode == "remembered" else (lambda: None)
+        for name, (loop, reference, settings) in chosen.items():
+            trace_s, lower_s, low = lowered(loop, reference, settings, args.legs, args.steps)
+            rows[name].update({f"trace_s_{mode}": trace_s, f"lower_s_{mode}": lower_s})
+            if gpu and mode == "remembered":
+                start = time.perf_counter()
+                low.compile()
+                rows[name]["compile_s"] = time.perf_counter() - start
+    _pallas.remember_no_tt_module = remember
+    print(f"| strategy | trace s | lower s, searched | lower s, remembered | ratio | compile s "
+          f"(remembered){'' if gpu else ': no GPU'} |\n|---|---|---|---|---|---|")
+    for name, r in rows.items():
+        print(f"| {name} | {r['trace_s_remembered']:.1f} | {r['lower_s_searched']:.1f} | "
+              f"{r['lower_s_remembered']:.1f} | {r['lower_s_searched'] / r['lower_s_remembered']:.1f}x | "
+              f"{r.get('compile_s', float('nan')):.1f} |")
+    if args.out:
+        pathlib.Path(args.out).write_text(json.dumps({"banner": banner("float32"), "legs": args.legs,
+                                                      "steps": args.steps, "rows": rows}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
