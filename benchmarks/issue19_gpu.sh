@@ -45,7 +45,7 @@ mjx)
     --skip jax-default jax-sharded jax-unrolled jax-pallas mjx-open mjwarp-open rollout ${SKIP:-} --out $OUT/mjx.json 2>&1 \
     | grep -v "it/s\]" | tee $OUT/mjx.log ;;
 profile)
-  python benchmarks/lowering_time.py --out $OUT/lowering_time.json 2>&1 | tee $OUT/lowering_time.log
+  python benchmarks/lowering_time.py --only "ideal, com + rls-sqrt" "realistic, inertial + rls-physical" --out $OUT/lowering_time.json 2>&1 | tee $OUT/lowering_time.log
   python benchmarks/kernel_times.py --legs 65536 --steps 50 --only "ideal, com + rls-sqrt" "realistic, com + rls-sqrt" \
     "realistic, slotine-li + composite" "realistic, inertial + rls-physical" --out $OUT/kernel_times.json 2>&1 \
     | grep -v "it/s\]" | tee $OUT/kernel_times.log
