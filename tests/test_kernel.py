@@ -1,5 +1,8 @@
 """leg_map (one-leg functions evaluated element by element over legs) against jax.vmap of the same function."""
 
+import subprocess
+import sys
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -142,6 +145,41 @@ def test_the_kernels_lower_to_triton_where_jaxs_default_would_be_mosaic_gpu():
         text = jax.jit(lambda x: _kernel.leg_map(jnp.sin, x, block=4)).trace(x).lower(
             lowering_platforms=("cuda",)).as_text()
     assert text.count("xla.gpu.triton") == 1
+
+
+_LOWER_FOR_CUDA = """
+import hashlib, sys, jax, jax.numpy as jnp
+from jaxleg import _kernel
+from jaxleg._kernel import _pallas
+if sys.argv[1] == "searched":
+    _pallas.remember_no_tt_module = lambda: None
+x = jnp.ones((8,))
+text = jax.jit(lambda x: _kernel.leg_map(lambda v: jnp.sqrt(jnp.sin(v) ** 2 + 1.0), x, block=4)).trace(x).lower(
+    lowering_platforms=("cuda",)).as_text()
+print(hashlib.sha256(text.encode()).hexdigest())
+"""
+
+
+class _Searches:
+    """A sys.meta_path finder that counts the modules searched for and finds none."""
+
+    def __init__(self):
+        self.names = []
+
+    def find_spec(self, name, path=None, target=None):
+        self.names.append(name)
+
+
+def test_the_lowering_searches_no_more_for_a_tt_dialect_module_and_is_the_same(monkeypatch):
+    """jaxlib has no module for Triton's "tt" dialect; MLIR would search for it at every Triton value."""
+    spy = _Searches()
+    monkeypatch.setattr(sys, "meta_path", [spy] + sys.meta_path)
+    script = lambda mode: subprocess.run([sys.executable, "-c", _LOWER_FOR_CUDA, mode], capture_output=True, text=True,
+                                         check=True).stdout.strip()
+    x = jnp.ones((8,))
+    jax.jit(lambda x: _kernel.leg_map(jnp.sin, x, block=4)).trace(x).lower(lowering_platforms=("cuda",))
+    assert not [n for n in spy.names if n.endswith(".tt")], spy.names
+    assert script("searched") == script("remembered")
 
 
 def test_leg_map_refuses_what_it_cannot_evaluate():
