@@ -65,12 +65,13 @@ def main(argv=None) -> None:
                 low.compile()
                 rows[name]["compile_s"] = time.perf_counter() - start
     _pallas.remember_no_tt_module = remember
-    print(f"| strategy | trace s | lower s, searched | lower s, remembered | ratio | compile s "
-          f"(remembered){'' if gpu else ': no GPU'} |\n|---|---|---|---|---|---|")
+    print("| strategy | trace s | lower s, searched | lower s, remembered | ratio | compile s, remembered |\n"
+          "|---|---|---|---|---|---|")
     for name, r in rows.items():
+        compile_s = f"{r['compile_s']:.1f}" if "compile_s" in r else "no GPU"
         print(f"| {name} | {r['trace_s_remembered']:.1f} | {r['lower_s_searched']:.1f} | "
               f"{r['lower_s_remembered']:.1f} | {r['lower_s_searched'] / r['lower_s_remembered']:.1f}x | "
-              f"{r.get('compile_s', float('nan')):.1f} |")
+              f"{compile_s} |")
     if args.out:
         pathlib.Path(args.out).write_text(json.dumps({"banner": banner("float32"), "legs": args.legs,
                                                       "steps": args.steps, "rows": rows}, indent=2))
