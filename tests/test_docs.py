@@ -257,3 +257,19 @@ def test_the_longer_kernels_claim_is_what_kernel_cost_prints():
     flat = " ".join((ROOT / "benchmarks" / "README.md").read_text().split())
     assert (f"2 000 operations a kernel give {k2} kernels and a memory limit of {m2}, 4 000 give {k4} and {m4}, "
             f"8 000 give {k8} and {m8}") in flat
+
+
+def test_the_lowering_table_is_the_stored_run():
+    """benchmarks/README.md's lowering table, from lowering_time.py's JSON of that run on this CPU."""
+    run = json.loads((CPU_RESULTS / "lowering_time.json").read_text())
+    assert (run["legs"], run["steps"]) == (256, 5) and "jax 0.10.2" in run["banner"]
+    text = (ROOT / "benchmarks" / "README.md").read_text()
+    for name, r in run["rows"].items():
+        searched, remembered = r["lower_s_searched"], r["lower_s_remembered"]
+        assert (f"| {name} | {r['trace_s_remembered']:.1f} | {searched:.1f} | {remembered:.1f} | "
+                f"{searched / remembered:.1f}x | no GPU |") in text, name
+    physical = run["rows"]["realistic, inertial + rls-physical"]
+    from jaxleg._kernel import _compat
+    docstring = " ".join(_compat.remember_no_tt_module.__doc__.split())
+    assert (f"took {physical['lower_s_searched']:.0f} s to lower on a 2-core CPU, and takes "
+            f"{physical['lower_s_remembered']:.0f} s with this") in docstring

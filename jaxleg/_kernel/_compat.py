@@ -44,9 +44,9 @@ def remember_no_tt_module() -> None:
     MLIR looks for a dialect's module each time a value of that dialect is made and
     remembers only a search that succeeded. jaxlib ships none for "tt", so every
     Triton value of the Pallas lowering searched sys.path for three modules that do
-    not exist: rls-physical's control step (23 kernels, 285 000 searches) took 32 s
-    to lower on a 2-core CPU, and takes 9 s with this. The lowered program is the
-    same. Does nothing where such a module exists.
+    not exist: rls-physical's control step (23 kernels) took 32 s to lower on a
+    2-core CPU, and takes 8 s with this (``benchmarks/lowering_time.py``). The
+    lowered program is the same. Does nothing where such a module exists.
     """
     if TT_MODULE not in sys.modules and importlib.util.find_spec(TT_MODULE) is None:
         sys.modules[TT_MODULE] = types.ModuleType(TT_MODULE, "empty: MLIR's search for a 'tt' dialect module")
