@@ -273,3 +273,7 @@ def test_the_lowering_table_is_the_stored_run():
     docstring = " ".join(_compat.remember_no_tt_module.__doc__.split())
     assert (f"took {physical['lower_s_searched']:.0f} s to lower on a 2-core CPU, and takes "
             f"{physical['lower_s_remembered']:.0f} s with this") in docstring
+    ratios = [r["lower_s_searched"] / r["lower_s_remembered"] for r in run["rows"].values()]
+    changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
+    assert (f"lower {min(ratios):.1f} to {max(ratios):.1f}x faster (rls-physical's control step in "
+            f"{physical['lower_s_remembered']:.0f} s instead of {physical['lower_s_searched']:.0f} s") in changelog
