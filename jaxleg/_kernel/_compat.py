@@ -23,8 +23,8 @@ TESTED_JAX = ("0.10.2", "0.11.2")
 CALLS = ("jit", "pjit", "closed_call", "core_call", "remat", "checkpoint", "custom_jvp_call", "custom_vjp_call",
          "custom_vjp_call_jaxpr")
 
-__all__ = ["CALLS", "Literal", "TESTED_JAX", "call_body", "closed_fun", "jax_tested", "jaxprs_in", "remember_no_tt_module",
-           "scan_layout"]
+__all__ = ["CALLS", "Literal", "TESTED_JAX", "call_body", "closed_fun", "jax_tested", "jaxprs_in",
+           "remember_no_tt_module", "scan_layout"]
 TT_MODULE = "jaxlib.mlir.dialects.tt"  # the first place MLIR's Python bindings look for the "tt" dialect's module
 
 
