@@ -223,9 +223,9 @@ def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
 def _assert_the_kernel_cost_reading(rows: dict, text: str):
     """The prose below the kernel-cost table, from kernel_cost.py's rows and the table's measured column."""
     flat = " ".join(text.split())
-    table = {line.strip().strip("|").split("|")[0].strip(): [c.strip() for c in line.strip().strip("|").split("|")]
-             for line in text.splitlines() if line.strip().startswith("| ") and line.strip().strip("|").split("|")[0]
-             .strip() in rows}
+    cells_of = lambda line: [c.strip() for c in line.strip().strip("|").split("|")]
+    table = {cells_of(line)[0]: cells_of(line) for line in text.splitlines()  # the kernel-cost table's 8 columns
+             if line.strip().startswith("| ") and cells_of(line)[0] in rows and len(cells_of(line)) == 8}
     measured = {name: float(cells[6]) for name, cells in table.items()}
     ops, moved, compute, memory = ({n: float(c[i]) for n, c in rows.items()} for i in (3, 4, 5, 6))
     physical, paper = "realistic, inertial + rls-physical", "realistic, com + rls-sqrt"
