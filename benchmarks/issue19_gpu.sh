@@ -12,8 +12,9 @@ set -o pipefail
 export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1 JAXLEG_CACHE_DIR=/tmp/jaxcache
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 python -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())"
-mc() {  # name, montecarlo options
+mc() {  # name, montecarlo options; with ONLY set, only the names it lists (targets: ONLY="realistic rls_physical")
   name=$1; shift
+  [ -z "${ONLY:-}" ] || [[ " $ONLY " == *" $name "* ]] || return 0
   python -m jaxleg montecarlo --legs 65536 --duration 10 --dtype float32 --out /tmp/mc_$name "$@" 2>&1 \
     | grep -v "it/s\]" | tee $OUT/mc_$name.log
   cp /tmp/mc_$name/summary.json $OUT/mc_${name}_summary.json
