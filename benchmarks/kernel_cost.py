@@ -98,16 +98,22 @@ def strategies() -> dict:
     return out
 
 
+def strategy_run(loop, reference, settings, legs: int, steps: int, **options):
+    """(run, state): run(state) is ``rollout_legs`` of one strategy over steps control steps of legs
+    perturbed legs (seeded), options (block, interpret, max_ops) passed on; state its initial state."""
+    loop = loop._replace(n_steps=steps)
+    p_nom = jaxleg.LegParams.default()
+    p_true = jaxleg.perturb(jax.random.key(1), p_nom, legs)
+    keys = jax.random.split(jax.random.key(2), legs)
+    state = jax.vmap(lambda p, k: jaxleg.initial_state(loop, p, p_nom, reference, settings, k))(p_true, keys)
+    run = lambda st: jaxleg.rollout_legs(loop, p_true, p_nom, reference, settings, st, 0, keys=keys, **options)
+    return run, state
+
+
 def control_step_cost(loop, reference, settings, block: int, max_ops: int) -> tuple[int, int, float, list[int]]:
     """cost() of one control step of rollout_legs on block legs, its kernels at most max_ops long, and
     each kernel's most_live."""
-    loop = loop._replace(n_steps=1)
-    p_nom = jaxleg.LegParams.default()
-    legs = jaxleg.perturb(jax.random.key(1), p_nom, block)
-    keys = jax.random.split(jax.random.key(2), block)
-    state = jax.vmap(lambda p, k: jaxleg.initial_state(loop, p, p_nom, reference, settings, k))(legs, keys)
-    run = lambda st: jaxleg.rollout_legs(loop, legs, p_nom, reference, settings, st, 0, keys=keys, block=block,
-                                         interpret=True, max_ops=max_ops)
+    run, state = strategy_run(loop, reference, settings, block, 1, block=block, interpret=True, max_ops=max_ops)
     jaxpr = jax.make_jaxpr(run)(state).jaxpr
     return (*cost(jaxpr, block), kernel_live(jaxpr))
 

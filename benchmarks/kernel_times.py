@@ -24,12 +24,11 @@ import time
 import jax
 import numpy as np
 
-import jaxleg
 from jaxleg._defaults import PALLAS_BLOCK
 from jaxleg._kernel import _leg_map
 
 from _common import banner
-from kernel_cost import strategies
+from kernel_cost import strategies, strategy_run
 
 
 def device_events(trace: dict) -> list[dict]:
@@ -85,18 +84,14 @@ def main(argv=None) -> None:
     args = parser.parse_args(argv)
     print(banner("float32"))
     interpret = jax.default_backend() == "cpu"
-    p_nom = jaxleg.LegParams.default()
     results = []
     for name, (loop, reference, settings) in strategies().items():
         if args.only and name not in args.only:
             continue
-        loop = loop._replace(n_steps=args.steps)
-        legs = jaxleg.perturb(jax.random.key(0), p_nom, args.legs)
-        keys = jax.random.split(jax.random.key(1), args.legs)
-        state = jax.vmap(lambda p, k: jaxleg.initial_state(loop, p, p_nom, reference, settings, k))(legs, keys)
         for max_ops in args.max_ops:
-            run = jax.jit(lambda st: jaxleg.rollout_legs(loop, legs, p_nom, reference, settings, st, 0, keys=keys,
-                                                         block=PALLAS_BLOCK, interpret=interpret, max_ops=max_ops)[0])
+            rollout, state = strategy_run(loop, reference, settings, args.legs, args.steps, block=PALLAS_BLOCK,
+                                          interpret=interpret, max_ops=max_ops)
+            run = jax.jit(lambda st: rollout(st)[0])
             start = time.perf_counter()
             compiled = run.lower(state).compile()
             compile_s = time.perf_counter() - start

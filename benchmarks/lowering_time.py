@@ -18,25 +18,18 @@ import time
 
 import jax
 
-import jaxleg
 from jaxleg._defaults import PALLAS_BLOCK
 from jaxleg._kernel import _pallas
 
 from _common import banner
-from kernel_cost import strategies
+from kernel_cost import strategies, strategy_run
 
 
 def lowered(loop, reference, settings, legs: int, steps: int):
     """(trace s, lower s, the Lowered) of rollout_legs for one strategy, lowered for CUDA."""
-    loop = loop._replace(n_steps=steps)
-    p_nom = jaxleg.LegParams.default()
-    p_true = jaxleg.perturb(jax.random.key(1), p_nom, legs)
-    keys = jax.random.split(jax.random.key(2), legs)
-    state = jax.vmap(lambda p, k: jaxleg.initial_state(loop, p, p_nom, reference, settings, k))(p_true, keys)
-    run = jax.jit(lambda st: jaxleg.rollout_legs(loop, p_true, p_nom, reference, settings, st, 0, keys=keys,
-                                                 block=PALLAS_BLOCK))
+    rollout, state = strategy_run(loop, reference, settings, legs, steps, block=PALLAS_BLOCK)
     start = time.perf_counter()
-    traced = run.trace(state)
+    traced = jax.jit(rollout).trace(state)
     middle = time.perf_counter()
     low = traced.lower(lowering_platforms=("cuda",))
     return middle - start, time.perf_counter() - middle, low
