@@ -1,5 +1,6 @@
 """leg_map (one-leg functions evaluated element by element over legs) against jax.vmap of the same function."""
 
+import os
 import subprocess
 import sys
 
@@ -137,49 +138,50 @@ def test_cuts_keep_runs_within_max_ops_and_cut_where_fewest_values_are_live():
     assert _kernel._partition.cuts(loop.eqns, loop.outvars, set(), max_ops=5) == list(range(len(loop.eqns) + 1))
 
 
+def _lowered_for_cuda(fn, x) -> str:
+    """The text of leg_map(fn) over x lowered for CUDA: no GPU needed, Triton's kernels are lowered on the host."""
+    return jax.jit(lambda x: _kernel.leg_map(fn, x, block=4)).trace(x).lower(lowering_platforms=("cuda",)).as_text()
+
+
 def test_the_kernels_lower_to_triton_where_jaxs_default_would_be_mosaic_gpu():
     """Lowered for CUDA on this CPU with JAX's Mosaic GPU switch on (jax 0.10's default): still Triton's kernels."""
     from jax._src import config
-    x = jnp.ones((8,))
+    if jax.__version__.startswith("0.10.") and "JAX_PALLAS_USE_MOSAIC_GPU" not in os.environ:
+        assert config.jax_pallas_use_mosaic_gpu.value
     with config.jax_pallas_use_mosaic_gpu(True):
-        text = jax.jit(lambda x: _kernel.leg_map(jnp.sin, x, block=4)).trace(x).lower(
-            lowering_platforms=("cuda",)).as_text()
+        text = _lowered_for_cuda(jnp.sin, jnp.ones((8,)))
     assert text.count("xla.gpu.triton") == 1
 
 
+# In a fresh process: the sha256 of a lowering and the modules searched for during it (a sys.meta_path finder
+# that records each name and finds nothing), with MLIR's search remembered or left to itself.
 _LOWER_FOR_CUDA = """
 import hashlib, sys, jax, jax.numpy as jnp
 from jaxleg import _kernel
 from jaxleg._kernel import _pallas
 if sys.argv[1] == "searched":
     _pallas.remember_no_tt_module = lambda: None
+names = set()
+class Searches:
+    def find_spec(self, name, path=None, target=None):
+        names.add(name)
 x = jnp.ones((8,))
-text = jax.jit(lambda x: _kernel.leg_map(lambda v: jnp.sqrt(jnp.sin(v) ** 2 + 1.0), x, block=4)).trace(x).lower(
-    lowering_platforms=("cuda",)).as_text()
-print(hashlib.sha256(text.encode()).hexdigest())
+traced = jax.jit(lambda x: _kernel.leg_map(lambda v: jnp.sqrt(jnp.sin(v) ** 2 + 1.0), x, block=4)).trace(x)
+sys.meta_path.insert(0, Searches())
+text = traced.lower(lowering_platforms=("cuda",)).as_text()
+print(hashlib.sha256(text.encode()).hexdigest(), *sorted(names))
 """
 
 
-class _Searches:
-    """A sys.meta_path finder that counts the modules searched for and finds none."""
-
-    def __init__(self):
-        self.names = []
-
-    def find_spec(self, name, path=None, target=None):
-        self.names.append(name)
-
-
-def test_the_lowering_searches_no_more_for_a_tt_dialect_module_and_is_the_same(monkeypatch):
-    """jaxlib has no module for Triton's "tt" dialect; MLIR would search for it at every Triton value."""
-    spy = _Searches()
-    monkeypatch.setattr(sys, "meta_path", [spy] + sys.meta_path)
-    script = lambda mode: subprocess.run([sys.executable, "-c", _LOWER_FOR_CUDA, mode], capture_output=True, text=True,
-                                         check=True).stdout.strip()
-    x = jnp.ones((8,))
-    jax.jit(lambda x: _kernel.leg_map(jnp.sin, x, block=4)).trace(x).lower(lowering_platforms=("cuda",))
-    assert not [n for n in spy.names if n.endswith(".tt")], spy.names
-    assert script("searched") == script("remembered")
+def test_the_lowering_searches_no_more_for_a_tt_dialect_module_and_is_the_same():
+    """jaxlib has no module for Triton's "tt" dialect; MLIR searches for the three that benchmarks/README.md names
+    at every Triton value (the third's parent, jax.jaxlib, is missing too), unless leg_map remembers the search."""
+    run = lambda mode: subprocess.run([sys.executable, "-c", _LOWER_FOR_CUDA, mode], capture_output=True, text=True,
+                                      check=True).stdout.split()
+    searched, remembered = run("searched"), run("remembered")
+    no_more = set(searched[1:]) - set(remembered[1:])
+    assert no_more == {"jaxlib.mlir.dialects.tt", "jaxlib.mosaic.python.tt", "jax.jaxlib"}
+    assert remembered[0] == searched[0]
 
 
 def test_leg_map_refuses_what_it_cannot_evaluate():
