@@ -269,6 +269,9 @@ def test_the_lowering_table_is_the_stored_run():
         assert (f"| {name} | {r['trace_s_remembered']:.1f} | {searched:.1f} | {remembered:.1f} | "
                 f"{searched / remembered:.1f}x | no GPU |") in text, name
     physical = run["rows"]["realistic, inertial + rls-physical"]
+    # "showed most of its time in Python's import system": what remembering the search took away
+    assert physical["lower_s_searched"] - physical["lower_s_remembered"] > physical["lower_s_searched"] / 2
+    assert "showed most of its time in Python's import system" in " ".join(text.split())
     from jaxleg._kernel import _compat
     docstring = " ".join(_compat.remember_no_tt_module.__doc__.split())
     assert (f"took {physical['lower_s_searched']:.0f} s to lower on a 2-core CPU, and takes "
