@@ -210,7 +210,7 @@ def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
         grouped = lambda x: f"{int(x):,}".replace(",", " ")
         figure = lambda x: _short(float(x), ".3g")
         memory_cell = f"**{figure(memory)}**" if "rls-physical" in name else figure(memory)
-        row = next(line for line in text.splitlines() if line.strip().startswith(f"| {name} |"))
+        row = _kernel_cost_table(text, rows)[name]
         assert row.strip().startswith(f"| {name} | {kernels} | {grouped(ops)} | {grouped(moved)} | "
                                       f"{figure(compute)} | {memory_cell} |"), cells
         most, over, of = (int(x) for x in re.match(r"(\d+) \((\d+) of (\d+) over 255\)", cells[8]).groups())
@@ -220,13 +220,19 @@ def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
     _assert_the_kernel_cost_reading(rows, text)
 
 
+def _kernel_cost_table(text: str, names) -> dict:
+    """{strategy: its line} of benchmarks/README.md's kernel-cost table (8 columns; other tables name the
+    strategies too), for the strategies in names."""
+    cells_of = lambda line: [c.strip() for c in line.strip().strip("|").split("|")]
+    return {cells_of(line)[0]: line for line in text.splitlines()
+            if line.strip().startswith("| ") and cells_of(line)[0] in names and len(cells_of(line)) == 8}
+
+
 def _assert_the_kernel_cost_reading(rows: dict, text: str):
     """The prose below the kernel-cost table, from kernel_cost.py's rows and the table's measured column."""
     flat = " ".join(text.split())
-    cells_of = lambda line: [c.strip() for c in line.strip().strip("|").split("|")]
-    table = {cells_of(line)[0]: cells_of(line) for line in text.splitlines()  # the kernel-cost table's 8 columns
-             if line.strip().startswith("| ") and cells_of(line)[0] in rows and len(cells_of(line)) == 8}
-    measured = {name: float(cells[6]) for name, cells in table.items()}
+    measured = {name: float(line.strip().strip("|").split("|")[6])
+                for name, line in _kernel_cost_table(text, rows).items()}
     ops, moved, compute, memory = ({n: float(c[i]) for n, c in rows.items()} for i in (3, 4, 5, 6))
     physical, paper = "realistic, inertial + rls-physical", "realistic, com + rls-sqrt"
     assert (f"rls-physical has only {ops[physical] / ops[paper]:.2g}x the paper's arithmetic but "
