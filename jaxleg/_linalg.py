@@ -40,19 +40,25 @@ def cholesky_solve(m: jax.Array, b: jax.Array):
     definite gives NaN.
     """
     n = m.shape[-1]
-    low = [[None] * n for _ in range(n)]
+    low, inv, pivots = [[None] * n for _ in range(n)], [None] * n, [None] * n  # inv[j] = 1 / L_jj
+
+    def minus(x, terms):
+        for t in terms:
+            x = x - t
+        return x
     for j in range(n):
-        d = m[j, j] - sum(low[j][k] ** 2 for k in range(j))
-        low[j][j] = jnp.sqrt(d)
+        pivots[j] = minus(m[j, j], (low[j][k] ** 2 for k in range(j)))
+        low[j][j] = jnp.sqrt(pivots[j])
+        inv[j] = 1 / low[j][j]
         for i in range(j + 1, n):
-            low[i][j] = (m[i, j] - sum(low[i][k] * low[j][k] for k in range(j))) / low[j][j]
+            low[i][j] = minus(m[i, j], (low[i][k] * low[j][k] for k in range(j))) * inv[j]
     y = [None] * n
     for i in range(n):
-        y[i] = (b[i] - sum(low[i][k] * y[k] for k in range(i))) / low[i][i]
+        y[i] = minus(b[i], (low[i][k] * y[k] for k in range(i))) * inv[i]
     x = [None] * n
     for i in reversed(range(n)):
-        x[i] = (y[i] - sum(low[k][i] * x[k] for k in range(i + 1, n))) / low[i][i]
-    pivot = low[0][0] ** 2
-    for i in range(1, n):
-        pivot = jnp.minimum(pivot, low[i][i] ** 2)
+        x[i] = minus(y[i], (low[k][i] * x[k] for k in range(i + 1, n))) * inv[i]
+    pivot = pivots[0]
+    for d in pivots[1:]:
+        pivot = jnp.minimum(pivot, d)
     return jnp.stack(x), pivot

@@ -8,15 +8,17 @@ scalar becomes a vector over legs, one fused GPU kernel for the batch. They are
 what the plant, controllers and estimators use, tested against the reference to
 1e-10 in float64.
 
-Everything is in the world frame, about the link-frame origins (the hip for
-link 1, the knee for link 2). The joint axes are a1 = z, a2 = -Rz(q1) y,
-a3 = Rz(q1) Ry(-q2) x through the hip and a4 = R1 y through the knee. Per link,
-with angular velocity w, acceleration alpha, origin acceleration a, first
-moment h = R m c and inertia about the origin I = R I_o R^T, the joints supply
-f = m (a - g) + alpha x h + w x (w x h) and n = I alpha + w x (I w) + h x (a - g);
-tau_4 = a4 . n2 and, carrying the knee's wrench to the hip,
-tau_1..3 = a_i . (n1 + n2 + knee x f2). The mass matrix is sum J^T Phi J over
-links, Phi the spatial inertia about the link origin.
+Each link's quantities are in its own frame, about its origin (the hip for link 1,
+the knee for link 2), where its inertial parameters are constants. Link 1's frame
+is R1 = Rz(q1) Ry(-q2) Rx(q3); there the hip's axes are u1 = R1^T z =
+(s2, c2 s3, c2 c3), u2 = (0, -c3, s3) and u3 = x, the knee's axis is y and the knee
+is at d = (0, 0, L1). Link 2's frame is R2 = R1 Q, Q = Ry(q4). Per link, with
+angular velocity w, acceleration alpha, origin acceleration a, first moment h = m c
+and inertia I about the origin, the joints supply f = m (a - g) + alpha x h +
+w x (w x h) and n = I alpha + w x (I w) + h x (a - g); tau_4 = y . n2 and, carrying
+the knee's wrench to the hip, tau_1..3 = u_i . (n1 + Q n2 + d x Q f2). The mass
+matrix's hip block is u_i^T (I1 + Q I2' Q^T) u_j with I2' the lower link's inertia
+about the hip; the rest is the knee's column.
 """
 
 from __future__ import annotations
@@ -30,53 +32,93 @@ from jaxleg import _dynamics, _inertia, _linalg
 from jaxleg._params import LegParams
 from jaxleg._types import Inertial, InertialRegressor, Joints, MassMatrix
 
+_SYM = ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))  # a symmetric 3 x 3 as (xx, xy, yy, xz, yz, zz)
+
+
+# A component may be the Python number 0 or 1: a structural zero or one (the hip's axes in
+# link 1's frame, the bias torque's zero acceleration), which costs no operation.
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float))
+
+
+def _mul(a, b):
+    if _is_number(a) and not _is_number(b):
+        a, b = b, a
+    if _is_number(b) and b in (0, 1):
+        return 0 if b == 0 else a
+    return a * b
+
+
+def _sum(*terms):
+    terms = [t for t in terms if not (_is_number(t) and t == 0)]
+    total = terms[0] if terms else 0
+    for t in terms[1:]:
+        total = total + t
+    return total
+
+
+def _sub(a, b):
+    if _is_number(b) and b == 0:
+        return a
+    return -b if _is_number(a) and a == 0 else a - b
+
 
 def _add(*vs):
-    return tuple(sum(c) for c in zip(*vs))
+    return tuple(_sum(*c) for c in zip(*vs))
 
 
 def _scale(v, s):
-    return tuple(c * s for c in v)
+    return tuple(_mul(c, s) for c in v)
 
 
 def _dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    return _sum(_mul(a[0], b[0]), _mul(a[1], b[1]), _mul(a[2], b[2]))
 
 
 def _cross(a, b):
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+    return (_sub(_mul(a[1], b[2]), _mul(a[2], b[1])), _sub(_mul(a[2], b[0]), _mul(a[0], b[2])),
+            _sub(_mul(a[0], b[1]), _mul(a[1], b[0])))
+
+
+def _sym_apply(s, v):
+    """S v for a symmetric 3 x 3 S given as (xx, xy, yy, xz, yz, zz)."""
+    xx, xy, yy, xz, yz, zz = s
+    return (_dot((xx, xy, xz), v), _dot((xy, yy, yz), v), _dot((xz, yz, zz), v))
 
 
 class _Link(NamedTuple):
-    """One link's inertial parameters about its frame origin, link frame, as scalars."""
+    """One link's inertial parameters about its frame origin, in its frame, as scalars."""
 
     mass: jax.Array
-    first: tuple  # m c
-    inertia: tuple  # (Ixx, Ixy, Iyy, Ixz, Iyz, Izz)
-
-    def apply(self, cols, v):
-        """I_world v for I_world = R I_o R^T, R given by its columns."""
-        u = tuple(_dot(c, v) for c in cols)
-        xx, xy, yy, xz, yz, zz = self.inertia
-        iu = (xx * u[0] + xy * u[1] + xz * u[2], xy * u[0] + yy * u[1] + yz * u[2],
-              xz * u[0] + yz * u[1] + zz * u[2])
-        return _add(_scale(cols[0], iu[0]), _scale(cols[1], iu[1]), _scale(cols[2], iu[2]))
-
-    def first_world(self, cols):
-        return _add(_scale(cols[0], self.first[0]), _scale(cols[1], self.first[1]),
-                    _scale(cols[2], self.first[2]))
+    first: tuple  # m c, kg m
+    inertia: tuple  # (xx, xy, yy, xz, yz, zz) kg m^2
 
 
-def _links(pi: jax.Array):
+def _links(pi: jax.Array) -> tuple[_Link, _Link]:
     return tuple(_Link(pi[10 * l], tuple(pi[10 * l + 1:10 * l + 4]), tuple(pi[10 * l + 4:10 * l + 10]))
                  for l in range(2))
 
 
+class _Knee(NamedTuple):
+    """The rotation Q = Ry(q4) from link 2's frame to link 1's."""
+
+    c: jax.Array
+    s: jax.Array
+
+    def up(self, v):
+        """Q v: link 2's frame to link 1's."""
+        return (_sum(_mul(self.c, v[0]), _mul(self.s, v[2])), v[1], _sub(_mul(self.c, v[2]), _mul(self.s, v[0])))
+
+    def down(self, v):
+        """Q^T v: link 1's frame to link 2's."""
+        return (_sub(_mul(self.c, v[0]), _mul(self.s, v[2])), v[1], _sum(_mul(self.s, v[0]), _mul(self.c, v[2])))
+
+
 class _Frames(NamedTuple):
-    r1: tuple  # columns of R1
-    r2: tuple  # columns of R2
-    axes: tuple  # the four world joint axes
-    knee: tuple  # m
+    axes: tuple  # the hip's three axes, link 1's frame
+    knee: _Knee
+    offset: tuple  # the knee's position, link 1's frame, m
+    gravity: tuple  # gravity in link 1's frame, m/s^2
 
 
 def _sin_cos(q: Joints):
@@ -95,66 +137,82 @@ def _frames(p: LegParams, q: Joints) -> _Frames:
     sin, cos = _sin_cos(q)
     c1, c2, c3, c4 = (cos[i] for i in range(4))
     s1, s2, s3, s4 = (sin[i] for i in range(4))
-    zero, one = jnp.zeros_like(c1), jnp.ones_like(c1)
-    a3 = (c1 * c2, s1 * c2, s2)  # column 0 of Rz(q1) Ry(-q2)
-    r1y = (-s1 * c3 - c1 * s2 * s3, c1 * c3 - s1 * s2 * s3, c2 * s3)
-    r1z = (s1 * s3 - c1 * s2 * c3, -c1 * s3 - s1 * s2 * c3, c2 * c3)
-    r2 = (_add(_scale(a3, c4), _scale(r1z, -s4)), r1y, _add(_scale(a3, s4), _scale(r1z, c4)))
-    axes = ((zero, zero, one), (s1, -c1, zero), a3, r1y)
-    return _Frames((a3, r1y, r1z), r2, axes, _scale(r1z, p.upper_length))
+    axes = ((s2, c2 * s3, c2 * c3), (0, -c3, s3), (1, 0, 0))
+    g = tuple(p.gravity[i] for i in range(3))  # R1^T g = Rx(q3)^T Ry(-q2)^T Rz(q1)^T g
+    g = (c1 * g[0] + s1 * g[1], c1 * g[1] - s1 * g[0], g[2])
+    g = (c2 * g[0] + s2 * g[2], g[1], c2 * g[2] - s2 * g[0])
+    g = (g[0], c3 * g[1] + s3 * g[2], c3 * g[2] - s3 * g[1])
+    return _Frames(axes, _Knee(c4, s4), (0, 0, p.upper_length), g)
 
 
-def _rnea(fr: _Frames, links, gravity, qd, qdd):
-    a1, a2, a3, a4 = fr.axes
-    w_a = _scale(a1, qd[0])
-    w_b = _add(w_a, _scale(a2, qd[1]))
-    w1 = _add(w_b, _scale(a3, qd[2]))
-    w2 = _add(w1, _scale(a4, qd[3]))
-    al1 = _add(_scale(a1, qdd[0]), _scale(a2, qdd[1]), _scale(a3, qdd[2]),
-               _cross(w_a, _scale(a2, qd[1])), _cross(w_b, _scale(a3, qd[2])))
-    al2 = _add(al1, _scale(a4, qdd[3]), _cross(w1, _scale(a4, qd[3])))
-    g = tuple(gravity[i] for i in range(3))
-    acc2 = _add(_cross(al1, fr.knee), _cross(w1, _cross(w1, fr.knee)))
+def _wrench(link: _Link, w, al, acc_g):
+    """(f, n) the joint supplies to a link at angular velocity w, acceleration al, origin acceleration less g."""
+    h = link.first
+    f = _add(_scale(acc_g, link.mass), _cross(al, h), _cross(w, _cross(w, h)))
+    n = _add(_sym_apply(link.inertia, al), _cross(w, _sym_apply(link.inertia, w)), _cross(h, acc_g))
+    return f, n
 
-    def wrench(link: _Link, cols, w, al, acc):
-        h = link.first_world(cols)
-        acc_g = _add(acc, _scale(g, -1.0))
-        f = _add(_scale(acc_g, link.mass), _cross(al, h), _cross(w, _cross(w, h)))
-        n = _add(link.apply(cols, al), _cross(w, link.apply(cols, w)), _cross(h, acc_g))
-        return f, n
-    zero3 = _scale(g, 0.0)
-    f1, n1 = wrench(links[0], fr.r1, w1, al1, zero3)
-    f2, n2 = wrench(links[1], fr.r2, w2, al2, acc2)
-    hip = _add(n1, n2, _cross(fr.knee, f2))
-    return jnp.stack([_dot(a1, hip), _dot(a2, hip), _dot(a3, hip), _dot(a4, n2)])
+
+def _rnea(fr: _Frames, links, qd, qdd):
+    """tau (4,): qdd a sequence of 4 scalars, or of Python zeros for the bias torque."""
+    u1, u2, u3 = fr.axes
+    w_a = _scale(u1, qd[0])
+    w_b = _add(w_a, _scale(u2, qd[1]))
+    w1 = _add(w_b, _scale(u3, qd[2]))
+    al1 = _add(_scale(u1, qdd[0]), _scale(u2, qdd[1]), _scale(u3, qdd[2]),
+               _cross(w_a, _scale(u2, qd[1])), _cross(w_b, _scale(u3, qd[2])))
+    knee_rate = (0, qd[3], 0)
+    w2 = fr.knee.down(_add(w1, knee_rate))
+    al2 = fr.knee.down(_add(al1, (0, qdd[3], 0), _cross(w1, knee_rate)))
+    d = fr.offset
+    acc_knee = _add(_cross(al1, d), _cross(w1, _cross(w1, d)))
+    minus_g = _scale(fr.gravity, -1)
+    f1, n1 = _wrench(links[0], w1, al1, minus_g)
+    f2, n2 = _wrench(links[1], w2, al2, fr.knee.down(_add(acc_knee, minus_g)))
+    hip = _add(n1, fr.knee.up(n2), _cross(d, fr.knee.up(f2)))
+    return jnp.stack([_dot(u1, hip), _dot(u2, hip), _dot(u3, hip), n2[1]])
 
 
 def _mass_matrix(fr: _Frames, links) -> jax.Array:
+    """M (4, 4): the hip joints' block from both links' inertia about the hip, the knee's column apart.
+
+    The lower link's inertia about the hip, in its frame, is the parallel-axis transfer of
+    its inertia I about the knee (e the knee's position there, h the first moment):
+    I + 2 (e.h) 1 - (e h^T + h e^T) + m (|e|^2 1 - e e^T). The knee rate y gives the lower
+    link the angular momentum I y + e x (y x h) about the hip.
+    """
     upper, lower = links
-    axes = fr.axes
-    lin = [_cross(a, fr.knee) for a in axes[:3]]  # lower-link origin velocity per unit hip rate
-    h2 = lower.first_world(fr.r2)
-    i1 = [upper.apply(fr.r1, a) for a in axes[:3]]
-    i2 = [lower.apply(fr.r2, a) for a in axes]
-    hv = [_cross(h2, v) for v in lin]  # [h]x v
+    e, h, m = fr.knee.down(fr.offset), lower.first, lower.mass
+    eh, ee = _dot(e, h), _dot(e, e)
+    about_hip = []
+    for (r, c), value in zip(_SYM, lower.inertia):
+        if r == c:
+            value = value + 2 * _sub(eh, _mul(e[r], h[r])) + _mul(m, _sub(ee, _mul(e[r], e[r])))
+        else:
+            value = _sub(value, _sum(_mul(e[r], h[c]), _mul(h[r], e[c]), _mul(m, _mul(e[r], e[c]))))
+        about_hip.append(value)
+    xx, xy, yy, xz, yz, zz = about_hip  # Q S Q^T, Q about y by q4
+    c, s = fr.knee.c, fr.knee.s
+    cc, ss, cs = c * c, s * s, c * s
+    turned = (cc * xx + 2 * cs * xz + ss * zz, c * xy + s * yz, yy, cs * (zz - xx) + (cc - ss) * xz,
+              c * yz - s * xy, ss * xx - 2 * cs * xz + cc * zz)
+    hip = tuple(a + b for a, b in zip(upper.inertia, turned))
+    y = (0, 1, 0)
+    knee_column = fr.knee.up(_add(_sym_apply(lower.inertia, y), _cross(e, _cross(y, h))))
     rows = [[None] * 4 for _ in range(4)]
-    for i in range(4):
-        for j in range(i, 4):
-            value = _dot(axes[i], i2[j])
-            if j < 3:
-                value = value + _dot(axes[i], i1[j]) + _dot(axes[i], hv[j])
-            if i < 3:
-                value = value + _dot(axes[j], hv[i])
-                if j < 3:
-                    value = value + lower.mass * _dot(lin[i], lin[j])
-            rows[i][j] = rows[j][i] = value
+    for j, axis in enumerate(fr.axes):
+        hip_axis = _sym_apply(hip, axis)
+        for i in range(j + 1):
+            rows[i][j] = rows[j][i] = _dot(fr.axes[i], hip_axis)
+        rows[j][3] = rows[3][j] = _dot(axis, knee_column)
+    rows[3][3] = lower.inertia[2]
     return jnp.stack([jnp.stack(r) for r in rows])
 
 
 def inverse_dynamics_pi(p: LegParams, pi: Inertial, q: Joints, qd: Joints,
                         qdd: Joints) -> jax.Array:
     """tau (4,) N m of the leg whose 20 inertial parameters are pi; p gives lengths and gravity."""
-    return _rnea(_frames(p, q), _links(pi), p.gravity, qd, qdd)
+    return _rnea(_frames(p, q), _links(pi), qd, qdd)
 
 
 def inverse_dynamics_ne(p: LegParams, q: Joints, qd: Joints, qdd: Joints) -> Joints:
@@ -178,7 +236,7 @@ def inertial_regressor_ne(p: LegParams, q: Joints, qd: Joints, qdd: Joints) -> I
 
 def bias_torque_ne(p: LegParams, q: Joints, qd: Joints) -> Joints:
     """Fast ``bias_torque``: C(q, qd) qd + G(q), (4,) N m."""
-    return inverse_dynamics_ne(p, q, qd, jnp.zeros_like(q))
+    return _rnea(_frames(p, q), _links(_inertia.inertial_parameters(p)), qd, (0,) * 4)
 
 
 def mass_matrix_pi(p: LegParams, pi: Inertial, q: Joints) -> jax.Array:
@@ -201,7 +259,7 @@ def forward_dynamics_ne(p: LegParams, q: Joints, qd: Joints, tau: Joints,
     m = _mass_matrix(fr, links)
     if armature is not None:
         m = m + jnp.diag(armature)
-    qdd, pivot = _linalg.cholesky_solve(m, tau - _rnea(fr, links, p.gravity, qd, jnp.zeros_like(qd)))
+    qdd, pivot = _linalg.cholesky_solve(m, tau - _rnea(fr, links, qd, (0,) * 4))
     return jnp.where(pivot > _dynamics.singular_pivot_threshold(m), qdd, jnp.nan)
 
 
