@@ -50,3 +50,44 @@ def median_time(fn, repeat=5, number=1) -> float:
             fn()
         times.append((time.perf_counter() - start) / number)
     return statistics.median(times)
+
+
+def plant_step_flops(p_nom, config, settings, reference) -> dict:
+    """Arithmetic operations (``OP_WEIGHTS``, a dot product as 2 a multiply-add) of one leg's RK4 plant step
+    and of one control period's controller + RLS (the paper's strategy), in p_nom's dtype, from their jaxprs."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    import jaxleg
+    arith = {"add", "sub", "mul", "neg", "max", "min", "abs", "select_n", "dot_general"}
+
+    def count(jaxpr):
+        total = 0
+        for eqn in jaxpr.eqns:
+            subs = [count(j) for j in inner_jaxprs(eqn)]
+            if subs:  # a cond runs one branch; a scan its body `length` times
+                reps = eqn.params.get("length", 1) if eqn.primitive.name == "scan" else 1
+                total += reps * (max(subs) if eqn.primitive.name == "cond" else sum(subs))
+            name = eqn.primitive.name
+            size = int(np.prod(eqn.outvars[0].aval.shape)) if eqn.outvars and hasattr(eqn.outvars[0].aval, "shape") else 1
+            if name == "dot_general":
+                (lc, _), _ = eqn.params["dimension_numbers"]
+                size *= 2 * int(np.prod([eqn.invars[0].aval.shape[d] for d in lc]))
+                total += size
+            elif name in OP_WEIGHTS:
+                total += OP_WEIGHTS[name] * size
+            elif name in arith:
+                total += size
+        return total
+    dtype = p_nom.mass.dtype
+    q = jnp.zeros(4, dtype)
+    step = jax.make_jaxpr(lambda q, qd, t: jaxleg.plant_step(p_nom, q, qd, t, config.plant_dt))(q, q, q)
+    model = jaxleg.make_model("com", p_nom)
+    est = jaxleg.rls_sqrt().init(jnp.ones(5, dtype))
+
+    def control(est, q, qd, qdd):
+        tau = jaxleg.ctc().torque(model, est.theta_hat, settings.gains, q, qd, reference, 0.1, 0.01)
+        return jaxleg.rls_sqrt().update(est, jaxleg.Measurement(jaxleg.model_regressor(model, q, qd, qdd), tau))
+    ctrl = jax.make_jaxpr(control)(est, q, q, q)
+    plant, period = count(step.jaxpr), count(ctrl.jaxpr)
+    return {"plant_step": plant, "control_period": period, "per_plant_step": plant + period / config.substeps}

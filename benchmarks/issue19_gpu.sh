@@ -5,8 +5,8 @@
 #   bash benchmarks/issue19_gpu.sh throughput   throughput.py at 65 536 legs, 10 s (the MuJoCo Warp rows need warp-lang)
 #   bash benchmarks/issue19_gpu.sh mjx          the MJX plants (JAX and Warp implementations) closed loop at 65 536 legs, 1 s
 #   bash benchmarks/issue19_gpu.sh profile      lowering_time.py (trace, lower, compile), kernel_times.py (JAX's profiler) on
-#                                               four strategies, then Nsight Compute (ncu) on
-#                                               the ideal loop's six kernels: registers, occupancy, throughputs
+#                                               four strategies (the ideal loop's at max_ops 500, 1000, 2000), then Nsight Compute (ncu) on
+#                                               the ideal loop's four kernels: registers, occupancy, throughputs
 #   bash benchmarks/issue19_gpu.sh scaling      throughput.py from 1 024 to 1 048 576 legs in chunks of 65 536, 1 s
 set -o pipefail
 export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1 JAXLEG_CACHE_DIR=/tmp/jaxcache
@@ -47,12 +47,14 @@ mjx)
     | grep -v "it/s\]" | tee $OUT/mjx.log ;;
 profile)
   python benchmarks/lowering_time.py --only "ideal, com + rls-sqrt" "realistic, inertial + rls-physical" --out $OUT/lowering_time.json 2>&1 | tee $OUT/lowering_time.log
-  python benchmarks/kernel_times.py --legs 65536 --steps 50 --only "ideal, com + rls-sqrt" "realistic, com + rls-sqrt" \
+  python benchmarks/kernel_times.py --legs 65536 --steps 50 --only "ideal, com + rls-sqrt" --max-ops 500 1000 2000 \
+    --out $OUT/kernel_times_ideal.json 2>&1 | grep -v "it/s\]" | tee $OUT/kernel_times_ideal.log
+  python benchmarks/kernel_times.py --legs 65536 --steps 50 --only "realistic, com + rls-sqrt" \
     "realistic, slotine-li + composite" "realistic, inertial + rls-physical" --out $OUT/kernel_times.json 2>&1 \
     | grep -v "it/s\]" | tee $OUT/kernel_times.log
   for name in "ideal, com + rls-sqrt"; do
     file=$OUT/ncu_$(echo "$name" | tr -c 'a-z0-9\n' '_').csv
-    ncu --csv --clock-control none --kernel-name regex:leg_map --launch-count 6 --section LaunchStats \
+    ncu --csv --clock-control none --kernel-name regex:leg_map --launch-count 4 --section LaunchStats \
       --section Occupancy --section SpeedOfLight --section MemoryWorkloadAnalysis \
       python benchmarks/kernel_times.py --legs 65536 --steps 1 --only "$name" > $file 2> $OUT/ncu.err
     python benchmarks/ncu_summary.py $file | tee -a $OUT/ncu_summary.log

@@ -12,7 +12,7 @@ Rows (leg plant steps per second = legs x control steps x substeps / wall s, bes
                --cpu-devices 2, one device per core as mujoco.rollout's 2 threads
   jax unrolled the same with rollout(..., unroll=True): RK4 stages written out
   jax pallas   the same loop by jaxleg.rollout_legs: each control step of a block of 128 legs runs as
-               six Pallas kernels (GPU only; legs a multiple of 128)
+               four Pallas kernels (GPU only; legs a multiple of 128)
   mjx closed   the same rollout with the MJX plant (LoopConfig(plant="mjx"))
   mjx open     MJX alone: a PD torque (the CTC gains times M's diagonal) per 10 ms hold, then 10
                mjx.step; no model, no estimator
@@ -61,7 +61,7 @@ from mujoco import mjx  # noqa: E402
 
 import jaxleg  # noqa: E402
 import _mjwarp  # noqa: E402
-from _common import OP_WEIGHTS, banner, inner_jaxprs  # noqa: E402
+from _common import banner, plant_step_flops  # noqa: E402
 
 dtype = jnp.dtype(args.dtype)
 p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
@@ -162,44 +162,9 @@ def mj_rollout(n_legs):
     return best, int(np.sum(np.all(np.isfinite(states[:, -1]), axis=-1)))
 
 
-def plant_step_flops() -> dict:
-    """Arithmetic operations of one leg's RK4 plant step and of one control period's controller + RLS."""
-    arith = {"add", "sub", "mul", "neg", "max", "min", "abs", "select_n", "dot_general"}
-
-    def count(jaxpr):
-        total = 0
-        for eqn in jaxpr.eqns:
-            subs = [count(j) for j in inner_jaxprs(eqn)]
-            if subs:  # a cond runs one branch; a scan its body `length` times
-                reps = eqn.params.get("length", 1) if eqn.primitive.name == "scan" else 1
-                total += reps * (max(subs) if eqn.primitive.name == "cond" else sum(subs))
-            name = eqn.primitive.name
-            size = int(np.prod(eqn.outvars[0].aval.shape)) if eqn.outvars and hasattr(eqn.outvars[0].aval, "shape") else 1
-            if name == "dot_general":
-                (lc, _), _ = eqn.params["dimension_numbers"]
-                size *= 2 * int(np.prod([eqn.invars[0].aval.shape[d] for d in lc]))
-                total += size
-            elif name in OP_WEIGHTS:
-                total += OP_WEIGHTS[name] * size
-            elif name in arith:
-                total += size
-        return total
-    q = jnp.zeros(4, dtype)
-    step = jax.make_jaxpr(lambda q, qd, t: jaxleg.plant_step(p_nom, q, qd, t, config.plant_dt))(q, q, q)
-    model = jaxleg.make_model("com", p_nom)
-    est = jaxleg.rls_sqrt().init(jnp.ones(5, dtype))
-
-    def control(est, q, qd, qdd):
-        tau = jaxleg.ctc().torque(model, est.theta_hat, settings.gains, q, qd, ref, 0.1, 0.01)
-        return jaxleg.rls_sqrt().update(est, jaxleg.Measurement(jaxleg.model_regressor(model, q, qd, qdd), tau))
-    ctrl = jax.make_jaxpr(control)(est, q, q, q)
-    plant, period = count(step.jaxpr), count(ctrl.jaxpr)
-    return {"plant_step": plant, "control_period": period, "per_plant_step": plant + period / config.substeps}
-
-
 print(banner(args.dtype))
 print(f"episodes of {args.duration:g} s: {config.n_steps} control steps x {config.substeps} RK4 substeps per leg")
-flops = plant_step_flops()
+flops = plant_step_flops(p_nom, config, settings, ref)
 print(f"operations per leg plant step (jaxpr count, sin/cos as 20): plant {flops['plant_step']}, controller + RLS "
       f"{flops['control_period']} per period, {flops['per_plant_step']:.0f} per plant step in all")
 rows = []

@@ -185,10 +185,42 @@ def test_the_kernel_agreement_table_is_the_stored_runs():
             "differ by more than 1 %") in reading
 
 
+def _kernel_cost_rows(out: str) -> dict:
+    """{strategy: its cells} of the table benchmarks/kernel_cost.py prints."""
+    return {cells[0]: cells for cells in ([c.strip() for c in line.strip("|").split("|")]
+                                          for line in out.splitlines() if line.startswith("| ") and "," in line)}
+
+
+_grouped = lambda x: f"{int(x):,}".replace(",", " ")
+
+
+def test_the_former_kernel_cost_table_is_the_stored_run():
+    """benchmarks/README.md's kernel-cost table beside the H100 targets, from kernel_cost.py's output with the
+    dynamics those targets ran (stored: the link-frame dynamics count differently), and the prose on it."""
+    stored = (CPU_RESULTS / "kernel_cost_former_dynamics.md").read_text()
+    assert stored.startswith("jax 0.10.2, float32")
+    rows = _kernel_cost_rows(stored)
+    text = (ROOT / "benchmarks" / "README.md").read_text()
+    table = _kernel_cost_table(text, rows)
+    assert set(table) == set(rows) and len(rows) == 7
+    for name, cells in rows.items():
+        kernels, ops, moved, compute, memory = cells[2:7]
+        figure = lambda x: _short(float(x), ".3g")
+        memory_cell = f"**{figure(memory)}**" if name == "realistic, inertial + rls-physical" else figure(memory)
+        row = table[name].strip()
+        assert row.startswith(f"| {name} | {kernels} | {_grouped(ops)} | {_grouped(moved)} | "
+                              f"{figure(compute)} | {memory_cell} |"), cells
+        most, over, of = (int(x) for x in re.match(r"(\d+) \((\d+) of (\d+) over 255\)", cells[8]).groups())
+        assert row.endswith(f"| {_grouped(most)} ({over} of {of}{' kernels over 255' if 'ideal' in name else ''}) |")
+        if name in ("ideal, com + rls-sqrt", "realistic, inertial + rls-physical"):
+            assert f"the most {_grouped(most)}" in text and f"{over} of its {of}" in text
+    _assert_the_kernel_cost_reading(rows, text)
+
+
 def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
-    """benchmarks/README.md's kernel-cost rows of the paper's ideal strategy and of rls-physical, from
-    benchmarks/kernel_cost.py (the counts are jax 0.10.2's, the table's; on another JAX the claim that
-    rls-physical is memory-bound below its 1e9 target is checked alone)."""
+    """benchmarks/README.md's kernel-cost table of today's dynamics, from benchmarks/kernel_cost.py (the counts
+    are jax 0.10.2's, the table's; on another JAX the claim that rls-physical is memory-bound below its 1e9
+    target is checked alone), and what the link-frame dynamics changed against the stored former run."""
     import subprocess
     import sys
 
@@ -197,27 +229,97 @@ def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
              "realistic, slotine-li + composite"]
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "kernel_cost.py"), "--only", *names],
                          capture_output=True, text=True, timeout=600, check=True).stdout
-    rows = {cells[0]: cells for cells in ([c.strip() for c in line.strip("|").split("|")]
-                                          for line in out.splitlines() if line.startswith("| ") and "," in line)}
+    rows = _kernel_cost_rows(out)
     assert set(rows) == set(names)
     paper, physical = rows[names[0]], rows[names[1]]
     assert float(physical[6]) < 1e9 < float(paper[6]) and float(physical[4]) > 10 * float(paper[4])
     if jax.__version__ != "0.10.2":
         return
     text = (ROOT / "benchmarks" / "README.md").read_text()
+    table = _link_frame_table(text)
     for name, cells in rows.items():
         kernels, ops, moved, compute, memory = cells[2:7]
-        grouped = lambda x: f"{int(x):,}".replace(",", " ")
         figure = lambda x: _short(float(x), ".3g")
-        memory_cell = f"**{figure(memory)}**" if "rls-physical" in name else figure(memory)
-        row = _kernel_cost_table(text, rows)[name]
-        assert row.strip().startswith(f"| {name} | {kernels} | {grouped(ops)} | {grouped(moved)} | "
-                                      f"{figure(compute)} | {memory_cell} |"), cells
-        most, over, of = (int(x) for x in re.match(r"(\d+) \((\d+) of (\d+) over 255\)", cells[8]).groups())
-        assert row.strip().endswith(f"| {grouped(most)} ({over} of {of}{' kernels over 255' if 'ideal' in name else ''}) |")
-        if name in names[:2]:
-            assert f"the most {grouped(most)}" in text and f"{over} of its {of}" in text
-    _assert_the_kernel_cost_reading(rows, text)
+        most, over, of = re.match(r"(\d+) \((\d+) of (\d+) over 255\)", cells[8]).groups()
+        assert table[name] == [name, kernels, _grouped(ops), _grouped(moved), figure(compute), figure(memory),
+                               f"{_grouped(most)} ({over} of {of})"], cells
+    former = _kernel_cost_rows((CPU_RESULTS / "kernel_cost_former_dynamics.md").read_text())
+    flat = " ".join(text.split())
+    for name in names:
+        before, now = float(former[name][3]), float(rows[name][3])
+        assert (f"{name}: {_grouped(before)} to {_grouped(now)} operations a leg plant step "
+                f"({100 * (now / before - 1):.0f} %), {former[name][2]} to {rows[name][2]} kernels") in flat, name
+    changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
+    ideal, before = rows[names[0]], former[names[0]]
+    assert (f"the paper's loop {_grouped(ideal[3])} operations a leg plant step in {ideal[2]} kernels a control "
+            f"step instead of {_grouped(before[3])} in {before[2]}") in changelog
+
+
+def test_the_operation_counts_are_plant_step_flops():
+    """benchmarks/README.md's op counts of the paper's loop (``_common.plant_step_flops``, float32): today's,
+    computed here, and the former dynamics', stored from that commit."""
+    import sys
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        from _common import plant_step_flops
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    import jax
+    import jax.numpy as jnp
+
+    import jaxleg
+    dtype = jnp.float32
+    p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
+    now = plant_step_flops(p_nom, jaxleg.LoopConfig(), jaxleg.LoopSettings.default(dtype, p0=1e6),
+                           jaxleg.default_multisine(dtype=dtype))
+    former = json.loads((CPU_RESULTS / "plant_step_flops_former_dynamics.json").read_text())
+    flat = " ".join((ROOT / "benchmarks" / "README.md").read_text().split())
+    limit = lambda counts: _short(6.7e13 / counts["per_plant_step"], ".2g")
+    assert (f"they are {_grouped(now['plant_step'])}, {_grouped(now['control_period'])} and "
+            f"{_grouped(round(now['per_plant_step']))}, a limit of {limit(now)}") in flat
+    for key, what in (("plant_step", "an RK4 plant step"), ("control_period", "a control period (computed torque, "
+                                                                            "regressor, Potter RLS)"),
+                      ("per_plant_step", "a leg plant step, in all")):
+        assert f"| {what} | {_grouped(round(former[key]))} | {_grouped(round(now[key]))} |" in flat, key
+    assert f"| the op-count limit on one H100 (6.7e13 FLOP/s) | {limit(former)} | {limit(now)} |" in flat
+    changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
+    assert (f"an RK4 plant step is {_grouped(now['plant_step'])} operations instead of "
+            f"{_grouped(former['plant_step'])}") in changelog
+
+
+def test_the_dynamics_timings_are_the_stored_runs():
+    """benchmarks/README.md's Newton-Euler timings before and after the link-frame rewrite, from the two stored
+    runs of benchmarks/dynamics.py, and the direction its prose states."""
+    def read(name):
+        text = (CPU_RESULTS / name).read_text()
+        assert "dtype: float64" in text and "N=65536" in text
+        return {(m[1], m[2]): float(m[3]) for m in re.finditer(r"(\w+)\s+(lagrangian|newton-e\.)\s+([\d.]+)", text)}
+    before, now = read("dynamics_former_dynamics.txt"), read("dynamics.txt")
+    flat = " ".join((ROOT / "benchmarks" / "README.md").read_text().split())
+    share = lambda run, f: run[(f, "newton-e.")] / run[(f, "lagrangian")]
+    for f in ("inverse_dynamics", "mass_matrix", "forward_dynamics", "inertial_regressor"):
+        assert (f"| {f.replace('_', ' ')} | {before[(f, 'newton-e.')]:g} | {now[(f, 'newton-e.')]:g} | "
+                f"{share(before, f):.2g} | {share(now, f):.2g} |") in flat, f
+    assert share(now, "forward_dynamics") >= share(before, "forward_dynamics")
+    changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
+    speedup = before[("mass_matrix", "newton-e.")] / now[("mass_matrix", "newton-e.")]
+    assert f"the mass matrix {speedup:.0f}x faster on a CPU" in changelog
+    assert "The forward dynamics' fraction did not fall here" in flat
+
+
+def _link_frame_table(text: str) -> dict:
+    """{strategy: cells} of benchmarks/README.md's kernel-cost table of today's dynamics (7 columns)."""
+    header = ("| strategy | kernels a control step | operations a leg plant step | bytes a leg plant step | "
+              "compute limit | memory limit | most live values in a kernel |")
+    lines = text.splitlines()
+    at = next(n for n, line in enumerate(lines) if line.strip() == header) + 2
+    rows = {}
+    while at < len(lines) and lines[at].strip().startswith("| "):
+        cells = [c.strip() for c in lines[at].strip().strip("|").split("|")]
+        rows[cells[0]] = cells
+        at += 1
+    return rows
 
 
 def _kernel_cost_table(text: str, names) -> dict:
@@ -231,8 +333,8 @@ def _kernel_cost_table(text: str, names) -> dict:
 def _assert_the_kernel_cost_reading(rows: dict, text: str):
     """The prose below the kernel-cost table, from kernel_cost.py's rows and the table's measured column."""
     flat = " ".join(text.split())
-    measured = {name: float(line.strip().strip("|").split("|")[6])
-                for name, line in _kernel_cost_table(text, rows).items()}
+    cells = {name: line.strip().strip("|").split("|") for name, line in _kernel_cost_table(text, rows).items()}
+    measured = {name: float(c[6]) for name, c in cells.items() if c[6].strip()}  # the friction rows ran on no GPU
     ops, moved, compute, memory = ({n: float(c[i]) for n, c in rows.items()} for i in (3, 4, 5, 6))
     physical, paper = "realistic, inertial + rls-physical", "realistic, com + rls-sqrt"
     assert (f"rls-physical has only {ops[physical] / ops[paper]:.2g}x the paper's arithmetic but "
@@ -242,7 +344,7 @@ def _assert_the_kernel_cost_reading(rows: dict, text: str):
     assert f"It ran at {100 * ratio:.0f} % of that memory limit" in flat and measured[physical] < 1e9
     assert 0.2 < ratio < 0.3 and "measured speed is a quarter of its HBM limit" in flat
     one_chunk = float(re.search(r"\| realistic, one chunk \|[^\n]*?\| \*\*(\S+)\*\* \|", text).group(1))
-    shares = [measured[n] / compute[n] for n in rows if n != physical] + [one_chunk / compute[paper]]
+    shares = [measured[n] / compute[n] for n in measured if n != physical] + [one_chunk / compute[paper]]
     assert (f"ran at {100 * min(shares):.0f} to {100 * max(shares):.0f} % of their compute limit "
             f"({_short(one_chunk, '.2g')} in one chunk: {100 * one_chunk / compute[paper]:.0f} %)") in flat
 

@@ -230,7 +230,7 @@ def _pallas_calls(jaxpr) -> int:
     return sum(e.primitive.name == "pallas_call" for e in jaxpr.eqns) + sum(map(_pallas_calls, inner))
 
 
-def test_the_papers_strategy_runs_as_six_kernels_a_control_step():
+def test_the_papers_strategy_runs_as_four_kernels_a_control_step():
     """The count docs/monte-carlo.md and benchmarks/throughput.py state: "com" with rls-sqrt, 1 000 operations
     a kernel at most."""
     config, settings = jaxleg.LoopConfig(n_steps=1), jaxleg.LoopSettings.default(p0=1e6)
@@ -239,7 +239,7 @@ def test_the_papers_strategy_runs_as_six_kernels_a_control_step():
     state = jax.vmap(lambda p: jaxleg.initial_state(config, p, p_nom, ref, settings, jax.random.key(0)))(legs)
     jaxpr = jax.make_jaxpr(lambda st: jaxleg.rollout_legs(config, legs, p_nom, ref, settings, st, 0, block=2,
                                                           interpret=True))(state).jaxpr
-    assert _pallas_calls(jaxpr) == 6
+    assert _pallas_calls(jaxpr) == 4
     # the loop carries the kernels' rows: between two steps' kernels only the step index is made (CHANGELOG)
     body = next(e for e in jaxpr.eqns if e.primitive.name == "scan").params["jaxpr"].jaxpr
     glue = [e.primitive.name for e in body.eqns if e.primitive.name != "pallas_call"]
