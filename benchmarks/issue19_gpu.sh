@@ -5,8 +5,9 @@
 #   bash benchmarks/issue19_gpu.sh throughput   throughput.py at 65 536 legs, 10 s (the MuJoCo Warp rows need warp-lang)
 #   bash benchmarks/issue19_gpu.sh mjx          the MJX plants (JAX and Warp implementations) closed loop at 65 536 legs, 1 s
 #   bash benchmarks/issue19_gpu.sh profile      lowering_time.py (trace, lower, compile), kernel_times.py (JAX's profiler) on
-#                                               four strategies (the ideal loop's at max_ops 500, 1000, 2000), then Nsight Compute (ncu) on
-#                                               the ideal loop's four kernels: registers, occupancy, throughputs
+#                                               four strategies (the ideal loop's at max_ops 500, 1000 and 2000),
+#                                               then Nsight Compute (ncu) on the ideal loop's four kernels:
+#                                               registers, occupancy, throughputs
 #   bash benchmarks/issue19_gpu.sh scaling      throughput.py from 1 024 to 1 048 576 legs in chunks of 65 536, 1 s
 set -o pipefail
 export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1 JAXLEG_CACHE_DIR=/tmp/jaxcache
