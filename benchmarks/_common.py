@@ -69,7 +69,8 @@ def plant_step_flops(p_nom, config, settings, reference) -> dict:
                 reps = eqn.params.get("length", 1) if eqn.primitive.name == "scan" else 1
                 total += reps * (max(subs) if eqn.primitive.name == "cond" else sum(subs))
             name = eqn.primitive.name
-            size = int(np.prod(eqn.outvars[0].aval.shape)) if eqn.outvars and hasattr(eqn.outvars[0].aval, "shape") else 1
+            shaped = eqn.outvars and hasattr(eqn.outvars[0].aval, "shape")
+            size = int(np.prod(eqn.outvars[0].aval.shape)) if shaped else 1
             if name == "dot_general":
                 (lc, _), _ = eqn.params["dimension_numbers"]
                 size *= 2 * int(np.prod([eqn.invars[0].aval.shape[d] for d in lc]))
