@@ -283,6 +283,8 @@ def test_the_operation_counts_are_plant_step_flops():
                       ("per_plant_step", "a leg plant step, in all")):
         assert f"| {what} | {_grouped(round(former[key]))} | {_grouped(round(now[key]))} |" in flat, key
     assert f"| the op-count limit on one H100 (6.7e13 FLOP/s) | {limit(former)} | {limit(now)} |" in flat
+    assert (f"the same count gave {_grouped(former['plant_step'])}, {_grouped(former['control_period'])} and "
+            f"{_grouped(round(former['per_plant_step']))}") in flat
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
     assert (f"an RK4 plant step is {_grouped(now['plant_step'])} operations instead of "
             f"{_grouped(former['plant_step'])}") in changelog
