@@ -36,8 +36,8 @@ def cholesky_solve(m: jax.Array, b: jax.Array):
 
     b is (n,) or (n, k). Scalar arithmetic only (no LAPACK call, no matrix
     product): it fuses under vmap on any backend and runs in the Pallas kernels.
-    Returns (x, the smallest pivot L_ii^2); a matrix that is not positive
-    definite gives NaN.
+    Returns (x, the smallest pivot: L_jj^2, m_jj less the squares before it);
+    a matrix that is not positive definite gives NaN.
     """
     n = m.shape[-1]
     low, inv, pivots = [[None] * n for _ in range(n)], [None] * n, [None] * n  # inv[j] = 1 / L_jj

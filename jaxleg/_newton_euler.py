@@ -32,8 +32,6 @@ from jaxleg import _dynamics, _inertia, _linalg
 from jaxleg._params import LegParams
 from jaxleg._types import Inertial, InertialRegressor, Joints, MassMatrix
 
-_SYM = ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))  # a symmetric 3 x 3 as (xx, xy, yy, xz, yz, zz)
-
 
 # A component may be the Python number 0 or 1: a structural zero or one (the hip's axes in
 # link 1's frame, the bias torque's zero acceleration), which costs no operation.
@@ -185,7 +183,7 @@ def _mass_matrix(fr: _Frames, links) -> jax.Array:
     e, h, m = fr.knee.down(fr.offset), lower.first, lower.mass
     eh, ee = _dot(e, h), _dot(e, e)
     about_hip = []
-    for (r, c), value in zip(_SYM, lower.inertia):
+    for (r, c), value in zip(_inertia._TRIU, lower.inertia):
         if r == c:
             value = value + 2 * _sub(eh, _mul(e[r], h[r])) + _mul(m, _sub(ee, _mul(e[r], e[r])))
         else:
