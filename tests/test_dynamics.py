@@ -176,24 +176,6 @@ def test_float32_run_agrees_with_float64():
 
 
 FAST_ATOL = 1e-10  # the fast Newton-Euler path against the Lagrangian reference, float64
-
-
-def test_newton_euler_fast_path_keeps_float32():
-    """The fast path's structural zeros and ones and Python constants promote nothing: float32 in, float32 out,
-    near the float64 reference."""
-    p64 = random_leg(5)
-    p32 = jax.tree.map(lambda x: x.astype(jnp.float32), p64)
-    q, qd, qdd = states(7, 20)
-    f32 = [x.astype(np.float32) for x in (q, qd, qdd)]
-    for fast, reference, args in ((inverse_ne, inverse, (q, qd, qdd)), (masses_ne, masses, (q,)),
-                                  (regressor_ne, regressor, (q, qd, qdd))):
-        got = fast(p32, *f32[:len(args)])
-        assert got.dtype == jnp.float32
-        np.testing.assert_allclose(got, reference(p64, *args), rtol=1e-4, atol=1e-4)
-    tau = inverse(p64, q, qd, qdd)
-    qdd32 = forward_ne(p32, f32[0], f32[1], tau.astype(np.float32))
-    assert qdd32.dtype == jnp.float32
-    np.testing.assert_allclose(qdd32, qdd, rtol=1e-2, atol=1e-2)
 inverse_ne = over_states(jaxleg.inverse_dynamics_ne)
 forward_ne = over_states(jaxleg.forward_dynamics_ne)
 regressor_ne = over_states(jaxleg.inertial_regressor_ne)
@@ -213,6 +195,24 @@ def test_newton_euler_fast_path_matches_lagrangian_reference(seed):
     np.testing.assert_allclose(regressor_ne(p, q, qd, qdd), regressor(p, q, qd, qdd), atol=FAST_ATOL)
     np.testing.assert_allclose(masses_ne(p, q), masses(p, q), atol=FAST_ATOL)
     np.testing.assert_allclose(biases_ne(p, q, qd), inverse(p, q, qd, 0 * qdd), atol=FAST_ATOL)
+
+
+def test_newton_euler_fast_path_keeps_float32():
+    """The fast path's structural zeros and ones and Python constants promote nothing: float32 in, float32 out,
+    near the float64 reference."""
+    p64 = random_leg(5)
+    p32 = jax.tree.map(lambda x: x.astype(jnp.float32), p64)
+    q, qd, qdd = states(7, 20)
+    f32 = [x.astype(np.float32) for x in (q, qd, qdd)]
+    for fast, reference, args in ((inverse_ne, inverse, (q, qd, qdd)), (masses_ne, masses, (q,)),
+                                  (regressor_ne, regressor, (q, qd, qdd))):
+        got = fast(p32, *f32[:len(args)])
+        assert got.dtype == jnp.float32
+        np.testing.assert_allclose(got, reference(p64, *args), rtol=1e-4, atol=1e-4)
+    tau = inverse(p64, q, qd, qdd)
+    qdd32 = forward_ne(p32, f32[0], f32[1], tau.astype(np.float32))
+    assert qdd32.dtype == jnp.float32
+    np.testing.assert_allclose(qdd32, qdd, rtol=1e-2, atol=1e-2)
 
 
 def test_fast_forward_dynamics_flags_gimbal_lock():
