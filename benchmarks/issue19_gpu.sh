@@ -5,7 +5,7 @@
 #   bash benchmarks/issue19_gpu.sh throughput   throughput.py at 65 536 legs, 10 s (the MuJoCo Warp rows need warp-lang)
 #   bash benchmarks/issue19_gpu.sh mjx          the MJX plants (JAX and Warp implementations) closed loop at 65 536 legs, 1 s
 #   bash benchmarks/issue19_gpu.sh profile      lowering_time.py (trace, lower, compile), kernel_times.py (JAX's profiler) on
-#                                               four strategies (the ideal loop's at max_ops 500, 1000 and 2000),
+#                                               four strategies (the ideal loop's at max_ops 250, 500, 1000 and 2000),
 #                                               then Nsight Compute (ncu) on the ideal loop's four kernels:
 #                                               registers, occupancy, throughputs
 #   bash benchmarks/issue19_gpu.sh scaling      throughput.py from 1 024 to 1 048 576 legs in chunks of 65 536, 1 s
@@ -48,7 +48,7 @@ mjx)
     | grep -v "it/s\]" | tee $OUT/mjx.log ;;
 profile)
   python benchmarks/lowering_time.py --only "ideal, com + rls-sqrt" "realistic, inertial + rls-physical" --out $OUT/lowering_time.json 2>&1 | tee $OUT/lowering_time.log
-  python benchmarks/kernel_times.py --legs 65536 --steps 50 --only "ideal, com + rls-sqrt" --max-ops 500 1000 2000 \
+  python benchmarks/kernel_times.py --legs 65536 --steps 50 --only "ideal, com + rls-sqrt" --max-ops 250 500 1000 2000 \
     --out $OUT/kernel_times_ideal.json 2>&1 | grep -v "it/s\]" | tee $OUT/kernel_times_ideal.log
   python benchmarks/kernel_times.py --legs 65536 --steps 50 --only "realistic, com + rls-sqrt" \
     "realistic, slotine-li + composite" "realistic, inertial + rls-physical" --out $OUT/kernel_times.json 2>&1 \
