@@ -131,7 +131,7 @@ def _sqrt_update(state: SqrtRLSState, y, tau, forgetting, noise, max_trace) -> S
         s_phi = jnp.sum(s * phi[None, :], axis=1)  # S phi = P y_i
         beta = jnp.sum(phi * phi) + sqrt_r**2
         theta = theta + s_phi * ((tau[i] - jnp.sum(y[i] * theta)) / beta)
-        s = s - s_phi[:, None] * phi[None, :] / (beta + sqrt_r * jnp.sqrt(beta))
+        s = s - (s_phi * (1.0 / (beta + sqrt_r * jnp.sqrt(beta))))[:, None] * phi[None, :]  # n products, not n^2 divisions
     s = s * jnp.sqrt(_cap(jnp.sum(s**2), max_trace))
     return SqrtRLSState(theta, s, state.count + 1)
 
@@ -256,7 +256,8 @@ def rls_physical(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estima
     def update(state, measurement):
         y, tau = _fields("rls-physical", measurement, "regressor", "torque")
         phi = state.coords
-        theta, h = to_theta(phi), _linalg.matmul(y, jax.jacfwd(to_theta)(phi))
+        theta = to_theta(phi)
+        h = jnp.concatenate([_physical.log_cholesky_regressor(y[:, :n], phi[:n]), y[:, n:]], axis=1)  # Y dtheta/dphi
         linear = _sqrt_update(SqrtRLSState(phi, state.sqrt_cov, state.count), h,
                               tau - _linalg.matmul(y, theta) + _linalg.matmul(h, phi), forgetting, noise, max_trace)
         step = linear.theta_hat - phi

@@ -107,6 +107,28 @@ def from_log_cholesky(phi: Inertial) -> Inertial:
     return jnp.concatenate([link(phi[10 * i:10 * i + 10]) for i in range(2)])
 
 
+def log_cholesky_regressor(y: jax.Array, phi: Inertial) -> jax.Array:
+    """y (m, 20) times the Jacobian of ``from_log_cholesky`` at phi (20,): d(y theta)/d phi, (m, 20).
+
+    Per link and row, y . theta = <G, J> = <G, U U^T> with G symmetric (4, 4)
+    made of the row's 10 entries, so d(y . theta)/dU_ik = 2 (G U)_ik, times U_ii
+    for a log-diagonal coordinate (U_ii = exp(phi_i)). Scalar arithmetic on U's
+    entries and y's columns, about 30 products a row and link in place of a
+    Jacobian by forward differentiation (20 tangents through ``from_log_cholesky``).
+    """
+    def link(y_link, phi_link):
+        m, hx, hy, hz, ixx, ixy, iyy, ixz, iyz, izz = (y_link[:, j] for j in range(10))
+        g2 = [[2 * (iyy + izz), -ixy, -ixz, hx], [-ixy, 2 * (ixx + izz), -iyz, hy],
+              [-ixz, -iyz, 2 * (ixx + iyy), hz], [hx, hy, hz, 2 * m]]  # 2 G: J's entries' weights in y . theta
+        diagonal = jnp.exp(phi_link[:4])
+        u = {(i, i): diagonal[i] for i in range(4)} | dict(zip(_UPPER, phi_link[4:]))  # U's nonzero entries
+
+        def g2_u(i, k):  # (2 G U)_ik; U_ak = 0 below its diagonal (a > k)
+            return sum(g2[i][a] * u[a, k] for a in range(k + 1))
+        return jnp.stack([g2_u(i, i) * diagonal[i] for i in range(4)] + [g2_u(i, k) for i, k in _UPPER], axis=1)
+    return jnp.concatenate([link(y[:, 10 * i:10 * i + 10], phi[10 * i:10 * i + 10]) for i in range(2)], axis=1)
+
+
 def to_log_cholesky(pi: Inertial) -> Inertial:
     """The log-Cholesky coordinates (20,) of a physical pi (20,); the inverse of ``from_log_cholesky``.
 

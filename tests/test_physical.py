@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import jaxleg
+from jaxleg import _physical
 from helpers import random_leg
 
 
@@ -74,6 +75,18 @@ def test_log_cholesky_is_physical_everywhere_and_inverts():
                                moderate, rtol=1e-8, atol=1e-8)
     pi = jaxleg.inertial_parameters(p)
     np.testing.assert_allclose(jaxleg.from_log_cholesky(jaxleg.to_log_cholesky(pi)), pi, rtol=1e-12, atol=1e-14)
+
+
+@pytest.mark.parametrize("dtype, rtol", [(jnp.float64, 1e-12), (jnp.float32, 1e-5)])
+def test_log_cholesky_regressor_is_y_times_the_jacobian(dtype, rtol):
+    # the oracle: forward-mode differentiation of from_log_cholesky, then a matrix product in float64
+    rng = np.random.default_rng(5)
+    for _ in range(5):
+        y, phi = rng.normal(size=(4, 20)), rng.normal(size=20)
+        expected = y @ np.asarray(jax.jacfwd(jaxleg.from_log_cholesky)(jnp.asarray(phi)))
+        got = _physical.log_cholesky_regressor(jnp.asarray(y, dtype), jnp.asarray(phi, dtype))
+        assert got.dtype == dtype
+        np.testing.assert_allclose(got, expected, rtol=rtol, atol=rtol * np.abs(expected).max())
 
 
 def _regression(seed, n, noise):
