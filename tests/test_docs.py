@@ -217,47 +217,86 @@ def test_the_former_kernel_cost_table_is_the_stored_run():
     _assert_the_kernel_cost_reading(rows, text)
 
 
-def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
-    """benchmarks/README.md's kernel-cost table of today's dynamics, from benchmarks/kernel_cost.py (the counts
-    are jax 0.10.2's, the table's; on another JAX the claim that rls-physical is memory-bound below its 1e9
-    target is checked alone), and what the link-frame dynamics changed against the stored former run."""
-    import subprocess
-    import sys
+def _kernel_cost_cells(cells: list) -> list:
+    """A kernel_cost.py row as the 7-column tables of benchmarks/README.md write it."""
+    kernels, ops, moved, compute, memory = cells[2:7]
+    figure = lambda x: _short(float(x), ".3g")
+    most, over, of = re.match(r"(\d+) \((\d+) of (\d+) over 255\)", cells[8]).groups()
+    return [cells[0], kernels, _grouped(ops), _grouped(moved), figure(compute), figure(memory),
+            f"{_grouped(most)} ({over} of {of})"]
 
-    import jax
-    names = ["ideal, com + rls-sqrt", "realistic, inertial + rls-physical", "realistic, com + rls-sqrt",
-             "realistic, slotine-li + composite"]
-    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "kernel_cost.py"), "--only", *names],
-                         capture_output=True, text=True, timeout=600, check=True).stdout
-    rows = _kernel_cost_rows(out)
-    assert set(rows) == set(names)
-    paper, physical = rows[names[0]], rows[names[1]]
-    assert float(physical[6]) < 1e9 < float(paper[6]) and float(physical[4]) > 10 * float(paper[4])
-    if jax.__version__ != "0.10.2":
-        return
-    text = (ROOT / "benchmarks" / "README.md").read_text()
-    table = _link_frame_table(text)
-    for name, cells in rows.items():
-        kernels, ops, moved, compute, memory = cells[2:7]
-        figure = lambda x: _short(float(x), ".3g")
-        most, over, of = re.match(r"(\d+) \((\d+) of (\d+) over 255\)", cells[8]).groups()
-        assert table[name] == [name, kernels, _grouped(ops), _grouped(moved), figure(compute), figure(memory),
-                               f"{_grouped(most)} ({over} of {of})"], cells
-    former = _kernel_cost_rows((CPU_RESULTS / "kernel_cost_former_dynamics.md").read_text())
-    flat = " ".join(text.split())
+
+def _against(rows_before: dict, rows_now: dict, names: list, memory: bool) -> list:
+    """The README's sentences comparing two kernel_cost.py runs, one a strategy."""
+    out = []
     for name in names:
-        before, now = float(former[name][3]), float(rows[name][3])
-        assert (f"{name}: {_grouped(before)} to {_grouped(now)} operations a leg plant step "
-                f"({100 * (now / before - 1):.0f} %), {former[name][2]} to {rows[name][2]} kernels") in flat, name
+        before, now = float(rows_before[name][3]), float(rows_now[name][3])
+        sentence = (f"{name}: {_grouped(before)} to {_grouped(now)} operations a leg plant step "
+                    f"({100 * (now / before - 1):.0f} %), {rows_before[name][2]} to {rows_now[name][2]} kernels")
+        if memory:
+            sentence += (f", memory limit {_short(float(rows_before[name][6]), '.3g')} to "
+                         f"{_short(float(rows_now[name][6]), '.3g')}")
+        out.append(sentence)
+    return out
+
+
+_NAMES = ["ideal, com + rls-sqrt", "realistic, inertial + rls-physical", "realistic, com + rls-sqrt",
+          "realistic, slotine-li + composite"]
+
+
+def test_the_link_frame_kernel_cost_table_is_the_stored_run():
+    """benchmarks/README.md's kernel-cost table of the link-frame dynamics, from kernel_cost.py's output at that
+    commit (stored), and what that rewrite changed against the stored former run."""
+    link = _kernel_cost_rows((CPU_RESULTS / "kernel_cost_link_frame.md").read_text())
+    former = _kernel_cost_rows((CPU_RESULTS / "kernel_cost_former_dynamics.md").read_text())
+    text = (ROOT / "benchmarks" / "README.md").read_text()
+    table = _strategy_table(text, "### The dynamics in each link's frame")
+    assert set(table) == set(link) and len(link) == 7
+    for name, cells in link.items():
+        assert table[name] == _kernel_cost_cells(cells), cells
+    flat = " ".join(text.split())
+    for sentence in _against(former, link, _NAMES, memory=False):
+        assert sentence in flat, sentence
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
-    ideal, before = rows[names[0]], former[names[0]]
+    ideal, before = link[_NAMES[0]], former[_NAMES[0]]
     assert (f"the paper's loop {_grouped(ideal[3])} operations a leg plant step in {ideal[2]} kernels a control "
             f"step instead of {_grouped(before[3])} in {before[2]}") in changelog
 
 
+def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
+    """benchmarks/README.md's kernel-cost table of today's code, from benchmarks/kernel_cost.py (the counts are
+    jax 0.10.2's, the table's; on another JAX the claim that rls-physical is memory-bound below its 1e9 target
+    is checked alone), and what the estimators' cuts changed against the stored link-frame run."""
+    import subprocess
+    import sys
+
+    import jax
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "kernel_cost.py"), "--only", *_NAMES],
+                         capture_output=True, text=True, timeout=600, check=True).stdout
+    rows = _kernel_cost_rows(out)
+    assert set(rows) == set(_NAMES)
+    paper, physical = rows[_NAMES[0]], rows[_NAMES[1]]
+    assert float(physical[6]) < 1e9 < float(paper[6]) and float(physical[4]) > 10 * float(paper[4])
+    if jax.__version__ != "0.10.2":
+        return
+    text = (ROOT / "benchmarks" / "README.md").read_text()
+    table = _strategy_table(text, "### The estimators' arithmetic")
+    for name, cells in rows.items():
+        assert table[name] == _kernel_cost_cells(cells), cells
+    link = _kernel_cost_rows((CPU_RESULTS / "kernel_cost_link_frame.md").read_text())
+    flat = " ".join(text.split())
+    for sentence in _against(link, rows, _NAMES, memory=True):
+        assert sentence in flat, sentence
+    ops, kernels, moved = (float(physical[i]) / float(link[_NAMES[1]][i]) for i in (3, 2, 4))
+    assert ops < kernels and ops < moved and "its arithmetic fell by more than its kernels and its traffic" in flat
+    changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
+    assert (f"rls-physical {_grouped(physical[3])} operations a leg plant step instead of "
+            f"{_grouped(link[_NAMES[1]][3])} (`kernel_cost.py`)") in changelog
+
+
 def test_the_operation_counts_are_plant_step_flops():
     """benchmarks/README.md's op counts of the paper's loop (``_common.plant_step_flops``, float32): today's,
-    computed here, and the former dynamics', stored from that commit."""
+    computed here, and those of the former dynamics and of the link-frame commit, stored from those commits."""
     import sys
 
     sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -274,20 +313,27 @@ def test_the_operation_counts_are_plant_step_flops():
     now = plant_step_flops(p_nom, jaxleg.LoopConfig(), jaxleg.LoopSettings.default(dtype, p0=1e6),
                            jaxleg.default_multisine(dtype=dtype))
     former = json.loads((CPU_RESULTS / "plant_step_flops_former_dynamics.json").read_text())
-    flat = " ".join((ROOT / "benchmarks" / "README.md").read_text().split())
+    link = json.loads((CPU_RESULTS / "plant_step_flops_link_frame.json").read_text())
+    text = (ROOT / "benchmarks" / "README.md").read_text()
+    flat = " ".join(text.split())
     limit = lambda counts: _short(6.7e13 / counts["per_plant_step"], ".2g")
     assert (f"they are {_grouped(now['plant_step'])}, {_grouped(now['control_period'])} and "
             f"{_grouped(round(now['per_plant_step']))}, a limit of {limit(now)}") in flat
+    link_frame = " ".join(text[text.index("### The dynamics in each link's frame"):].split())
+    estimators = " ".join(text[text.index("### The estimators' arithmetic"):].split())
     for key, what in (("plant_step", "an RK4 plant step"), ("control_period", "a control period (computed torque, "
                                                                             "regressor, Potter RLS)"),
                       ("per_plant_step", "a leg plant step, in all")):
-        assert f"| {what} | {_grouped(round(former[key]))} | {_grouped(round(now[key]))} |" in flat, key
-    assert f"| the op-count limit on one H100 (6.7e13 FLOP/s) | {limit(former)} | {limit(now)} |" in flat
+        assert f"| {what} | {_grouped(round(former[key]))} | {_grouped(round(link[key]))} |" in link_frame, key
+        assert f"| {what} | {_grouped(round(link[key]))} | {_grouped(round(now[key]))} |" in estimators, key
+    assert f"| the op-count limit on one H100 (6.7e13 FLOP/s) | {limit(former)} | {limit(link)} |" in link_frame
     assert (f"the same count gave {_grouped(former['plant_step'])}, {_grouped(former['control_period'])} and "
             f"{_grouped(round(former['per_plant_step']))}") in flat
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
-    assert (f"an RK4 plant step is {_grouped(now['plant_step'])} operations instead of "
+    assert (f"an RK4 plant step is {_grouped(link['plant_step'])} operations instead of "
             f"{_grouped(former['plant_step'])}") in changelog
+    assert (f"a control period of the paper's loop is {_grouped(now['control_period'])} operations instead of "
+            f"{_grouped(link['control_period'])}") in changelog
 
 
 def test_the_dynamics_timings_are_the_stored_runs():
@@ -310,12 +356,13 @@ def test_the_dynamics_timings_are_the_stored_runs():
     assert "The forward dynamics' fraction did not fall here" in flat
 
 
-def _link_frame_table(text: str) -> dict:
-    """{strategy: cells} of benchmarks/README.md's kernel-cost table of today's dynamics (7 columns)."""
+def _strategy_table(text: str, heading: str) -> dict:
+    """{strategy: cells} of the first 7-column kernel-cost table of benchmarks/README.md after heading."""
     header = ("| strategy | kernels a control step | operations a leg plant step | bytes a leg plant step | "
               "compute limit | memory limit | most live values in a kernel |")
     lines = text.splitlines()
-    at = next(n for n, line in enumerate(lines) if line.strip() == header) + 2
+    first = next(n for n, line in enumerate(lines) if line.startswith(heading))
+    at = next(n for n, line in enumerate(lines) if n > first and line.strip() == header) + 2
     rows = {}
     while at < len(lines) and lines[at].strip().startswith("| "):
         cells = [c.strip() for c in lines[at].strip().strip("|").split("|")]
