@@ -416,6 +416,22 @@ def test_the_longer_kernels_claim_is_what_kernel_cost_prints():
             f"8 000 give {k8} and {m8}") in flat
 
 
+def test_the_lowering_times_now_are_the_stored_runs():
+    """The estimators' section's trace and lowering times, from lowering_time.py's JSON of the former dynamics'
+    run and of today's (both this CPU, the same options), and the direction its prose states."""
+    former = json.loads((CPU_RESULTS / "lowering_time.json").read_text())
+    now = json.loads((ROOT / "benchmarks" / "results" / "2026-12-18-cpu" / "lowering_time.json").read_text())
+    assert (now["legs"], now["steps"]) == (former["legs"], former["steps"]) and "jax 0.10.2" in now["banner"]
+    text = (ROOT / "benchmarks" / "README.md").read_text()
+    assert set(now["rows"]) == set(former["rows"])
+    for name, r in now["rows"].items():
+        f = former["rows"][name]
+        assert (f"| {name} | {f['trace_s_remembered']:.1f} | {r['trace_s_remembered']:.1f} | "
+                f"{f['lower_s_remembered']:.1f} | {r['lower_s_remembered']:.1f} |") in text, name
+        assert r["trace_s_remembered"] < f["trace_s_remembered"] and r["lower_s_remembered"] < f["lower_s_remembered"]
+    assert "Fewer equations trace and lower faster." in text
+
+
 def test_the_lowering_table_is_the_stored_run():
     """benchmarks/README.md's lowering table, from lowering_time.py's JSON of that run on this CPU."""
     run = json.loads((CPU_RESULTS / "lowering_time.json").read_text())
