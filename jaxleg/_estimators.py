@@ -131,7 +131,8 @@ def _sqrt_update(state: SqrtRLSState, y, tau, forgetting, noise, max_trace) -> S
         s_phi = jnp.sum(s * phi[None, :], axis=1)  # S phi = P y_i
         beta = jnp.sum(phi * phi) + sqrt_r**2
         theta = theta + s_phi * ((tau[i] - jnp.sum(y[i] * theta)) / beta)
-        s = s - (s_phi * (1.0 / (beta + sqrt_r * jnp.sqrt(beta))))[:, None] * phi[None, :]  # n products, not n^2 divisions
+        gain = s_phi * (1.0 / (beta + sqrt_r * jnp.sqrt(beta)))  # one division, not n^2
+        s = s - gain[:, None] * phi[None, :]
     s = s * jnp.sqrt(_cap(jnp.sum(s**2), max_trace))
     return SqrtRLSState(theta, s, state.count + 1)
 

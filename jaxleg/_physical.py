@@ -118,15 +118,17 @@ def log_cholesky_regressor(y: jax.Array, phi: Inertial) -> jax.Array:
     """
     def link(y_link, phi_link):
         m, hx, hy, hz, ixx, ixy, iyy, ixz, iyz, izz = (y_link[:, j] for j in range(10))
-        g2 = [[2 * (iyy + izz), -ixy, -ixz, hx], [-ixy, 2 * (ixx + izz), -iyz, hy],
-              [-ixz, -iyz, 2 * (ixx + iyy), hz], [hx, hy, hz, 2 * m]]  # 2 G: J's entries' weights in y . theta
+        g2 = [[2 * (iyy + izz), -ixy, -ixz, hx], [-ixy, 2 * (ixx + izz), -iyz, hy],  # 2 G: the weights of
+              [-ixz, -iyz, 2 * (ixx + iyy), hz], [hx, hy, hz, 2 * m]]  # J's entries in y . theta
         diagonal = jnp.exp(phi_link[:4])
         u = {(i, i): diagonal[i] for i in range(4)} | dict(zip(_UPPER, phi_link[4:]))  # U's nonzero entries
 
         def g2_u(i, k):  # (2 G U)_ik; U_ak = 0 below its diagonal (a > k)
             return sum(g2[i][a] * u[a, k] for a in range(k + 1))
-        return jnp.stack([g2_u(i, i) * diagonal[i] for i in range(4)] + [g2_u(i, k) for i, k in _UPPER], axis=1)
-    return jnp.concatenate([link(y[:, 10 * i:10 * i + 10], phi[10 * i:10 * i + 10]) for i in range(2)], axis=1)
+        columns = [g2_u(i, i) * diagonal[i] for i in range(4)] + [g2_u(i, k) for i, k in _UPPER]
+        return jnp.stack(columns, axis=1)
+    links = [link(y[:, 10 * i:10 * i + 10], phi[10 * i:10 * i + 10]) for i in range(2)]
+    return jnp.concatenate(links, axis=1)
 
 
 def to_log_cholesky(pi: Inertial) -> Inertial:
