@@ -80,7 +80,8 @@ class MultiSine(NamedTuple):
         h = jnp.arange(1, self.sin_coef.shape[1] + 1, dtype=self.sin_coef.dtype)
         w = 2.0 * jnp.pi * self.base_frequency * h
         s, c = jnp.sin(w * t), jnp.cos(w * t)
-        a, b = self.sin_coef * self.scale()[:, None], self.cos_coef * self.scale()[:, None]
+        k = self.scale()[:, None]
+        a, b = self.sin_coef * k, self.cos_coef * k
         q = self.center + jnp.sum(a * s + b * c, axis=1)  # sums of products: no TF32 on GPUs
         qd = jnp.sum(w * (a * c - b * s), axis=1)
         qdd = -jnp.sum(w**2 * (a * s + b * c), axis=1)
