@@ -258,7 +258,8 @@ def rls_physical(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estima
         y, tau = _fields("rls-physical", measurement, "regressor", "torque")
         phi = state.coords
         theta = to_theta(phi)
-        h = jnp.concatenate([_physical.log_cholesky_regressor(y[:, :n], phi[:n]), y[:, n:]], axis=1)  # Y dtheta/dphi
+        h = jnp.concatenate([_physical.log_cholesky_regressor(y[:, :n], phi[:n]), y[:, n:]],  # Y dtheta/dphi
+                            axis=1)
         linear = _sqrt_update(SqrtRLSState(phi, state.sqrt_cov, state.count), h,
                               tau - _linalg.matmul(y, theta) + _linalg.matmul(h, phi), forgetting, noise, max_trace)
         step = linear.theta_hat - phi
