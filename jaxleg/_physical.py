@@ -93,6 +93,11 @@ def project_physical(pi: Inertial, min_eigenvalue=MIN_EIGENVALUE) -> Inertial:
     return jnp.concatenate([link(pi[10 * i:10 * i + 10]) for i in range(2)])
 
 
+def _upper_entries(phi_link: jax.Array) -> dict:
+    """{(i, k): U_ik} of U's nonzero entries from one link's (10,) log-Cholesky coordinates: exp'd diagonal."""
+    return {(i, i): x for i, x in enumerate(jnp.exp(phi_link[:4]))} | dict(zip(_UPPER, phi_link[4:]))
+
+
 def from_log_cholesky(phi: Inertial) -> Inertial:
     """The 20 inertial parameters of log-Cholesky coordinates phi (20,): physical for every finite phi.
 
@@ -100,7 +105,7 @@ def from_log_cholesky(phi: Inertial) -> Inertial:
     upper off-diagonal entries (0,1), (0,2), (0,3), (1,2), (1,3), (2,3); J = U U^T.
     """
     def link(phi_link):  # U assembled entry by entry (no scatter, so it runs in the Pallas kernels too)
-        entries = {(i, i): x for i, x in enumerate(jnp.exp(phi_link[:4]))} | dict(zip(_UPPER, phi_link[4:]))
+        entries = _upper_entries(phi_link)
         zero = jnp.zeros((), phi_link.dtype)
         u = jnp.stack([jnp.stack([entries.get((i, k), zero) for k in range(4)]) for i in range(4)])
         return link_from_pseudo_inertia(_linalg.matmul(u, u.T))
@@ -120,12 +125,11 @@ def log_cholesky_regressor(y: jax.Array, phi: Inertial) -> jax.Array:
         m, hx, hy, hz, ixx, ixy, iyy, ixz, iyz, izz = (y_link[:, j] for j in range(10))
         g2 = [[2 * (iyy + izz), -ixy, -ixz, hx], [-ixy, 2 * (ixx + izz), -iyz, hy],  # 2 G: the weights of
               [-ixz, -iyz, 2 * (ixx + iyy), hz], [hx, hy, hz, 2 * m]]  # J's entries in y . theta
-        diagonal = jnp.exp(phi_link[:4])
-        u = {(i, i): diagonal[i] for i in range(4)} | dict(zip(_UPPER, phi_link[4:]))  # U's nonzero entries
+        u = _upper_entries(phi_link)
 
         def g2_u(i, k):  # (2 G U)_ik; U_ak = 0 below its diagonal (a > k)
-            return sum(g2[i][a] * u[a, k] for a in range(k + 1))
-        columns = [g2_u(i, i) * diagonal[i] for i in range(4)] + [g2_u(i, k) for i, k in _UPPER]
+            return sum((g2[i][a] * u[a, k] for a in range(1, k + 1)), g2[i][0] * u[0, k])
+        columns = [g2_u(i, i) * u[i, i] for i in range(4)] + [g2_u(i, k) for i, k in _UPPER]
         return jnp.stack(columns, axis=1)
     links = [link(y[:, 10 * i:10 * i + 10], phi[10 * i:10 * i + 10]) for i in range(2)]
     return jnp.concatenate(links, axis=1)

@@ -288,7 +288,8 @@ def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
     for sentence in _against(link, rows, _NAMES, memory=True):
         assert sentence in flat, sentence
     ops, kernels, moved = (float(physical[i]) / float(link[_NAMES[1]][i]) for i in (3, 2, 4))
-    assert ops < kernels and ops < moved and "its arithmetic fell by more than its kernels and its traffic" in flat
+    assert ops < kernels and ops < moved
+    assert "rls-physical's arithmetic fell by more than its kernels and its traffic" in flat
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
     assert (f"rls-physical {_grouped(physical[3])} operations a leg plant step instead of "
             f"{_grouped(link[_NAMES[1]][3])} (`kernel_cost.py`)") in changelog
@@ -414,6 +415,8 @@ def test_the_longer_kernels_claim_is_what_kernel_cost_prints():
     flat = " ".join((ROOT / "benchmarks" / "README.md").read_text().split())
     assert (f"2 000 operations a kernel give {k2} kernels and a memory limit of {m2}, 4 000 give {k4} and {m4}, "
             f"8 000 give {k8} and {m8}") in flat
+    assert all(re.fullmatch(r"\d+ \((\d+) of \1 over 255\)", cells[8]) for cells in rows), rows
+    assert "every one of them has more than 255 live values" in flat
 
 
 def test_the_lowering_times_now_are_the_stored_runs():
