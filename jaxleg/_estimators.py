@@ -55,7 +55,7 @@ class SqrtRLSState(NamedTuple):
     """State of "rls-sqrt" and "composite"."""
 
     theta_hat: jax.Array  # (n,)
-    sqrt_cov: jax.Array  # (n, n) a square root S of the covariance, P = S S^T
+    sqrt_cov: jax.Array  # (n, n) an upper triangular square root S of the covariance, P = S S^T
     count: jax.Array  # () int32
 
 
@@ -63,7 +63,7 @@ class PhysicalRLSState(NamedTuple):
     """State of "rls-physical"."""
 
     theta_hat: jax.Array  # (n,) from_log_cholesky(coords), with entries past the 20 as they are
-    sqrt_cov: jax.Array  # (n, n) a square root of the coordinates' covariance
+    sqrt_cov: jax.Array  # (n, n) an upper triangular square root of the coordinates' covariance
     count: jax.Array  # () int32
     coords: jax.Array  # (n,) the log-Cholesky coordinates the estimate comes from
 
@@ -112,29 +112,68 @@ def _cap(p_trace, max_trace):
 
 def _init(p0, state_type, square_root: bool = False):
     """``init(theta0, shape=None)`` starting the matrix state at p0 shape shape^T (default p0 I), or with
-    square_root its root sqrt(p0) shape."""
+    square_root its upper triangular root sqrt(p0) U, U U^T = shape shape^T."""
     def init(theta0, shape=None):
-        shape = jnp.eye(theta0.shape[0], dtype=theta0.dtype) if shape is None else shape
         p0_ = jnp.asarray(p0, theta0.dtype)
-        matrix = jnp.sqrt(p0_) * shape if square_root else p0_ * _linalg.matmul(shape, shape.T)
+        if shape is None:
+            matrix = (jnp.sqrt(p0_) if square_root else p0_) * jnp.eye(theta0.shape[0], dtype=theta0.dtype)
+        else:
+            matrix = jnp.sqrt(p0_) * _upper_root(shape) if square_root else p0_ * _linalg.matmul(shape, shape.T)
         return state_type(theta0, matrix, jnp.zeros((), jnp.int32))
     return init
 
 
+def _upper_root(shape: jax.Array) -> jax.Array:
+    """Upper triangular U (n, n) with U U^T = shape shape^T, shape (n, n) of any rank.
+
+    From the QR factorisation of the flipped transpose, shape^T J = Q R (J reverses the order):
+    shape shape^T = J R^T R J, so U = J R^T J (Householder's QR needs no definiteness).
+    """
+    r = jnp.linalg.qr(shape.T[:, ::-1], mode="r")
+    return r.T[::-1, ::-1]
+
+
 def _sqrt_update(state: SqrtRLSState, y, tau, forgetting, noise, max_trace) -> SqrtRLSState:
-    """Potter's square-root update with the pair (y (m, n), tau (m,)), one torque after another."""
-    sqrt_r = jnp.sqrt(jnp.asarray(noise, y.dtype))
-    s = state.sqrt_cov / jnp.sqrt(forgetting)
+    """Carlson's triangular square-root update with the pair (y (m, n), tau (m,)), one torque after another.
+
+    state.sqrt_cov is upper triangular and stays so: only its upper entries are read, and the new
+    one's lower entries are zeros, so a compiled kernel carries n (n + 1) / 2 values, not n^2.
+    """
+    n = y.shape[1]
+    unforget = 1.0 / jnp.sqrt(jnp.asarray(forgetting, y.dtype))
+    columns = [state.sqrt_cov[:j + 1, j] * unforget for j in range(n)]  # S's column j, rows 0..j
     theta = state.theta_hat
-    for i in range(y.shape[0]):
-        phi = jnp.sum(s * y[i][:, None], axis=0)  # S^T y_i
-        s_phi = jnp.sum(s * phi[None, :], axis=1)  # S phi = P y_i
-        beta = jnp.sum(phi * phi) + sqrt_r**2
-        theta = theta + s_phi * ((tau[i] - jnp.sum(y[i] * theta)) / beta)
-        gain = s_phi * (1.0 / (beta + sqrt_r * jnp.sqrt(beta)))  # one division, not n^2
-        s = s - gain[:, None] * phi[None, :]
-    s = s * jnp.sqrt(_cap(jnp.sum(s**2), max_trace))
+    for y_i, tau_i in zip(y, tau):
+        columns, gain, beta = _carlson_columns(columns, y_i, jnp.sqrt(jnp.asarray(noise, y.dtype)))
+        theta = theta + gain * ((tau_i - jnp.sum(y_i * theta)) / beta)
+    cap = jnp.sqrt(_cap(sum(jnp.sum(column**2) for column in columns), max_trace))
+    s = jnp.stack([jnp.concatenate([column * cap, jnp.zeros((n - 1 - j,), y.dtype)])
+                   for j, column in enumerate(columns)], axis=1)
     return SqrtRLSState(theta, s, state.count + 1)
+
+
+def _carlson_columns(columns, y_i, sqrt_r):
+    """One scalar measurement's update of an upper triangular root S, P = S S^T, given as its columns.
+
+    Returns (the new columns, P y_i, beta = y_i^T P y_i + r). Column j takes f_j = (S^T y_i)_j,
+    alpha_j = r + f_1^2 + ... + f_j^2 and the partial gain k_j = S_:j f_:j of the columns before it:
+    S_:j <- sqrt(alpha_{j-1} / alpha_j) (S_:j - f_j k_{j-1} / alpha_{j-1}) (Carlson 1973), so
+    S S^T becomes P - P y_i y_i^T P / beta; sqrt(alpha_j) is carried, one root and one division a column.
+    """
+    root, k, new = sqrt_r, None, []
+    for j, column in enumerate(columns):
+        f = jnp.sum(column * y_i[:j + 1])
+        root_next = jnp.sqrt(root**2 + f**2)
+        inverse = 1.0 / root_next
+        if k is None:  # k_0 = 0
+            new.append((root * inverse) * column)
+            k = f * column
+        else:
+            k = jnp.concatenate([k, jnp.zeros((1,), y_i.dtype)])
+            new.append((root * inverse) * column - (f * inverse / root) * k)
+            k = k + f * column
+        root = root_next
+    return new, k, root**2
 
 
 def _sqrt_covariance(state) -> jax.Array:
@@ -179,24 +218,30 @@ def rls(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
 
 
 def rls_sqrt(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
-    """Square-root RLS (Potter's form): numerically robust in float32.
+    """Square-root RLS (Carlson's triangular form): numerically robust in float32.
 
-    Keeps a square root S with P = S S^T and takes the m torques of one update
-    one after another, which equals the multi-output update because their noise
-    is independent (r I). Per torque i, with regressor row y_i:
+    Keeps an upper triangular square root S with P = S S^T and takes the m torques
+    of one update one after another, which equals the multi-output update because
+    their noise is independent (r I). Per torque i, with regressor row y_i,
+    f = S^T y_i and alpha_0 = r, column j of S (j = 1..n) becomes
 
     .. math::
-        \\varphi = S^T y_i,\\quad \\beta = \\varphi^T\\varphi + r,\\quad
-        K = S\\varphi / \\beta,\\quad
-        S \\leftarrow S - \\frac{(S\\varphi)\\,\\varphi^T}{\\beta + \\sqrt{r\\beta}}
+        \\alpha_j = \\alpha_{j-1} + f_j^2,\\quad
+        S_{:j} \\leftarrow \\sqrt{\\alpha_{j-1}/\\alpha_j}\\,
+        \\bigl(S_{:j} - f_j k_{j-1} / \\alpha_{j-1}\\bigr),\\quad
+        k_j = k_{j-1} + f_j S_{:j}
 
-    after S is divided by sqrt(lambda) for the forgetting. Why this form:
+    (k_0 = 0, S_{:j} the old column), and the gain is K = k_n / alpha_n = P y_i / (y_i^T P y_i + r);
+    S is divided by sqrt(lambda) first for the forgetting. Why this form:
     P = S S^T is symmetric positive semi-definite by construction, whatever the
     rounding, and S carries half of P's dynamic range (cond(S) = sqrt(cond(P))),
     while the covariance form's P - K Y P subtraction can lose definiteness in
-    float32. It is all products and sums (no LAPACK call), so it fuses into the
+    float32. S stays triangular, so a step touches n (n + 1) / 2 entries, not n^2
+    as Potter's full root S - K f^T / (1 + sqrt(r / alpha_n)) would. It is all products,
+    sums and square roots (no LAPACK call), so it fuses into the
     loop's kernels on CPU and GPU alike, and it has no matrix product whose
-    float32 precision a GPU's TF32 default could lower. Same arguments as ``rls``.
+    float32 precision a GPU's TF32 default could lower. Same arguments as ``rls``;
+    ``init``'s shape is brought to a triangular root once, by a QR factorisation.
     """
     def update(state, measurement):
         y, tau = _fields("rls-sqrt", measurement, "regressor", "torque")

@@ -33,6 +33,25 @@ def test_rls_equals_regularised_batch_least_squares(name):
     np.testing.assert_allclose(est.covariance(state), np.linalg.inv(a), rtol=1e-8, atol=1e-14)
 
 
+@pytest.mark.parametrize("name", jaxleg.RLS_ESTIMATORS)
+def test_rls_with_a_rank_deficient_prior_equals_least_squares_in_its_range(name):
+    """init's shape: P0 = p0 V V^T (V (5, 3) orthonormal) keeps theta in theta0 + range(V)."""
+    y, tau, _ = _leg_regressors(30, 4)
+    v = np.linalg.qr(np.random.default_rng(2).normal(size=(5, 3)))[0]
+    p0, r, theta0 = 2.0, 0.5, jnp.full(5, 0.9)
+    est = jaxleg.make_estimator(name, p0=p0, noise=r)
+    state = jax.lax.scan(lambda s, yt: (est.update(s, jaxleg.Measurement(*yt)), None),
+                         est.init(theta0, jnp.asarray(v @ v.T)), (y, tau))[0]
+    # oracle: theta = theta0 + V a, a = argmin |a|^2 / p0 + sum |tau - Y theta|^2 / r
+    yv = np.einsum("kij,jl->kil", y, v)
+    a = np.eye(3) / p0 + np.einsum("kij,kil->jl", yv, yv) / r
+    b = np.einsum("kij,ki->j", yv, tau - np.einsum("kij,j->ki", y, theta0)) / r
+    np.testing.assert_allclose(state.theta_hat, theta0 + v @ np.linalg.solve(a, b), rtol=1e-9)
+    np.testing.assert_allclose(est.covariance(state), v @ np.linalg.inv(a) @ v.T, rtol=1e-7, atol=1e-12)
+    if name == "rls-sqrt":  # Carlson's root stays upper triangular: its kernels carry only that triangle
+        np.testing.assert_array_equal(np.tril(state.sqrt_cov, -1), 0.0)
+
+
 def test_plain_rls_turns_nan_where_its_innovation_matrix_is_indefinite():
     """The rls docstring: r I + Y P Y^T not positive definite (a P gone indefinite) gives NaN, not a gain."""
     y, tau, _ = _leg_regressors(1, 3)
