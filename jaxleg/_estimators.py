@@ -140,40 +140,43 @@ def _sqrt_update(state: SqrtRLSState, y, tau, forgetting, noise, max_trace) -> S
     one's lower entries are zeros, so a compiled kernel carries n (n + 1) / 2 values, not n^2.
     """
     n = y.shape[1]
-    unforget = 1.0 / jnp.sqrt(jnp.asarray(forgetting, y.dtype))
+    unforget = jax.lax.rsqrt(jnp.asarray(forgetting, y.dtype))
+    r = jnp.asarray(noise, y.dtype)
     columns = [state.sqrt_cov[:j + 1, j] * unforget for j in range(n)]  # S's column j, rows 0..j
     theta = state.theta_hat
     for y_i, tau_i in zip(y, tau):
-        columns, gain, beta = _carlson_columns(columns, y_i, jnp.sqrt(jnp.asarray(noise, y.dtype)))
-        theta = theta + gain * ((tau_i - jnp.sum(y_i * theta)) / beta)
+        columns, gain, inverse_root = _carlson_columns(columns, y_i, r, jax.lax.rsqrt(r))
+        theta = theta + gain * ((tau_i - jnp.sum(y_i * theta)) * inverse_root**2)
     cap = jnp.sqrt(_cap(sum(jnp.sum(column**2) for column in columns), max_trace))
     s = jnp.stack([jnp.concatenate([column * cap, jnp.zeros((n - 1 - j,), y.dtype)])
                    for j, column in enumerate(columns)], axis=1)
     return SqrtRLSState(theta, s, state.count + 1)
 
 
-def _carlson_columns(columns, y_i, sqrt_r):
+def _carlson_columns(columns, y_i, r, inverse_sqrt_r):
     """One scalar measurement's update of an upper triangular root S, P = S S^T, given as its columns.
 
-    Returns (the new columns, P y_i, beta = y_i^T P y_i + r). Column j takes f_j = (S^T y_i)_j,
+    Returns (the new columns, P y_i, 1 / sqrt(y_i^T P y_i + r)). Column j takes f_j = (S^T y_i)_j,
     alpha_j = r + f_1^2 + ... + f_j^2 and the partial gain k_j = S_:j f_:j of the columns before it:
     S_:j <- sqrt(alpha_{j-1} / alpha_j) (S_:j - f_j k_{j-1} / alpha_{j-1}) (Carlson 1973), so
-    S S^T becomes P - P y_i y_i^T P / beta; sqrt(alpha_j) is carried, one root and one division a column.
+    S S^T becomes P - P y_i y_i^T P / alpha_n. Both factors are alpha_{j-1} g and f_j g with
+    g = 1 / sqrt(alpha_{j-1} alpha_j): one reciprocal square root a column, no division.
     """
-    root, k, new = sqrt_r, None, []
+    alpha, inverse, k, new = r, inverse_sqrt_r, None, []
     for j, column in enumerate(columns):
         f = jnp.sum(column * y_i[:j + 1])
-        root_next = jnp.sqrt(root**2 + f**2)
-        inverse = 1.0 / root_next
+        alpha_next = alpha + f**2
+        inverse_next = jax.lax.rsqrt(alpha_next)
+        g = inverse * inverse_next
         if k is None:  # k_0 = 0
-            new.append((root * inverse) * column)
+            new.append((alpha * g) * column)
             k = f * column
         else:
             k = jnp.concatenate([k, jnp.zeros((1,), y_i.dtype)])
-            new.append((root * inverse) * column - (f * inverse / root) * k)
+            new.append((alpha * g) * column - (f * g) * k)
             k = k + f * column
-        root = root_next
-    return new, k, root**2
+        alpha, inverse = alpha_next, inverse_next
+    return new, k, inverse
 
 
 def _sqrt_covariance(state) -> jax.Array:
