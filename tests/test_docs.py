@@ -156,6 +156,7 @@ def test_the_chunk_size_claim_is_the_second_machines_runs():
 
 
 CPU_RESULTS = ROOT / "benchmarks" / "results" / "2026-12-17-cpu"
+CPU_RESULTS_18 = ROOT / "benchmarks" / "results" / "2026-12-18-cpu"
 
 
 def test_the_kernel_agreement_table_is_the_stored_runs():
@@ -263,41 +264,81 @@ def test_the_link_frame_kernel_cost_table_is_the_stored_run():
             f"step instead of {_grouped(before[3])} in {before[2]}") in changelog
 
 
-def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
-    """benchmarks/README.md's kernel-cost table of today's code, from benchmarks/kernel_cost.py (the counts are
-    jax 0.10.2's, the table's; on another JAX the claim that rls-physical is memory-bound below its 1e9 target
-    is checked alone), and what the estimators' cuts changed against the stored link-frame run."""
-    import subprocess
-    import sys
-
-    import jax
-    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "kernel_cost.py"), "--only", *_NAMES],
-                         capture_output=True, text=True, timeout=600, check=True).stdout
-    rows = _kernel_cost_rows(out)
-    assert set(rows) == set(_NAMES)
-    paper, physical = rows[_NAMES[0]], rows[_NAMES[1]]
-    assert float(physical[6]) < 1e9 < float(paper[6]) and float(physical[4]) > 10 * float(paper[4])
-    if jax.__version__ != "0.10.2":
-        return
+def test_the_estimators_kernel_cost_table_is_the_stored_run():
+    """benchmarks/README.md's kernel-cost table after the estimators' cuts, from kernel_cost.py's output at that
+    commit (stored), what those cuts changed against the stored link-frame run, and the longer kernels' claim."""
+    potter = _kernel_cost_rows((CPU_RESULTS_18 / "kernel_cost_potter.md").read_text())
+    link = _kernel_cost_rows((CPU_RESULTS / "kernel_cost_link_frame.md").read_text())
     text = (ROOT / "benchmarks" / "README.md").read_text()
     table = _strategy_table(text, "### The estimators' arithmetic")
-    for name, cells in rows.items():
+    assert set(table) == set(potter) and len(potter) == 7
+    for name, cells in potter.items():
         assert table[name] == _kernel_cost_cells(cells), cells
-    link = _kernel_cost_rows((CPU_RESULTS / "kernel_cost_link_frame.md").read_text())
     flat = " ".join(text.split())
-    for sentence in _against(link, rows, _NAMES, memory=True):
+    for sentence in _against(link, potter, _NAMES, memory=True):
         assert sentence in flat, sentence
+    physical = potter[_NAMES[1]]
     ops, kernels, moved = (float(physical[i]) / float(link[_NAMES[1]][i]) for i in (3, 2, 4))
-    assert ops < kernels and ops < moved
-    assert "rls-physical's arithmetic fell by more than its kernels and its traffic" in flat
+    assert ops < kernels and ops < moved and float(physical[6]) < 1e9
+    assert "rls-physical's arithmetic fell by more than its kernels and its traffic: it stayed bound by memory" in flat
+    assert f"{_max_ops_sentence(CPU_RESULTS_18 / 'kernel_cost_potter_max_ops.md')}. Whether the GPU" in flat
+    assert "every one of them has more than 255 live values" in flat
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
     assert (f"rls-physical {_grouped(physical[3])} operations a leg plant step instead of "
             f"{_grouped(link[_NAMES[1]][3])} (`kernel_cost.py`)") in changelog
 
 
+def _max_ops_sentence(out) -> str:
+    """The README's sentence on kernel_cost.py's rls-physical rows at --max-ops 2000 4000 8000 (out: its output,
+    or a stored file of it)."""
+    out = out.read_text() if isinstance(out, Path) else out
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in out.splitlines() if line.startswith("| real")]
+    assert [cells[1] for cells in rows] == ["2000", "4000", "8000"], rows
+    assert all(re.fullmatch(r"\d+ \((\d+) of \1 over 255\)", cells[8]) for cells in rows), rows
+    (k2, m2), (k4, m4), (k8, m8) = ((cells[2], _short(float(cells[6]), ".3g")) for cells in rows)
+    return (f"2 000 operations a kernel give {k2} kernels and a memory limit of {m2}, 4 000 give {k4} and {m4}, "
+            f"8 000 give {k8} and {m8}")
+
+
+def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
+    """benchmarks/README.md's kernel-cost table of today's code, from benchmarks/kernel_cost.py (the counts are
+    jax 0.10.2's, the table's; on another JAX the claim that rls-physical's memory limit is above its 1e9 target
+    is checked alone), and what Carlson's triangular root changed against the stored run before it."""
+    import subprocess
+    import sys
+
+    import jax
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "kernel_cost.py")],
+                         capture_output=True, text=True, timeout=900, check=True).stdout
+    rows = _kernel_cost_rows(out)
+    assert len(rows) == 7 and set(_NAMES) <= set(rows)
+    physical = rows[_NAMES[1]]
+    assert float(physical[6]) > 1e9
+    if jax.__version__ != "0.10.2":
+        return
+    text = (ROOT / "benchmarks" / "README.md").read_text()
+    table = _strategy_table(text, "### Carlson's triangular square root")
+    assert set(table) == set(rows)
+    for name, cells in rows.items():
+        assert table[name] == _kernel_cost_cells(cells), cells
+    potter = _kernel_cost_rows((CPU_RESULTS_18 / "kernel_cost_potter.md").read_text())
+    flat = " ".join(text.split())
+    for sentence in _against(potter, rows, _NAMES, memory=True):
+        assert sentence in flat, sentence
+    assert "rls-physical's memory limit is now above its 1e9 target at the default kernel length" in flat
+    for name in rows:  # S's triangle: fewer bytes in every strategy, and no more operations
+        assert float(rows[name][4]) < float(potter[name][4]) and float(rows[name][3]) <= float(potter[name][3]), name
+    changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
+    before, now = potter[_NAMES[1]], physical
+    assert (f"rls-physical {_grouped(now[3])} operations and {_grouped(now[4])} bytes a leg plant step in "
+            f"{now[2]} kernels instead of {_grouped(before[3])}, {_grouped(before[4])} and {before[2]}, a memory "
+            f"limit of {_short(float(now[6]), '.3g')} instead of {_short(float(before[6]), '.3g')}") in changelog
+
+
 def test_the_operation_counts_are_plant_step_flops():
     """benchmarks/README.md's op counts of the paper's loop (``_common.plant_step_flops``, float32): today's,
-    computed here, and those of the former dynamics and of the link-frame commit, stored from those commits."""
+    computed here, and those of the former dynamics, the link-frame commit and Potter's root, stored from those
+    commits."""
     import sys
 
     sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -315,26 +356,33 @@ def test_the_operation_counts_are_plant_step_flops():
                            jaxleg.default_multisine(dtype=dtype))
     former = json.loads((CPU_RESULTS / "plant_step_flops_former_dynamics.json").read_text())
     link = json.loads((CPU_RESULTS / "plant_step_flops_link_frame.json").read_text())
+    potter = json.loads((CPU_RESULTS_18 / "plant_step_flops_potter.json").read_text())
     text = (ROOT / "benchmarks" / "README.md").read_text()
     flat = " ".join(text.split())
     limit = lambda counts: _short(6.7e13 / counts["per_plant_step"], ".2g")
     assert (f"they are {_grouped(now['plant_step'])}, {_grouped(now['control_period'])} and "
             f"{_grouped(round(now['per_plant_step']))}, a limit of {limit(now)}") in flat
-    link_frame = " ".join(text[text.index("### The dynamics in each link's frame"):].split())
-    estimators = " ".join(text[text.index("### The estimators' arithmetic"):].split())
-    for key, what in (("plant_step", "an RK4 plant step"), ("control_period", "a control period (computed torque, "
-                                                                            "regressor, Potter RLS)"),
-                      ("per_plant_step", "a leg plant step, in all")):
-        assert f"| {what} | {_grouped(round(former[key]))} | {_grouped(round(link[key]))} |" in link_frame, key
-        assert f"| {what} | {_grouped(round(link[key]))} | {_grouped(round(now[key]))} |" in estimators, key
+    section = lambda heading: " ".join(text[text.index(heading):].split())
+    link_frame, estimators = section("### The dynamics in each link's frame"), section("### The estimators' arithmetic")
+    carlson = section("### Carlson's triangular square root")
+    for key, what, rls in (("plant_step", "an RK4 plant step", None),
+                           ("control_period", "a control period (computed torque, regressor, {} RLS)", ""),
+                           ("per_plant_step", "a leg plant step, in all", None)):
+        row = lambda name, a, b: (f"| {what.format(name)} | {_grouped(round(a[key]))} | "
+                                  f"{_grouped(round(b[key]))} |")
+        assert row("Potter", former, link) in link_frame, key
+        assert row("Potter", link, potter) in estimators, key
+        assert row("square-root", potter, now) in carlson, key
     assert f"| the op-count limit on one H100 (6.7e13 FLOP/s) | {limit(former)} | {limit(link)} |" in link_frame
     assert (f"the same count gave {_grouped(former['plant_step'])}, {_grouped(former['control_period'])} and "
             f"{_grouped(round(former['per_plant_step']))}") in flat
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
     assert (f"an RK4 plant step is {_grouped(link['plant_step'])} operations instead of "
             f"{_grouped(former['plant_step'])}") in changelog
-    assert (f"a control period of the paper's loop is {_grouped(now['control_period'])} operations instead of "
+    assert (f"a control period of the paper's loop is {_grouped(potter['control_period'])} operations instead of "
             f"{_grouped(link['control_period'])}") in changelog
+    assert (f"a control period of the paper's loop is {_grouped(now['control_period'])} operations instead of "
+            f"{_grouped(potter['control_period'])}") in changelog
 
 
 def test_the_dynamics_timings_are_the_stored_runs():
@@ -399,7 +447,7 @@ def _assert_the_kernel_cost_reading(rows: dict, text: str):
             f"({_short(one_chunk, '.2g')} in one chunk: {100 * one_chunk / compute[paper]:.0f} %)") in flat
 
 
-@pytest.mark.slow  # four traces of rls-physical, about 90 s
+@pytest.mark.slow  # four traces of rls-physical, about 60 s
 def test_the_longer_kernels_claim_is_what_kernel_cost_prints():
     import subprocess
     import sys
@@ -410,13 +458,8 @@ def test_the_longer_kernels_claim_is_what_kernel_cost_prints():
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "kernel_cost.py"), "--only",
                           "realistic, inertial + rls-physical", "--max-ops", "2000", "4000", "8000"],
                          capture_output=True, text=True, timeout=900, check=True).stdout
-    rows = [[c.strip() for c in line.strip("|").split("|")] for line in out.splitlines() if line.startswith("| real")]
-    (k2, m2), (k4, m4), (k8, m8) = ((cells[2], _short(float(cells[6]), ".3g")) for cells in rows)
     flat = " ".join((ROOT / "benchmarks" / "README.md").read_text().split())
-    assert (f"2 000 operations a kernel give {k2} kernels and a memory limit of {m2}, 4 000 give {k4} and {m4}, "
-            f"8 000 give {k8} and {m8}") in flat
-    assert all(re.fullmatch(r"\d+ \((\d+) of \1 over 255\)", cells[8]) for cells in rows), rows
-    assert "every one of them has more than 255 live values" in flat
+    assert f"{_max_ops_sentence(out)}. Every one of these kernels has more than 255 live values too" in flat
 
 
 def test_the_lowering_times_now_are_the_stored_runs():
@@ -433,6 +476,20 @@ def test_the_lowering_times_now_are_the_stored_runs():
                 f"{f['lower_s_remembered']:.1f} | {r['lower_s_remembered']:.1f} |") in text, name
         assert r["trace_s_remembered"] < f["trace_s_remembered"] and r["lower_s_remembered"] < f["lower_s_remembered"]
     assert "Fewer equations trace and lower faster." in text
+
+
+def test_the_carlson_lowering_times_are_the_stored_runs():
+    """The Carlson section's trace and lowering times, from lowering_time.py's JSON before (Potter's root) and
+    after, both this CPU with the same options."""
+    potter = json.loads((CPU_RESULTS_18 / "lowering_time.json").read_text())
+    now = json.loads((CPU_RESULTS_18 / "lowering_time_carlson.json").read_text())
+    assert (now["legs"], now["steps"]) == (potter["legs"], potter["steps"]) and set(now["rows"]) == set(potter["rows"])
+    text = (ROOT / "benchmarks" / "README.md").read_text()
+    section = text[text.index("### Carlson's triangular square root"):]
+    for name, r in now["rows"].items():
+        f = potter["rows"][name]
+        assert (f"| {name} | {f['trace_s_remembered']:.1f} | {r['trace_s_remembered']:.1f} | "
+                f"{f['lower_s_remembered']:.1f} | {r['lower_s_remembered']:.1f} |") in section, name
 
 
 def test_the_lowering_table_is_the_stored_run():
