@@ -239,12 +239,12 @@ def rls_sqrt(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
     P = S S^T is symmetric positive semi-definite by construction, whatever the
     rounding, and S carries half of P's dynamic range (cond(S) = sqrt(cond(P))),
     while the covariance form's P - K Y P subtraction can lose definiteness in
-    float32. S stays triangular, so a step touches n (n + 1) / 2 entries, not n^2
-    as Potter's full root S - K f^T / (1 + sqrt(r / alpha_n)) would. It is all products,
-    sums and square roots (no LAPACK call), so it fuses into the
+    float32. S stays triangular, so a step touches n (n + 1) / 2 entries, not the
+    n^2 of Potter's full root (S - K f^T / (1 + sqrt(r / alpha_n))). The update is
+    all products, sums and square roots (no LAPACK call), so it fuses into the
     loop's kernels on CPU and GPU alike, and it has no matrix product whose
     float32 precision a GPU's TF32 default could lower. Same arguments as ``rls``;
-    ``init``'s shape is brought to a triangular root once, by a QR factorisation.
+    ``init`` brings a given shape to a triangular root once, by a QR factorisation.
     """
     def update(state, measurement):
         y, tau = _fields("rls-sqrt", measurement, "regressor", "torque")
