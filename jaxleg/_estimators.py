@@ -142,10 +142,11 @@ def _sqrt_update(state: SqrtRLSState, y, tau, forgetting, noise, max_trace) -> S
     n = y.shape[1]
     unforget = jax.lax.rsqrt(jnp.asarray(forgetting, y.dtype))
     r = jnp.asarray(noise, y.dtype)
+    inverse_sqrt_r = jax.lax.rsqrt(r)
     columns = [state.sqrt_cov[:j + 1, j] * unforget for j in range(n)]  # S's column j, rows 0..j
     theta = state.theta_hat
     for y_i, tau_i in zip(y, tau):
-        columns, gain, inverse_root = _carlson_columns(columns, y_i, r, jax.lax.rsqrt(r))
+        columns, gain, inverse_root = _carlson_columns(columns, y_i, r, inverse_sqrt_r)
         theta = theta + gain * ((tau_i - jnp.sum(y_i * theta)) * inverse_root**2)
     cap = jnp.sqrt(_cap(sum(jnp.sum(column**2) for column in columns), max_trace))
     s = jnp.stack([jnp.concatenate([column * cap, jnp.zeros((n - 1 - j,), y.dtype)])
