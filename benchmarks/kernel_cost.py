@@ -26,6 +26,7 @@ from jaxleg._defaults import PALLAS_BLOCK
 from jaxleg._kernel import _leg_map
 
 from jaxleg._kernel._compat import Literal
+from jaxleg._kernel._partition import constants
 
 from _common import OP_WEIGHTS, inner_jaxprs
 
@@ -57,16 +58,20 @@ def cost(jaxpr, block: int, in_kernel: bool = False) -> tuple[int, int, float]:
 
 def most_live(jaxpr) -> int:
     """The most values live at once in jaxpr, in its order (a loop adds its body's most): a kernel's
-    register demand, a value of a leg a register of its thread (Triton may reorder; ptxas spills past 255)."""
+    register demand, a value of a leg a register of its thread (Triton may reorder; ptxas spills past 255).
+
+    The kernel's refs (its operands' addresses) and its constants (immediates) are not counted.
+    """
+    free = constants(jaxpr) | {v for v in jaxpr.invars if hasattr(v.aval, "inner_aval")}
     last = {}
     for n, eqn in enumerate(jaxpr.eqns):
         last.update((v, n) for v in eqn.invars if not isinstance(v, Literal))
     last.update((v, len(jaxpr.eqns)) for v in jaxpr.outvars if not isinstance(v, Literal))
-    live = {v for v in jaxpr.invars if v in last}
+    live = {v for v in jaxpr.invars if v in last and v not in free}
     most = len(live)
     for n, eqn in enumerate(jaxpr.eqns):
         most = max(most, len(live) + max((most_live(j) for j in inner_jaxprs(eqn)), default=0))
-        live = {v for v in live | set(eqn.outvars) if last.get(v, -1) > n}
+        live = {v for v in live | set(eqn.outvars) if last.get(v, -1) > n and v not in free}
         most = max(most, len(live))
     return most
 

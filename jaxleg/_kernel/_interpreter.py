@@ -212,7 +212,7 @@ class Evaluator:
             env[v] = x
         for v, x in zip(jaxpr.invars, args):
             env[v] = x
-        live = _live_vars(jaxpr)
+        live = live_vars(jaxpr)
         for eqn in jaxpr.eqns:
             if not any(v in live for v in eqn.outvars):
                 continue
@@ -322,7 +322,8 @@ class Evaluator:
         return unflat(carry_flat, shapes) + unflat(ys_flat, ys_shapes)
 
 
-def _live_vars(jaxpr) -> set:
+def live_vars(jaxpr) -> set:
+    """The variables of jaxpr that its outputs depend on (through its top-level equations)."""
     live = {v for v in jaxpr.outvars if not isinstance(v, Literal)}
     for eqn in reversed(jaxpr.eqns):
         if any(v in live for v in eqn.outvars):

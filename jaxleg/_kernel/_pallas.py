@@ -7,7 +7,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxleg._kernel._compat import Literal, closed_fun, remember_no_tt_module
+from jaxleg._kernel._interpreter import live_vars
 from jaxleg._kernel._partition import constants, cuts as cuts_of
+
+SEGMENT = 32  # equations between a kernel's loads and stores (``_kernel_body``)
 
 
 def storage(dtype) -> np.dtype:
@@ -34,7 +37,9 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
     consts = dict(zip(jaxpr.constvars, [np.asarray(c) for c in flat.consts]))
     const = constants(jaxpr)
     const_eqns = [eqn for eqn in jaxpr.eqns if all(v in const for v in eqn.outvars)]
-    work = [eqn for eqn in jaxpr.eqns if not all(v in const for v in eqn.outvars)]
+    used = live_vars(jaxpr)  # an unused element of a product or of a vector op is dropped, not cut around
+    work = [eqn for eqn in jaxpr.eqns
+            if any(v in used for v in eqn.outvars) and not all(v in const for v in eqn.outvars)]
     cuts = cuts_of(work, jaxpr.outvars, const, max_ops)
 
     def as_fun(eqns, ins, outs):
@@ -60,13 +65,7 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
         ins = list(dict.fromkeys(v for eqn in eqns for v in eqn.invars
                                  if not isinstance(v, Literal) and v not in made and v not in const))
         outs = [v for eqn in eqns for v in eqn.outvars if v in after]
-        run = as_fun(eqns, ins, outs)
-
-        def kernel(*refs, run=run, ins=ins):
-            values = run(*[ref[...] != 0 if v.aval.dtype == np.bool_ else ref[...] for v, ref in zip(ins, refs)])
-            for value, ref in zip(values, refs[len(ins):]):
-                ref[...] = value.astype(ref.dtype)
-
+        kernel = _kernel_body(eqns, ins, outs, const, lambda outs: as_fun([], [], outs)())
         results = pl.pallas_call(
             kernel, grid=(legs // block,), in_specs=[spec] * len(ins), out_specs=[spec] * len(outs),
             out_shape=[jax.ShapeDtypeStruct((legs,), storage(v.aval.dtype)) for v in outs],
@@ -75,3 +74,39 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
     constant_outs = [v for v in jaxpr.outvars if not isinstance(v, Literal) and v in const]
     arrays.update(zip(constant_outs, [jnp.tile(x, legs // block) for x in as_fun([], [], constant_outs)()]))
     return [jnp.full((legs,), v.val) if isinstance(v, Literal) else arrays[v] for v in jaxpr.outvars]
+
+
+def _kernel_body(eqns, ins, outs, const: set, constant_values, segment: int = SEGMENT):
+    """The kernel of eqns: refs (ins, then outs) -> stores, emitted segment by segment.
+
+    Each run of ``segment`` equations loads the inputs it is the first to use just before
+    it and stores the outputs it makes just after it, so a value is a register of the
+    leg's thread from its first use to its last, not from the kernel's start to its end
+    (Triton and LLVM keep this order; ptxas spills past 255 registers). The constants
+    come first: they are immediates.
+    """
+    made_by = [[v for eqn in eqns[lo:lo + segment] for v in eqn.outvars] for lo in range(0, len(eqns), segment)]
+    used_after, later = [], set(outs)
+    for lo in reversed(range(0, len(eqns), segment)):
+        used_after.insert(0, set(later))
+        later.update(v for eqn in eqns[lo:lo + segment] for v in eqn.invars if not isinstance(v, Literal))
+    needed = list(dict.fromkeys(v for eqn in eqns for v in eqn.invars if not isinstance(v, Literal) and v in const))
+
+    def kernel(*refs):
+        where = dict(zip(list(ins) + list(outs), refs))
+        values = dict(zip(needed, constant_values(needed)))
+        stored = set(outs)
+        for lo, made, after in zip(range(0, len(eqns), segment), made_by, used_after):
+            part = eqns[lo:lo + segment]
+            part_ins = list(dict.fromkeys(v for eqn in part for v in eqn.invars
+                                          if not isinstance(v, Literal) and v not in set(made)))
+            for v in part_ins:
+                if v not in values:
+                    ref = where[v]
+                    values[v] = ref[...] != 0 if v.aval.dtype == np.bool_ else ref[...]
+            part_outs = [v for v in made if v in after]
+            values.update(zip(part_outs, closed_fun({}, part_ins, part_outs, part)(*[values[v] for v in part_ins])))
+            for v in part_outs:
+                if v in stored:
+                    where[v][...] = values[v].astype(where[v].dtype)
+    return kernel
