@@ -348,7 +348,7 @@ def _step_function(config: LoopConfig, setup: Setup, laws: _Laws, leg: _Leg, p_t
         new = LoopState(q1, qd1, q_meas1, qd_meas1, est, filt, diverged)
         new = keep(new._replace(diverged=diverged), carry._replace(diverged=diverged))
         row = Log(t=t, q=carry.q, qd=carry.qd, qdd=qdd_true, q_ref=ref.q, tau=tau, theta_hat=theta_hat,
-                  theta_true=theta_true, trace_p=jnp.trace(estimator.covariance(carry.est)),
+                  theta_true=theta_true, trace_p=estimator.covariance_trace(carry.est),
                   pred_error=jnp.linalg.norm(tau_reg - _linalg.matmul(y, theta_hat)),
                   rel_error=_truth.relative_error(setup.truth.projector, theta_hat[:n], theta_true[:n]),
                   physical=_physical.is_physical(_linalg.matmul(model.basis, theta_hat[:n])), diverged=carry.diverged)

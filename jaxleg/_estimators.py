@@ -83,12 +83,18 @@ class Estimator(NamedTuple):
     (shape (n, n), default the identity; a projector onto the identifiable
     combinations keeps P from winding up in directions no data can reach),
     ``update(state, measurement) -> state`` takes one ``Measurement`` and
-    ``covariance(state) -> P`` (n, n) (the gain, for the gradient laws).
+    ``covariance(state) -> P`` (n, n) (the gain, for the gradient laws) and, where it is
+    cheaper than from P, ``trace(state) -> trace P`` ().
     """
 
     init: Callable
     update: Callable
     covariance: Callable
+    trace: Callable | None = None
+
+    def covariance_trace(self, state) -> jax.Array:
+        """trace P, (): ``trace`` where given, else the trace of ``covariance``."""
+        return jnp.trace(self.covariance(state)) if self.trace is None else self.trace(state)
 
 
 def _fields(name: str, measurement: Measurement, *fields: str) -> tuple:
@@ -184,6 +190,11 @@ def _sqrt_covariance(state) -> jax.Array:
     return _linalg.matmul(state.sqrt_cov, state.sqrt_cov.T)
 
 
+def _sqrt_trace(state) -> jax.Array:
+    """trace S S^T: the sum of S's squares, without the product."""
+    return jnp.sum(state.sqrt_cov**2)
+
+
 def rls(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
     """The paper's multi-output recursive least squares, covariance form.
 
@@ -251,7 +262,7 @@ def rls_sqrt(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
         y, tau = _fields("rls-sqrt", measurement, "regressor", "torque")
         return _sqrt_update(state, y, tau, forgetting, noise, max_trace)
 
-    return Estimator(_init(p0, SqrtRLSState, square_root=True), update, _sqrt_covariance)
+    return Estimator(_init(p0, SqrtRLSState, square_root=True), update, _sqrt_covariance, _sqrt_trace)
 
 
 def _floor_log_diagonal(phi: jax.Array) -> jax.Array:
@@ -316,7 +327,7 @@ def rls_physical(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estima
         phi = _floor_log_diagonal(phi)
         return PhysicalRLSState(to_theta(phi), linear.sqrt_cov, linear.count, phi)
 
-    return Estimator(init, update, _sqrt_covariance)
+    return Estimator(init, update, _sqrt_covariance, _sqrt_trace)
 
 
 def gradient(p0=1.0, noise=1.0, **_) -> Estimator:
@@ -377,7 +388,7 @@ def composite(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator
         step = _linalg.matmul(root, _linalg.matmul(root.T, _linalg.matmul(y.T, dt * s)))
         return state._replace(theta_hat=state.theta_hat - step)
 
-    return Estimator(_init(p0, SqrtRLSState, square_root=True), update, _sqrt_covariance)
+    return Estimator(_init(p0, SqrtRLSState, square_root=True), update, _sqrt_covariance, _sqrt_trace)
 
 
 def make_estimator(name: str, **settings) -> Estimator:

@@ -75,6 +75,7 @@ def true_theta(config, model: Model, p: LegParams, truth: Truth | None = None) -
 
 def relative_error(projector: Projector, theta_hat: Theta, theta_true: Theta) -> Scalar:
     """|P (theta_hat - theta_true)| / |P theta_true|, P (n, n) onto the identifiable combinations; (...,)."""
-    project = lambda x: jnp.sum(projector * x[..., None, :], axis=-1)  # elementwise: no matrix product
+    # elementwise, no matrix product; a row at a time, so a leg's kernel holds one row's products at once
+    project = lambda x: jnp.stack([jnp.sum(row * x, axis=-1) for row in projector], axis=-1)
     return (jnp.linalg.norm(project(theta_hat - theta_true), axis=-1)
             / jnp.linalg.norm(project(theta_true), axis=-1))
