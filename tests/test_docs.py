@@ -283,6 +283,8 @@ def test_the_estimators_kernel_cost_table_is_the_stored_run():
     assert "rls-physical's arithmetic fell by more than its kernels and its traffic: it stayed bound by memory" in flat
     assert f"{_max_ops_sentence(CPU_RESULTS_18 / 'kernel_cost_potter_max_ops.md')}. Whether the GPU" in flat
     assert "every one of them has more than 255 live values" in flat
+    assert all(re.fullmatch(r"\d+ \((\d+) of \1 over 255\)", cells[8])
+               for cells in _max_ops_rows(CPU_RESULTS_18 / "kernel_cost_potter_max_ops.md"))
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
     assert (f"rls-physical {_grouped(physical[3])} operations a leg plant step instead of "
             f"{_grouped(link[_NAMES[1]][3])} (`kernel_cost.py`)") in changelog
@@ -291,31 +293,35 @@ def test_the_estimators_kernel_cost_table_is_the_stored_run():
 def _max_ops_sentence(out) -> str:
     """The README's sentence on kernel_cost.py's rls-physical rows at --max-ops 2000 4000 8000 (out: its output,
     or a stored file of it)."""
-    out = out.read_text() if isinstance(out, Path) else out
-    rows = [[c.strip() for c in line.strip("|").split("|")] for line in out.splitlines() if line.startswith("| real")]
-    assert [cells[1] for cells in rows] == ["2000", "4000", "8000"], rows
-    assert all(re.fullmatch(r"\d+ \((\d+) of \1 over 255\)", cells[8]) for cells in rows), rows
+    rows = _max_ops_rows(out)
     (k2, m2), (k4, m4), (k8, m8) = ((cells[2], _short(float(cells[6]), ".3g")) for cells in rows)
     return (f"2 000 operations a kernel give {k2} kernels and a memory limit of {m2}, 4 000 give {k4} and {m4}, "
             f"8 000 give {k8} and {m8}")
 
 
-def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
-    """benchmarks/README.md's kernel-cost table of today's code, from benchmarks/kernel_cost.py (the counts are
-    jax 0.10.2's, the table's; on another JAX the claim that rls-physical's memory limit is above its 1e9 target
-    is checked alone), and what Carlson's triangular root changed against the stored run before it."""
-    import subprocess
-    import sys
+def _max_ops_rows(out) -> list:
+    """kernel_cost.py's rls-physical rows at --max-ops 2000 4000 8000 (out: its output, or a stored file of it)."""
+    out = out.read_text() if isinstance(out, Path) else out
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in out.splitlines() if line.startswith("| real")]
+    assert [cells[1] for cells in rows] == ["2000", "4000", "8000"], rows
+    return rows
 
-    import jax
-    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "kernel_cost.py")],
-                         capture_output=True, text=True, timeout=900, check=True).stdout
-    rows = _kernel_cost_rows(out)
+
+def _max_ops_live(out) -> str:
+    """The README's words on the most live values of those rows: "231 (0 of 9 over 255), 310 (1 of 5) and ..."."""
+    cells = [re.fullmatch(r"(\d+) \((\d+) of (\d+) over 255\)", row[8]).groups() for row in _max_ops_rows(out)]
+    words = [f"{_grouped(m)} ({o} of {k}{' over 255' if n == 0 else ''})" for n, (m, o, k) in enumerate(cells)]
+    return f"{words[0]}, {words[1]} and {words[2]}"
+
+
+def test_the_carlson_kernel_cost_table_is_the_stored_run():
+    """benchmarks/README.md's kernel-cost table after Carlson's triangular root, from kernel_cost.py's output at
+    that commit (stored, the live values counted as then), what the root changed against the stored run before
+    it, and its longer kernels' claim."""
+    rows = _kernel_cost_rows((CPU_RESULTS_18 / "kernel_cost_carlson.md").read_text())
     assert len(rows) == 7 and set(_NAMES) <= set(rows)
     physical = rows[_NAMES[1]]
     assert float(physical[6]) > 1e9
-    if jax.__version__ != "0.10.2":
-        return
     text = (ROOT / "benchmarks" / "README.md").read_text()
     table = _strategy_table(text, "### Carlson's triangular square root")
     assert set(table) == set(rows)
@@ -328,11 +334,63 @@ def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
     assert "rls-physical's memory limit is now above its 1e9 target at the default kernel length" in flat
     for name in rows:  # S's triangle: fewer bytes in every strategy, and no more operations
         assert float(rows[name][4]) < float(potter[name][4]) and float(rows[name][3]) <= float(potter[name][3]), name
+    longer = CPU_RESULTS_18 / "kernel_cost_carlson_max_ops.md"
+    assert f"{_max_ops_sentence(longer)}. Every one of these kernels has more than 255 live values too" in flat
+    assert all(re.fullmatch(r"\d+ \((\d+) of \1 over 255\)", cells[8]) for cells in _max_ops_rows(longer))
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
     before, now = potter[_NAMES[1]], physical
     assert (f"rls-physical {_grouped(now[3])} operations and {_grouped(now[4])} bytes a leg plant step in "
             f"{now[2]} kernels instead of {_grouped(before[3])}, {_grouped(before[4])} and {before[2]}, a memory "
             f"limit of {_short(float(now[6]), '.3g')} instead of {_short(float(before[6]), '.3g')}") in changelog
+
+
+def _most_live(cells) -> tuple[int, int, int]:
+    """(most live values, kernels over 255, kernels) of a kernel_cost.py row."""
+    return tuple(int(x) for x in re.fullmatch(r"(\d+) \((\d+) of (\d+) over 255\)", cells[8]).groups())
+
+
+def _registers_reading(rows: dict, before: dict) -> list[str]:
+    """The sentences of the registers section on kernel_cost.py's rows now against the stored Carlson run."""
+    live = "; ".join(f"{name} {_grouped(_most_live(before[name])[0])} to {_grouped(_most_live(cells)[0])}"
+                     for name, cells in rows.items())
+    over = [_most_live(cells)[1] for cells in before.values()]
+    moved = max(abs(float(cells[4]) / float(before[name][4]) - 1) for name, cells in rows.items())
+    return [f"the count as it was): {live}. No kernel",
+            f"before, {min(over)} to {max(over)} of each strategy's kernels did",
+            f"The operations are the same and the bytes within {100 * moved:.0f} %"]
+
+
+def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
+    """benchmarks/README.md's kernel-cost table of today's code, from benchmarks/kernel_cost.py (the counts are
+    jax 0.10.2's, the table's; on another JAX the claims that rls-physical's memory limit is above its 1e9 target
+    and that no kernel holds more than 255 values are checked alone), and what the kernels' emission changed
+    against the stored run before it."""
+    import subprocess
+    import sys
+
+    import jax
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "kernel_cost.py")],
+                         capture_output=True, text=True, timeout=900, check=True).stdout
+    rows = _kernel_cost_rows(out)
+    assert len(rows) == 7 and set(_NAMES) <= set(rows)
+    assert float(rows[_NAMES[1]][6]) > 1e9 and all(_most_live(cells)[1] == 0 for cells in rows.values())
+    if jax.__version__ != "0.10.2":
+        return
+    text = (ROOT / "benchmarks" / "README.md").read_text()
+    table = _strategy_table(text, "### A kernel's registers")
+    assert set(table) == set(rows)
+    for name, cells in rows.items():
+        assert table[name] == _kernel_cost_cells(cells), cells
+    before = _kernel_cost_rows((CPU_RESULTS_18 / "kernel_cost_carlson.md").read_text())
+    flat = " ".join(text.split())
+    for sentence in _registers_reading(rows, before):
+        assert sentence in flat, sentence
+    assert "No kernel of any strategy holds more than 255 values by this count at the default kernel length" in flat
+    for name, cells in rows.items():
+        assert cells[3] == before[name][3] and abs(float(cells[4]) / float(before[name][4]) - 1) < 0.01, name
+    changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
+    assert (f"rls-physical's most live values in a kernel {_grouped(_most_live(rows[_NAMES[1]])[0])} instead of "
+            f"{_grouped(_most_live(before[_NAMES[1]])[0])}, no kernel of any strategy over 255") in changelog
 
 
 def test_the_operation_counts_are_plant_step_flops():
@@ -459,7 +517,8 @@ def test_the_longer_kernels_claim_is_what_kernel_cost_prints():
                           "realistic, inertial + rls-physical", "--max-ops", "2000", "4000", "8000"],
                          capture_output=True, text=True, timeout=900, check=True).stdout
     flat = " ".join((ROOT / "benchmarks" / "README.md").read_text().split())
-    assert f"{_max_ops_sentence(out)}. Every one of these kernels has more than 255 live values too" in flat
+    registers = flat[flat.index("### A kernel's registers"):]
+    assert f"{_max_ops_sentence(out)}; their most live values {_max_ops_live(out)}." in registers
 
 
 def test_the_lowering_times_now_are_the_stored_runs():
@@ -478,18 +537,25 @@ def test_the_lowering_times_now_are_the_stored_runs():
     assert "Fewer equations trace and lower faster." in text
 
 
-def test_the_carlson_lowering_times_are_the_stored_runs():
-    """The Carlson section's trace and lowering times, from lowering_time.py's JSON before (Potter's root) and
-    after, both this CPU with the same options."""
-    potter = json.loads((CPU_RESULTS_18 / "lowering_time.json").read_text())
-    now = json.loads((CPU_RESULTS_18 / "lowering_time_carlson.json").read_text())
+@pytest.mark.parametrize("heading, before, after", [
+    ("### Carlson's triangular square root", "lowering_time.json", "lowering_time_carlson.json"),
+    ("### A kernel's registers", "lowering_time_carlson.json", "lowering_time_segments.json")])
+def test_the_later_lowering_times_are_the_stored_runs(heading, before, after):
+    """The trace and lowering times of the Carlson section (Potter's root before) and of the registers section
+    (Carlson's root before), from lowering_time.py's JSONs, both this CPU with the same options."""
+    potter = json.loads((CPU_RESULTS_18 / before).read_text())
+    now = json.loads((CPU_RESULTS_18 / after).read_text())
     assert (now["legs"], now["steps"]) == (potter["legs"], potter["steps"]) and set(now["rows"]) == set(potter["rows"])
     text = (ROOT / "benchmarks" / "README.md").read_text()
-    section = text[text.index("### Carlson's triangular square root"):]
+    section = text[text.index(heading):]
     for name, r in now["rows"].items():
         f = potter["rows"][name]
         assert (f"| {name} | {f['trace_s_remembered']:.1f} | {r['trace_s_remembered']:.1f} | "
                 f"{f['lower_s_remembered']:.1f} | {r['lower_s_remembered']:.1f} |") in section, name
+        if "registers" in heading:
+            assert all(r[k] < f[k] + 0.1 for k in ("trace_s_remembered", "lower_s_remembered")), name
+    if "registers" in heading:
+        assert "each trace and each lowering is within 0.1 s of it or shorter" in " ".join(section.split())
 
 
 def test_the_lowering_table_is_the_stored_run():
