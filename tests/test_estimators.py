@@ -31,6 +31,7 @@ def test_rls_equals_regularised_batch_least_squares(name):
     b = np.asarray(theta0) / p0 + np.einsum("kij,ki->j", y, tau) / r
     np.testing.assert_allclose(state.theta_hat, np.linalg.solve(a, b), rtol=1e-9)
     np.testing.assert_allclose(est.covariance(state), np.linalg.inv(a), rtol=1e-8, atol=1e-14)
+    np.testing.assert_allclose(est.covariance_trace(state), np.trace(np.linalg.inv(a)), rtol=1e-8)
 
 
 @pytest.mark.parametrize("name", jaxleg.RLS_ESTIMATORS)

@@ -138,6 +138,27 @@ def test_cuts_keep_runs_within_max_ops_and_cut_where_fewest_values_are_live():
     assert _kernel._partition.cuts(loop.eqns, loop.outvars, set(), max_ops=5) == list(range(len(loop.eqns) + 1))
 
 
+def test_a_kernel_loads_each_input_near_its_first_use_and_stores_each_output_once_made():
+    """200 inputs summed in turn: a kernel that loaded them all at its start would hold 200 registers."""
+    from jaxleg._kernel._pallas import SEGMENT
+
+    def fn(x):
+        total, outs = x[0], []
+        for i in range(1, x.shape[0]):
+            total = total * x[i] + 1.0
+            outs.append(total)
+        return jnp.stack(outs)
+
+    x = jnp.linspace(0.5, 1.5, 8 * 200, dtype=jnp.float64).reshape(8, 200)
+    run = lambda x: _kernel.leg_map(fn, x, backend="pallas", block=4, interpret=True, max_ops=10**6)
+    np.testing.assert_allclose(run(x), jax.vmap(fn)(x), rtol=1e-14)
+    [kernel] = [e.params["jaxpr"] for e in jax.make_jaxpr(run)(x).jaxpr.eqns if e.primitive.name == "pallas_call"]
+    names = [e.primitive.name for e in kernel.eqns]
+    first_store = names.index("swap")
+    assert names[:first_store].count("get") <= 2 * SEGMENT  # the loads of the first segments only
+    assert names[first_store:].count("get") > 100 and names.count("swap") == 199
+
+
 def _lowered_for_cuda(fn, x) -> str:
     """The text of leg_map(fn) over x lowered for CUDA: no GPU needed, Triton's kernels are lowered on the host."""
     return jax.jit(lambda x: _kernel.leg_map(fn, x, block=4)).trace(x).lower(lowering_platforms=("cuda",)).as_text()

@@ -97,9 +97,9 @@ def _kernel_body(eqns, ins, outs, const: set, constant_values, segment: int = SE
         values = dict(zip(needed, constant_values(needed)))
         stored = set(outs)
         for lo, made, after in zip(range(0, len(eqns), segment), made_by, used_after):
-            part = eqns[lo:lo + segment]
+            part, inside = eqns[lo:lo + segment], set(made)
             part_ins = list(dict.fromkeys(v for eqn in part for v in eqn.invars
-                                          if not isinstance(v, Literal) and v not in set(made)))
+                                          if not isinstance(v, Literal) and v not in inside))
             for v in part_ins:
                 if v not in values:
                     ref = where[v]
