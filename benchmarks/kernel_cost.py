@@ -25,7 +25,7 @@ from jaxleg import _study
 from jaxleg._defaults import PALLAS_BLOCK
 from jaxleg._kernel import _leg_map
 
-from jaxleg._kernel._compat import Literal
+from jaxleg._kernel._compat import Literal, is_ref
 from jaxleg._kernel._partition import constants
 
 from _common import OP_WEIGHTS, inner_jaxprs
@@ -62,7 +62,7 @@ def most_live(jaxpr) -> int:
 
     The kernel's refs (its operands' addresses) and its constants (immediates) are not counted.
     """
-    free = constants(jaxpr) | {v for v in jaxpr.invars if hasattr(v.aval, "inner_aval")}
+    free = constants(jaxpr) | {v for v in jaxpr.invars if is_ref(v)}
     last = {}
     for n, eqn in enumerate(jaxpr.eqns):
         last.update((v, n) for v in eqn.invars if not isinstance(v, Literal))

@@ -211,7 +211,7 @@ def test_the_former_kernel_cost_table_is_the_stored_run():
         row = table[name].strip()
         assert row.startswith(f"| {name} | {kernels} | {_grouped(ops)} | {_grouped(moved)} | "
                               f"{figure(compute)} | {memory_cell} |"), cells
-        most, over, of = (int(x) for x in re.match(r"(\d+) \((\d+) of (\d+) over 255\)", cells[8]).groups())
+        most, over, of = _most_live(cells)
         assert row.endswith(f"| {_grouped(most)} ({over} of {of}{' kernels over 255' if 'ideal' in name else ''}) |")
         if name in ("ideal, com + rls-sqrt", "realistic, inertial + rls-physical"):
             assert f"the most {_grouped(most)}" in text and f"{over} of its {of}" in text
@@ -222,7 +222,7 @@ def _kernel_cost_cells(cells: list) -> list:
     """A kernel_cost.py row as the 7-column tables of benchmarks/README.md write it."""
     kernels, ops, moved, compute, memory = cells[2:7]
     figure = lambda x: _short(float(x), ".3g")
-    most, over, of = re.match(r"(\d+) \((\d+) of (\d+) over 255\)", cells[8]).groups()
+    most, over, of = _most_live(cells)
     return [cells[0], kernels, _grouped(ops), _grouped(moved), figure(compute), figure(memory),
             f"{_grouped(most)} ({over} of {of})"]
 
@@ -251,10 +251,8 @@ def test_the_link_frame_kernel_cost_table_is_the_stored_run():
     link = _kernel_cost_rows((CPU_RESULTS / "kernel_cost_link_frame.md").read_text())
     former = _kernel_cost_rows((CPU_RESULTS / "kernel_cost_former_dynamics.md").read_text())
     text = (ROOT / "benchmarks" / "README.md").read_text()
-    table = _strategy_table(text, "### The dynamics in each link's frame")
-    assert set(table) == set(link) and len(link) == 7
-    for name, cells in link.items():
-        assert table[name] == _kernel_cost_cells(cells), cells
+    _assert_kernel_cost_table(text, "### The dynamics in each link's frame", link)
+    assert len(link) == 7
     flat = " ".join(text.split())
     for sentence in _against(former, link, _NAMES, memory=False):
         assert sentence in flat, sentence
@@ -270,10 +268,8 @@ def test_the_estimators_kernel_cost_table_is_the_stored_run():
     potter = _kernel_cost_rows((CPU_RESULTS_18 / "kernel_cost_potter.md").read_text())
     link = _kernel_cost_rows((CPU_RESULTS / "kernel_cost_link_frame.md").read_text())
     text = (ROOT / "benchmarks" / "README.md").read_text()
-    table = _strategy_table(text, "### The estimators' arithmetic")
-    assert set(table) == set(potter) and len(potter) == 7
-    for name, cells in potter.items():
-        assert table[name] == _kernel_cost_cells(cells), cells
+    _assert_kernel_cost_table(text, "### The estimators' arithmetic", potter)
+    assert len(potter) == 7
     flat = " ".join(text.split())
     for sentence in _against(link, potter, _NAMES, memory=True):
         assert sentence in flat, sentence
@@ -283,8 +279,8 @@ def test_the_estimators_kernel_cost_table_is_the_stored_run():
     assert "rls-physical's arithmetic fell by more than its kernels and its traffic: it stayed bound by memory" in flat
     assert f"{_max_ops_sentence(CPU_RESULTS_18 / 'kernel_cost_potter_max_ops.md')}. Whether the GPU" in flat
     assert "every one of them has more than 255 live values" in flat
-    assert all(re.fullmatch(r"\d+ \((\d+) of \1 over 255\)", cells[8])
-               for cells in _max_ops_rows(CPU_RESULTS_18 / "kernel_cost_potter_max_ops.md"))
+    longer = _max_ops_rows(CPU_RESULTS_18 / "kernel_cost_potter_max_ops.md")
+    assert all(over == of for _, over, of in map(_most_live, longer))
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
     assert (f"rls-physical {_grouped(physical[3])} operations a leg plant step instead of "
             f"{_grouped(link[_NAMES[1]][3])} (`kernel_cost.py`)") in changelog
@@ -309,7 +305,7 @@ def _max_ops_rows(out) -> list:
 
 def _max_ops_live(out) -> str:
     """The README's words on the most live values of those rows: "231 (0 of 9 over 255), 310 (1 of 5) and ..."."""
-    cells = [re.fullmatch(r"(\d+) \((\d+) of (\d+) over 255\)", row[8]).groups() for row in _max_ops_rows(out)]
+    cells = [_most_live(row) for row in _max_ops_rows(out)]
     words = [f"{_grouped(m)} ({o} of {k}{' over 255' if n == 0 else ''})" for n, (m, o, k) in enumerate(cells)]
     return f"{words[0]}, {words[1]} and {words[2]}"
 
@@ -323,10 +319,7 @@ def test_the_carlson_kernel_cost_table_is_the_stored_run():
     physical = rows[_NAMES[1]]
     assert float(physical[6]) > 1e9
     text = (ROOT / "benchmarks" / "README.md").read_text()
-    table = _strategy_table(text, "### Carlson's triangular square root")
-    assert set(table) == set(rows)
-    for name, cells in rows.items():
-        assert table[name] == _kernel_cost_cells(cells), cells
+    _assert_kernel_cost_table(text, "### Carlson's triangular square root", rows)
     potter = _kernel_cost_rows((CPU_RESULTS_18 / "kernel_cost_potter.md").read_text())
     flat = " ".join(text.split())
     for sentence in _against(potter, rows, _NAMES, memory=True):
@@ -336,12 +329,20 @@ def test_the_carlson_kernel_cost_table_is_the_stored_run():
         assert float(rows[name][4]) < float(potter[name][4]) and float(rows[name][3]) <= float(potter[name][3]), name
     longer = CPU_RESULTS_18 / "kernel_cost_carlson_max_ops.md"
     assert f"{_max_ops_sentence(longer)}. Every one of these kernels has more than 255 live values too" in flat
-    assert all(re.fullmatch(r"\d+ \((\d+) of \1 over 255\)", cells[8]) for cells in _max_ops_rows(longer))
+    assert all(over == of for _, over, of in map(_most_live, _max_ops_rows(longer)))
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
     before, now = potter[_NAMES[1]], physical
     assert (f"rls-physical {_grouped(now[3])} operations and {_grouped(now[4])} bytes a leg plant step in "
             f"{now[2]} kernels instead of {_grouped(before[3])}, {_grouped(before[4])} and {before[2]}, a memory "
             f"limit of {_short(float(now[6]), '.3g')} instead of {_short(float(before[6]), '.3g')}") in changelog
+
+
+def _assert_kernel_cost_table(text: str, heading: str, rows: dict):
+    """The 7-column kernel-cost table after heading is kernel_cost.py's rows, row for row."""
+    table = _strategy_table(text, heading)
+    assert set(table) == set(rows)
+    for name, cells in rows.items():
+        assert table[name] == _kernel_cost_cells(cells), cells
 
 
 def _most_live(cells) -> tuple[int, int, int]:
@@ -377,10 +378,7 @@ def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
     if jax.__version__ != "0.10.2":
         return
     text = (ROOT / "benchmarks" / "README.md").read_text()
-    table = _strategy_table(text, "### A kernel's registers")
-    assert set(table) == set(rows)
-    for name, cells in rows.items():
-        assert table[name] == _kernel_cost_cells(cells), cells
+    _assert_kernel_cost_table(text, "### A kernel's registers", rows)
     before = _kernel_cost_rows((CPU_RESULTS_18 / "kernel_cost_carlson.md").read_text())
     flat = " ".join(text.split())
     for sentence in _registers_reading(rows, before):

@@ -23,8 +23,8 @@ TESTED_JAX = ("0.10.2", "0.11.2")
 CALLS = ("jit", "pjit", "closed_call", "core_call", "remat", "checkpoint", "custom_jvp_call", "custom_vjp_call",
          "custom_vjp_call_jaxpr")
 
-__all__ = ["CALLS", "Literal", "TESTED_JAX", "call_body", "closed_fun", "jax_tested", "jaxprs_in",
-           "remember_no_tt_module", "scan_layout"]
+__all__ = ["CALLS", "Literal", "TESTED_JAX", "call_body", "closed_fun", "is_ref", "jax_tested",
+           "jaxprs_in", "remember_no_tt_module", "scan_layout"]
 TT_MODULE = "jaxlib.mlir.dialects.tt"  # the first place MLIR's Python bindings look for the "tt" dialect's module
 
 
@@ -55,6 +55,11 @@ def remember_no_tt_module() -> None:
 def jaxprs_in(params) -> list:
     """The jaxprs inside an equation's parameters (a loop's body, a call's callee)."""
     return list(jax_core.jaxprs_in_params(params))
+
+
+def is_ref(var) -> bool:
+    """Whether a jaxpr variable is a Pallas kernel's ref (a state reference, not a value)."""
+    return hasattr(var.aval, "inner_aval")
 
 
 def call_body(params):

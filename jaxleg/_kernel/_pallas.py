@@ -53,10 +53,7 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
         return closed_fun(consts, ins, outs, eqns)
 
     runs = list(zip(cuts[:-1], cuts[1:]))
-    needed_after, later = [], {v for v in jaxpr.outvars if not isinstance(v, Literal)}
-    for lo, hi in reversed(runs):
-        needed_after.insert(0, set(later))
-        later.update(v for eqn in work[lo:hi] for v in eqn.invars if not isinstance(v, Literal))
+    needed_after = _used_after([work[lo:hi] for lo, hi in runs], jaxpr.outvars)
     arrays = dict(zip(jaxpr.invars, in_arrays))
     spec = pl.BlockSpec((block,), lambda i: (i,))
     for n, ((lo, hi), after) in enumerate(zip(runs, needed_after)):
@@ -76,28 +73,36 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
     return [jnp.full((legs,), v.val) if isinstance(v, Literal) else arrays[v] for v in jaxpr.outvars]
 
 
+def _used_after(parts: list, outs) -> list[set]:
+    """For each run of equations in parts, the variables that a later run or outs reads."""
+    used_after, later = [], {v for v in outs if not isinstance(v, Literal)}
+    for part in reversed(parts):
+        used_after.insert(0, set(later))
+        later.update(v for eqn in part for v in eqn.invars if not isinstance(v, Literal))
+    return used_after
+
+
 def _kernel_body(eqns, ins, outs, const: set, constant_values, segment: int = SEGMENT):
     """The kernel of eqns: refs (ins, then outs) -> stores, emitted segment by segment.
 
     Each run of ``segment`` equations loads the inputs it is the first to use just before
     it and stores the outputs it makes just after it, so a value is a register of the
     leg's thread from its first use to its last, not from the kernel's start to its end
-    (Triton and LLVM keep this order; ptxas spills past 255 registers). The constants
-    come first: they are immediates.
+    as emitted (ptxas spills past 255 registers; whether it keeps this order is not
+    measured). The constants come first: they are immediates.
     """
-    made_by = [[v for eqn in eqns[lo:lo + segment] for v in eqn.outvars] for lo in range(0, len(eqns), segment)]
-    used_after, later = [], set(outs)
-    for lo in reversed(range(0, len(eqns), segment)):
-        used_after.insert(0, set(later))
-        later.update(v for eqn in eqns[lo:lo + segment] for v in eqn.invars if not isinstance(v, Literal))
-    needed = list(dict.fromkeys(v for eqn in eqns for v in eqn.invars if not isinstance(v, Literal) and v in const))
+    parts = [eqns[lo:lo + segment] for lo in range(0, len(eqns), segment)]
+    made_by = [[v for eqn in part for v in eqn.outvars] for part in parts]
+    used_after = _used_after(parts, outs)
+    needed = list(dict.fromkeys(v for eqn in eqns for v in eqn.invars
+                                if not isinstance(v, Literal) and v in const))
 
     def kernel(*refs):
         where = dict(zip(list(ins) + list(outs), refs))
         values = dict(zip(needed, constant_values(needed)))
         stored = set(outs)
-        for lo, made, after in zip(range(0, len(eqns), segment), made_by, used_after):
-            part, inside = eqns[lo:lo + segment], set(made)
+        for part, made, after in zip(parts, made_by, used_after):
+            inside = set(made)
             part_ins = list(dict.fromkeys(v for eqn in part for v in eqn.invars
                                           if not isinstance(v, Literal) and v not in inside))
             for v in part_ins:
@@ -105,7 +110,8 @@ def _kernel_body(eqns, ins, outs, const: set, constant_values, segment: int = SE
                     ref = where[v]
                     values[v] = ref[...] != 0 if v.aval.dtype == np.bool_ else ref[...]
             part_outs = [v for v in made if v in after]
-            values.update(zip(part_outs, closed_fun({}, part_ins, part_outs, part)(*[values[v] for v in part_ins])))
+            run = closed_fun({}, part_ins, part_outs, part)
+            values.update(zip(part_outs, run(*[values[v] for v in part_ins])))
             for v in part_outs:
                 if v in stored:
                     where[v][...] = values[v].astype(where[v].dtype)
