@@ -214,6 +214,8 @@ class _Leg(NamedTuple):
 
     theta_before: jax.Array  # (n [+ FRICTION_COLUMNS],) the plant's parameters before the grasp ...
     theta_after: jax.Array  # ... and after it
+    scale_before: jax.Array  # () |P theta_before[:n]|, the relative error's denominator before the grasp ...
+    scale_after: jax.Array  # ... and after it
     p_payload: LegParams  # the leg holding the payload
     plant_models: tuple  # MJX models before and after the grasp, or ()
 
@@ -232,7 +234,10 @@ def _leg(config: LoopConfig, setup: Setup, p_true: LegParams, settings: LoopSett
         if mjx_model is None:
             raise ValueError("config.plant = 'mjx' needs mjx_model=jaxleg.mjx_base_model(p_nom, config)")
         plant_models = tuple(_mjx_plant.leg_model(mjx_model, p, effects) for p in (p_true, p_payload))
-    return _Leg(full(p_true), full(p_payload), p_payload, plant_models)
+    before, after = full(p_true), full(p_payload)
+    n = setup.model.basis.shape[1]
+    scale = lambda theta: _truth.projected_norm(setup.truth.projector, theta[:n])
+    return _Leg(before, after, scale(before), scale(after), p_payload, plant_models)
 
 
 def _estimator(config: LoopConfig, settings: LoopSettings) -> _estimators.Estimator:
@@ -350,7 +355,8 @@ def _step_function(config: LoopConfig, setup: Setup, laws: _Laws, leg: _Leg, p_t
         row = Log(t=t, q=carry.q, qd=carry.qd, qdd=qdd_true, q_ref=ref.q, tau=tau, theta_hat=theta_hat,
                   theta_true=theta_true, trace_p=estimator.covariance_trace(carry.est),
                   pred_error=jnp.linalg.norm(tau_reg - _linalg.matmul(y, theta_hat)),
-                  rel_error=_truth.relative_error(setup.truth.projector, theta_hat[:n], theta_true[:n]),
+                  rel_error=(_truth.projected_norm(setup.truth.projector, theta_hat[:n] - theta_true[:n])
+                             / jnp.where(grasped, leg.scale_after, leg.scale_before)),
                   physical=_physical.is_physical(_linalg.matmul(model.basis, theta_hat[:n])), diverged=carry.diverged)
         return new, row
 

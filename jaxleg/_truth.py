@@ -73,9 +73,12 @@ def true_theta(config, model: Model, p: LegParams, truth: Truth | None = None) -
     return _linalg.matmul(truth.pinv, _linalg.matmul(truth.stacked, _inertia.inertial_parameters(p)))
 
 
+def projected_norm(projector: Projector, theta: Theta) -> Scalar:
+    """|P theta|, P (n, n) onto the identifiable combinations, theta (..., n); (...,)."""
+    # elementwise, no matrix product; a row at a time, so a leg's kernel holds one row's products at once
+    return jnp.linalg.norm(jnp.stack([jnp.sum(row * theta, axis=-1) for row in projector], axis=-1), axis=-1)
+
+
 def relative_error(projector: Projector, theta_hat: Theta, theta_true: Theta) -> Scalar:
     """|P (theta_hat - theta_true)| / |P theta_true|, P (n, n) onto the identifiable combinations; (...,)."""
-    # elementwise, no matrix product; a row at a time, so a leg's kernel holds one row's products at once
-    project = lambda x: jnp.stack([jnp.sum(row * x, axis=-1) for row in projector], axis=-1)
-    return (jnp.linalg.norm(project(theta_hat - theta_true), axis=-1)
-            / jnp.linalg.norm(project(theta_true), axis=-1))
+    return projected_norm(projector, theta_hat - theta_true) / projected_norm(projector, theta_true)

@@ -57,6 +57,10 @@ def test_grasped_payload_is_relearned_with_forgetting_only():
     assert float(forget.rel_error[before + 2]) > 0.1  # the grasp makes the estimate wrong
     assert float(forget.rel_error[-1]) < 1e-6  # ...and forgetting relearns the new leg
     assert float(keep.rel_error[-1]) > 1e-2  # without forgetting the old data hold it back
+    # the logged error is relative_error of the logged estimate and truth, its denominator switching at the grasp
+    projector = jaxleg.make_setup(config, P_NOM).truth.projector
+    np.testing.assert_allclose(forget.rel_error, jaxleg.relative_error(projector, forget.theta_hat,
+                                                                       forget.theta_true), rtol=1e-9, atol=1e-15)
 
 
 def test_attach_payload_adds_a_point_mass_at_the_tip():

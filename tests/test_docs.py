@@ -2,6 +2,7 @@
 
 import io
 import json
+import math
 import re
 from contextlib import redirect_stdout
 from pathlib import Path
@@ -361,11 +362,43 @@ def _registers_reading(rows: dict, before: dict) -> list[str]:
             f"The operations are the same and the bytes within {100 * moved:.0f} %"]
 
 
+def test_the_registers_kernel_cost_table_is_the_stored_run():
+    """benchmarks/README.md's kernel-cost table after the segmented emission, from kernel_cost.py's output at that
+    change (stored), what the emission changed against the stored Carlson run before it, and its longer kernels'
+    claim (stored too)."""
+    rows = _kernel_cost_rows((CPU_RESULTS_18 / "kernel_cost_segments.md").read_text())
+    assert len(rows) == 7 and set(_NAMES) <= set(rows)
+    assert all(_most_live(cells)[1] == 0 for cells in rows.values())
+    text = (ROOT / "benchmarks" / "README.md").read_text()
+    _assert_kernel_cost_table(text, "### A kernel's registers", rows)
+    before = _kernel_cost_rows((CPU_RESULTS_18 / "kernel_cost_carlson.md").read_text())
+    flat = " ".join(text.split())
+    for sentence in _registers_reading(rows, before):
+        assert sentence in flat, sentence
+    assert "No kernel of any strategy holds more than 255 values by this count at the default kernel length" in flat
+    for name, cells in rows.items():
+        assert cells[3] == before[name][3] and abs(float(cells[4]) / float(before[name][4]) - 1) < 0.01, name
+    registers = flat[flat.index("### A kernel's registers"):]
+    longer = CPU_RESULTS_18 / "kernel_cost_segments_max_ops.md"
+    assert f"{_max_ops_sentence(longer)}; their most live values {_max_ops_live(longer)}." in registers
+    changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
+    assert (f"rls-physical's most live values in a kernel {_grouped(_most_live(rows[_NAMES[1]])[0])} instead of "
+            f"{_grouped(_most_live(before[_NAMES[1]])[0])}, no kernel of any strategy over 255") in changelog
+
+
+def _denominator_reading(rows: dict, before: dict) -> list[str]:
+    """The sentences of the denominator section on kernel_cost.py's rows now against the registers section's."""
+    ops = "; ".join(f"{name} {_grouped(before[name][3])} to {_grouped(cells[3])}" for name, cells in rows.items())
+    moved = max(abs(float(cells[4]) / float(before[name][4]) - 1) for name, cells in rows.items())
+    return [f"stored run: operations a leg plant step {ops}.",
+            f"The bytes a leg plant step are within {math.ceil(100 * moved)} % of it."]
+
+
 def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
     """benchmarks/README.md's kernel-cost table of today's code, from benchmarks/kernel_cost.py (the counts are
     jax 0.10.2's, the table's; on another JAX the claims that rls-physical's memory limit is above its 1e9 target
-    and that no kernel holds more than 255 values are checked alone), and what the kernels' emission changed
-    against the stored run before it."""
+    and that no kernel holds more than 255 values are checked alone), and what computing the relative error's
+    denominator once a leg changed against the stored run before it: fewer operations in every strategy."""
     import subprocess
     import sys
 
@@ -378,17 +411,15 @@ def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
     if jax.__version__ != "0.10.2":
         return
     text = (ROOT / "benchmarks" / "README.md").read_text()
-    _assert_kernel_cost_table(text, "### A kernel's registers", rows)
-    before = _kernel_cost_rows((CPU_RESULTS_18 / "kernel_cost_carlson.md").read_text())
+    _assert_kernel_cost_table(text, "### The relative error's denominator", rows)
+    before = _kernel_cost_rows((CPU_RESULTS_18 / "kernel_cost_segments.md").read_text())
     flat = " ".join(text.split())
-    for sentence in _registers_reading(rows, before):
+    for sentence in _denominator_reading(rows, before):
         assert sentence in flat, sentence
-    assert "No kernel of any strategy holds more than 255 values by this count at the default kernel length" in flat
-    for name, cells in rows.items():
-        assert cells[3] == before[name][3] and abs(float(cells[4]) / float(before[name][4]) - 1) < 0.01, name
+    assert all(int(cells[3]) < int(before[name][3]) for name, cells in rows.items())
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
-    assert (f"rls-physical's most live values in a kernel {_grouped(_most_live(rows[_NAMES[1]])[0])} instead of "
-            f"{_grouped(_most_live(before[_NAMES[1]])[0])}, no kernel of any strategy over 255") in changelog
+    assert (f"rls-physical {_grouped(rows[_NAMES[1]][3])} operations a leg plant step instead of "
+            f"{_grouped(before[_NAMES[1]][3])}") in changelog
 
 
 def test_the_operation_counts_are_plant_step_flops():
@@ -515,8 +546,9 @@ def test_the_longer_kernels_claim_is_what_kernel_cost_prints():
                           "realistic, inertial + rls-physical", "--max-ops", "2000", "4000", "8000"],
                          capture_output=True, text=True, timeout=900, check=True).stdout
     flat = " ".join((ROOT / "benchmarks" / "README.md").read_text().split())
-    registers = flat[flat.index("### A kernel's registers"):]
-    assert f"{_max_ops_sentence(out)}; their most live values {_max_ops_live(out)}." in registers
+    section = flat[flat.index("### The relative error's denominator"):]
+    assert f"`--max-ops 2000 4000 8000` on rls-physical now: {_max_ops_sentence(out)}; their most live values " \
+           f"{_max_ops_live(out)}." in section
 
 
 def test_the_lowering_times_now_are_the_stored_runs():

@@ -296,6 +296,9 @@ def _assert_kernels_equal_the_vmapped_segment(loop: dict, fields: dict, n_steps:
     for field in ("q", "q_ref", "theta_hat", "rel_error", "physical", "diverged"):
         np.testing.assert_allclose(getattr(got, field), getattr(want, field), rtol=1e-9, atol=1e-12, err_msg=field)
     assert not np.any(want.diverged) and np.abs(np.asarray(want.theta_hat[:, -1] - want.theta_hat[:, 0])).min() > 0
+    n = setup.model.basis.shape[1]
+    np.testing.assert_allclose(got.rel_error, jaxleg.relative_error(setup.truth.projector, got.theta_hat[..., :n],
+                                                                    got.theta_true[..., :n]), rtol=1e-9, atol=1e-15)
 
 
 @pytest.mark.slow
