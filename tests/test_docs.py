@@ -362,6 +362,18 @@ def _registers_reading(rows: dict, before: dict) -> list[str]:
             f"The operations are the same and the bytes within {100 * moved:.0f} %"]
 
 
+def _assert_kernel_cost_section(rows: dict, heading: str, before_file: str, reading) -> tuple[dict, str]:
+    """The section's table is rows and its sentences reading(rows, before), before the stored kernel_cost.py run
+    it compares with; returns (before, the README's text on one line)."""
+    text = (ROOT / "benchmarks" / "README.md").read_text()
+    _assert_kernel_cost_table(text, heading, rows)
+    before = _kernel_cost_rows((CPU_RESULTS_18 / before_file).read_text())
+    flat = " ".join(text.split())
+    for sentence in reading(rows, before):
+        assert sentence in flat, sentence
+    return before, flat
+
+
 def test_the_registers_kernel_cost_table_is_the_stored_run():
     """benchmarks/README.md's kernel-cost table after the segmented emission, from kernel_cost.py's output at that
     change (stored), what the emission changed against the stored Carlson run before it, and its longer kernels'
@@ -369,12 +381,8 @@ def test_the_registers_kernel_cost_table_is_the_stored_run():
     rows = _kernel_cost_rows((CPU_RESULTS_18 / "kernel_cost_segments.md").read_text())
     assert len(rows) == 7 and set(_NAMES) <= set(rows)
     assert all(_most_live(cells)[1] == 0 for cells in rows.values())
-    text = (ROOT / "benchmarks" / "README.md").read_text()
-    _assert_kernel_cost_table(text, "### A kernel's registers", rows)
-    before = _kernel_cost_rows((CPU_RESULTS_18 / "kernel_cost_carlson.md").read_text())
-    flat = " ".join(text.split())
-    for sentence in _registers_reading(rows, before):
-        assert sentence in flat, sentence
+    before, flat = _assert_kernel_cost_section(rows, "### A kernel's registers", "kernel_cost_carlson.md",
+                                               _registers_reading)
     assert "No kernel of any strategy holds more than 255 values by this count at the default kernel length" in flat
     for name, cells in rows.items():
         assert cells[3] == before[name][3] and abs(float(cells[4]) / float(before[name][4]) - 1) < 0.01, name
@@ -410,12 +418,8 @@ def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
     assert float(rows[_NAMES[1]][6]) > 1e9 and all(_most_live(cells)[1] == 0 for cells in rows.values())
     if jax.__version__ != "0.10.2":
         return
-    text = (ROOT / "benchmarks" / "README.md").read_text()
-    _assert_kernel_cost_table(text, "### The relative error's denominator", rows)
-    before = _kernel_cost_rows((CPU_RESULTS_18 / "kernel_cost_segments.md").read_text())
-    flat = " ".join(text.split())
-    for sentence in _denominator_reading(rows, before):
-        assert sentence in flat, sentence
+    before, _ = _assert_kernel_cost_section(rows, "### The relative error's denominator", "kernel_cost_segments.md",
+                                            _denominator_reading)
     assert all(int(cells[3]) < int(before[name][3]) for name, cells in rows.items())
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
     assert (f"rls-physical {_grouped(rows[_NAMES[1]][3])} operations a leg plant step instead of "
