@@ -16,7 +16,9 @@ import pytest
 pytestmark = pytest.mark.xdist_group("distributed")  # one worker: the runs share the cache and the reference
 
 RUN = ["montecarlo", "--legs", "32", "--chunk", "16", "--block", "8", "--duration", "0.2", "--time-chunk", "0.1",
-       "--hold", "0.1", "--dtype", "float64", "--connect-timeout", "10"]
+       "--hold", "0.1", "--dtype", "float64", "--connect-timeout", "30"]
+# --connect-timeout is also how long a silent peer is tolerated (JAX's heartbeat timeout): at 10 s, two processes
+# compiling beside the suite's other worker on a 2-core machine once missed their heartbeats and aborted
 # process 1 kills itself right after the first piece of the run has been gathered (and process 0 writes it)
 KILLED = """
 import os, sys
