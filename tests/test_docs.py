@@ -411,6 +411,8 @@ def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
     import sys
 
     import jax
+
+    import jaxleg
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "kernel_cost.py")],
                          capture_output=True, text=True, timeout=900, check=True).stdout
     rows = _kernel_cost_rows(out)
@@ -418,9 +420,11 @@ def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
     assert float(rows[_NAMES[1]][6]) > 1e9 and all(_most_live(cells)[1] == 0 for cells in rows.values())
     if jax.__version__ != "0.10.2":
         return
-    before, _ = _assert_kernel_cost_section(rows, "### The relative error's denominator", "kernel_cost_segments.md",
-                                            _denominator_reading)
+    before, flat = _assert_kernel_cost_section(rows, "### The relative error's denominator",
+                                               "kernel_cost_segments.md", _denominator_reading)
     assert all(int(cells[3]) < int(before[name][3]) for name, cells in rows.items())
+    n = jaxleg.make_model("inertial", jaxleg.LegParams.default()).basis.shape[1]  # |P theta|: n x n products
+    assert f"{n * n} products and sums for rls-physical's {n} parameters" in flat
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
     assert (f"rls-physical {_grouped(rows[_NAMES[1]][3])} operations a leg plant step instead of "
             f"{_grouped(before[_NAMES[1]][3])}") in changelog
