@@ -8,7 +8,8 @@ plus the ideal scenario), the control step that ``jaxleg.rollout_legs`` runs is 
 Pallas' interpreter on one block of legs, and its kernels are read: how many a control step,
 the arithmetic inside them (``_common.OP_WEIGHTS``, as ``throughput.py`` weighs a jaxpr; loops
 counted per trip; after the interpreter's constant folding, so what the GPU executes), and the bytes of leg values the
-kernels read and write (their operands: the state, and the values live across each cut). With
+kernels load and store (the state, and the values live across each cut: the rows a kernel touches, not
+the whole of a stacked operand it reads a few rows of). With
 --peak-flops and --bandwidth (an H100's by default), the two limits on leg plant steps per
 second that follow: arithmetic / peak, and bytes / bandwidth.
 """
@@ -35,15 +36,13 @@ MOVES = {"broadcast_in_dim", "reshape", "squeeze", "convert_element_type", "copy
 
 
 def cost(jaxpr, block: int, in_kernel: bool = False) -> tuple[int, int, float]:
-    """(kernels launched, weighted operations a leg, bytes a leg through kernel operands) of running jaxpr."""
+    """(kernels launched, weighted operations a leg, bytes a leg the kernels load and store) of running jaxpr."""
     kernels, ops, moved = 0, 0, 0.0
     for eqn in jaxpr.eqns:
         name, inner = eqn.primitive.name, inner_jaxprs(eqn)
         if name == "pallas_call":
-            _, body_ops, _ = cost(inner[0], block, in_kernel=True)
-            operands = list(eqn.invars) + list(eqn.outvars)
-            kernels, ops = kernels + 1, ops + body_ops
-            moved += sum(int(np.prod(v.aval.shape)) * v.aval.dtype.itemsize for v in operands) / block
+            _, body_ops, body_moved = cost(inner[0], block, in_kernel=True)
+            kernels, ops, moved = kernels + 1, ops + body_ops, moved + body_moved
         elif inner:
             parts = [cost(j, block, in_kernel) for j in inner]
             trips = eqn.params.get("length", 1) if name == "scan" else 1
@@ -51,6 +50,9 @@ def cost(jaxpr, block: int, in_kernel: bool = False) -> tuple[int, int, float]:
             kernels += trips * pick(p[0] for p in parts)
             ops += trips * pick(p[1] for p in parts)
             moved += trips * pick(p[2] for p in parts)
+        elif in_kernel and name in ("get", "swap"):  # a load or store of block legs: the rows a kernel touches
+            aval = eqn.outvars[0].aval
+            moved += int(np.prod(aval.shape)) * aval.dtype.itemsize / block
         elif in_kernel and name not in MOVES:
             ops += OP_WEIGHTS.get(name, 1)
     return kernels, ops, moved

@@ -402,24 +402,13 @@ def _denominator_reading(rows: dict, before: dict) -> list[str]:
             f"The bytes a leg plant step are within {math.ceil(100 * moved)} % of it."]
 
 
-def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
-    """benchmarks/README.md's kernel-cost table of today's code, from benchmarks/kernel_cost.py (the counts are
-    jax 0.10.2's, the table's; on another JAX the claims that rls-physical's memory limit is above its 1e9 target
-    and that no kernel holds more than 255 values are checked alone), and what computing the relative error's
-    denominator once a leg changed against the stored run before it: fewer operations in every strategy."""
-    import subprocess
-    import sys
-
-    import jax
-
+def test_the_denominator_kernel_cost_table_is_the_stored_run():
+    """benchmarks/README.md's kernel-cost table after the relative error's denominator moved out of the kernels,
+    from kernel_cost.py's output at that change (stored; bytes as operands, as it then counted them), and what it
+    changed against the registers section's stored run: fewer operations in every strategy."""
     import jaxleg
-    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "kernel_cost.py")],
-                         capture_output=True, text=True, timeout=900, check=True).stdout
-    rows = _kernel_cost_rows(out)
+    rows = _kernel_cost_rows((CPU_RESULTS_18 / "kernel_cost_denominator.md").read_text())
     assert len(rows) == 7 and set(_NAMES) <= set(rows)
-    assert float(rows[_NAMES[1]][6]) > 1e9 and all(_most_live(cells)[1] == 0 for cells in rows.values())
-    if jax.__version__ != "0.10.2":
-        return
     before, flat = _assert_kernel_cost_section(rows, "### The relative error's denominator",
                                                "kernel_cost_segments.md", _denominator_reading)
     assert all(int(cells[3]) < int(before[name][3]) for name, cells in rows.items())
@@ -428,6 +417,67 @@ def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
     assert (f"rls-physical {_grouped(rows[_NAMES[1]][3])} operations a leg plant step instead of "
             f"{_grouped(before[_NAMES[1]][3])}") in changelog
+
+
+def _operands_reading(rows: dict, loads_before: dict) -> list[str]:
+    """The sentences of the operands section on kernel_cost.py's rows now, counted as loads and stores, against
+    the stored run before the stacks counted as operands."""
+    operands = _kernel_cost_rows((CPU_RESULTS_18 / "kernel_cost_denominator.md").read_text())
+    more = [int(operands[name][4]) - int(cells[4]) for name, cells in loads_before.items()]
+    return [f"each strategy's were {min(more)} to {max(more)} bytes a leg plant step more"]
+
+
+def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
+    """benchmarks/README.md's kernel-cost table of today's code, from benchmarks/kernel_cost.py (the counts are
+    jax 0.10.2's, the table's; on another JAX the claims that rls-physical's memory limit is above its 1e9 target
+    and that no kernel holds more than 255 values are checked alone), and what the stacked operands changed
+    against the stored run before them, counted the same way: nothing of kernels, operations or bytes."""
+    import subprocess
+    import sys
+
+    import jax
+    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "kernel_cost.py")],
+                         capture_output=True, text=True, timeout=900, check=True).stdout
+    rows = _kernel_cost_rows(out)
+    assert len(rows) == 7 and set(_NAMES) <= set(rows)
+    assert float(rows[_NAMES[1]][6]) > 1e9 and all(_most_live(cells)[1] == 0 for cells in rows.values())
+    if jax.__version__ != "0.10.2":
+        return
+    before, flat = _assert_kernel_cost_section(rows, "### A kernel's operands", "kernel_cost_denominator_loads.md",
+                                               _operands_reading)
+    assert all(cells[2:5] == before[name][2:5] for name, cells in rows.items())
+    assert "the code before gives the same bytes as today's in every strategy" in flat
+    assert "The operations are the same." in flat[flat.index("### A kernel's operands"):]
+
+
+def test_the_operands_lowering_times_are_the_stored_runs():
+    """The operands section's kernel operands, trace and lowering times, from lowering_time.py's JSONs before
+    and after the stacks (this CPU, the same options, run one after the other), and the prose on them."""
+    before = json.loads((CPU_RESULTS_18 / "lowering_time_denominator.json").read_text())
+    now = json.loads((CPU_RESULTS_18 / "lowering_time_stacks.json").read_text())
+    assert (now["legs"], now["steps"]) == (before["legs"], before["steps"]) and set(now["rows"]) == set(before["rows"])
+    text = (ROOT / "benchmarks" / "README.md").read_text()
+    section = text[text.index("### A kernel's operands"):]
+    total = lambda r: r["trace_s_remembered"] + r["lower_s_remembered"]
+    for name, r in now["rows"].items():
+        f = before["rows"][name]
+        assert (f"| {name} | {_grouped(f['kernel_operands'])} | {_grouped(r['kernel_operands'])} | "
+                f"{f['trace_s_remembered']:.1f} | {r['trace_s_remembered']:.1f} | "
+                f"{f['lower_s_remembered']:.1f} | {r['lower_s_remembered']:.1f} |") in section, name
+        assert r["kernel_operands"] < f["kernel_operands"]
+        if name != _NAMES[1]:
+            assert all(abs(r[k] - f[k]) < 0.25 for k in ("trace_s_remembered", "lower_s_remembered")), name
+    physical = now["rows"][_NAMES[1]], before["rows"][_NAMES[1]]
+    assert total(physical[0]) < total(physical[1])
+    flat = " ".join(section.split())
+    assert (f"rls-physical's trace and lowering take {total(physical[0]):.1f} s instead of {total(physical[1]):.1f} s; "
+            "the other strategies' are within 0.25 s of before either way") in flat
+    kernels = _kernel_cost_rows((CPU_RESULTS_18 / "kernel_cost_denominator.md").read_text())[_NAMES[1]][2]
+    assert f"control step had {_grouped(physical[1]['kernel_operands'])} of them in {kernels} kernels" in flat
+    changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
+    assert (f"rls-physical's control step has {_grouped(physical[0]['kernel_operands'])} kernel operands instead of "
+            f"{_grouped(physical[1]['kernel_operands'])}, and traces and lowers in {total(physical[0]):.1f} s instead "
+            f"of {total(physical[1]):.1f} s") in changelog
 
 
 def test_the_operation_counts_are_plant_step_flops():

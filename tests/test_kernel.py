@@ -108,6 +108,30 @@ def test_a_program_cut_into_several_kernels_equals_vmap(max_ops):
     assert _kernels(fn, *args, backend="pallas", block=4, interpret=True, max_ops=10**6) == 1
 
 
+
+def test_the_values_crossing_a_cut_travel_as_one_array_a_kernel_and_dtype():
+    """Floats and bools made in one kernel and read in the next: between them one (values, legs) array of
+    each dtype (bools as int32), not an operand a value; the program's input and output stay (legs,) rows."""
+    def fn(x):
+        pairs = []
+        for i in range(1, 41):
+            y = x * float(i) + 1.0
+            pairs.append((y, y > 2.0))
+        total = x
+        for y, on in pairs:
+            total = total + jnp.where(on, y, 0.0)
+        return total
+
+    x = jnp.linspace(-1.0, 1.0, 8, dtype=jnp.float64)
+    run = lambda x: _kernel.leg_map(fn, x, backend="pallas", block=4, interpret=True, max_ops=150)
+    np.testing.assert_allclose(run(x), jax.vmap(fn)(x), rtol=1e-14)
+    first, second = [e for e in jax.make_jaxpr(run)(x).jaxpr.eqns if e.primitive.name == "pallas_call"]
+    assert [(v.aval.ndim, v.aval.shape[-1], v.aval.dtype.name) for v in first.outvars] == [
+        (2, 8, "float64"), (2, 8, "int32")] and min(v.aval.shape[0] for v in first.outvars) >= 20
+    assert [v.aval.shape for v in first.invars] == [(8,)] and [v.aval.shape for v in second.outvars] == [(8,)]
+    assert {v.aval.shape for v in second.invars if v.aval.ndim == 2} == {v.aval.shape for v in first.outvars}
+
+
 def test_forward_mode_derivatives_run_in_the_kernels():
     """jacfwd sums tangents with add_any (the "filtered" mode's regressors are jacfwd's)."""
     fn = lambda x: jax.jacfwd(lambda y: jnp.sin(y) * y)(x)

@@ -12,9 +12,10 @@ leaves alone). Loops in fn (``lax.scan``) stay loops.
 
 With ``backend="pallas"`` that program runs as a short chain of Pallas kernels,
 each one stretch of at most ``max_ops`` operations for a block of legs, held in
-registers; only the values live across a cut go through memory. Triton's
-compile time grows faster than a kernel's length: on an H100 with jax 0.11.2
-the closed loop's control step compiled in 46 s as one kernel, 6 s as five.
+registers; only the values live across a cut go through memory, one array a
+kernel and dtype. Triton's compile time grows faster than a kernel's length: on
+an H100 with jax 0.11.2 the closed loop's control step compiled in 46 s as one
+kernel, 6 s as five.
 With ``backend="xla"`` the program is left to XLA's fusion.
 
 Only fixed-trip loops, elementwise primitives, shape manipulation, and gathers

@@ -23,7 +23,7 @@ TESTED_JAX = ("0.10.2", "0.11.2")
 CALLS = ("jit", "pjit", "closed_call", "core_call", "remat", "checkpoint", "custom_jvp_call", "custom_vjp_call",
          "custom_vjp_call_jaxpr")
 
-__all__ = ["CALLS", "Literal", "TESTED_JAX", "call_body", "closed_fun", "is_ref", "jax_tested",
+__all__ = ["CALLS", "Literal", "TESTED_JAX", "call_body", "closed_fun", "dead_code_removed", "is_ref", "jax_tested",
            "jaxprs_in", "remember_no_tt_module", "scan_layout"]
 TT_MODULE = "jaxlib.mlir.dialects.tt"  # the first place MLIR's Python bindings look for the "tt" dialect's module
 
@@ -67,6 +67,13 @@ def call_body(params):
     closed = params.get("jaxpr", params.get("call_jaxpr", params.get("fun_jaxpr")))
     inner = closed.jaxpr if hasattr(closed, "jaxpr") else closed
     return inner, list(getattr(closed, "consts", []))
+
+
+def dead_code_removed(jaxpr):
+    """jaxpr without what its outputs do not need, its inputs all kept: JAX's own pass, which also drops
+    a loop's operands that its body does not read (``live_vars`` keeps those)."""
+    from jax._src.interpreters import partial_eval as pe
+    return pe.dce_jaxpr(jaxpr, [True] * len(jaxpr.outvars), instantiate=True)[0]
 
 
 def closed_fun(consts: dict, ins: list, outs: list, eqns: list):

@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg._kernel._compat import Literal, closed_fun, remember_no_tt_module
+from jaxleg._kernel._compat import Literal, closed_fun, dead_code_removed, remember_no_tt_module
 from jaxleg._kernel._interpreter import live_vars
 from jaxleg._kernel._partition import constants, cuts as cuts_of
 
@@ -21,9 +21,11 @@ def storage(dtype) -> np.dtype:
 def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_params, max_ops: int) -> list:
     """Run flat (a jaxpr over (block,) leg vectors) on (legs,) arrays as a chain of Pallas kernels.
 
-    A kernel per run of equations (``_partition.cuts``). The values that cross a cut are
-    (legs,) arrays in memory between kernels, bools as int32; values that depend
-    on no input are recomputed in each kernel that uses them instead.
+    A kernel per run of equations (``_partition.cuts``). The values that cross a cut
+    are rows of (rows, legs) arrays in memory between kernels, one array a kernel and
+    storage dtype (bools as int32), so a kernel has a few operands, not one a value;
+    the program's inputs and outputs are (legs,) arrays of their own. Values that
+    depend on no input are recomputed in each kernel that uses them instead.
     """
     from jax.experimental import pallas as pl
     from jax.experimental.pallas import triton as pltriton
@@ -31,7 +33,7 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
         remember_no_tt_module()
         if compiler_params is None:  # Triton by name: JAX's default GPU lowering may be Mosaic GPU
             compiler_params = pltriton.CompilerParams()
-    jaxpr, legs = flat.jaxpr, in_arrays[0].shape[0]
+    jaxpr, legs = dead_code_removed(flat.jaxpr), in_arrays[0].shape[0]
     if any(np.ndim(c) for c in flat.consts):
         raise NotImplementedError("leg_map: the kernel's program captured an array constant")
     consts = dict(zip(jaxpr.constvars, [np.asarray(c) for c in flat.consts]))
@@ -54,20 +56,40 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
 
     runs = list(zip(cuts[:-1], cuts[1:]))
     needed_after = _used_after([work[lo:hi] for lo, hi in runs], jaxpr.outvars)
-    arrays = dict(zip(jaxpr.invars, in_arrays))
-    spec = pl.BlockSpec((block,), lambda i: (i,))
+    loop_outs = {v for v in jaxpr.outvars if not isinstance(v, Literal)}
+    arrays = dict(zip(jaxpr.invars, in_arrays))  # a value in a (legs,) array of its own
+    stacked = {}  # a value that crosses a cut: (its stack's key, its row); a stack is one kernel's of one dtype
+    stacks = {}  # key -> (rows, legs) array
+    row_spec = pl.BlockSpec((block,), lambda i: (i,))
+    stack_spec = lambda rows: pl.BlockSpec((rows, block), lambda i: (0, i))  # every row, block legs
     for n, ((lo, hi), after) in enumerate(zip(runs, needed_after)):
         eqns = work[lo:hi]
         made = {v for eqn in eqns for v in eqn.outvars}
         ins = list(dict.fromkeys(v for eqn in eqns for v in eqn.invars
                                  if not isinstance(v, Literal) and v not in made and v not in const))
         outs = [v for eqn in eqns for v in eqn.outvars if v in after]
-        kernel = _kernel_body(eqns, ins, outs, const, lambda outs: as_fun([], [], outs)())
+        own_ins = [v for v in ins if v in arrays]
+        stack_ins = list(dict.fromkeys(stacked[v][0] for v in ins if v not in arrays))
+        own_outs = [v for v in outs if v in loop_outs]
+        new_stacks = {}
+        for v in outs:
+            if v not in loop_outs:
+                new_stacks.setdefault((n, storage(v.aval.dtype)), []).append(v)
+        stacked.update((v, (key, row)) for key, vs in new_stacks.items() for row, v in enumerate(vs))
+        refs = own_ins + stack_ins + own_outs + list(new_stacks)
+        at = {key: i for i, key in enumerate(refs)}
+        place = {v: (at[stacked[v][0]], stacked[v][1]) if v in stacked else (at[v], None) for v in ins + outs}
+        kernel = _kernel_body(eqns, ins, outs, place, const, lambda outs: as_fun([], [], outs)())
         results = pl.pallas_call(
-            kernel, grid=(legs // block,), in_specs=[spec] * len(ins), out_specs=[spec] * len(outs),
-            out_shape=[jax.ShapeDtypeStruct((legs,), storage(v.aval.dtype)) for v in outs],
-            name=f"leg_map_{n}", interpret=interpret, compiler_params=compiler_params)(*[arrays[v] for v in ins])
-        arrays.update(zip(outs, results))
+            kernel, grid=(legs // block,),
+            in_specs=[row_spec] * len(own_ins) + [stack_spec(stacks[key].shape[0]) for key in stack_ins],
+            out_specs=[row_spec] * len(own_outs) + [stack_spec(len(vs)) for vs in new_stacks.values()],
+            out_shape=[jax.ShapeDtypeStruct((legs,), storage(v.aval.dtype)) for v in own_outs]
+            + [jax.ShapeDtypeStruct((len(vs), legs), dtype) for (_, dtype), vs in new_stacks.items()],
+            name=f"leg_map_{n}", interpret=interpret, compiler_params=compiler_params,
+        )(*[arrays[v] for v in own_ins], *[stacks[key] for key in stack_ins])
+        arrays.update(zip(own_outs, results))
+        stacks.update(zip(new_stacks, results[len(own_outs):]))
     constant_outs = [v for v in jaxpr.outvars if not isinstance(v, Literal) and v in const]
     arrays.update(zip(constant_outs, [jnp.tile(x, legs // block) for x in as_fun([], [], constant_outs)()]))
     return [jnp.full((legs,), v.val) if isinstance(v, Literal) else arrays[v] for v in jaxpr.outvars]
@@ -82,8 +104,9 @@ def _used_after(parts: list, outs) -> list[set]:
     return used_after
 
 
-def _kernel_body(eqns, ins, outs, const: set, constant_values, segment: int = SEGMENT):
-    """The kernel of eqns: refs (ins, then outs) -> stores, emitted segment by segment.
+def _kernel_body(eqns, ins, outs, place: dict, const: set, constant_values, segment: int = SEGMENT):
+    """The kernel of eqns: refs -> stores, emitted segment by segment; place[v] = (v's ref, its row in a
+    stack, or None for a ref of its own), for each of ins and outs.
 
     Each run of ``segment`` equations loads the inputs it is the first to use just before
     it and stores the outputs it makes just after it, so a value is a register of the
@@ -98,7 +121,7 @@ def _kernel_body(eqns, ins, outs, const: set, constant_values, segment: int = SE
                                 if not isinstance(v, Literal) and v in const))
 
     def kernel(*refs):
-        where = dict(zip(list(ins) + list(outs), refs))
+        view = lambda v: (refs[place[v][0]], ...) if place[v][1] is None else (refs[place[v][0]], place[v][1])
         values = dict(zip(needed, constant_values(needed)))
         stored = set(outs)
         for part, made, after in zip(parts, made_by, used_after):
@@ -107,12 +130,13 @@ def _kernel_body(eqns, ins, outs, const: set, constant_values, segment: int = SE
                                           if not isinstance(v, Literal) and v not in inside))
             for v in part_ins:
                 if v not in values:
-                    ref = where[v]
-                    values[v] = ref[...] != 0 if v.aval.dtype == np.bool_ else ref[...]
+                    ref, at = view(v)
+                    values[v] = ref[at] != 0 if v.aval.dtype == np.bool_ else ref[at]
             part_outs = [v for v in made if v in after]
             run = closed_fun({}, part_ins, part_outs, part)
             values.update(zip(part_outs, run(*[values[v] for v in part_ins])))
             for v in part_outs:
                 if v in stored:
-                    where[v][...] = values[v].astype(where[v].dtype)
+                    ref, at = view(v)
+                    ref[at] = values[v].astype(ref.dtype)
     return kernel
