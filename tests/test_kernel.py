@@ -130,6 +130,9 @@ def test_the_values_crossing_a_cut_travel_as_one_array_a_kernel_and_dtype():
         (2, 8, "float64"), (2, 8, "int32")] and min(v.aval.shape[0] for v in first.outvars) >= 20
     assert [v.aval.shape for v in first.invars] == [(8,)] and [v.aval.shape for v in second.outvars] == [(8,)]
     assert {v.aval.shape for v in second.invars if v.aval.ndim == 2} == {v.aval.shape for v in first.outvars}
+    lowered = jax.jit(lambda x: _kernel.leg_map(fn, x, block=4, max_ops=150)).trace(x).lower(
+        lowering_platforms=("cuda",)).as_text()  # Triton takes the (values, legs) blocks: no GPU needed
+    assert lowered.count("xla.gpu.triton") == 2
 
 
 def test_forward_mode_derivatives_run_in_the_kernels():
