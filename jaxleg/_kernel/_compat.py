@@ -71,7 +71,8 @@ def call_body(params):
 
 def dead_code_removed(jaxpr):
     """jaxpr without what its outputs do not need, its inputs all kept: JAX's own pass, which also drops
-    a loop's operands that its body does not read (``live_vars`` keeps those)."""
+    a loop's operands that its body does not read (an unused element of a product or of a vector op
+    too: nothing is cut around it)."""
     from jax._src.interpreters import partial_eval as pe
     return pe.dce_jaxpr(jaxpr, [True] * len(jaxpr.outvars), instantiate=True)[0]
 

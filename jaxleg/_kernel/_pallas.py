@@ -7,7 +7,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxleg._kernel._compat import Literal, closed_fun, dead_code_removed, remember_no_tt_module
-from jaxleg._kernel._interpreter import live_vars
 from jaxleg._kernel._partition import constants, cuts as cuts_of
 
 SEGMENT = 32  # equations between a kernel's loads and stores (``_kernel_body``)
@@ -39,9 +38,7 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
     consts = dict(zip(jaxpr.constvars, [np.asarray(c) for c in flat.consts]))
     const = constants(jaxpr)
     const_eqns = [eqn for eqn in jaxpr.eqns if all(v in const for v in eqn.outvars)]
-    used = live_vars(jaxpr)  # an unused element of a product or of a vector op is dropped, not cut around
-    work = [eqn for eqn in jaxpr.eqns
-            if any(v in used for v in eqn.outvars) and not all(v in const for v in eqn.outvars)]
+    work = [eqn for eqn in jaxpr.eqns if not all(v in const for v in eqn.outvars)]
     cuts = cuts_of(work, jaxpr.outvars, const, max_ops)
 
     def as_fun(eqns, ins, outs):
@@ -121,7 +118,10 @@ def _kernel_body(eqns, ins, outs, place: dict, const: set, constant_values, segm
                                 if not isinstance(v, Literal) and v in const))
 
     def kernel(*refs):
-        view = lambda v: (refs[place[v][0]], ...) if place[v][1] is None else (refs[place[v][0]], place[v][1])
+        def view(v):  # (v's ref, where in it)
+            ref, row = place[v]
+            return refs[ref], (... if row is None else row)
+
         values = dict(zip(needed, constant_values(needed)))
         stored = set(outs)
         for part, made, after in zip(parts, made_by, used_after):
