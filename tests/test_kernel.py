@@ -135,6 +135,19 @@ def test_the_values_crossing_a_cut_travel_as_one_array_a_kernel_and_dtype():
     assert lowered.count("xla.gpu.triton") == 2
 
 
+def test_an_input_that_only_a_loops_unread_operand_takes_is_no_kernels_operand():
+    """y is a carry of the scan that no output needs: JAX's dead-code pass drops it before the cuts."""
+    def fn(x, y):
+        (a, _), _ = jax.lax.scan(lambda c, _: ((jnp.sin(c[0]) * 2.0, c[1] * 3.0), None), (x, y), None, length=3)
+        return a
+
+    x = jnp.linspace(-1.0, 1.0, 8, dtype=jnp.float64)
+    run = lambda x, y: _kernel.leg_map(fn, x, y, backend="pallas", block=4, interpret=True)
+    np.testing.assert_allclose(run(x, 2 * x), jax.vmap(fn)(x, 2 * x), rtol=1e-14)
+    [kernel] = [e for e in jax.make_jaxpr(run)(x, 2 * x).jaxpr.eqns if e.primitive.name == "pallas_call"]
+    assert len(kernel.invars) == 1
+
+
 def test_forward_mode_derivatives_run_in_the_kernels():
     """jacfwd sums tangents with add_any (the "filtered" mode's regressors are jacfwd's)."""
     fn = lambda x: jax.jacfwd(lambda y: jnp.sin(y) * y)(x)
