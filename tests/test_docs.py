@@ -471,7 +471,12 @@ def test_the_operands_lowering_times_are_the_stored_runs():
     assert total(physical[0]) < total(physical[1])
     flat = " ".join(section.split())
     assert (f"rls-physical's trace and lowering take {total(physical[0]):.1f} s instead of {total(physical[1]):.1f} s; "
-            "the other strategies' are within 0.25 s of before either way") in flat
+            "the other strategies' are within 0.25 s of before either way, less than this machine's spread") in flat
+    first = json.loads((CPU_RESULTS_18 / "lowering_time_denominator_first.json").read_text())["rows"]
+    spread = max(abs(first[name]["trace_s_remembered"] - r["trace_s_remembered"])
+                 for name, r in before["rows"].items() if name != _NAMES[1])
+    assert first[_NAMES[1]]["kernel_operands"] == physical[1]["kernel_operands"]  # the same code
+    assert spread > 0.25 and f"differs from the stored one by up to {spread:.2f} s in those strategies' traces" in flat
     kernels = _kernel_cost_rows((CPU_RESULTS_18 / "kernel_cost_denominator.md").read_text())[_NAMES[1]][2]
     assert f"control step had {_grouped(physical[1]['kernel_operands'])} of them in {kernels} kernels" in flat
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
