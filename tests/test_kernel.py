@@ -108,7 +108,6 @@ def test_a_program_cut_into_several_kernels_equals_vmap(max_ops):
     assert _kernels(fn, *args, backend="pallas", block=4, interpret=True, max_ops=10**6) == 1
 
 
-
 def test_the_values_crossing_a_cut_travel_as_one_array_a_kernel_and_dtype():
     """Floats and bools made in one kernel and read in the next: between them one (values, legs) array of
     each dtype (bools as int32), not an operand a value; the program's input and output stay (legs,) rows."""
@@ -135,7 +134,7 @@ def test_the_values_crossing_a_cut_travel_as_one_array_a_kernel_and_dtype():
     assert lowered.count("xla.gpu.triton") == 2
 
 
-def test_an_input_that_only_a_loops_unread_operand_takes_is_no_kernels_operand():
+def test_an_input_only_a_loop_carry_no_output_needs_takes_is_no_kernels_operand():
     """y is a carry of the scan that no output needs: JAX's dead-code pass drops it before the cuts."""
     def fn(x, y):
         (a, _), _ = jax.lax.scan(lambda c, _: ((jnp.sin(c[0]) * 2.0, c[1] * 3.0), None), (x, y), None, length=3)
