@@ -147,6 +147,36 @@ def test_an_input_only_a_loop_carry_no_output_needs_takes_is_no_kernels_operand(
     assert len(kernel.invars) == 1
 
 
+def test_a_carry_row_is_overwritten_only_where_its_block_is_loaded_before_the_new_one_is_stored():
+    """_overwritable: with a run of one equation, d (made after a's first use) may overwrite a's array; c (made
+    before b's first use) may not: each program would store c's block over b's before loading it."""
+    from jaxleg._kernel._pallas import _overwritable
+    jaxpr = jax.make_jaxpr(lambda a, b: (a * 2.0, b + 1.0))(1.0, 1.0).jaxpr
+    (a, b), (c, d) = jaxpr.invars, jaxpr.outvars
+    assert _overwritable(jaxpr.eqns, {c: b, d: a}, segment=1) == {d: a}
+    assert _overwritable(jaxpr.eqns, {c: b, d: a}, segment=2) == {c: b, d: a}
+
+
+def test_the_loops_state_is_updated_in_place_by_the_kernel_that_last_reads_it():
+    """rollout_legs: most of the state's rows are written over their old arrays (a scan carry XLA need not
+    copy), the lowering for CUDA says so; the results are the vmapped loop's (test_rollout_legs_in_the_interpreter_*)."""
+    def kernels(jaxpr):
+        for eqn in jaxpr.eqns:
+            yield from [eqn] if eqn.primitive.name == "pallas_call" else ()
+            yield from (k for p in eqn.params.values() if hasattr(p, "jaxpr") for k in kernels(p.jaxpr))
+
+    config = jaxleg.LoopConfig(n_steps=2)
+    p_nom, settings = jaxleg.LegParams.default(), jaxleg.LoopSettings.default()
+    p_true = jaxleg.perturb(jax.random.key(1), p_nom, 8)
+    reference = jaxleg.default_multisine()
+    state = jax.vmap(lambda p: jaxleg.initial_state(config, p, p_nom, reference, settings, jax.random.key(0)))(p_true)
+    run = lambda st: _kernel.rollout_legs(config, p_true, p_nom, reference, settings, st, 0, block=4)
+    aliased = sum(len(e.params["input_output_aliases"]) for e in kernels(jax.make_jaxpr(run)(state).jaxpr))
+    assert aliased > len(_kernel._leg_map.rows_of(state)) // 2
+    lowered = jax.jit(run).trace(state).lower(lowering_platforms=("cuda",)).as_text()
+    assert lowered.count("output_operand_alias") >= aliased
+
+
 def test_forward_mode_derivatives_run_in_the_kernels():
     """jacfwd sums tangents with add_any (the "filtered" mode's regressors are jacfwd's)."""
     fn = lambda x: jax.jacfwd(lambda y: jnp.sin(y) * y)(x)
@@ -256,6 +286,11 @@ def test_leg_map_refuses_what_it_cannot_evaluate():
         _kernel.leg_map(jnp.sin, x, backend="pallas", block=3, interpret=True)
     with pytest.raises(ValueError, match="legs axis"):
         _kernel.leg_map(jnp.add, x, jnp.ones((5, 3)), backend="xla")
+    one = jax.ShapeDtypeStruct((3,), jnp.float32)
+    with pytest.raises(ValueError, match=r"in_place = \{3: 0, ...\}; expected output rows \(of 3\)"):
+        _kernel._leg_map.row_map(jnp.sin, one, in_place={3: 0})
+    with pytest.raises(ValueError, match="of the same dtype"):
+        _kernel._leg_map.row_map(lambda x: x > 0, one, in_place={0: 0})
 
 
 def _mc_config(**overrides):

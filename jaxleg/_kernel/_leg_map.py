@@ -43,13 +43,14 @@ def one_leg(tree):
 
 
 def row_map(fn: Callable, *shapes, backend: str = "pallas", block: int = 128, interpret: bool = False,
-            compiler_params=None, max_ops: int = KERNEL_OPS) -> tuple[Callable, object]:
+            compiler_params=None, max_ops: int = KERNEL_OPS, in_place: dict | None = None) -> tuple[Callable, object]:
     """``leg_map`` on rows: (run, out_shapes), run(rows) taking and returning ``rows_of``'s (legs,) rows.
 
     shapes are one leg's arguments as pytrees of ShapeDtypeStructs; out_shapes is one
     leg's result, as ``tree_of`` wants it. A loop over legs' state (``rollout_legs``)
-    carries the rows from call to call, so it packs and unpacks its arrays only once.
-    The arguments as in ``leg_map``.
+    carries the rows from call to call, so it packs and unpacks its arrays only once;
+    in_place {output row: input row} names its carry, which a kernel may then update in
+    place (``_pallas.pallas_program``; the same results). The other arguments as in ``leg_map``.
     """
     if backend not in BACKENDS:
         raise ValueError(f"backend = {backend!r}; expected one of {BACKENDS}")
@@ -76,6 +77,11 @@ def row_map(fn: Callable, *shapes, backend: str = "pallas", block: int = 128, in
                 for x in arr.flat]
 
     in_types = [storage(aval.dtype) for aval in leaves for _ in range(math.prod(aval.shape))]
+    out_types = [storage(aval.dtype) for aval in out_leaves for _ in range(math.prod(aval.shape))]
+    for n, m in (in_place or {}).items():
+        if not (0 <= n < len(out_types) and 0 <= m < len(in_types)) or out_types[n] != in_types[m]:
+            raise ValueError(f"in_place = {{{n}: {m}, ...}}; expected output rows (of {len(out_types)}) mapped to "
+                             f"input rows (of {len(in_types)}) of the same dtype")
     flat = None
     if backend == "pallas":  # one 1-D operand a row: every load and store is a contiguous run of block legs
         flat = jax.make_jaxpr(lambda *rows: program(block, rows.__getitem__))(
@@ -90,7 +96,7 @@ def row_map(fn: Callable, *shapes, backend: str = "pallas", block: int = 128, in
             return program(legs, rows.__getitem__)
         if legs % block:
             raise ValueError(f"legs = {legs}; expected a multiple of block = {block} for backend 'pallas'")
-        return pallas_program(flat, list(rows), block, interpret, compiler_params, max_ops)
+        return pallas_program(flat, list(rows), block, interpret, compiler_params, max_ops, in_place)
 
     return run, out_shape
 

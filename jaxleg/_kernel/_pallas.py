@@ -17,7 +17,8 @@ def storage(dtype) -> np.dtype:
     return np.dtype(np.int32) if np.dtype(dtype) == np.bool_ else np.dtype(dtype)
 
 
-def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_params, max_ops: int) -> list:
+def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_params, max_ops: int,
+                   in_place: dict | None = None) -> list:
     """Run flat (a jaxpr over (block,) leg vectors) on (legs,) arrays as a chain of Pallas kernels.
 
     A kernel per run of equations (``_partition.cuts``). The values that cross a cut
@@ -25,6 +26,11 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
     storage dtype (bools as int32), so a kernel has a few operands, not one a value;
     the program's inputs and outputs are (legs,) arrays of their own. Values that
     depend on no input are recomputed in each kernel that uses them instead.
+
+    in_place {output n: input m} (a loop's carry) lets the kernel that makes output n
+    write it over input m's array where that kernel is input m's last reader and
+    loads it before storing output n (``_overwritable``): inside a loop XLA then
+    need not copy the new value into the carry's buffer. The results are the same.
     """
     from jax.experimental import pallas as pl
     from jax.experimental.pallas import triton as pltriton
@@ -54,6 +60,11 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
     runs = list(zip(cuts[:-1], cuts[1:]))
     needed_after = _used_after([work[lo:hi] for lo, hi in runs], jaxpr.outvars)
     loop_outs = {v for v in jaxpr.outvars if not isinstance(v, Literal)}
+    overwrites = {}  # an output variable -> the input variable whose array it may overwrite
+    for n, m in (in_place or {}).items():
+        v, u = jaxpr.outvars[n], jaxpr.invars[m]
+        if not isinstance(v, Literal) and v not in jaxpr.invars and u not in overwrites.values():
+            overwrites.setdefault(v, u)
     arrays = dict(zip(jaxpr.invars, in_arrays))  # a value in a (legs,) array of its own
     stacked = {}  # a value that crosses a cut: (its stack's key, its row); a stack is one kernel's of one dtype
     stacks = {}  # key -> (rows, legs) array
@@ -73,6 +84,10 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
             if v not in loop_outs:
                 new_stacks.setdefault((n, storage(v.aval.dtype)), []).append(v)
         stacked.update((v, (key, row)) for key, vs in new_stacks.items() for row, v in enumerate(vs))
+        pairs = {v: overwrites[v] for v in own_outs if v in overwrites and overwrites[v] in own_ins
+                 and overwrites[v] not in after}
+        pairs = _overwritable(eqns, pairs)
+        aliases = {own_ins.index(u): own_outs.index(v) for v, u in pairs.items()}
         refs = own_ins + stack_ins + own_outs + list(new_stacks)
         at = {key: i for i, key in enumerate(refs)}
         place = {v: (at[stacked[v][0]], stacked[v][1]) if v in stacked else (at[v], None) for v in ins + outs}
@@ -83,7 +98,7 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
             out_specs=[row_spec] * len(own_outs) + [stack_spec(len(vs)) for vs in new_stacks.values()],
             out_shape=[jax.ShapeDtypeStruct((legs,), storage(v.aval.dtype)) for v in own_outs]
             + [jax.ShapeDtypeStruct((len(vs), legs), dtype) for (_, dtype), vs in new_stacks.items()],
-            name=f"leg_map_{n}", interpret=interpret, compiler_params=compiler_params,
+            input_output_aliases=aliases, name=f"leg_map_{n}", interpret=interpret, compiler_params=compiler_params,
         )(*[arrays[v] for v in own_ins], *[stacks[key] for key in stack_ins])
         arrays.update(zip(own_outs, results))
         stacks.update(zip(new_stacks, results[len(own_outs):]))
@@ -101,6 +116,24 @@ def _used_after(parts: list, outs) -> list[set]:
     return used_after
 
 
+def _segments(eqns, segment: int = SEGMENT) -> list:
+    """A kernel's equations in the runs between its loads and stores (``_kernel_body``)."""
+    return [eqns[lo:lo + segment] for lo in range(0, len(eqns), segment)]
+
+
+def _overwritable(eqns, pairs: dict, segment: int = SEGMENT) -> dict:
+    """The pairs {output variable: input variable} of a kernel of eqns where the output may overwrite the
+    input's array: each program loads the input's block (at its first use) no later than it stores the
+    output's (after the run that makes it), as ``_kernel_body`` emits them."""
+    parts = _segments(eqns, segment)
+    first_use, made_in = {}, {}
+    for n, part in enumerate(parts):
+        for eqn in part:
+            first_use.update((v, n) for v in eqn.invars if not isinstance(v, Literal) and v not in first_use)
+            made_in.update((v, n) for v in eqn.outvars)
+    return {v: u for v, u in pairs.items() if u in first_use and first_use[u] <= made_in[v]}
+
+
 def _kernel_body(eqns, ins, outs, place: dict, const: set, constant_values, segment: int = SEGMENT):
     """The kernel of eqns: refs -> stores, emitted segment by segment; place[v] = (v's ref, its row in a
     stack, or None for a ref of its own), for each of ins and outs.
@@ -111,7 +144,7 @@ def _kernel_body(eqns, ins, outs, place: dict, const: set, constant_values, segm
     as emitted (ptxas spills past 255 registers; whether it keeps this order is not
     measured). The constants come first: they are immediates.
     """
-    parts = [eqns[lo:lo + segment] for lo in range(0, len(eqns), segment)]
+    parts = _segments(eqns, segment)
     made_by = [[v for eqn in part for v in eqn.outvars] for part in parts]
     used_after = _used_after(parts, outs)
     needed = list(dict.fromkeys(v for eqn in eqns for v in eqn.invars
