@@ -20,6 +20,7 @@ import jax
 
 from jaxleg._defaults import PALLAS_BLOCK
 from jaxleg._kernel import _pallas
+from jaxleg._kernel._leg_map import rows_of
 
 from _common import banner, inner_jaxprs
 from kernel_cost import strategies, strategy_run
@@ -32,15 +33,22 @@ def kernel_operands(jaxpr) -> int:
                else sum(kernel_operands(inner) for inner in inner_jaxprs(eqn)) for eqn in jaxpr.eqns)
 
 
+def carry_in_place(jaxpr) -> int:
+    """The kernel outputs in jaxpr that overwrite an input's array (``input_output_aliases``; the loop's state
+    rows updated in place), a loop's once."""
+    return sum(len(eqn.params["input_output_aliases"]) if eqn.primitive.name == "pallas_call"
+               else sum(carry_in_place(inner) for inner in inner_jaxprs(eqn)) for eqn in jaxpr.eqns)
+
+
 def lowered(loop, reference, settings, legs: int, steps: int):
-    """(trace s, lower s, kernel operands a control step, the Lowered) of rollout_legs for one strategy,
+    """(trace s, lower s, the traced jaxpr, the state's rows, the Lowered) of rollout_legs for one strategy,
     lowered for CUDA."""
     rollout, state = strategy_run(loop, reference, settings, legs, steps, block=PALLAS_BLOCK)
     start = time.perf_counter()
     traced = jax.jit(rollout).trace(state)
     middle = time.perf_counter()
     low = traced.lower(lowering_platforms=("cuda",))
-    return middle - start, time.perf_counter() - middle, kernel_operands(traced.jaxpr.jaxpr), low
+    return middle - start, time.perf_counter() - middle, traced.jaxpr.jaxpr, len(rows_of(state)), low
 
 
 def main(argv=None) -> None:
@@ -59,20 +67,22 @@ def main(argv=None) -> None:
     for mode in ("searched", "remembered"):  # the search can be remembered, not forgotten: this order
         _pallas.remember_no_tt_module = remember if mode == "remembered" else (lambda: None)
         for name, (loop, reference, settings) in chosen.items():
-            trace_s, lower_s, operands, low = lowered(loop, reference, settings, args.legs, args.steps)
-            rows[name].update({f"trace_s_{mode}": trace_s, f"lower_s_{mode}": lower_s, "kernel_operands": operands})
+            trace_s, lower_s, jaxpr, state_rows, low = lowered(loop, reference, settings, args.legs, args.steps)
+            rows[name].update({f"trace_s_{mode}": trace_s, f"lower_s_{mode}": lower_s,
+                               "kernel_operands": kernel_operands(jaxpr), "state_rows": state_rows,
+                               "state_rows_in_place": carry_in_place(jaxpr)})
             if gpu and mode == "remembered":
                 start = time.perf_counter()
                 low.compile()
                 rows[name]["compile_s"] = time.perf_counter() - start
     _pallas.remember_no_tt_module = remember
     print("| strategy | trace s | lower s, searched | lower s, remembered | ratio | compile s, remembered | "
-          "kernel operands a control step |\n|---|---|---|---|---|---|---|")
+          "kernel operands a control step | state rows updated in place |\n|---|---|---|---|---|---|---|---|")
     for name, r in rows.items():
         compile_s = f"{r['compile_s']:.1f}" if "compile_s" in r else "no GPU"
         print(f"| {name} | {r['trace_s_remembered']:.1f} | {r['lower_s_searched']:.1f} | "
               f"{r['lower_s_remembered']:.1f} | {r['lower_s_searched'] / r['lower_s_remembered']:.1f}x | "
-              f"{compile_s} | {r['kernel_operands']} |")
+              f"{compile_s} | {r['kernel_operands']} | {r['state_rows_in_place']} of {r['state_rows']} |")
     if args.out:
         pathlib.Path(args.out).write_text(json.dumps({"banner": banner("float32"), "legs": args.legs,
                                                       "steps": args.steps, "rows": rows}, indent=2))
