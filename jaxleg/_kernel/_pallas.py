@@ -124,7 +124,11 @@ def _segments(eqns, segment: int = SEGMENT) -> list:
 def _overwritable(eqns, pairs: dict, segment: int = SEGMENT) -> dict:
     """The pairs {output variable: input variable} of a kernel of eqns where the output may overwrite the
     input's array: each program loads the input's block (at its first use) no later than it stores the
-    output's (after the run that makes it), as ``_kernel_body`` emits them."""
+    output's (after the run that makes it), as ``_kernel_body`` emits them.
+
+    That order is a thread's: it holds for the block as long as Triton gives both rows (the same
+    shape, dtype and contiguity) the same layout, each element one thread's to load and store. An
+    assumption, which ``benchmarks/kernel_agreement.py`` on a GPU would contradict."""
     parts = _segments(eqns, segment)
     first_use, made_in = {}, {}
     for n, part in enumerate(parts):
