@@ -67,7 +67,8 @@ def main(argv=None) -> None:
     for mode in ("searched", "remembered"):  # the search can be remembered, not forgotten: this order
         _pallas.remember_no_tt_module = remember if mode == "remembered" else (lambda: None)
         for name, (loop, reference, settings) in chosen.items():
-            trace_s, lower_s, jaxpr, state_rows, low = lowered(loop, reference, settings, args.legs, args.steps)
+            trace_s, lower_s, jaxpr, state_rows, low = lowered(loop, reference, settings, args.legs,
+                                                               args.steps)
             rows[name].update({f"trace_s_{mode}": trace_s, f"lower_s_{mode}": lower_s,
                                "kernel_operands": kernel_operands(jaxpr), "state_rows": state_rows,
                                "state_rows_in_place": carry_in_place(jaxpr)})

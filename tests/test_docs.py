@@ -486,14 +486,15 @@ def test_the_operands_lowering_times_are_the_stored_runs():
 
 
 def test_the_in_place_state_rows_are_the_stored_run_and_the_bytes_follow():
-    """The in-place section's table, from lowering_time.py's JSON (this CPU), and the bytes it says XLA copied a
-    leg plant step before: a row read and written, 4 bytes each way, a control step of 10 plant steps; beside
-    kernel_cost.py's bytes (the operands section's stored loads, which today's equal)."""
+    """The in-place section's table, from lowering_time.py's JSON (this CPU), and the bytes it says XLA
+    copied a leg plant step before: a row read and written, 4 bytes each way, a control step of 10 plant
+    steps; beside kernel_cost.py's bytes (the operands section's stored loads, which today's equal)."""
     import jaxleg
     run = json.loads((CPU_RESULTS_18 / "lowering_time_in_place.json").read_text())
     assert "float32" in run["banner"] and set(_NAMES) <= set(run["rows"])
     text = (ROOT / "benchmarks" / "README.md").read_text()
-    section = text[text.index("### The loop's state updated in place"):text.index("### The compiled kernels against")]
+    start = text.index("### The loop's state updated in place")
+    section = text[start:text.index("### The compiled kernels against")]
     for name, r in run["rows"].items():
         assert f"| {name} | {r['state_rows']} | {r['state_rows_in_place']} |" in section, name
     loads = _kernel_cost_rows((CPU_RESULTS_18 / "kernel_cost_denominator_loads.md").read_text())
@@ -501,11 +502,12 @@ def test_the_in_place_state_rows_are_the_stored_run_and_the_bytes_follow():
     copied = lambda name: run["rows"][name]["state_rows_in_place"] * 2 * 4 / substeps
     physical, paper = run["rows"][_NAMES[1]], run["rows"][_NAMES[2]]
     flat = " ".join(section.split())
-    assert (f"For rls-physical that is {physical['state_rows_in_place']} rows, {copied(_NAMES[1]):.0f} bytes a leg "
-            f"plant step on top of the {_grouped(loads[_NAMES[1]][4])} its kernels load and store") in flat
+    moved = _grouped(loads[_NAMES[1]][4])
+    assert (f"For rls-physical that is {physical['state_rows_in_place']} rows, {copied(_NAMES[1]):.0f} bytes "
+            f"a leg plant step on top of the {moved} its kernels load and store") in flat
     assert f"{100 * copied(_NAMES[1]) / int(loads[_NAMES[1]][4]):.0f} % of the traffic" in flat
-    assert (f"for the paper's strategy {paper['state_rows_in_place']} rows, {copied(_NAMES[2]):.0f} bytes a leg plant "
-            f"step, beside {loads[_NAMES[2]][4]}") in flat
+    assert (f"for the paper's strategy {paper['state_rows_in_place']} rows, {copied(_NAMES[2]):.0f} bytes a "
+            f"leg plant step, beside {loads[_NAMES[2]][4]}") in flat
     rest = [r["state_rows"] - r["state_rows_in_place"] for r in (physical, paper)]
     assert f"At most the rest of the rows ({rest[0]} and {rest[1]})" in flat
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())

@@ -148,8 +148,8 @@ def test_an_input_only_a_loop_carry_no_output_needs_takes_is_no_kernels_operand(
 
 
 def test_a_carry_row_is_overwritten_only_where_its_block_is_loaded_before_the_new_one_is_stored():
-    """_overwritable: with a run of one equation, d (made after a's first use) may overwrite a's array; c (made
-    before b's first use) may not: each program would store c's block over b's before loading it."""
+    """_overwritable: with a run of one equation, d (made after a's first use) may overwrite a's array; c
+    (made before b's first use) may not: each program would store c's block over b's before loading it."""
     from jaxleg._kernel._pallas import _overwritable
     jaxpr = jax.make_jaxpr(lambda a, b: (a * 2.0, b + 1.0))(1.0, 1.0).jaxpr
     (a, b), (c, d) = jaxpr.invars, jaxpr.outvars
@@ -159,7 +159,8 @@ def test_a_carry_row_is_overwritten_only_where_its_block_is_loaded_before_the_ne
 
 def test_the_loops_state_is_updated_in_place_by_the_kernel_that_last_reads_it():
     """rollout_legs: most of the state's rows are written over their old arrays (a scan carry XLA need not
-    copy), the lowering for CUDA says so; the results are the vmapped loop's (test_rollout_legs_in_the_interpreter_*)."""
+    copy), the lowering for CUDA says so; the results are the vmapped loop's
+    (test_rollout_legs_in_the_interpreter_*)."""
     def kernels(jaxpr):
         for eqn in jaxpr.eqns:
             yield from [eqn] if eqn.primitive.name == "pallas_call" else ()
@@ -169,7 +170,8 @@ def test_the_loops_state_is_updated_in_place_by_the_kernel_that_last_reads_it():
     p_nom, settings = jaxleg.LegParams.default(), jaxleg.LoopSettings.default()
     p_true = jaxleg.perturb(jax.random.key(1), p_nom, 8)
     reference = jaxleg.default_multisine()
-    state = jax.vmap(lambda p: jaxleg.initial_state(config, p, p_nom, reference, settings, jax.random.key(0)))(p_true)
+    key = jax.random.key(0)
+    state = jax.vmap(lambda p: jaxleg.initial_state(config, p, p_nom, reference, settings, key))(p_true)
     run = lambda st: _kernel.rollout_legs(config, p_true, p_nom, reference, settings, st, 0, block=4)
     aliased = sum(len(e.params["input_output_aliases"]) for e in kernels(jax.make_jaxpr(run)(state).jaxpr))
     assert aliased > len(_kernel._leg_map.rows_of(state)) // 2

@@ -43,7 +43,8 @@ def one_leg(tree):
 
 
 def row_map(fn: Callable, *shapes, backend: str = "pallas", block: int = 128, interpret: bool = False,
-            compiler_params=None, max_ops: int = KERNEL_OPS, in_place: dict | None = None) -> tuple[Callable, object]:
+            compiler_params=None, max_ops: int = KERNEL_OPS,
+            in_place: dict | None = None) -> tuple[Callable, object]:
     """``leg_map`` on rows: (run, out_shapes), run(rows) taking and returning ``rows_of``'s (legs,) rows.
 
     shapes are one leg's arguments as pytrees of ShapeDtypeStructs; out_shapes is one
@@ -80,8 +81,8 @@ def row_map(fn: Callable, *shapes, backend: str = "pallas", block: int = 128, in
     out_types = [storage(aval.dtype) for aval in out_leaves for _ in range(math.prod(aval.shape))]
     for n, m in (in_place or {}).items():
         if not (0 <= n < len(out_types) and 0 <= m < len(in_types)) or out_types[n] != in_types[m]:
-            raise ValueError(f"in_place = {{{n}: {m}, ...}}; expected output rows (of {len(out_types)}) mapped to "
-                             f"input rows (of {len(in_types)}) of the same dtype")
+            raise ValueError(f"in_place = {{{n}: {m}, ...}}; expected output rows (of {len(out_types)}) "
+                             f"mapped to input rows (of {len(in_types)}) of the same dtype")
     flat = None
     if backend == "pallas":  # one 1-D operand a row: every load and store is a contiguous run of block legs
         flat = jax.make_jaxpr(lambda *rows: program(block, rows.__getitem__))(

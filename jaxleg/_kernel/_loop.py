@@ -66,7 +66,8 @@ def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup
     carry = {n: 1 + len(fixed) + n for n in range(len(state_rows))}  # the new state over the old
     run, (state_shape, row_shape) = row_map(one, jax.ShapeDtypeStruct((), jnp.int32), one_leg(p_true),
                                             one_leg(per_leg), one_leg(state), z_shape, block=block,
-                                            interpret=interpret, max_ops=max_ops, backend=backend, in_place=carry)
+                                            interpret=interpret, max_ops=max_ops, backend=backend,
+                                            in_place=carry)
 
     def step(rows, k):  # the state stays in the kernels' layout, a (legs,) row per element, from step to step
         out = run([jnp.full((legs,), k, jnp.int32)] + fixed + rows + (rows_of(noise(k)) if noisy else []))

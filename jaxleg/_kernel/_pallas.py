@@ -98,7 +98,8 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
             out_specs=[row_spec] * len(own_outs) + [stack_spec(len(vs)) for vs in new_stacks.values()],
             out_shape=[jax.ShapeDtypeStruct((legs,), storage(v.aval.dtype)) for v in own_outs]
             + [jax.ShapeDtypeStruct((len(vs), legs), dtype) for (_, dtype), vs in new_stacks.items()],
-            input_output_aliases=aliases, name=f"leg_map_{n}", interpret=interpret, compiler_params=compiler_params,
+            input_output_aliases=aliases, name=f"leg_map_{n}", interpret=interpret,
+            compiler_params=compiler_params,
         )(*[arrays[v] for v in own_ins], *[stacks[key] for key in stack_ins])
         arrays.update(zip(own_outs, results))
         stacks.update(zip(new_stacks, results[len(own_outs):]))
