@@ -9,6 +9,9 @@
 #                                               then Nsight Compute (ncu) on the ideal loop's four kernels:
 #                                               registers, occupancy, throughputs
 #   bash benchmarks/issue19_gpu.sh scaling      throughput.py from 1 024 to 1 048 576 legs in chunks of 65 536, 1 s
+#   bash benchmarks/issue19_gpu.sh first        what a first short call should measure, most wanted first, each step
+#                                               time-limited: the ideal and realistic targets, the realistic scenario's
+#                                               agreement in float32, the rls-physical and composite targets, ncu
 set -o pipefail
 export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1 JAXLEG_CACHE_DIR=/tmp/jaxcache
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
@@ -64,5 +67,15 @@ scaling)
   python benchmarks/throughput.py --legs 1024 4096 16384 65536 262144 1048576 --chunk 65536 --duration 1 --repeat 1 \
     --peak-flops 6.7e13 --skip jax-default jax-sharded jax-unrolled mjx-closed mjx-open mjx-warp-closed rollout ${SKIP:-} \
     --out $OUT/scaling.json 2>&1 | grep -v "it/s\]" | tee $OUT/scaling.log ;;
-*) echo "usage: bash benchmarks/issue19_gpu.sh targets|agree|throughput|mjx|profile|scaling" >&2; exit 2 ;;
+first)
+  ONLY=ideal timeout 110 bash "$0" targets
+  ONLY=realistic timeout 90 bash "$0" targets
+  timeout 60 bash -c "$(declare -f agree); agree realistic32 --scenario realistic --dtype float32"
+  ONLY=rls_physical timeout 110 bash "$0" targets
+  ONLY=composite timeout 60 bash "$0" targets
+  timeout 70 ncu --csv --clock-control none --kernel-name regex:leg_map --launch-count 4 --section LaunchStats \
+    --section Occupancy --section SpeedOfLight python benchmarks/kernel_times.py --legs 65536 --steps 1 \
+    --only "ideal, com + rls-sqrt" > $OUT/ncu_ideal.csv 2> $OUT/ncu.err
+  python benchmarks/ncu_summary.py $OUT/ncu_ideal.csv > $OUT/ncu_summary.log 2>&1 ;;
+*) echo "usage: bash benchmarks/issue19_gpu.sh targets|agree|throughput|mjx|profile|scaling|first" >&2; exit 2 ;;
 esac

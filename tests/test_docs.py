@@ -515,6 +515,14 @@ def test_the_in_place_state_rows_are_the_stored_run_and_the_bytes_follow():
             f"{paper['state_rows_in_place']} of the paper's strategy's {paper['state_rows']};") in changelog
 
 
+def test_the_first_gpu_calls_time_limits_are_what_the_readme_says():
+    """issue19_gpu.sh's `first` case: the sum of its steps' timeouts, as benchmarks/README.md states it."""
+    script = (ROOT / "benchmarks" / "issue19_gpu.sh").read_text()
+    case = script[script.index("\nfirst)"):script.index(";;", script.index("\nfirst)"))]
+    total = sum(int(n) for n in re.findall(r"timeout (\d+)", case))
+    assert total > 0 and f"time-limited (at most {total} s in all)" in (ROOT / "benchmarks" / "README.md").read_text()
+
+
 def test_the_operation_counts_are_plant_step_flops():
     """benchmarks/README.md's op counts of the paper's loop (``_common.plant_step_flops``, float32): today's,
     computed here, and those of the former dynamics, the link-frame commit and Potter's root, stored from those
