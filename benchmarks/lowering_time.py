@@ -8,7 +8,8 @@ For each strategy (``kernel_cost.py``'s), ``jaxleg.rollout_legs`` over --steps c
 legs is traced and lowered for CUDA (no GPU needed: the Triton kernels are lowered on the host), first
 with MLIR searching sys.path for the dialect module at every Triton value, as jax does by itself, then
 with the search remembered. On a GPU the second lowering is also compiled; the compile time is the
-host's lowering plus XLA's and Triton's compilers.
+host's lowering plus XLA's and Triton's compilers. Each row also counts the kernels' operands and the
+loop's state rows that a kernel updates in place (``input_output_aliases``).
 """
 
 import argparse

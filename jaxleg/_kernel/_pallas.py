@@ -129,7 +129,7 @@ def _overwritable(eqns, pairs: dict, segment: int = SEGMENT) -> dict:
 
     That order is a thread's: it holds for the block as long as Triton gives both rows (the same
     shape, dtype and contiguity) the same layout, each element one thread's to load and store. An
-    assumption, which ``benchmarks/kernel_agreement.py`` on a GPU would contradict."""
+    assumption: were it false, ``benchmarks/kernel_agreement.py`` on a GPU would show the legs differ."""
     parts = _segments(eqns, segment)
     first_use, made_in = {}, {}
     for n, part in enumerate(parts):
