@@ -299,9 +299,10 @@ def reading(rows: list[dict]) -> dict[str, bool]:
             and base["first_moment_error_p50"][0] < 0.03 * _upper_first_moment(),
         "position noise up to 1e-3 rad leaves the converged fraction at the baseline's":
             all(frac(r) == frac(base) for r in noise("position noise")),
-        "velocity noise decides it: up to 3e-3 rad/s the fraction is at least 95 %, at 1e-2 rad/s and above none":
+        "velocity noise decides it: up to 3e-3 rad/s the fraction is at least 95 %, at 1e-2 rad/s and above at most "
+        "0.1 %":
             all(frac(r) >= HOLDS for r in noise("velocity noise")[:3])
-            and all(frac(r) == 0.0 for r in noise("velocity noise")[4:]),
+            and all(frac(r) <= 0.001 for r in noise("velocity noise")[4:]),
         "the hold-start (true) acceleration ends further off than the velocity difference only with the plant "
         "effects: without them it ends closer and converges on all directions on every leg":
             final(cell[("acceleration", "true")]) > final(cell[("acceleration", "difference")])
@@ -323,8 +324,8 @@ def reading(rows: list[dict]) -> dict[str, bool]:
                                           base["first_moment_error_p50"])),
         "the paper's quintic converges on fewer than 10 % of the legs":
             frac(cell[("excitation", "quintic")]) < 0.1,
-        "the physically consistent estimator converges on all identifiable directions on every leg":
-            frac(strategy(physical)) == every(strategy(physical)) == 1.0,
+        "the physically consistent estimator converges on all identifiable directions on at least 99.9 % of the legs":
+            min(frac(strategy(physical)), every(strategy(physical))) >= 0.999,
         "friction columns lift the paper's all-directions fraction above 0 and halve its final error at least":
             every(strategy("com + rls-sqrt, friction columns")) > 0.0
             and final(strategy("com + rls-sqrt, friction columns")) < 0.5 * final(base),

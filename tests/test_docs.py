@@ -94,6 +94,29 @@ def test_the_benchmarks_page_counts_the_study_s_cells_runs_and_minutes():
     assert f"({wall:.0f} minutes of wall clock with the tuning" in text
 
 
+def test_the_gpu_study_agrees_with_the_cpu_study():
+    """The H100 run of 16 384 legs a cell: every interval overlaps the CPU run's, the reading holds, the page's counts."""
+    import jaxleg
+    gpu = json.loads((ROOT / "benchmarks" / "results" / "2026-12-22-h100" / "sensitivity.json").read_text())
+    cpu = {(r["factor"], r["level"]): r for r in _study()["rows"]}
+    assert gpu["complete"] and gpu["settings"]["legs"] == 16384 and gpu["settings"]["dtype"] == "float32"
+    for row in gpu["rows"]:
+        other = cpu[(row["factor"], row["level"])]
+        for key in ("converged_ci95", "converged_ci95_all_directions"):
+            (low, high), (other_low, other_high) = row[key], other[key]
+            assert low <= other_high and other_low <= high, (row["factor"], row["level"], key)
+    failed = [claim for claim, holds in jaxleg.sensitivity_reading(gpu["rows"]).items() if not holds]
+    assert not failed, failed
+    cell = {(r["factor"], r["level"]): r for r in gpu["rows"]}
+    assert cell[("velocity noise", "0.1 rad/s")]["converged"] == 1
+    assert cell[("strategy", "inertial + rls-physical")]["converged_all_directions"] == 16382
+    distinct = [r for r in gpu["rows"] if "same_run_as" not in r]
+    text = " ".join((ROOT / "benchmarks" / "README.md").read_text().split())
+    assert (f"the same {len(distinct)} distinct runs compiled and ran in "
+            f"{sum(r['compile_s'] + r['run_s'] for r in distinct):.0f} s together "
+            f"({sum(r['compile_s'] for r in distinct):.0f} s of it compiling)") in text
+
+
 def test_the_scenario_s_values_are_the_documented_ones():
     """docs/statistics.md's table of the realistic scenario's values: each one the scenario's, with its source."""
     import jaxleg
