@@ -30,24 +30,69 @@ from jaxleg._cli import _versions
 from jaxleg._io import write_atomic
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0], allow_abbrev=False)
-    parser.add_argument("--legs", type=int, default=256)
-    parser.add_argument("--duration", type=float, default=5.0, help="simulated s per leg")
+def _tuned_coefficients(path: Path, error) -> dict:
+    """A tune summary's (or a sensitivity.json's) tuned multi-sine coefficients, checked; error(message) if not."""
+    try:
+        found = json.loads(path.read_text())
+        tuned = found["tuned"] if "tuned" in found else {"sin_coef": found["tuned_sin_coef"],
+                                                         "cos_coef": found["tuned_cos_coef"]}
+        coefficients = {k: np.asarray(tuned[k], float) for k in ("sin_coef", "cos_coef")}
+    except (OSError, ValueError, KeyError, TypeError) as failure:
+        error(f"{path} is not a tune summary.json or a sensitivity.json with a tuned multi-sine "
+              f"({type(failure).__name__}: {failure})")
+    shapes = {k: v.shape for k, v in coefficients.items()}
+    if len(set(shapes.values())) != 1 or coefficients["sin_coef"].ndim != 2 or coefficients["sin_coef"].shape[0] != 4:
+        error(f"{path}: tuned coefficients of shapes {shapes}; expected two equal (4, H)")
+    if not all(np.all(np.isfinite(v)) for v in coefficients.values()):
+        error(f"{path}: tuned coefficients are not finite")
+    return coefficients
+
+
+def options(argv=None) -> argparse.Namespace:
+    """The options, every one checked before any work (argparse's one-line error and status 2 if not)."""
+    from jaxleg._cli import _number
+    from jaxleg._defaults import CONTROL_DT
+    from jaxleg._monte_carlo import DEFAULT_HOLD_S
+
+    parser = argparse.ArgumentParser(prog="sensitivity.py", description=__doc__.splitlines()[0], allow_abbrev=False)
+    parser.add_argument("--legs", type=_number("--legs", int, 1, 2**31, closed=(True, False)), default=256)
+    parser.add_argument("--duration", type=_number("--duration", float, DEFAULT_HOLD_S, 3600.0, closed=(True, True)),
+                        default=5.0, help=f"simulated s per leg, at least the {DEFAULT_HOLD_S:g} s hold")
     parser.add_argument("--dtype", choices=("float32", "float64"), default="float64")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=_number("--seed", int, 0, 2**63, closed=(True, False)), default=0)
     parser.add_argument("--tuned", type=Path, default=None, help="a `jaxleg tune` summary.json to take the tuned "
                         "multi-sine from (default: tune one here first)")
-    parser.add_argument("--tune-iters", type=int, default=20)
+    parser.add_argument("--tune-iters", type=_number("--tune-iters", int, 0, 10**6, closed=(True, True)), default=20)
     parser.add_argument("--tune-loss", choices=("error", "information"), default="information",
                         help="design by the information loss (default) or tune through the closed loop")
-    parser.add_argument("--chunk", type=int, default=0, help="legs per chunk (0: all)")
+    parser.add_argument("--chunk", type=_number("--chunk", int, 0, 2**31, closed=(True, False)), default=0,
+                        help="legs per chunk (0: all)")
     parser.add_argument("--kernel", choices=("auto", "xla", "pallas"), default="auto",
                         help="as montecarlo's --kernel")
     parser.add_argument("--out", type=Path, default=Path("runs/sensitivity"))
     args = parser.parse_args(argv)
-    if args.legs < 1:
-        parser.error(f"argument --legs: {args.legs}; expected >= 1")
+    steps = args.duration / CONTROL_DT
+    if abs(steps - round(steps)) > 1e-9 * steps:
+        parser.error(f"argument --duration: {args.duration!r} s is not a whole number of control periods "
+                     f"({CONTROL_DT:g} s)")
+    if args.out.exists() and not args.out.is_dir():
+        parser.error(f"argument --out: {args.out} is a file; expected a folder")
+    if args.tuned is not None:
+        args.tuned_coefficients = _tuned_coefficients(args.tuned, lambda m: parser.error(f"argument --tuned: {m}"))
+    path = args.out / "sensitivity.json"
+    if path.exists():
+        try:
+            previous = json.loads(path.read_text())
+            assert isinstance(previous["settings"], dict) and isinstance(previous["rows"], list)
+        except (OSError, ValueError, KeyError, TypeError, AssertionError):
+            parser.error(f"argument --out: {path} is damaged (not a sensitivity.json); delete it, or choose another "
+                         "--out")
+        _tuned_coefficients(path, lambda m: parser.error(f"argument --out: {m}; delete it, or choose another --out"))
+    return args
+
+
+def main(argv=None) -> int:
+    args = options(argv)
 
     import jax
     jax.config.update("jax_enable_x64", args.dtype == "float64")
@@ -68,8 +113,9 @@ def main(argv=None) -> int:
     path = args.out / "sensitivity.json"
     previous = json.loads(path.read_text()) if path.exists() else None
     if previous is not None and previous["settings"] != settings:
-        print(f"{path} holds a run with other settings:\n  {previous['settings']}\nnot\n  {settings}\n"
-              f"(a resume never mixes configurations): choose another --out", file=sys.stderr)
+        differ = sorted(k for k in {**settings, **previous["settings"]} if previous["settings"].get(k) != settings.get(k))
+        print(f"sensitivity.py: error: argument --out: {path} holds a run with other settings (differs in {differ}; "
+              "a resume never mixes configurations): choose another --out", file=sys.stderr)
         return 2
     start = time.perf_counter()
     if previous is not None:
@@ -78,7 +124,7 @@ def main(argv=None) -> int:
                                   cos_coef=jnp.asarray(previous["tuned_cos_coef"], dtype))
         source = previous["tuned_source"]
     elif args.tuned is not None:
-        tuned = json.loads(args.tuned.read_text())["tuned"]
+        tuned = args.tuned_coefficients
         base = jaxleg.default_multisine(dtype=dtype)
         reference = base._replace(sin_coef=jnp.asarray(tuned["sin_coef"], dtype),
                                   cos_coef=jnp.asarray(tuned["cos_coef"], dtype))
@@ -101,12 +147,16 @@ def main(argv=None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     save()
     notes = {"run": "", "earlier": ", from the earlier run", "same": ", the same run as an earlier cell"}
-    for i, (cell, row, how) in enumerate(_study.run_cells(setup, args.out, done)):
-        result["rows"].append(row)
-        result["complete"] = i == len(_study.SENSITIVITY) - 1
-        save()
-        print(_study.format_row(row) + f"  <!-- compile {row['compile_s']:.0f} s, run {row['run_s']:.1f} s"
-              + notes[how] + " -->", flush=True)
+    try:
+        for i, (cell, row, how) in enumerate(_study.run_cells(setup, args.out, done)):
+            result["rows"].append(row)
+            result["complete"] = i == len(_study.SENSITIVITY) - 1
+            save()
+            print(_study.format_row(row) + f"  <!-- compile {row['compile_s']:.0f} s, run {row['run_s']:.1f} s"
+                  + notes[how] + " -->", flush=True)
+    except jaxleg.FolderError as error:  # a cell's folder left by a run of other options
+        print(f"sensitivity.py: error: argument --out: {' '.join(str(error).split())}", file=sys.stderr)
+        return 2
     print(f"wrote {path}")
     return 0
 

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import errno
 import json
 import os
 import sys
@@ -345,10 +347,14 @@ def _start_processes(jax, options: dict | None, args) -> None:
     if options is None:
         return
     import threading
+    _filter_runtime_log(args.process_id)
     jax.config.update("jax_cpu_collectives_implementation", "gloo")  # used only where the devices are CPUs
+    _hold_process_lock(args)
+    if args.process_id == 0 and args.coordinator:
+        _check_port_free(args.coordinator)
     where = args.coordinator or "the launcher's coordinator"
     message = (f"process {args.process_id} could not join the run at {where} within --connect-timeout "
-               f"{args.connect_timeout} s; start every process with the same --coordinator and --num-processes")
+               f"{args.connect_timeout} s; start every process with the same --coordinator and --num-processes, and each with its own --process-id")
 
     def give_up():  # JAX's runtime aborts the process on its own timeout, with a C++ stack: say why first
         print(f"jaxleg montecarlo: error: argument --coordinator: {message}", file=sys.stderr, flush=True)
@@ -363,6 +369,84 @@ def _start_processes(jax, options: dict | None, args) -> None:
         _fail("montecarlo", "--coordinator", f"{message} ({type(error).__name__}: {str(error)[:300]})")
     finally:
         watchdog.cancel()
+
+
+_HELD = contextlib.ExitStack()  # locks this process keeps until it exits
+
+
+def _hold_process_lock(args) -> None:
+    """Lock --out's ``.process-I.lock`` for this process's life: a second process given the same --process-id on
+    the folder is refused before it joins (joining would end the running processes)."""
+    from jaxleg import _folder
+    if args.process_id is None:  # a launcher's task: its ids are distinct
+        return
+    try:
+        _HELD.enter_context(_folder.exclusive(args.out, f".process-{args.process_id}.lock"))
+    except _folder.FolderError as error:
+        if "in use" not in str(error):
+            _fail("montecarlo", "--out", str(error))
+        holder = str(error).partition("(pid ")[2].partition(")")[0]
+        _fail("montecarlo", "--process-id", f"{args.process_id}: a process given that id already runs on {args.out} "
+              f"(pid {holder}); give every process of a run its own --process-id")
+
+
+def _check_port_free(coordinator: str) -> None:
+    """Process 0 serves the run at --coordinator's port: refuse at once where another program holds it (JAX's
+    runtime would crash, or join another run's processes)."""
+    import socket
+    port = coordinator.rpartition(":")[2]
+    if not port.isdigit():
+        return  # JAX's own check names a malformed address
+    try:
+        with socket.socket(socket.AF_INET6) as probe:
+            probe.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_V6ONLY, 0)
+            probe.bind(("::", int(port)))
+    except OSError as error:
+        if error.errno == errno.EADDRINUSE:
+            _fail("montecarlo", "--coordinator", f"{coordinator}: port {port} is in use (another program, another "
+                  "run, or a second process given --process-id 0); choose a free port")
+
+
+def _say(line: str) -> None:
+    print(f"jaxleg montecarlo: {line}", file=sys.stderr, flush=True)
+
+
+def _end_together():
+    """Every process of the run ends within a few seconds of a signal to one."""
+    from jaxleg import _distributed
+    return _distributed.end_together(_say)
+
+
+# Reads this process's stderr: drops what JAX's C++ runtime prints where a process of the run failed (its log
+# lines, the stack of its abort) and says in one line what happened, once this process has ended.
+_LOG_FILTER = r"""
+import re, sys
+failure = re.compile(rb"^(F\d{4} |[EW]\d{4} .*(coordination|Polled an error|barrier|preemption|heartbeat)|\*\*\* Check failure|terminate called)")
+dropping = said = False
+for line in sys.stdin.buffer:
+    dropping = dropping or bool(failure.match(line))
+    if dropping and not line.startswith(b"jaxleg "):
+        continue
+    said = dropping
+    sys.stdout.buffer.write(line)
+    sys.stdout.flush()
+if dropping and not said:
+    print(f"jaxleg montecarlo: process {sys.argv[1]} was ended by JAX's runtime: another process of the run stopped "
+          "(killed, or it failed: see its output), or the coordinator is gone; the folder is resumable: start the "
+          "same commands again", flush=True)
+"""
+
+
+def _filter_runtime_log(process_id: int) -> None:
+    """Pass stderr through _LOG_FILTER, a process of its own: it outlives an abort of this one."""
+    import subprocess
+    read, write = os.pipe()
+    subprocess.Popen([sys.executable, "-c", _LOG_FILTER, str(process_id)], stdin=read, stdout=os.dup(2),
+                     start_new_session=True)  # a Ctrl-C to the terminal's group does not end it before this one
+    os.close(read)
+    sys.stderr.flush()
+    os.dup2(write, 2)
+    os.close(write)
 
 
 def _check_out(command: str, out: Path) -> None:
@@ -605,8 +689,23 @@ def montecarlo(args) -> dict:
         written["summary"] = summary = summary_of(stats, timing)
         write_atomic(args.out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
         plotting.save(plotting.monte_carlo_figure(stats, config), args.out / "montecarlo.png")
-    stats, timing = _run("montecarlo", _monte_carlo.run_monte_carlo, config, p_nom, ref, settings, args.out,
-                         finish=finish)
+    ending = _end_together() if process_options is not None else None
+    try:
+        stats, timing = _run("montecarlo", _monte_carlo.run_monte_carlo, config, p_nom, ref, settings, args.out,
+                             finish=finish)
+    except Exception as error:  # past the checks, a failure of one process of several is a collective's
+        if ending is None:
+            raise
+        if ending.stopping.wait(3.0):  # a signal to this process broke the collective: its thread ends it
+            time.sleep(60.0)
+        _say(f"process {jax.process_index()}: the run failed ({type(error).__name__}: "
+             f"{str(error).splitlines()[0][:200]}; another process stopped? see its output); the folder is "
+             "resumable: start the same commands again")
+        os._exit(1)  # JAX's exit would wait on its shutdown barrier, then abort with a C++ stack
+    if ending is not None:
+        if ending.stopping.wait(0.5):  # a signal came as the run ended: its thread ends the process
+            time.sleep(60.0)
+        ending.done.set()
     if jax.process_index() > 0:
         print(f"jaxleg montecarlo: process {jax.process_index()} of {jax.process_count()} done; process 0 wrote "
               f"{args.out}")
@@ -702,9 +801,19 @@ def tune(args) -> dict:
     return summary
 
 
+_WRITE_FAILURES = (errno.ENOSPC, errno.EFBIG, errno.EDQUOT, errno.EISDIR, errno.EROFS, errno.EACCES)
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
-    {"simulate": simulate, "montecarlo": montecarlo, "tune": tune}[args.command](args)
+    try:
+        {"simulate": simulate, "montecarlo": montecarlo, "tune": tune}[args.command](args)
+    except OSError as error:  # a full disk, a file-size limit, an output file replaced by a folder
+        if error.errno not in _WRITE_FAILURES:
+            raise
+        _fail(args.command, "--out", f"cannot write {error.filename2 or error.filename or 'a file'} ({error.strerror}); every file "
+              "written before is whole (each is written to a temporary file, then renamed): free the space or mend "
+              "the path and run the same command again")
     return 0
 
 

@@ -393,6 +393,17 @@ def _segment(config: LoopConfig, setup: Setup, p_true: LegParams, reference, set
     return jax.lax.scan(step, state, k0 + jnp.arange(config.n_steps))
 
 
+def _check_dtypes(p_true: LegParams, p_nom, reference, settings: LoopSettings) -> None:
+    """At trace time (dtypes are static): the plant's leg, the reference and the settings in the nominal leg's
+    dtype, else ValueError naming the argument (not a mismatch of the scan's carry, deep inside)."""
+    nominal = p_nom.theta_nom.dtype if isinstance(p_nom, Setup) else p_nom.mass.dtype
+    for name, tree in (("p_true", p_true), ("reference", reference), ("settings", settings)):
+        found = {x.dtype for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)}
+        if found - {nominal}:
+            raise ValueError(f"{name} is {', '.join(sorted(map(str, found)))}; expected {nominal}, p_nom's (build "
+                             "every argument in one dtype)")
+
+
 @functools.partial(jax.jit, static_argnames=("config", "unroll"))
 def rollout_segment(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup, reference, settings: LoopSettings,
                     key: Key, state: LoopState, k0, mjx_model=None, *, unroll: bool = False
@@ -403,6 +414,7 @@ def rollout_segment(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Se
     segment, and splitting it into several gives the same numbers (the noise is
     keyed by the global step index). Arguments as in ``rollout``.
     """
+    _check_dtypes(p_true, p_nom, reference, settings)
     return _segment(config, as_setup(config, p_nom), p_true, reference, settings, key, state, k0, mjx_model, unroll)
 
 
@@ -433,6 +445,7 @@ def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup, ref
     settings.speed_limit is frozen and flagged in ``Log.diverged``. For runs in
     pieces, see ``initial_state`` and ``rollout_segment``.
     """
+    _check_dtypes(p_true, p_nom, reference, settings)
     setup = as_setup(config, p_nom)
     state = initial_state(config, p_true, setup, reference, settings, key, theta_hat0)
     return _segment(config, setup, p_true, reference, settings, key, state, 0, mjx_model, unroll)[1]

@@ -8,8 +8,15 @@ process each helper is the plain single-process operation.
 
 from __future__ import annotations
 
+import collections
+import contextlib
 import json
-from typing import Callable
+import os
+import signal
+import socket
+import threading
+import time
+from typing import Callable, NamedTuple
 
 import jax
 import numpy as np
@@ -27,8 +34,16 @@ def lead() -> bool:
 
 
 def check_runtime() -> None:
-    """Several CPU processes need cross-process collectives: ValueError naming the JAX option if unset."""
-    if jax.process_count() == 1 or jax.devices()[0].platform != "cpu":
+    """Several processes need as many devices each (ProcessMismatch) and, on CPUs, cross-process collectives
+    (ValueError naming the JAX option if unset)."""
+    if jax.process_count() == 1:
+        return
+    per_process = collections.Counter(device.process_index for device in jax.devices())
+    if len(set(per_process.values())) > 1:
+        counts = ", ".join(f"process {i}: {n}" for i, n in sorted(per_process.items()))
+        raise ProcessMismatch(f"the processes have unequal device counts ({counts}); start every process with as many "
+                              "devices (the same JAX_NUM_CPU_DEVICES, or as many GPUs)")
+    if jax.devices()[0].platform != "cpu":
         return
     chosen = jax.config.jax_cpu_collectives_implementation
     if chosen not in CPU_COLLECTIVES:
@@ -59,7 +74,7 @@ def gather_json(value) -> list:
         return [json.loads(json.dumps(value))]
     from jax.experimental import multihost_utils
     data = np.frombuffer(json.dumps(value, sort_keys=True).encode(), np.uint8)
-    sizes = np.asarray(multihost_utils.process_allgather(np.array([data.size], np.int64))).ravel()
+    sizes = np.asarray(multihost_utils.process_allgather(np.array([data.size], np.int32))).ravel()
     padded = np.zeros(int(sizes.max()), np.uint8)
     padded[:data.size] = data
     rows = np.asarray(multihost_utils.process_allgather(padded))
@@ -100,3 +115,79 @@ def barrier(name: str) -> None:
     if jax.process_count() > 1:
         from jax.experimental import multihost_utils
         multihost_utils.sync_global_devices(name)
+
+
+STOP_KEY = "jaxleg/stop"
+HEARD_DIR = "jaxleg/heard/"
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+def _client():
+    from jax._src import distributed  # the runtime's key-value store: a channel beside the collectives
+    return distributed.global_state.client
+
+
+class Ending(NamedTuple):
+    """What ``end_together`` started: set ``done`` once the run's work is over, so that its processes may leave
+    at their own pace."""
+
+    done: threading.Event
+    stopping: threading.Event  # set by a signal to this process: it ends the process itself, in a moment
+    wakeup: tuple  # the signals' socket pair, open for as long as the run
+
+
+def end_together(say: Callable[[str], None], *, every: float = 0.25) -> Ending:
+    """End every process of the run within a few seconds when one of them gets SIGINT or SIGTERM: each prints one
+    line through say and exits with 128 + the signal's number (the one signalled) or 1 (the others). Call it from the main thread once ``jax.distributed.initialize`` has returned (JAX's runtime
+    takes SIGTERM for a preemption notice, and lets the run go on: this takes it back).
+
+    The folder stays resumable: every file of a run is written whole or not at all, and the lock dies with its
+    process.
+    """
+    done, stopping = threading.Event(), threading.Event()
+    me, count = jax.process_index(), jax.process_count()
+    advice = "the folder is resumable: start the same commands again"
+
+    def leave(line: str, status: int):
+        say(f"{line}; {advice}")
+        os._exit(status)
+
+    wake, woken = socket.socketpair()  # whichever thread the signal interrupts, its number comes through here
+    woken.setblocking(False)
+    signal.set_wakeup_fd(woken.fileno(), warn_on_full_buffer=False)
+    for number in SIGNALS:
+        signal.signal(number, lambda *_: None)
+
+    def on_signal():
+        received = b""
+        with contextlib.suppress(OSError):
+            received = wake.recv(1)  # blocks: the pair stays open as long as the Ending is held
+        if not received:  # closed as the interpreter exits
+            return
+        number = received[0]
+        stopping.set()
+        reason = f"process {me} received {signal.Signals(number).name}"
+        with contextlib.suppress(Exception):
+            client = _client()
+            client.key_value_set(STOP_KEY, reason)
+            if me == 0:  # the others read it from this process's service: wait until they have, or a while
+                deadline = time.monotonic() + 10 * every + 2.0
+                while len(client.key_value_dir_get(HEARD_DIR)) < count - 1 and time.monotonic() < deadline:
+                    time.sleep(every / 5)
+        leave(f"{reason}: every process of the run stops", 128 + number)
+
+    def watch():
+        while not done.is_set():
+            try:
+                client = _client()
+                stopped = dict(client.key_value_dir_get(STOP_KEY.rsplit("/", 1)[0] + "/")).get(STOP_KEY)
+                if stopped is not None and not stopped.startswith(f"process {me} "):  # on_signal says its own
+                    client.key_value_set(f"{HEARD_DIR}{me}", "1")
+                    leave(f"stopped: {stopped}", 1)
+            except Exception:  # the coordinator is gone: the runtime ends this process, the log filter says why
+                return
+            time.sleep(every)
+
+    for target in (on_signal, watch):
+        threading.Thread(target=target, daemon=True, name=f"jaxleg-{target.__name__}").start()
+    return Ending(done, stopping, (wake, woken))

@@ -14,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import fcntl
+import hashlib
 import json
 import os
 import re
@@ -33,17 +34,18 @@ class FolderError(ValueError):
 
 
 @contextlib.contextmanager
-def exclusive(out: Path) -> Iterator[None]:
-    """Hold the folder's lock for the block: a second process is refused at once, naming the holder's pid."""
+def exclusive(out: Path, lock: str = LOCK) -> Iterator[None]:
+    """Hold the folder's lock (the file ``lock`` in it) for the block: a second process is refused at once, naming
+    the holder's pid."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise FolderError(f"{out} is a file; expected a folder (or a path to create one at)")
     try:
         out.mkdir(parents=True, exist_ok=True)
-        fd = os.open(out / LOCK, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o666)  # never through a link
+        fd = os.open(out / lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o666)  # never through a link
     except OSError as error:
         if error.errno == errno.ELOOP:
-            raise FolderError(f"{out / LOCK} is a symbolic link; nothing is written through one: remove it, or use "
+            raise FolderError(f"{out / lock} is a symbolic link; nothing is written through one: remove it, or use "
                               "another folder") from None
         raise FolderError(f"{out}: cannot write there ({error.strerror or error}); use another folder") from None
     try:
@@ -52,7 +54,7 @@ def exclusive(out: Path) -> Iterator[None]:
         holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
         os.close(fd)
         if error.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
-            raise FolderError(f"{out / LOCK}: cannot lock it ({error.strerror}); use another folder") from None
+            raise FolderError(f"{out / lock}: cannot lock it ({error.strerror}); use another folder") from None
         raise FolderError(f"{out} is in use by another Monte Carlo run (pid {holder}); wait for it to finish, "
                           "or use another folder") from None
     try:
@@ -115,6 +117,19 @@ def check_config(out: Path, wanted: dict, results: list[Path]) -> bool:
         raise FolderError(f"{out} holds a Monte Carlo run with another configuration (differs in "
                           f"{differences(found, wanted)}); use a new folder or delete this one")
     return False
+
+
+def stamp(wanted: dict) -> str:
+    """What identifies a configuration inside each result file: the hash of its config.json."""
+    return hashlib.sha256(json.dumps(json.loads(json.dumps(wanted)), sort_keys=True).encode()).hexdigest()[:16]
+
+
+def check_stamp(path: Path, arrays: dict, wanted: str) -> None:
+    """FolderError where a result file was written under another configuration than the folder's."""
+    if str(arrays["config"]) != wanted:
+        raise FolderError(f"{path} was written for another configuration than the folder's {CONFIG} (a file of "
+                          "another run, copied or linked here?); delete it to recompute that chunk, or use another "
+                          "folder")
 
 
 def pin_config(out: Path, wanted: dict) -> None:

@@ -25,8 +25,10 @@ def write_atomic(path: Path, write: Callable[[Any], None]) -> None:
             os.fsync(f.fileno())  # the data is on disk before the name points at it
         os.chmod(tmp, 0o666 & ~_umask())  # as open() would have made it (mkstemp makes 0600)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as error:
         os.unlink(tmp)
+        if isinstance(error, OSError) and error.filename is None:  # a failed write: name the file it was for
+            error.filename = str(path)
         raise
 
 

@@ -41,7 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxleg import (_closed_loop, _controllers, _distributed, _folder, _identifiable, _inertia, _kernel, _linalg,
-                    _perturb, _version, _xla)
+                    _perturb, _settings_check, _trajectories, _version, _xla)
 from jaxleg._closed_loop import LoopConfig, LoopSettings
 from jaxleg._defaults import PALLAS_BLOCK
 from jaxleg._errors import ConfigError
@@ -197,7 +197,7 @@ class MonteCarloConfig(NamedTuple):
         self.loop.validate()
         for field in ("legs", "chunk"):
             value = getattr(self, field)
-            if not (isinstance(value, int) and value >= 1):
+            if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
                 raise ConfigError(f"MonteCarloConfig.{field}", f"{value!r}; expected an integer >= 1")
         if not (isinstance(self.time_chunk, int) and self.time_chunk >= 0 and self.time_chunk % ERROR_STRIDE == 0):
             raise ConfigError("MonteCarloConfig.time_chunk", f"{self.time_chunk!r}; expected 0 or a multiple of "
@@ -208,8 +208,14 @@ class MonteCarloConfig(NamedTuple):
         if not (isinstance(self.hold, int) and 0 <= self.hold <= self.loop.n_steps):
             raise ConfigError("MonteCarloConfig.hold", f"{self.hold!r} control steps; expected an integer in "
                               f"[0, {self.loop.n_steps}] (the run's length: no leg could converge otherwise)")
-        if not 0.0 < self.tol:
-            raise ConfigError("MonteCarloConfig.tol", f"{self.tol!r}; expected > 0")
+        if not (isinstance(self.seed, int) and not isinstance(self.seed, bool) and 0 <= self.seed < 2**63):
+            raise ConfigError("MonteCarloConfig.seed", f"{self.seed!r}; expected an integer >= 0")
+        for field in ("spread", "mass_spread", "inertia_spread"):
+            value = getattr(self, field)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
+                raise ConfigError(f"MonteCarloConfig.{field}", f"{value!r}; expected a finite fraction >= 0")
+        if not (isinstance(self.tol, (int, float)) and np.isfinite(self.tol) and self.tol > 0):
+            raise ConfigError("MonteCarloConfig.tol", f"{self.tol!r}; expected a finite value > 0")
         if not (isinstance(self.cutoff, (int, float)) and 0.0 < self.cutoff < 1.0):
             raise ConfigError("MonteCarloConfig.cutoff", f"{self.cutoff!r}; expected a fraction of the largest "
                               "singular value in (0, 1)")
@@ -543,8 +549,10 @@ class _Layout(NamedTuple):
         return -(-(hi - lo) // self.width)
 
 
-def _check_results(out: Path, config: MonteCarloConfig, layout: _Layout, n_hist: int, n_state: int) -> dict:
-    """Read every existing piece and chunk file (FolderError naming a damaged one); {chunk: time chunks done}."""
+def _check_results(out: Path, config: MonteCarloConfig, layout: _Layout, n_hist: int, n_state: int, stamp: str
+                   ) -> dict:
+    """Read every existing piece and chunk file (FolderError naming a damaged one, or one of another configuration
+    than ``stamp``); {chunk: time chunks done}. A piece holds each leg's state, so any device layout resumes it."""
     done = {}
     for i in range(layout.n_chunks):
         lo, hi = layout.legs(config, i)
@@ -552,7 +560,8 @@ def _check_results(out: Path, config: MonteCarloConfig, layout: _Layout, n_hist:
         if _chunk_path(out, i).exists():
             fields = {k: (size,) for k in LegStats._fields}
             arrays = _folder.load_npz(_chunk_path(out, i), {**fields, "legs": (size,), "rel_error": (size, n_hist),
-                                                            "well_determined_error": (size, n_hist)})
+                                                            "well_determined_error": (size, n_hist), "config": ()})
+            _folder.check_stamp(_chunk_path(out, i), arrays, stamp)
             if not np.array_equal(arrays["legs"], np.arange(lo, hi)):
                 raise _folder.FolderError(f"{_chunk_path(out, i)} holds other legs than {lo}..{hi - 1}; delete it to "
                                           "recompute that chunk, or use another folder")
@@ -562,8 +571,8 @@ def _check_results(out: Path, config: MonteCarloConfig, layout: _Layout, n_hist:
         if pieces:
             j = max(pieces)
             fields = {f"part_{f}": (size,) for f in _Partial._fields}
-            fields.update({f"state_{n}": (layout.rounds(config, i), layout.width) for n in range(n_state)})
-            _folder.load_npz(_piece_path(out, i, j), fields)
+            fields.update({f"state_{n}": (size,) for n in range(n_state)}, config=())
+            _folder.check_stamp(_piece_path(out, i, j), _folder.load_npz(_piece_path(out, i, j), fields), stamp)
             done[i] = j + 1
     return done
 
@@ -586,6 +595,24 @@ def available_bytes() -> int:
             return int(stats["bytes_limit"])
     import os
     return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
+def check_inputs(p_nom: LegParams, reference, settings: LoopSettings) -> None:
+    """Where a batched run starts: one nominal leg, and its reference and settings in its dtype (ValueError
+    naming the argument)."""
+    if p_nom.mass.shape != (2,):
+        raise ValueError(f"p_nom is a batch of legs (mass of shape {p_nom.mass.shape}); expected one nominal leg "
+                         "(the run perturbs it)")
+    dtype = p_nom.mass.dtype
+    _trajectories.check_reference(reference, dtype)
+    _settings_check.check_settings(settings)
+    found = {np.asarray(x).dtype for x in jax.tree.leaves(settings)}
+    if found != {np.dtype(dtype)}:
+        raise ValueError(f"settings are {', '.join(sorted(map(str, found)))}; expected {dtype}, the leg's (build "
+                         "them with LoopSettings.default(dtype))")
+    if any(np.asarray(x).ndim > np.asarray(y).ndim for x, y in zip(jax.tree.leaves(settings),
+                                                                   jax.tree.leaves(LoopSettings.default(dtype)))):
+        raise ValueError("settings are batched; expected one setting of each field for the whole run")
 
 
 def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, settings: LoopSettings,
@@ -623,6 +650,7 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
     from tqdm.auto import tqdm
 
     config.validate()
+    check_inputs(p_nom, reference, settings)
     if config.kernel == "pallas":
         config = _kernel_or_fallback(config, p_nom, reference, settings)
     loop, devices = config.loop, jax.device_count()
@@ -645,7 +673,7 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
                      [(k0, min(span, loop.n_steps - k0)) for k0 in range(0, loop.n_steps, span)])
     n_hist = -(-loop.n_steps // ERROR_STRIDE)
     _distributed.check_runtime()
-    _distributed.agree(wanted, "configuration", _folder.differences)
+    _distributed.agree({**wanted, "out": str(out.resolve())}, "configuration", _folder.differences)
     lead = _distributed.lead()
     timing_path = out / _folder.TIMING
     with contextlib.ExitStack() as hold_folder:
@@ -679,7 +707,8 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
                                 for r in leg_rows(i)]
         first_legs, first_keys = round_args(0)[0]
         treedef = jax.tree.structure(jax.eval_shape(programs.init, shared_dev, first_legs, first_keys))
-        check = lambda: {"done": list(_check_results(out, config, layout, n_hist, treedef.num_leaves).items())}
+        stamp = _folder.stamp(wanted)
+        check = lambda: {"done": list(_check_results(out, config, layout, n_hist, treedef.num_leaves, stamp).items())}
         done = dict(_distributed.from_lead(check, (_folder.FolderError,))["done"])  # every file read first
         bar = tqdm(total=layout.n_chunks * len(layout.times), initial=sum(done.values()),
                    desc="Monte Carlo pieces", disable=not (progress and lead))
@@ -720,8 +749,10 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
                 states, part = [call("init", programs.init, shared_dev, lg, k) for lg, k in rounds], None
             else:
                 saved = _folder.load_npz(_piece_path(out, i, j0 - 1), {})
-                states = [jax.tree.unflatten(treedef, [put(saved[f"state_{n}"][r]) for n in range(treedef.num_leaves)])
-                          for r in range(len(rounds))]
+                lanes = [np.minimum(np.arange(r * layout.width, (r + 1) * layout.width), size - 1)  # padded as rounds
+                         for r in range(len(rounds))]
+                states = [jax.tree.unflatten(treedef, [put(saved[f"state_{n}"][lane]) for n in range(treedef.num_leaves)])
+                          for lane in lanes]
                 part = _Partial(**{f: saved[f"part_{f}"] for f in _Partial._fields})
             for j in range(j0, len(layout.times)):
                 k0, n = layout.times[j]
@@ -735,13 +766,13 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
                 timing["plant_steps"] += size * n * loop.substeps
                 part = _join(part, piece)
                 if j + 1 < len(layout.times):
-                    leaves = [np.stack([_distributed.host(x) for x in xs])
+                    leaves = [np.concatenate([_distributed.host(x) for x in xs])[:size]  # per leg
                               for xs in zip(*map(jax.tree.leaves, states))]
                     write(_piece_path(out, i, j), **{f"part_{f}": v for f, v in part._asdict().items()},
-                          **{f"state_{n}": x for n, x in enumerate(leaves)})
+                          **{f"state_{n}": x for n, x in enumerate(leaves)}, config=np.array(stamp))
                 else:
                     stats = _finish(part, loop.n_steps, loop.control_dt, config.hold, int(judge.period_steps))
-                    write(_chunk_path(out, i), legs=np.arange(lo, hi), **stats._asdict())
+                    write(_chunk_path(out, i), legs=np.arange(lo, hi), config=np.array(stamp), **stats._asdict())
                 if j > 0 and lead:
                     _piece_path(out, i, j - 1).unlink(missing_ok=True)
                 bar.update()

@@ -198,12 +198,17 @@ def _validate(values: dict[str, np.ndarray]) -> None:
         if value.shape != expected:
             raise ValueError(f"LegParams.{name} has shape {value.shape}; expected "
                              f"{expected} (batch shape {batch} + {_FIELD_SHAPES[name]})")
-        if not np.issubdtype(value.dtype, np.number) or np.iscomplexobj(value):
-            raise ValueError(f"LegParams.{name} has dtype {value.dtype}; expected real numbers")
-        finite = np.isfinite(value)
+        if value.dtype not in (np.float32, np.float64):
+            raise ValueError(f"LegParams.{name} has dtype {value.dtype}; expected float32 or float64 (the dynamics "
+                             "and the estimators need at least float32's precision)")
+        if value.dtype != values["mass"].dtype:
+            raise ValueError(f"LegParams.{name} has dtype {value.dtype}, mass {values['mass'].dtype}; expected one "
+                             "dtype for every field")
+        bound = np.sqrt(np.finfo(value.dtype).max)  # squares and products of the parameters stay finite
+        finite = np.isfinite(value) & (np.abs(value) <= bound)
         if not np.all(finite):
-            raise ValueError(f"{_first_bad(name, value, ~finite, batch)} is not finite (in {value.dtype}: "
-                             f"expected values within +-{float(np.finfo(value.dtype).max):.3g})")
+            raise ValueError(f"{_first_bad(name, value, ~finite, batch)} is not finite or too large (in "
+                             f"{value.dtype}: expected values within +-{float(bound):.3g}, whose products are finite)")
     for name in ("upper_length", "lower_length", "mass"):
         positive = values[name] > 0
         if not np.all(positive):

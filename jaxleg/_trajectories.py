@@ -133,8 +133,11 @@ def multisine(center, sin_coef, cos_coef, base_frequency, lower=DEFAULT_LOWER, u
         raise ValueError(f"center = {center.tolist()}; expected (4,) strictly inside the joint limits")
     if sin_coef.ndim != 2 or sin_coef.shape[0] != 4 or cos_coef.shape != sin_coef.shape:
         raise ValueError(f"sin_coef/cos_coef have shapes {sin_coef.shape}/{cos_coef.shape}; expected equal (4, H)")
-    if not base_frequency > 0:
-        raise ValueError(f"base_frequency = {base_frequency!r}; expected > 0 Hz")
+    if not (np.isfinite(base_frequency) and base_frequency > 0):
+        raise ValueError(f"base_frequency = {base_frequency!r}; expected a finite value > 0 Hz")
+    for name, value in (("sin_coef", sin_coef), ("cos_coef", cos_coef)):
+        if not np.all(np.isfinite(value)):
+            raise ValueError(f"{name} = {value.tolist()}; expected finite amplitudes (rad)")
     as_array = lambda x: jnp.asarray(x, dtype)
     return MultiSine(as_array(center), as_array(sin_coef), as_array(cos_coef), as_array(base_frequency),
                      as_array(lower), as_array(upper))
@@ -157,3 +160,24 @@ def default_multisine(base_frequency: float = 0.5, harmonics: int = 3, amplitude
     center = np.array([0.0, 0.0, 0.0, 0.95])
     return multisine(center, amplitude * sin_coef / norm, amplitude * cos_coef / norm, base_frequency,
                      dtype=dtype)
+
+
+def check_reference(reference, dtype) -> None:
+    """Where a run starts: a concrete ``Quintic`` or ``MultiSine`` as its builder would have checked it, in the
+    run's dtype (ValueError naming the field); any other reference pytree passes as it is."""
+    builders = {Quintic: lambda r: quintic(r.waypoints, r.times),
+                MultiSine: lambda r: multisine(r.center, r.sin_coef, r.cos_coef, float(r.base_frequency), r.lower,
+                                               r.upper)}
+    if type(reference) not in builders:
+        return
+    leaves = jax.tree.leaves(reference)
+    if any(isinstance(x, jax.core.Tracer) for x in leaves):
+        return
+    for field, value in zip(reference._fields, reference):
+        if np.asarray(value).dtype != np.dtype(dtype):
+            raise ValueError(f"{type(reference).__name__}.{field} has dtype {np.asarray(value).dtype}; expected "
+                             f"{np.dtype(dtype)}, the leg's (build the reference with dtype=...)")
+    if type(reference) is MultiSine and np.asarray(reference.base_frequency).shape != ():
+        raise ValueError(f"MultiSine.base_frequency has shape {np.asarray(reference.base_frequency).shape}; "
+                         "expected () (one reference per run)")
+    builders[type(reference)](reference)

@@ -196,3 +196,29 @@ def test_layout_says_when_the_cpu_could_not_be_split(monkeypatch):
     layout = _cli._layout(jax, config)
     assert layout["devices_from"] == "JAX's own: it had started before the command"
     assert layout["devices"] == n and layout["block"] == -(-8 // n)
+
+
+LIMITED = """
+import resource, sys
+resource.setrlimit(resource.RLIMIT_FSIZE, (3000, 3000))
+from jaxleg import _cli
+sys.exit(_cli.main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.parametrize("fault", ["file-size limit", "summary.json a folder"])
+def test_a_failed_write_is_one_line_and_the_files_left_are_whole(fault, tmp_path):
+    args = ["montecarlo", "--legs", "4", "--chunk", "4", "--duration", "0.2", "--hold", "0.1", "--out", str(tmp_path)]
+    if fault == "summary.json a folder":
+        (tmp_path / "summary.json").mkdir()
+    head = [sys.executable, "-c", LIMITED] if fault == "file-size limit" else [sys.executable, "-m", "jaxleg"]
+    done = subprocess.run(head + args, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2, done.stdout + done.stderr
+    errors = [line for line in done.stderr.splitlines() if line.startswith("jaxleg montecarlo: error:")]
+    assert len(errors) == 1 and errors[0].startswith("jaxleg montecarlo: error: argument --out: cannot write "), \
+        done.stderr
+    assert "Traceback" not in done.stderr
+    for npz in tmp_path.glob("*.npz"):
+        with np.load(npz) as data:
+            assert all(data[k].size >= 0 for k in data.files)
+    assert not list(tmp_path.glob(".*.tmp"))

@@ -101,16 +101,63 @@ def test_two_processes_equal_one_bit_for_bit(cache, single, tmp_path):
                                                              "identifiability.npz", "legs.npz"]
 
 
-def test_a_killed_process_stops_the_run_and_it_resumes_to_the_same_results(cache, single, tmp_path):
+def _clean(output: str) -> None:
+    """What a failed process of a run prints: its own lines, no Python traceback, no stack of the C++ runtime."""
+    for noise in ("Traceback", "Check failure", "terminate called", "coordination_service"):
+        assert noise not in output, output
+
+
+def test_a_killed_process_stops_the_run_and_one_process_resumes_it_to_the_same_results(cache, single, tmp_path):
     (status0, output0, seconds0), (status1, _, _) = _processes(cache, tmp_path, script=KILLED)
     assert status1 == 9
     assert status0 != 0, output0  # process 0 stops itself (the coordinator misses process 1), it does not hang
-    assert seconds0 < 120
+    assert seconds0 < 60
+    _clean(output0)
+    assert "the folder is resumable" in output0, output0
     written = sorted(p.name for p in tmp_path.glob("*.npz"))
     assert written and "legs.npz" not in written  # the piece or chunk the run had finished, kept
-    for status, output, _ in _processes(cache, tmp_path):
-        assert status == 0, output
+    # one process on one device: rounds of 8 legs where the two processes ran 16 (the pieces hold each leg's state)
+    done = subprocess.run([sys.executable, "-m", "jaxleg", *RUN, "--out", str(tmp_path)], env=_env(cache),
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
     _assert_same(_legs(tmp_path), single)
+
+
+# the process sends itself the signal right after the first piece of the run is written
+SIGNALLED = """
+import os, signal, sys
+import jax
+from jaxleg import _cli, _monte_carlo
+run = _monte_carlo.run_monte_carlo
+def after_write(i, j):
+    if jax.process_index() == {who}:
+        os.kill(os.getpid(), signal.{signal})
+_monte_carlo.run_monte_carlo = lambda *args, **kwargs: run(*args, after_write=after_write, **kwargs)
+sys.exit(_cli.main(sys.argv[1:]))
+"""
+
+
+@pytest.mark.parametrize("signal, who", [("SIGINT", 1), ("SIGTERM", 0)])
+def test_a_signal_to_one_process_stops_every_process_and_the_folder_resumes(cache, tmp_path, signal, who):
+    import signal as signals
+    script = SIGNALLED.format(who=who, signal=signal)
+    coordinator = ["--coordinator", f"localhost:{_port()}", "--num-processes", "2"]
+    run = [*RUN, "--duration", "2"]  # 40 pieces: the signal comes after the first, long before the last
+    start = time.perf_counter()
+    procs = [_start(cache, [*run, *coordinator, "--process-id", str(i), "--out", str(tmp_path)], script)
+             for i in (0, 1)]
+    done = [(p.wait(timeout=120), p.communicate()[0], time.perf_counter() - start) for p in procs]
+    (status, output, _), (other_status, other_output, _) = done[who], done[1 - who]
+    assert status == 128 + getattr(signals, signal), output
+    assert f"process {who} received {signal}: every process of the run stops" in output, output
+    assert other_status == 1 and f"stopped: process {who} received {signal}" in other_output, other_output
+    assert max(seconds for _, _, seconds in done) - min(seconds for _, _, seconds in done) < 10
+    for _, text, _ in done:
+        _clean(text)
+    assert "legs.npz" not in [p.name for p in tmp_path.glob("*.npz")]
+    for status, output, _ in _processes(cache, tmp_path, ["--duration", "2"]):
+        assert status == 0, output
+    assert _legs(tmp_path)["final_rel_error"].shape == (32,)
 
 
 def test_processes_started_unlike_are_refused_naming_the_difference(cache, tmp_path):
@@ -121,6 +168,54 @@ def test_processes_started_unlike_are_refused_naming_the_difference(cache, tmp_p
         assert "population.legs" in output
         assert seconds < 120
     assert not list(tmp_path.glob("*.npz"))
+
+
+@pytest.mark.parametrize("second, env, expected", [
+    (["--dtype", "float32"], {}, "differs in ['dtype'"),
+    ([], {"JAX_NUM_CPU_DEVICES": "2"}, "unequal device counts (process 0: 1, process 1: 2)"),
+    (["--out", "OTHER"], {}, "differs in ['out']")])
+def test_processes_of_other_dtypes_devices_or_folders_are_refused_at_once(cache, tmp_path, second, env, expected):
+    coordinator = ["--coordinator", f"localhost:{_port()}", "--num-processes", "2"]
+    second = [str(tmp_path / "other") if arg == "OTHER" else arg for arg in second]
+    procs = [_start(cache, [*RUN, *coordinator, "--process-id", "0", "--out", str(tmp_path)]),
+             subprocess.Popen([sys.executable, "-m", "jaxleg", *RUN, *coordinator, "--process-id", "1",
+                               "--out", str(tmp_path), *second], env={**_env(cache), **env}, stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True)]
+    for p in procs:
+        output = p.communicate(timeout=120)[0]
+        assert p.returncode == 2, output
+        assert "argument --process-id:" in output and expected in output, output
+        _clean(output)
+    assert not list(tmp_path.glob("*.npz"))
+
+
+def test_a_held_port_and_a_duplicate_process_id_are_refused_at_once(cache, tmp_path):
+    with socket.socket() as held:
+        held.bind(("localhost", 0))
+        held.listen()
+        port = held.getsockname()[1]
+        done = subprocess.run([sys.executable, "-m", "jaxleg", *RUN, "--coordinator", f"localhost:{port}",
+                               "--num-processes", "2", "--process-id", "0", "--out", str(tmp_path)],
+                              env=_env(cache), capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert f"argument --coordinator: localhost:{port}: port {port} is in use" in done.stderr
+    coordinator = ["--coordinator", f"localhost:{_port()}", "--num-processes", "2"]
+    waiting = _start(cache, [*RUN, *coordinator, "--process-id", "1", "--out", str(tmp_path)])
+    try:
+        deadline = time.perf_counter() + 60
+        while not (tmp_path / ".process-1.lock").exists() or not (tmp_path / ".process-1.lock").read_text():
+            assert time.perf_counter() < deadline
+            time.sleep(0.2)
+        start = time.perf_counter()
+        done = subprocess.run([sys.executable, "-m", "jaxleg", *RUN, *coordinator, "--process-id", "1",
+                               "--out", str(tmp_path)], env=_env(cache), capture_output=True, text=True, timeout=60)
+        assert done.returncode == 2, done.stdout + done.stderr
+        assert (f"argument --process-id: 1: a process given that id already runs on {tmp_path} "
+                f"(pid {waiting.pid})") in done.stderr
+        assert time.perf_counter() - start < 30
+    finally:
+        waiting.kill()
+        waiting.communicate()
 
 
 def test_a_missing_process_times_out_naming_the_coordinator(cache, tmp_path):

@@ -175,3 +175,26 @@ def test_only_this_program_s_temporaries_are_removed(tmp_path):
         (tmp_path / name).write_text("x")
     _folder.remove_stale_temporaries(tmp_path)
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(theirs)
+
+
+def test_a_chunk_or_piece_of_another_configuration_is_refused(tmp_path):
+    """Copied or linked in from a run of another seed: refused naming the file, before any work."""
+    ours, theirs = tmp_path / "ours", tmp_path / "theirs"
+    _interrupted(ours)
+    other = CONFIG.replace(seed=2)
+    with pytest.raises(_Stop):
+        _monte_carlo.run_monte_carlo(other, P_NOM, REF, SETTINGS, theirs, progress=False,
+                                     after_write=lambda i, j: (_ for _ in ()).throw(_Stop) if (i, j) == (1, 0) else 0)
+    for name, bring in (("chunk_00000.npz", lambda a, b: b.write_bytes(a.read_bytes())),
+                        ("piece_00001_000.npz", lambda a, b: b.symlink_to(a))):
+        kept = (ours / name).read_bytes()
+        (ours / name).unlink()
+        bring(theirs / name, ours / name)
+        called = []
+        with pytest.raises(jaxleg.FolderError, match=rf"{name} was written for another configuration"):
+            _run(ours, after_write=lambda i, j: called.append((i, j)))
+        assert called == []
+        (ours / name).unlink()
+        (ours / name).write_bytes(kept)
+    stats, _ = _run(ours)
+    assert stats.final_rel_error.shape == (4,)
