@@ -138,8 +138,9 @@ class Ending(NamedTuple):
 
 def end_together(say: Callable[[str], None], *, every: float = 0.25) -> Ending:
     """End every process of the run within a few seconds when one of them gets SIGINT or SIGTERM: each prints one
-    line through say and exits with 128 + the signal's number (the one signalled) or 1 (the others). Call it from the main thread once ``jax.distributed.initialize`` has returned (JAX's runtime
-    takes SIGTERM for a preemption notice, and lets the run go on: this takes it back).
+    line through say and exits with 128 + the signal's number (the one signalled) or 1 (the others). Call it from
+    the main thread once ``jax.distributed.initialize`` has returned (JAX's runtime takes SIGTERM for a
+    preemption notice and lets the run go on: this takes it back).
 
     The folder stays resumable: every file of a run is written whole or not at all, and the lock dies with its
     process.
