@@ -207,8 +207,8 @@ def _validate(values: dict[str, np.ndarray]) -> None:
         bound = np.sqrt(np.finfo(value.dtype).max)  # squares and products of the parameters stay finite
         finite = np.isfinite(value) & (np.abs(value) <= bound)
         if not np.all(finite):
-            raise ValueError(f"{_first_bad(name, value, ~finite, batch)} is not finite or too large (in "
-                             f"{value.dtype}: expected values within +-{float(bound):.3g}, whose products are finite)")
+            raise ValueError(f"{_first_bad(name, value, ~finite, batch)} is not finite or beyond +-{float(bound):.3g} "
+                             f"({value.dtype}: its squares must be finite)")
     for name in ("upper_length", "lower_length", "mass"):
         positive = values[name] > 0
         if not np.all(positive):

@@ -45,7 +45,7 @@ def test_a_leg_of_too_low_a_precision_is_refused(dtype):
 
 def test_a_leg_whose_products_overflow_is_refused():
     """float64 inertias of 1e300: finite, but theta's norm is not (the run's error was NaN from step 0)."""
-    with pytest.raises(ValueError, match=r"LegParams.inertia.*not finite or too large .*whose products are finite"):
+    with pytest.raises(ValueError, match=r"LegParams.inertia.*not finite or beyond \+-1.34e\+154 \(float64: its squares must be finite\)"):
         LEG.replace(inertia=np.asarray(LEG.inertia, np.float64) * 1e300)
 
 

@@ -252,7 +252,7 @@ def test_a_folder_refuses_any_other_configuration_naming_what_differs(tmp_path):
              ((config.replace(hold=20), P_NOM, REF, settings), "convergence.hold"),
              ((config.replace(scenario="sensor"), P_NOM, REF, settings), "scenario"),
              ((config.replace(loop=LOOP._replace(n_steps=41)), P_NOM, REF, settings), "loop.n_steps"),
-             ((config, jax.tree.map(lambda x: x.astype(jnp.float32), P_NOM), REF, settings), "dtype")]
+             ((config, *jax.tree.map(lambda x: x.astype(jnp.float32), (P_NOM, REF, settings))), "dtype")]
     for args, differs in cases:
         with pytest.raises(jaxleg.FolderError, match="another configuration") as error:
             _monte_carlo.run_monte_carlo(*args, tmp_path, progress=False)

@@ -49,10 +49,10 @@ def test_leg_params_accept_or_refuse_naming_the_field(case):
 
 def test_inertia_near_float_max_is_refused_naming_the_link():
     """Hypothesis' find: principal moments of tensors near 1e300 overflowed numpy's eigvalsh (LinAlgError)."""
-    huge = np.diag([1e16, 1e300, 3.8e16])
+    huge = np.diag([1e16, 1e150, 3.8e16])  # 1e300 is refused before: its square overflows
     odd = np.array([[2.3e25, 1e16, 1e15], [8e-231, 1e-306, 0.0], [0.0, 0.0, 0.0]])
-    with pytest.raises(ValueError, match=r"LegParams.inertia\[0\] = \[\[1e\+16, 0, 0\], \[0, 1e\+300, 0\], .*"
-                       r"\(link 0\) has principal moments \[1e\+16, 3.8e\+16, 1e\+300\]") as error:
+    with pytest.raises(ValueError, match=r"LegParams.inertia\[0\] = \[\[1e\+16, 0, 0\], \[0, 1e\+150, 0\], .*"
+                       r"\(link 0\) has principal moments \[1e\+16, 3.8e\+16, 1e\+150\]") as error:
         jaxleg.LegParams(**{**jaxleg.LegParams.default()._asdict(), "inertia": np.stack([huge, odd])})
     assert len(str(error.value)) < 250
     batch = jaxleg.perturb(jax.random.key(0), jaxleg.LegParams.default(), 3)
