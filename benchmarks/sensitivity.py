@@ -79,15 +79,16 @@ def options(argv=None) -> argparse.Namespace:
         parser.error(f"argument --out: {args.out} is a file; expected a folder")
     if args.tuned is not None:
         args.tuned_coefficients = _tuned_coefficients(args.tuned, lambda m: parser.error(f"argument --tuned: {m}"))
-    path = args.out / "sensitivity.json"
+    path, args.previous = args.out / "sensitivity.json", None
     if path.exists():
         try:
-            previous = json.loads(path.read_text())
-            assert isinstance(previous["settings"], dict) and isinstance(previous["rows"], list)
+            args.previous = json.loads(path.read_text())
+            assert isinstance(args.previous["settings"], dict) and isinstance(args.previous["rows"], list)
         except (OSError, ValueError, KeyError, TypeError, AssertionError):
             parser.error(f"argument --out: {path} is damaged (not a sensitivity.json); delete it, or choose another "
                          "--out")
-        _tuned_coefficients(path, lambda m: parser.error(f"argument --out: {m}; delete it, or choose another --out"))
+        args.previous_coefficients = _tuned_coefficients(
+            path, lambda m: parser.error(f"argument --out: {m}; delete it, or choose another --out"))
     return args
 
 
@@ -110,18 +111,18 @@ def main(argv=None) -> int:
     settings = {"device": f"{device.platform}:{device.device_kind}", "dtype": args.dtype, "seed": args.seed,
                 "legs": args.legs, "duration_s": args.duration, "kernel": args.kernel, "versions": versions,
                 "tuned_from": str(args.tuned) if args.tuned else f"{args.tune_loss}, {args.tune_iters} iters"}
-    path = args.out / "sensitivity.json"
-    previous = json.loads(path.read_text()) if path.exists() else None
+    path, previous = args.out / "sensitivity.json", args.previous
     if previous is not None and previous["settings"] != settings:
-        differ = sorted(k for k in {**settings, **previous["settings"]} if previous["settings"].get(k) != settings.get(k))
+        differ = sorted(k for k in {**settings, **previous["settings"]}
+                        if previous["settings"].get(k) != settings.get(k))
         print(f"sensitivity.py: error: argument --out: {path} holds a run with other settings (differs in {differ}; "
               "a resume never mixes configurations): choose another --out", file=sys.stderr)
         return 2
     start = time.perf_counter()
     if previous is not None:
         base = jaxleg.default_multisine(dtype=dtype)
-        reference = base._replace(sin_coef=jnp.asarray(previous["tuned_sin_coef"], dtype),
-                                  cos_coef=jnp.asarray(previous["tuned_cos_coef"], dtype))
+        reference = base._replace(sin_coef=jnp.asarray(args.previous_coefficients["sin_coef"], dtype),
+                                  cos_coef=jnp.asarray(args.previous_coefficients["cos_coef"], dtype))
         source = previous["tuned_source"]
     elif args.tuned is not None:
         tuned = args.tuned_coefficients

@@ -347,14 +347,15 @@ def _start_processes(jax, options: dict | None, args) -> None:
     if options is None:
         return
     import threading
-    _filter_runtime_log(args.process_id)
+    _filter_runtime_log("this process" if args.process_id is None else f"process {args.process_id}")
     jax.config.update("jax_cpu_collectives_implementation", "gloo")  # used only where the devices are CPUs
     _hold_process_lock(args)
     if args.process_id == 0 and args.coordinator:
         _check_port_free(args.coordinator)
     where = args.coordinator or "the launcher's coordinator"
     message = (f"process {args.process_id} could not join the run at {where} within --connect-timeout "
-               f"{args.connect_timeout} s; start every process with the same --coordinator and --num-processes, and each with its own --process-id")
+               f"{args.connect_timeout} s; start every process with the same --coordinator and --num-processes, "
+               "and each with its own --process-id")
 
     def give_up():  # JAX's runtime aborts the process on its own timeout, with a C++ stack: say why first
         print(f"jaxleg montecarlo: error: argument --coordinator: {message}", file=sys.stderr, flush=True)
@@ -383,11 +384,10 @@ def _hold_process_lock(args) -> None:
     try:
         _HELD.enter_context(_folder.exclusive(args.out, f".process-{args.process_id}.lock"))
     except _folder.FolderError as error:
-        if "in use" not in str(error):
+        if error.holder is None:
             _fail("montecarlo", "--out", str(error))
-        holder = str(error).partition("(pid ")[2].partition(")")[0]
         _fail("montecarlo", "--process-id", f"{args.process_id}: a process given that id already runs on {args.out} "
-              f"(pid {holder}); give every process of a run its own --process-id")
+              f"(pid {error.holder}); give every process of a run its own --process-id")
 
 
 def _check_port_free(coordinator: str) -> None:
@@ -421,7 +421,8 @@ def _end_together():
 # lines, the stack of its abort) and says in one line what happened, once this process has ended.
 _LOG_FILTER = r"""
 import re, sys
-failure = re.compile(rb"^(F\d{4} |[EW]\d{4} .*(coordination|Polled an error|barrier|preemption|heartbeat)|\*\*\* Check failure|terminate called)")
+failure = re.compile(rb"^(F\d{4} |[EW]\d{4} .*(coordination|Polled an error|barrier|preemption|heartbeat)|"
+                     rb"\*\*\* Check failure|terminate called)")
 dropping = said = False
 for line in sys.stdin.buffer:
     dropping = dropping or bool(failure.match(line))
@@ -431,17 +432,18 @@ for line in sys.stdin.buffer:
     sys.stdout.buffer.write(line)
     sys.stdout.flush()
 if dropping and not said:
-    print(f"jaxleg montecarlo: process {sys.argv[1]} was ended by JAX's runtime: another process of the run stopped "
+    print(f"jaxleg montecarlo: {sys.argv[1]} was ended by JAX's runtime: another process of the run stopped "
           "(killed, or it failed: see its output), or the coordinator is gone; the folder is resumable: start the "
           "same commands again", flush=True)
 """
 
 
-def _filter_runtime_log(process_id: int) -> None:
-    """Pass stderr through _LOG_FILTER, a process of its own: it outlives an abort of this one."""
+def _filter_runtime_log(who: str) -> None:
+    """Pass stderr through _LOG_FILTER, a process of its own: it outlives an abort of this one (who: "process I",
+    as its line names this one)."""
     import subprocess
     read, write = os.pipe()
-    subprocess.Popen([sys.executable, "-c", _LOG_FILTER, str(process_id)], stdin=read, stdout=os.dup(2),
+    subprocess.Popen([sys.executable, "-c", _LOG_FILTER, who], stdin=read, stdout=os.dup(2),
                      start_new_session=True)  # a Ctrl-C to the terminal's group does not end it before this one
     os.close(read)
     sys.stderr.flush()
@@ -809,11 +811,13 @@ def main(argv=None) -> int:
     try:
         {"simulate": simulate, "montecarlo": montecarlo, "tune": tune}[args.command](args)
     except OSError as error:  # a full disk, a file-size limit, an output file replaced by a folder
-        if error.errno not in _WRITE_FAILURES:
+        target = error.filename2 or error.filename  # write_atomic names the file a failed write was for
+        inside = target is not None and args.out.resolve() in Path(target).resolve().parents
+        if error.errno not in _WRITE_FAILURES or not inside:
             raise
-        _fail(args.command, "--out", f"cannot write {error.filename2 or error.filename or 'a file'} ({error.strerror}); every file "
-              "written before is whole (each is written to a temporary file, then renamed): free the space or mend "
-              "the path and run the same command again")
+        _fail(args.command, "--out", f"cannot write {target} ({error.strerror}); every file written before is whole "
+              "(each is written to a temporary file, then renamed): free the space or mend the path and run the "
+              "same command again")
     return 0
 
 

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxleg import (_controllers, _estimators, _inertia, _linalg, _measurement, _mjx_plant, _newton_euler, _physical,
-                    _plant, _settings_check, _truth)
+                    _plant, _settings_check, _trajectories, _truth)
 from jaxleg._controllers import Gains, Model
 from jaxleg._defaults import CONTROL_DT
 from jaxleg._errors import ConfigError
@@ -393,7 +393,7 @@ def _segment(config: LoopConfig, setup: Setup, p_true: LegParams, reference, set
     return jax.lax.scan(step, state, k0 + jnp.arange(config.n_steps))
 
 
-def _check_dtypes(p_true: LegParams, p_nom, reference, settings: LoopSettings) -> None:
+def check_dtypes(p_true: LegParams, p_nom, reference, settings: LoopSettings) -> None:
     """At trace time (dtypes are static): the plant's leg, the reference and the settings in the nominal leg's
     dtype, else ValueError naming the argument (not a mismatch of the scan's carry, deep inside)."""
     nominal = p_nom.theta_nom.dtype if isinstance(p_nom, Setup) else p_nom.mass.dtype
@@ -402,6 +402,20 @@ def _check_dtypes(p_true: LegParams, p_nom, reference, settings: LoopSettings) -
         if found - {nominal}:
             raise ValueError(f"{name} is {', '.join(sorted(map(str, found)))}; expected {nominal}, p_nom's (build "
                              "every argument in one dtype)")
+
+
+def check_inputs(p_nom: LegParams, reference, settings: LoopSettings) -> None:
+    """Where a run of many legs starts (``run_monte_carlo``, ``tune``): one nominal leg, a reference its builder
+    would accept, one concrete setting of each field, all in p_nom's dtype (ValueError naming the argument)."""
+    if p_nom.mass.shape != (2,):
+        raise ValueError(f"p_nom is a batch of legs (mass of shape {p_nom.mass.shape}); expected one nominal leg "
+                         "(the run perturbs it)")
+    check_dtypes(p_nom, p_nom, reference, settings)
+    _trajectories.check_reference(reference)
+    _settings_check.check_settings(settings)
+    single = jax.tree.leaves(LoopSettings.default(p_nom.mass.dtype))
+    if any(jnp.ndim(x) > jnp.ndim(y) for x, y in zip(jax.tree.leaves(settings), single)):
+        raise ValueError("settings are batched; expected one setting of each field for the whole run")
 
 
 @functools.partial(jax.jit, static_argnames=("config", "unroll"))
@@ -414,7 +428,7 @@ def rollout_segment(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Se
     segment, and splitting it into several gives the same numbers (the noise is
     keyed by the global step index). Arguments as in ``rollout``.
     """
-    _check_dtypes(p_true, p_nom, reference, settings)
+    check_dtypes(p_true, p_nom, reference, settings)
     return _segment(config, as_setup(config, p_nom), p_true, reference, settings, key, state, k0, mjx_model, unroll)
 
 
@@ -445,7 +459,7 @@ def rollout(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup, ref
     settings.speed_limit is frozen and flagged in ``Log.diverged``. For runs in
     pieces, see ``initial_state`` and ``rollout_segment``.
     """
-    _check_dtypes(p_true, p_nom, reference, settings)
+    check_dtypes(p_true, p_nom, reference, settings)
     setup = as_setup(config, p_nom)
     state = initial_state(config, p_true, setup, reference, settings, key, theta_hat0)
     return _segment(config, setup, p_true, reference, settings, key, state, 0, mjx_model, unroll)[1]

@@ -117,8 +117,8 @@ def barrier(name: str) -> None:
         multihost_utils.sync_global_devices(name)
 
 
-STOP_KEY = "jaxleg/stop"
-HEARD_DIR = "jaxleg/heard/"
+KEYS = "jaxleg/"  # this run's entries in the runtime's key-value store
+STOP_KEY, HEARD_DIR = KEYS + "stop", KEYS + "heard/"
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
@@ -181,7 +181,7 @@ def end_together(say: Callable[[str], None], *, every: float = 0.25) -> Ending:
         while not done.is_set():
             try:
                 client = _client()
-                stopped = dict(client.key_value_dir_get(STOP_KEY.rsplit("/", 1)[0] + "/")).get(STOP_KEY)
+                stopped = dict(client.key_value_dir_get(KEYS)).get(STOP_KEY)
                 if stopped is not None and not stopped.startswith(f"process {me} "):  # on_signal says its own
                     client.key_value_set(f"{HEARD_DIR}{me}", "1")
                     leave(f"stopped: {stopped}", 1)

@@ -30,7 +30,10 @@ TIMING = "timing.json"
 
 
 class FolderError(ValueError):
-    """The folder cannot be used as asked; the message names the file and what to do."""
+    """The folder cannot be used as asked; the message names the file and what to do. ``holder``: the pid that
+    holds the lock, where that is why."""
+
+    holder: str | None = None
 
 
 @contextlib.contextmanager
@@ -55,8 +58,10 @@ def exclusive(out: Path, lock: str = LOCK) -> Iterator[None]:
         os.close(fd)
         if error.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
             raise FolderError(f"{out / lock}: cannot lock it ({error.strerror}); use another folder") from None
-        raise FolderError(f"{out} is in use by another Monte Carlo run (pid {holder}); wait for it to finish, "
-                          "or use another folder") from None
+        in_use = FolderError(f"{out} is in use by another Monte Carlo run (pid {holder}); wait for it to finish, "
+                             "or use another folder")
+        in_use.holder = holder
+        raise in_use from None
     try:
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)

@@ -41,7 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxleg import (_closed_loop, _controllers, _distributed, _folder, _identifiable, _inertia, _kernel, _linalg,
-                    _perturb, _settings_check, _trajectories, _version, _xla)
+                    _perturb, _version, _xla)
 from jaxleg._closed_loop import LoopConfig, LoopSettings
 from jaxleg._defaults import PALLAS_BLOCK
 from jaxleg._errors import ConfigError
@@ -597,24 +597,6 @@ def available_bytes() -> int:
     return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
 
 
-def check_inputs(p_nom: LegParams, reference, settings: LoopSettings) -> None:
-    """Where a batched run starts: one nominal leg, and its reference and settings in its dtype (ValueError
-    naming the argument)."""
-    if p_nom.mass.shape != (2,):
-        raise ValueError(f"p_nom is a batch of legs (mass of shape {p_nom.mass.shape}); expected one nominal leg "
-                         "(the run perturbs it)")
-    dtype = p_nom.mass.dtype
-    _trajectories.check_reference(reference, dtype)
-    _settings_check.check_settings(settings)
-    found = {np.asarray(x).dtype for x in jax.tree.leaves(settings)}
-    if found != {np.dtype(dtype)}:
-        raise ValueError(f"settings are {', '.join(sorted(map(str, found)))}; expected {dtype}, the leg's (build "
-                         "them with LoopSettings.default(dtype))")
-    if any(np.asarray(x).ndim > np.asarray(y).ndim for x, y in zip(jax.tree.leaves(settings),
-                                                                   jax.tree.leaves(LoopSettings.default(dtype)))):
-        raise ValueError("settings are batched; expected one setting of each field for the whole run")
-
-
 def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, settings: LoopSettings,
                     out: Path, *, progress: bool = True, after_write: Callable[[int, int], None] | None = None,
                     finish: Callable[[LegStats, dict], None] | None = None):
@@ -650,7 +632,7 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
     from tqdm.auto import tqdm
 
     config.validate()
-    check_inputs(p_nom, reference, settings)
+    _closed_loop.check_inputs(p_nom, reference, settings)
     if config.kernel == "pallas":
         config = _kernel_or_fallback(config, p_nom, reference, settings)
     loop, devices = config.loop, jax.device_count()
@@ -749,10 +731,9 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
                 states, part = [call("init", programs.init, shared_dev, lg, k) for lg, k in rounds], None
             else:
                 saved = _folder.load_npz(_piece_path(out, i, j0 - 1), {})
-                lanes = [np.minimum(np.arange(r * layout.width, (r + 1) * layout.width), size - 1)  # padded as rounds
-                         for r in range(len(rounds))]
-                states = [jax.tree.unflatten(treedef, [put(saved[f"state_{n}"][lane]) for n in range(treedef.num_leaves)])
-                          for lane in lanes]
+                states = [jax.tree.unflatten(treedef, [put(saved[f"state_{n}"][row - lo])  # each leg's, as padded
+                                                       for n in range(treedef.num_leaves)])
+                          for row in leg_rows(i)]
                 part = _Partial(**{f: saved[f"part_{f}"] for f in _Partial._fields})
             for j in range(j0, len(layout.times)):
                 k0, n = layout.times[j]

@@ -162,9 +162,9 @@ def default_multisine(base_frequency: float = 0.5, harmonics: int = 3, amplitude
                      dtype=dtype)
 
 
-def check_reference(reference, dtype) -> None:
-    """Where a run starts: a concrete ``Quintic`` or ``MultiSine`` as its builder would have checked it, in the
-    run's dtype (ValueError naming the field); any other reference pytree passes as it is."""
+def check_reference(reference) -> None:
+    """Where a run starts: a concrete ``Quintic`` or ``MultiSine`` as its builder would have checked it
+    (ValueError naming the field); any other reference pytree passes as it is."""
     builders = {Quintic: lambda r: quintic(r.waypoints, r.times),
                 MultiSine: lambda r: multisine(r.center, r.sin_coef, r.cos_coef, float(r.base_frequency), r.lower,
                                                r.upper)}
@@ -173,10 +173,6 @@ def check_reference(reference, dtype) -> None:
     leaves = jax.tree.leaves(reference)
     if any(isinstance(x, jax.core.Tracer) for x in leaves):
         return
-    for field, value in zip(reference._fields, reference):
-        if np.asarray(value).dtype != np.dtype(dtype):
-            raise ValueError(f"{type(reference).__name__}.{field} has dtype {np.asarray(value).dtype}; expected "
-                             f"{np.dtype(dtype)}, the leg's (build the reference with dtype=...)")
     if type(reference) is MultiSine and np.asarray(reference.base_frequency).shape != ():
         raise ValueError(f"MultiSine.base_frequency has shape {np.asarray(reference.base_frequency).shape}; "
                          "expected () (one reference per run)")

@@ -162,8 +162,7 @@ def tune(config: TuneConfig, p_nom: LegParams, reference: MultiSine, settings: L
     if not isinstance(reference, MultiSine):
         raise ValueError(f"reference is a {type(reference).__name__}; expected a MultiSine (tune designs its "
                          "coefficients)")
-    from jaxleg._monte_carlo import check_inputs
-    check_inputs(p_nom, reference, settings)
+    _closed_loop.check_inputs(p_nom, reference, settings)
     if not (isinstance(iters, int) and iters >= 0):
         raise ValueError(f"iters = {iters!r}; expected an integer >= 0")
     if not learning_rate > 0:

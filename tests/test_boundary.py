@@ -34,18 +34,18 @@ def test_a_quintic_built_through_the_gimbal_lock_is_refused_where_a_run_starts(t
     assert not list(tmp_path.iterdir())
 
 
-@pytest.mark.parametrize("dtype", [np.float16, np.int32])
-def test_a_leg_of_too_low_a_precision_is_refused(dtype):
-    fields = {k: np.asarray(v).astype(dtype) if dtype == np.float16 else v for k, v in LEG._asdict().items()}
-    if dtype == np.int32:
-        fields["mass"] = np.asarray(fields["mass"], np.float32)  # one field in another dtype than the rest
-    with pytest.raises(ValueError, match="LegParams.* has dtype"):
-        jaxleg.LegParams(**fields)
+def test_a_leg_in_float16_or_in_two_dtypes_is_refused():
+    with pytest.raises(ValueError, match="LegParams.upper_length has dtype float16; expected float32 or float64"):
+        jaxleg.LegParams(**{k: np.asarray(v, np.float16) for k, v in LEG._asdict().items()})
+    mixed = {k: np.asarray(v, np.float64) for k, v in LEG._asdict().items()}
+    with pytest.raises(ValueError, match="LegParams.upper_length has dtype float64, mass float32; expected one dtype"):
+        jaxleg.LegParams(**{**mixed, "mass": np.asarray(mixed["mass"], np.float32)})
 
 
 def test_a_leg_whose_products_overflow_is_refused():
     """float64 inertias of 1e300: finite, but theta's norm is not (the run's error was NaN from step 0)."""
-    with pytest.raises(ValueError, match=r"LegParams.inertia.*not finite or beyond \+-1.34e\+154 \(float64: its squares must be finite\)"):
+    with pytest.raises(ValueError, match=r"LegParams.inertia.*not finite or beyond \+-1.34e\+154 "
+                                         r"\(float64: its squares must be finite\)"):
         LEG.replace(inertia=np.asarray(LEG.inertia, np.float64) * 1e300)
 
 
@@ -57,7 +57,7 @@ def test_arguments_of_mixed_dtypes_are_refused_naming_the_argument(tmp_path):
     with pytest.raises(ValueError, match="reference is float64; expected float32"):
         jaxleg.rollout(LOOP, leg32, leg32, jaxleg.default_multisine(dtype=jnp.float64), settings64,
                        jax.random.key(0))
-    with pytest.raises(ValueError, match="settings are float64; expected float32, the leg's"):
+    with pytest.raises(ValueError, match="settings is float64; expected float32, p_nom's"):
         jaxleg.run_monte_carlo(CONFIG, leg32, ref32, settings64, tmp_path, progress=False)
 
 

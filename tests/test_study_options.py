@@ -50,8 +50,6 @@ def test_bad_files_are_refused_before_any_work(tmp_path, capsys):
 
 def test_leftover_cells_of_other_options_are_refused_in_one_line(tmp_path, capsys):
     """A cell's Monte Carlo folder of another --legs, its sensitivity.json gone: refused before that cell computes."""
-    import jaxleg
-    from jaxleg import _monte_carlo
     cell = tmp_path / "cell_00"
     cell.mkdir()
     (cell / "config.json").write_text(json.dumps({"population": {"legs": 5}}))
@@ -59,7 +57,7 @@ def test_leftover_cells_of_other_options_are_refused_in_one_line(tmp_path, capsy
     assert status == 2
     line = capsys.readouterr().err.strip().splitlines()[-1]
     assert line.startswith("sensitivity.py: error: argument --out: ") and "another configuration" in line, line
-    assert _monte_carlo and jaxleg
+    assert sorted(p.name for p in cell.iterdir()) == [".lock", "config.json"]  # nothing computed there
 
 
 @settings(max_examples=60, deadline=None)
