@@ -663,6 +663,18 @@ def montecarlo(args) -> dict:
     n_steps = _steps("montecarlo", "--duration", args.duration)
     jax = _setup_jax(args.dtype, split_cpu=True)
     _start_processes(jax, process_options, args)
+    if process_options is None:
+        return _montecarlo(args, jax, n_steps, None)
+    ending = _end_together()
+    try:
+        _montecarlo(args, jax, n_steps, ending)
+    except SystemExit as refused:  # its one line said why
+        ending.leave(refused.code if isinstance(refused.code, int) else 1)
+    ending.leave(0)
+
+
+def _montecarlo(args, jax, n_steps: int, ending) -> dict:
+    """The run, its summary and its report, once the processes (if several, ``ending`` their end) have joined."""
     import jax.numpy as jnp
 
     import jaxleg
@@ -691,7 +703,6 @@ def montecarlo(args) -> dict:
         written["summary"] = summary = summary_of(stats, timing)
         write_atomic(args.out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
         plotting.save(plotting.monte_carlo_figure(stats, config), args.out / "montecarlo.png")
-    ending = _end_together() if process_options is not None else None
     try:
         stats, timing = _run("montecarlo", _monte_carlo.run_monte_carlo, config, p_nom, ref, settings, args.out,
                              finish=finish)
@@ -704,10 +715,8 @@ def montecarlo(args) -> dict:
              f"{str(error).splitlines()[0][:200]}; another process stopped? see its output); the folder is "
              "resumable: start the same commands again")
         os._exit(1)  # JAX's exit would wait on its shutdown barrier, then abort with a C++ stack
-    if ending is not None:
-        if ending.stopping.wait(0.5):  # a signal came as the run ended: its thread ends the process
-            time.sleep(60.0)
-        ending.done.set()
+    if ending is not None and ending.stopping.wait(0.5):  # a signal came as the run ended: its thread ends it
+        time.sleep(60.0)
     if jax.process_index() > 0:
         print(f"jaxleg montecarlo: process {jax.process_index()} of {jax.process_count()} done; process 0 wrote "
               f"{args.out}")

@@ -14,6 +14,7 @@ import json
 import os
 import signal
 import socket
+import sys
 import threading
 import time
 from typing import Callable, NamedTuple
@@ -118,7 +119,7 @@ def barrier(name: str) -> None:
 
 
 KEYS = "jaxleg/"  # this run's entries in the runtime's key-value store
-STOP_KEY, HEARD_DIR = KEYS + "stop", KEYS + "heard/"
+STOP_KEY, HEARD_DIR, LEFT_DIR = KEYS + "stop", KEYS + "heard/", KEYS + "left/"
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
@@ -128,12 +129,31 @@ def _client():
 
 
 class Ending(NamedTuple):
-    """What ``end_together`` started: set ``done`` once the run's work is over, so that its processes may leave
-    at their own pace."""
+    """What ``end_together`` started; ``leave`` ends the process once the run's work is over or refused."""
 
     done: threading.Event
     stopping: threading.Event  # set by a signal to this process: it ends the process itself, in a moment
     wakeup: tuple  # the signals' socket pair, open for as long as the run
+    watcher: threading.Thread
+
+    def leave(self, status: int) -> None:
+        """Exit with status, process 0 last, once the others have gone: JAX's own exit stops process 0's
+        coordination service while the others may still be shutting down, and at times that aborts them."""
+        self.done.set()
+        self.watcher.join(timeout=5.0)  # no poll of the key-value store after this
+        me, count = jax.process_index(), jax.process_count()
+        with contextlib.suppress(Exception):
+            client = _client()
+            if me > 0:
+                client.key_value_set(f"{LEFT_DIR}{me}", str(status))
+            else:
+                deadline = time.monotonic() + 30.0
+                while len(client.key_value_dir_get(LEFT_DIR)) < count - 1 and time.monotonic() < deadline:
+                    time.sleep(0.05)
+                time.sleep(0.2)  # their exits, under way
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(status)
 
 
 def end_together(say: Callable[[str], None], *, every: float = 0.25) -> Ending:
@@ -189,6 +209,8 @@ def end_together(say: Callable[[str], None], *, every: float = 0.25) -> Ending:
                 return
             time.sleep(every)
 
-    for target in (on_signal, watch):
-        threading.Thread(target=target, daemon=True, name=f"jaxleg-{target.__name__}").start()
-    return Ending(done, stopping, (wake, woken))
+    threads = [threading.Thread(target=target, daemon=True, name=f"jaxleg-{target.__name__}")
+               for target in (on_signal, watch)]
+    for thread in threads:
+        thread.start()
+    return Ending(done, stopping, (wake, woken), threads[1])
