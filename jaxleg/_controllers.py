@@ -130,6 +130,10 @@ def slotine_li_regressor(model: Model, q, qd, qd_r, qdd_r) -> jax.Array:
     return jax.jacfwd(lambda theta: slotine_li_torque(model, theta, q, qd, qd_r, qdd_r))(zero)
 
 
+def _no_signals(model, gains, q, qd, ref, hold, measurement):
+    return measurement
+
+
 class Controller(NamedTuple):
     """A joint-torque law: ``torque(model, theta_hat, gains, q, qd, reference, t, hold) -> tau`` (4,) N m.
 
@@ -138,16 +142,22 @@ class Controller(NamedTuple):
     hold: the zero-order-hold period (s) the torque is held over. Built by the
     factories ``ctc``, ``ctc_paper``, ``pd_gravity`` and ``slotine_li_control``
     (or ``make_controller`` by name); every torque is clipped to +-gains.torque_limit.
+
+    ``signals(model, gains, q, qd, ref, hold, measurement) -> measurement`` adds what
+    the controller's own adaptation law reads to a step's ``Measurement`` (Slotine and
+    Li's regressor and sliding variable at the measured state and ``ref = reference(t)``);
+    the other controllers return it unchanged.
     """
 
     torque: Callable
+    signals: Callable = _no_signals
 
 
-def _clipped(law: Callable) -> Controller:
+def _clipped(law: Callable, signals: Callable = _no_signals) -> Controller:
     def torque(model, theta_hat, gains, q, qd, reference, t, hold):
         tau = law(model, theta_hat, gains, q, qd, reference, t, hold)
         return jnp.clip(tau, -gains.torque_limit, gains.torque_limit)
-    return Controller(torque)
+    return Controller(torque, signals)
 
 
 def ctc(hold_compensation: bool = True) -> Controller:
@@ -197,6 +207,16 @@ def pd_gravity(inertia) -> Controller:
     return _clipped(law)
 
 
+def _slotine_li_signals(model, gains, q, qd, ref, hold, measurement):
+    """The tracking regressor and sliding variable at the measured state; the tracking term adapts the rigid-body
+    parameters only (zero columns for the friction ones, which learn from the regression pair: "composite")."""
+    qd_r, qdd_r, s = slotine_li_signals(gains, q, qd, ref)
+    y = slotine_li_regressor(model, q, qd, qd_r, qdd_r)
+    width = measurement.regressor.shape[1] - y.shape[1]
+    y = jnp.concatenate([y, jnp.zeros((y.shape[0], width), y.dtype)], axis=1)
+    return measurement._replace(tracking_regressor=y, sliding=s, dt=hold)
+
+
 def slotine_li_control() -> Controller:
     """Slotine and Li: tau = Y(q, qd, qd_r, qdd_r) theta_hat - K_D s (see ``slotine_li_signals``).
 
@@ -213,20 +233,29 @@ def slotine_li_control() -> Controller:
         root = jnp.sqrt(gains.kd)
         damping = root * _linalg.matmul(_newton_euler.mass_matrix_ne(model.p_nom, q), root * s)
         return slotine_li_torque(model, theta_hat, q, qd, qd_r, qdd_r) - damping
-    return _clipped(law)
+    return _clipped(law, _slotine_li_signals)
+
+
+def pd_gravity_at(model: Model, q) -> Controller:
+    """``pd_gravity`` scaled by the diagonal of the nominal mass matrix at q (4,) rad (the loop's: the reference's
+    start)."""
+    return pd_gravity(jnp.diagonal(_newton_euler.mass_matrix_ne(model.p_nom, q)))
 
 
 def make_controller(name: str, *, hold_compensation: bool = True, inertia=None) -> Controller:
     """The controller called ``name`` (one of CONTROLLERS): "ctc" takes hold_compensation, "pd-gravity" inertia."""
-    if name == "ctc":
-        return ctc(hold_compensation)
-    if name == "ctc-paper":
-        return ctc_paper()
+    if name == "pd-gravity" and inertia is None:
+        raise ValueError("controller = 'pd-gravity' with inertia = None; expected the (4,) kg m^2 that scale "
+                         "its gains to torques")
+    factories = {"ctc": lambda: ctc(hold_compensation), "ctc-paper": ctc_paper,
+                 "pd-gravity": lambda: pd_gravity(inertia), "slotine-li": slotine_li_control}
+    if name not in factories:
+        raise ValueError(f"controller = {name!r}; expected one of {CONTROLLERS}")
+    return factories[name]()
+
+
+def loop_controller(name: str, model: Model, reference, hold_compensation: bool = True) -> Controller:
+    """The controller called ``name`` as the closed loop builds it: "pd-gravity" scaled at reference(0)."""
     if name == "pd-gravity":
-        if inertia is None:
-            raise ValueError("controller = 'pd-gravity' with inertia = None; expected the (4,) kg m^2 that scale "
-                             "its gains to torques")
-        return pd_gravity(inertia)
-    if name == "slotine-li":
-        return slotine_li_control()
-    raise ValueError(f"controller = {name!r}; expected one of {CONTROLLERS}")
+        return pd_gravity_at(model, reference(jnp.zeros((), model.basis.dtype)).q)
+    return make_controller(name, hold_compensation=hold_compensation)

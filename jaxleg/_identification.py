@@ -18,7 +18,7 @@ import numpy as np
 
 from jaxleg import _controllers, _inertia, _linalg, _physical, _plant, _xla
 from jaxleg._regressors import friction_regressor
-from jaxleg._closed_loop import LoopConfig
+from jaxleg._loop_config import LoopConfig
 from jaxleg._controllers import Model
 
 class Fit(NamedTuple):

@@ -104,6 +104,38 @@ def initial_filter(mode: str, model: Model, friction_velocity, q, qd) -> FilterS
     return FilterState(jnp.zeros(4, q.dtype), yp, jnp.zeros_like(yn), yp, yn)
 
 
+def _pair_true(model, friction_velocity, lowpass, dt, filt, before, after, qdd_true, tau):
+    (q0, qd0), _ = before, after
+    return with_friction(friction_velocity, _controllers.regressor(model, q0, qd0, qdd_true), qd0), tau, filt
+
+
+def _pair_difference(model, friction_velocity, lowpass, dt, filt, before, after, qdd_true, tau):
+    (q0, qd0), (q1, qd1) = before, after
+    mid_q, mid_qd = 0.5 * (q0 + q1), 0.5 * (qd0 + qd1)
+    y = _controllers.regressor(model, mid_q, mid_qd, (qd1 - qd0) / dt)
+    return with_friction(friction_velocity, y, mid_qd), tau, filt
+
+
+def _pair_filtered(model, friction_velocity, lowpass, dt, filt, before, after, qdd_true, tau):
+    q1, qd1 = after
+    bandwidth, beta = lowpass
+    yp, yn = filter_regressors(model, friction_velocity, q1, qd1)
+    tau_f = beta * filt.torque + (1.0 - beta) * tau
+    yp_f = beta * filt.momentum + (1.0 - beta) * 0.5 * (filt.momentum_prev + yp)
+    yn_f = beta * filt.free + (1.0 - beta) * 0.5 * (filt.free_prev + yn)
+    return bandwidth * (yp - yp_f) + yn_f, tau_f, FilterState(tau_f, yp_f, yn_f, yp, yn)
+
+
+_PAIRS = {"true": _pair_true, "difference": _pair_difference, "filtered": _pair_filtered}
+
+
+def pair_function(mode: str):
+    """``regression_pair`` of one mode (one of ACCELERATIONS), without the mode argument."""
+    if mode not in _PAIRS:
+        raise ValueError(f"accel = {mode!r}; expected one of {ACCELERATIONS}")
+    return _PAIRS[mode]
+
+
 def regression_pair(mode: str, model: Model, friction_velocity, lowpass, dt, filt, before, after, qdd_true,
                     tau) -> tuple[jax.Array, jax.Array, FilterState | tuple]:
     """The pair (Y (4, n [+ FRICTION_COLUMNS]), tau (4,) N m) of one control period, and the filter's next state.
@@ -112,18 +144,4 @@ def regression_pair(mode: str, model: Model, friction_velocity, lowpass, dt, fil
     the plant's acceleration at its start (mode "true" only); tau the measured
     torque held over it; lowpass the "filtered" mode's (a rad/s, exp(-a dt)); dt the period (s).
     """
-    (q0, qd0), (q1, qd1) = before, after
-    if mode == "true":
-        return with_friction(friction_velocity, _controllers.regressor(model, q0, qd0, qdd_true), qd0), tau, filt
-    if mode == "difference":
-        mid_q, mid_qd = 0.5 * (q0 + q1), 0.5 * (qd0 + qd1)
-        y = _controllers.regressor(model, mid_q, mid_qd, (qd1 - qd0) / dt)
-        return with_friction(friction_velocity, y, mid_qd), tau, filt
-    if mode != "filtered":
-        raise ValueError(f"accel = {mode!r}; expected one of {ACCELERATIONS}")
-    bandwidth, beta = lowpass
-    yp, yn = filter_regressors(model, friction_velocity, q1, qd1)
-    tau_f = beta * filt.torque + (1.0 - beta) * tau
-    yp_f = beta * filt.momentum + (1.0 - beta) * 0.5 * (filt.momentum_prev + yp)
-    yn_f = beta * filt.free + (1.0 - beta) * 0.5 * (filt.free_prev + yn)
-    return bandwidth * (yp - yp_f) + yn_f, tau_f, FilterState(tau_f, yp_f, yn_f, yp, yn)
+    return pair_function(mode)(model, friction_velocity, lowpass, dt, filt, before, after, qdd_true, tau)

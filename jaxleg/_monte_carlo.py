@@ -41,8 +41,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxleg import (_closed_loop, _controllers, _distributed, _folder, _identifiable, _inertia, _kernel, _linalg,
-                    _perturb, _version, _xla)
-from jaxleg._closed_loop import LoopConfig, LoopSettings
+                    _perturb, _step, _version, _xla)
+from jaxleg._loop_config import LoopConfig, LoopSettings
 from jaxleg._defaults import PALLAS_BLOCK
 from jaxleg._errors import ConfigError
 from jaxleg._groups import flat_fields, replace_grouped
@@ -278,7 +278,7 @@ def readout(params: str, p_nom: LegParams) -> Readout:
     return Readout(estimate, truth)
 
 
-def _segment_stats(log: _closed_loop.Log, k0, total_steps: int, judge: Criteria, control_dt: float,
+def _segment_stats(log: _step.Log, k0, total_steps: int, judge: Criteria, control_dt: float,
                    read: Readout, p_true: LegParams) -> _Partial:
     """The statistics of one leg's Log of steps k0, k0 + 1, ... of a run of total_steps (p_true: its plant)."""
     k = k0 + jnp.arange(log.rel_error.shape[0])
@@ -332,7 +332,7 @@ def _finish(part: _Partial, total_steps: int, control_dt: float, hold: int, peri
                     part.true_com_distance, part.mass_true, part.com_floor, part.diverged)
 
 
-def leg_stats(log: _closed_loop.Log, p_true: LegParams, p_nom: LegParams, config: MonteCarloConfig,
+def leg_stats(log: _step.Log, p_true: LegParams, p_nom: LegParams, config: MonteCarloConfig,
               well: _identifiable.WellDetermined) -> LegStats:
     """Statistics of one leg's whole Log (its plant p_true, the controller's p_nom), as the Monte Carlo takes them.
 
@@ -347,7 +347,7 @@ def leg_stats(log: _closed_loop.Log, p_true: LegParams, p_nom: LegParams, config
 class _Shared(NamedTuple):
     """What every leg of a run shares: traced arguments of the programs, replicated on every device."""
 
-    setup: _closed_loop.Setup  # built once per run (make_setup): the model, the truth, the nominal estimate
+    setup: _step.Setup  # built once per run (make_setup): the model, the truth, the nominal estimate
     reference: object
     settings: LoopSettings
     judge: Criteria  # the tolerance and the well-determined directions
@@ -355,7 +355,7 @@ class _Shared(NamedTuple):
 
 def _shared(loop: LoopConfig, p_nom: LegParams, reference, settings: LoopSettings, judge: Criteria) -> _Shared:
     """The run's shared values, its Setup computed once (one compiled program, not op by op)."""
-    return _Shared(jax.jit(_closed_loop.make_setup, static_argnums=0)(loop, p_nom), reference, settings, judge)
+    return _Shared(jax.jit(_step.make_setup, static_argnums=0)(loop, p_nom), reference, settings, judge)
 
 
 class _Programs(NamedTuple):

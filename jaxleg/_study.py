@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 from jaxleg import _estimators, _monte_carlo, _scenarios, _trajectories
-from jaxleg._closed_loop import LoopConfig, LoopSettings
+from jaxleg._loop_config import LoopConfig, LoopSettings
 from jaxleg._identifiable import DEFAULT_CUTOFF
 from jaxleg._params import LegParams
 from jaxleg._plant import PlantEffects

@@ -18,8 +18,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import _closed_loop, _controllers, _linalg, _perturb, _truth, _xla
-from jaxleg._closed_loop import LoopConfig, LoopSettings
+from jaxleg import _closed_loop, _controllers, _linalg, _perturb, _step, _truth, _xla
+from jaxleg._loop_config import LoopConfig, LoopSettings
 from jaxleg._params import LegParams
 from jaxleg._trajectories import MultiSine
 from jaxleg._types import Keys, Scalar
@@ -103,7 +103,7 @@ def loss(tunable: Tunable, config: TuneConfig, p_nom: LegParams, reference: Mult
     if config.loss != "error":
         raise ValueError(f"TuneConfig.loss = {config.loss!r}; expected one of {LOSSES}")
 
-    setup = _closed_loop.make_setup(config.loop, p_nom)
+    setup = _step.make_setup(config.loop, p_nom)
 
     def one(p, key):
         log = _closed_loop.rollout(config.loop, p, setup, ref, run_settings, key)

@@ -5,10 +5,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from jaxleg import _xla
-# The step's internals: this module is the closed loop's second driver, beside rollout_segment's scan.
-from jaxleg._closed_loop import (Log, LoopConfig, LoopSettings, LoopState, Setup, _laws, _leg, _step_function,
-                                 as_setup, make_setup)
+from jaxleg import _step, _xla
+from jaxleg._loop_config import LoopConfig, LoopSettings
+from jaxleg._step import Log, LoopState, Setup, as_setup, make_setup
 from jaxleg._kernel._leg_map import KERNEL_OPS, one_leg, row_map, rows_of, tree_of
 from jaxleg._measurement import known_zero, standard_noise
 from jaxleg._params import LegParams
@@ -50,24 +49,23 @@ def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup
         setup = as_setup(config, p_nom)
     else:  # one program compiled and run now (op by op it compiled some 160 small ones); the kernels fold it in
         setup = jax.jit(make_setup, static_argnums=0).lower(config, p_nom).compile(_xla.compiler_options())(p_nom)
-    per_leg = jax.vmap(lambda p: _leg(config, setup, p, settings))(p_true)
     with jax.ensure_compile_time_eval():  # computed now, once (even under jit): the kernels fold the results in
-        laws = _laws(config, setup, reference, settings)
+        laws = _step.make_laws(config, setup, reference, settings)
+    per_leg = jax.vmap(lambda p: _step.plant_leg(config, setup, laws, p, settings))(p_true)
     dtype = setup.theta_nom.dtype
 
-    def one(k, p, leg, st, z):
-        st, row = _step_function(config, setup, laws, leg, p, reference, settings, lambda _: z)(st, k)
+    def one(k, leg, st, z):
+        st, row = _step.step_function(setup, laws, leg, reference, settings, lambda _: z)(st, k)
         return st, row._replace(t=(), qd=(), qdd=(), tau=(), trace_p=(), pred_error=())
 
     legs = p_true.mass.shape[0]
     noise = lambda k: jax.vmap(lambda key: standard_noise(key, k + 1, dtype))(keys)
     z_shape = one_leg(jax.eval_shape(noise, 0)) if noisy else ()  # () is never read
-    fixed, state_rows = rows_of((p_true, per_leg)), rows_of(state)
+    fixed, state_rows = rows_of(per_leg), rows_of(state)
     carry = {n: 1 + len(fixed) + n for n in range(len(state_rows))}  # the new state over the old
-    run, (state_shape, row_shape) = row_map(one, jax.ShapeDtypeStruct((), jnp.int32), one_leg(p_true),
-                                            one_leg(per_leg), one_leg(state), z_shape, block=block,
-                                            interpret=interpret, max_ops=max_ops, backend=backend,
-                                            in_place=carry)
+    run, (state_shape, row_shape) = row_map(one, jax.ShapeDtypeStruct((), jnp.int32), one_leg(per_leg),
+                                            one_leg(state), z_shape, block=block, interpret=interpret,
+                                            max_ops=max_ops, backend=backend, in_place=carry)
 
     def step(rows, k):  # the state stays in the kernels' layout, a (legs,) row per element, from step to step
         out = run([jnp.full((legs,), k, jnp.int32)] + fixed + rows + (rows_of(noise(k)) if noisy else []))
