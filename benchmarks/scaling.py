@@ -14,7 +14,7 @@ host has P N of them. All runs use the same chunk and the same block (legs per d
 default chunk / the most devices of a run), so every leg is computed by the same program and the
 per-leg statistics should be identical.
 The one known exception: float32 on a CPU with jax 0.10's compile options, where one device and
-several agree only to float32 rounding (see jaxleg/_monte_carlo.py); the exit status is then 1.
+several agree only to float32 rounding (see jaxleg/montecarlo.py); the exit status is then 1.
 
 Prints, for each run, leg plant steps per second, compile and run seconds, the scaling against
 the first, and whether every per-leg statistic equals the first's bit for bit; writes
@@ -32,7 +32,7 @@ import numpy as np
 
 from jaxleg import _cli, _defaults
 from jaxleg._io import write_atomic
-from jaxleg._monte_carlo import read_stats
+from jaxleg.montecarlo import read_stats
 
 PROBE = "import jax; print(jax.default_backend(), jax.device_count())"
 

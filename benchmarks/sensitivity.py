@@ -52,7 +52,7 @@ def options(argv=None) -> argparse.Namespace:
     """The options, every one checked before any work (argparse's one-line error and status 2 if not)."""
     from jaxleg._cli import _number
     from jaxleg._defaults import CONTROL_DT
-    from jaxleg._monte_carlo import DEFAULT_HOLD_S
+    from jaxleg.montecarlo import DEFAULT_HOLD_S
 
     parser = argparse.ArgumentParser(prog="sensitivity.py", description=__doc__.splitlines()[0], allow_abbrev=False)
     parser.add_argument("--legs", type=_number("--legs", int, 1, 2**31, closed=(True, False)), default=256)

@@ -464,7 +464,7 @@ def _check_out(command: str, out: Path) -> None:
 
 
 def _check_memory(command: str, option: str, need: int) -> None:
-    from jaxleg._monte_carlo import available_bytes
+    from jaxleg.montecarlo import available_bytes
     have = available_bytes()
     if need > have:
         _fail(command, option, f"the run needs at least {need / 2**30:.3g} GiB at once, more than the "
@@ -607,7 +607,7 @@ def _layout(jax, config) -> dict:
         wanted, split = _cpu_split()
         if wanted is not None and wanted != jax.local_device_count():  # _setup_jax could not split: JAX had started
             split = "JAX's own: it had started before the command"
-    return {"devices": len(devices), "platform": devices[0].platform, "devices_from": split, "chunk": config.chunk,
+    return {"devices": len(devices), "platform": devices[0].platform, "devices_from": split, "chunk": config.execution.chunk,
             "block": config.block_on(len(devices)),
             "processes": jax.process_count()}
 
@@ -620,9 +620,9 @@ _OPTIONS = {**{f"LoopConfig.{field}": "--" + field.replace("_", "-") for field i
 
 
 def _monte_carlo_config(jaxleg, args, legs, chunk, tol, n_steps, seed):
-    from jaxleg import _monte_carlo
+    from jaxleg import montecarlo
     loop = _loop_config(jaxleg, args, n_steps)
-    return _monte_carlo.MonteCarloConfig.make(
+    return montecarlo.MonteCarloConfig.make(
         loop, legs=legs, spread=args.spread, tol=tol, chunk=chunk, seed=seed,
         time_chunk=_steps(args.command, "--time-chunk", getattr(args, "time_chunk", 0.0)),
         block=getattr(args, "block", 0), mass_spread=args.mass_spread, inertia_spread=args.inertia_spread,
@@ -632,10 +632,10 @@ def _monte_carlo_config(jaxleg, args, legs, chunk, tol, n_steps, seed):
 
 def _pick_kernel(command, config, p_nom, reference, settings):
     """config with its kernel chosen (``kernel_choice``), the choice printed in one line."""
-    from jaxleg import _monte_carlo
-    kernel, reason = _monte_carlo.kernel_choice(config, p_nom, reference, settings)
+    from jaxleg import montecarlo
+    kernel, reason = montecarlo.kernel_choice(config, p_nom, reference, settings)
     names = {"xla": "the vmapped loop", "pallas": "Pallas kernels"}
-    why = "as --kernel asked" if config.kernel != "auto" else (reason or "it applies here")
+    why = "as --kernel asked" if config.execution.kernel != "auto" else (reason or "it applies here")
     print(f"jaxleg {command}: kernel {kernel} ({names[kernel]}): {why}", flush=True)
     return config.replace(kernel=kernel)
 
@@ -678,7 +678,7 @@ def _montecarlo(args, jax, n_steps: int, ending) -> dict:
     import jax.numpy as jnp
 
     import jaxleg
-    from jaxleg import _monte_carlo
+    from jaxleg import montecarlo
 
     dtype = jnp.dtype(args.dtype)
     p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
@@ -693,8 +693,8 @@ def _montecarlo(args, jax, n_steps: int, ending) -> dict:
     print(f"jaxleg montecarlo: {layout['devices']} {layout['platform']} device(s){processes} "
           f"({layout['devices_from']}), chunks of {layout['chunk']} legs, {layout['block']} legs per device",
           flush=True)
-    summary_of = lambda stats, timing: {**_monte_carlo.summarise(
-        stats, config, settings, timing, _versions(), _monte_carlo.read_well_determined(args.out), p_nom),
+    summary_of = lambda stats, timing: {**montecarlo.summarise(
+        stats, config, settings, timing, _versions(), montecarlo.read_well_determined(args.out), p_nom),
         "layout": layout}
     written = {}
 
@@ -704,7 +704,7 @@ def _montecarlo(args, jax, n_steps: int, ending) -> dict:
         write_atomic(args.out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
         plotting.save(plotting.monte_carlo_figure(stats, config), args.out / "montecarlo.png")
     try:
-        stats, timing = _run("montecarlo", _monte_carlo.run_monte_carlo, config, p_nom, ref, settings, args.out,
+        stats, timing = _run("montecarlo", montecarlo.run_monte_carlo, config, p_nom, ref, settings, args.out,
                              finish=finish)
     except Exception as error:  # past the checks, a failure of one process of several is a collective's
         if ending is None:
@@ -730,7 +730,7 @@ def _montecarlo(args, jax, n_steps: int, ending) -> dict:
     _print_deviations(args)
     print(f"  throughput {rate:.3g} leg plant steps/s, compile {timing['compile_s']:.1f} s, "
           f"run {timing['run_s']:.1f} s" if rate else "  (no plant steps were timed)")
-    print(_monte_carlo.format_summary(summary))
+    print(montecarlo.format_summary(summary))
     if summary["converged_at_start"] > 0:
         print(f"  warning: {summary['converged_at_start']:.1%} of the legs are within --tol {args.tol:g} at t = 0: "
               "the tolerance is looser than the perturbation, so their convergence says nothing", file=sys.stderr)

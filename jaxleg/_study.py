@@ -19,7 +19,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import NamedTuple
 
-from jaxleg import _estimators, _monte_carlo, _scenarios, _trajectories
+from jaxleg import _estimators, montecarlo, _scenarios, _trajectories
 from jaxleg._loop_config import LoopConfig, LoopSettings
 from jaxleg._identifiable import DEFAULT_CUTOFF
 from jaxleg._params import LegParams
@@ -92,7 +92,7 @@ class StudySetup(NamedTuple):
     tuned: _trajectories.MultiSine | None  # the "tuned" excitation (None: that cell is skipped)
     seed: int = 0
     tol: float = 0.05  # (a "tolerance" cell overrides it)
-    hold_s: float = _monte_carlo.DEFAULT_HOLD_S
+    hold_s: float = montecarlo.DEFAULT_HOLD_S
     chunk: int = 0  # legs per chunk; 0: all legs in one chunk
     kernel: str = "auto"  # MonteCarloConfig.kernel
 
@@ -105,7 +105,7 @@ def cell_values(cell: Cell, setup: StudySetup) -> dict:
     return {**BASELINE, "tol": setup.tol, "duration": setup.duration, **cell.changes}
 
 
-def cell_config(cell: Cell, setup: StudySetup) -> tuple[_monte_carlo.MonteCarloConfig, object, LoopSettings]:
+def cell_config(cell: Cell, setup: StudySetup) -> tuple[montecarlo.MonteCarloConfig, object, LoopSettings]:
     """The Monte Carlo configuration, reference and settings of one cell."""
     values = cell_values(cell, setup)
     dtype = setup.p_nom.mass.dtype
@@ -122,7 +122,7 @@ def cell_config(cell: Cell, setup: StudySetup) -> tuple[_monte_carlo.MonteCarloC
     settings = LoopSettings.default(dtype, p0=_estimators.DEFAULT_P0[values["estimator"]],
                                     forgetting=values["forgetting"], q_noise=values["q_noise"],
                                     qd_noise=values["qd_noise"], effects=effects)
-    config = _monte_carlo.MonteCarloConfig.make(
+    config = montecarlo.MonteCarloConfig.make(
         loop, legs=setup.legs, spread=0.2, tol=values["tol"], chunk=setup.chunk or setup.legs, seed=setup.seed,
         mass_spread=values["mass_spread"], inertia_spread=REALISTIC.inertia_spread, cutoff=values["cutoff"],
         hold=int(round(setup.hold_s / control_dt)), kernel=setup.kernel,
@@ -138,9 +138,9 @@ def cell_scenario(cell: Cell) -> str:
 def run_cell(cell: Cell, setup: StudySetup, out: Path, *, progress: bool = False) -> dict:
     """One cell's Monte Carlo in folder out; its row of the study's table (every number over all legs)."""
     config, reference, settings = cell_config(cell, setup)
-    stats, timing = _monte_carlo.run_monte_carlo(config, setup.p_nom, reference, settings, out, progress=progress)
-    well = _monte_carlo.read_well_determined(out)
-    summary = _monte_carlo.summarise(stats, config, settings, timing, {}, well, setup.p_nom)
+    stats, timing = montecarlo.run_monte_carlo(config, setup.p_nom, reference, settings, out, progress=progress)
+    well = montecarlo.read_well_determined(out)
+    summary = montecarlo.summarise(stats, config, settings, timing, {}, well, setup.p_nom)
     links = lambda key, q: [summary[key][link][q] for link in ("upper", "lower")]
     ident = summary["identifiability"]
     return {"factor": cell.factor, "level": cell.level, "scenario": summary["scenario"], "legs": summary["legs"],
@@ -188,8 +188,8 @@ def format_row(row: dict) -> str:
     """A markdown table row (``TABLE_HEADER``'s columns), every number over all the cell's legs."""
     fmt = lambda x, f=".2g": "never" if x is None else format(x, f)
     pair = lambda xs, f=".2g": " / ".join(fmt(x, f) for x in xs)
-    share = lambda key: (f"{_monte_carlo.format_fraction(row[key])} "
-                         f"[{', '.join(map(_monte_carlo.format_fraction, row[key.replace('fraction', 'ci95')]))}]")
+    share = lambda key: (f"{montecarlo.format_fraction(row[key])} "
+                         f"[{', '.join(map(montecarlo.format_fraction, row[key.replace('fraction', 'ci95')]))}]")
     return (f"| {row['factor']} | {row['level']} | {share('converged_fraction')} | "
             f"{share('converged_fraction_all_directions')} | {fmt(row['convergence_time_p50_s'], '.2f')} | "
             f"{fmt(row['final_rel_error_p50'])} / {fmt(row['period_mean_error_p50'])} | "
@@ -219,7 +219,7 @@ def tune_excitation(setup: StudySetup, *, legs: int = 8, duration: float = 1.0, 
     realistic = REALISTIC
     train = _tuning.TuneConfig(loop=config.loop._replace(n_steps=int(round(duration / config.loop.control_dt))),
                                loss=loss)
-    legs_, keys = _tuning.training_legs(setup.p_nom, legs, config.spread, setup.seed + 100,
+    legs_, keys = _tuning.training_legs(setup.p_nom, legs, config.population.spread, setup.seed + 100,
                                         mass_spread=realistic.mass_spread, inertia_spread=realistic.inertia_spread)
     start = _trajectories.default_multisine(dtype=setup.p_nom.mass.dtype)
     result = _tuning.tune(train, setup.p_nom, start, settings, legs_, keys, iters=iters, progress=progress)
@@ -245,7 +245,7 @@ def verdict_ranges(rows: list[dict]) -> list[str]:
     for factor in factors:
         cells = [r for r in rows if r["factor"] == factor]
         holds = [r["level"] for r in cells if r["converged_fraction"] >= HOLDS]
-        flips = [f"{r['level']} ({_monte_carlo.format_fraction(r['converged_fraction'])})" for r in cells
+        flips = [f"{r['level']} ({montecarlo.format_fraction(r['converged_fraction'])})" for r in cells
                  if r["converged_fraction"] < HOLDS]
         lines.append(f"{factor}: holds at {', '.join(holds) or 'no level'}"
                      + (f"; flips at {', '.join(flips)}" if flips else "; flips at none"))

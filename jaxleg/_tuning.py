@@ -224,7 +224,7 @@ def evaluate_heldout(config, p_nom: LegParams, variants: dict, out) -> tuple[dic
     import shutil
     from pathlib import Path
 
-    from jaxleg import _folder, _monte_carlo
+    from jaxleg import _folder, montecarlo
     rows, stats_of = {}, {}
     for name, (reference, settings) in variants.items():
         folder = Path(out) / f"heldout_{name}"
@@ -232,8 +232,8 @@ def evaluate_heldout(config, p_nom: LegParams, variants: dict, out) -> tuple[dic
             raise _folder.FolderError(f"{folder} is a symbolic link; nothing is written through one: remove it, or "
                                       "use another --out")
         shutil.rmtree(folder, ignore_errors=True)
-        stats, _ = _monte_carlo.run_monte_carlo(config, p_nom, reference, settings, folder, progress=False)
-        table = _monte_carlo.summary_of_table(_monte_carlo.leg_table(stats), config)
+        stats, _ = montecarlo.run_monte_carlo(config, p_nom, reference, settings, folder, progress=False)
+        table = montecarlo.summary_of_table(montecarlo.leg_table(stats), config)
         rows[name] = {"converged_fraction": table["converged_fraction"], "converged_ci95": table["converged_ci95"],
                       "median_convergence_time_s": table["convergence_time_s"]["p50"],
                       "final_rel_error_p50": table["final_rel_error"]["p50"], "diverged": table["diverged"]}

@@ -169,11 +169,11 @@ def monte_carlo_figure(stats, config):
     shown = final[np.isfinite(final) & (final > 0)]
     if shown.size:
         axes[0].hist(np.log10(shown), bins=40)
-    axes[0].axvline(np.log10(config.tol), color="k", ls="--", label=f"tol {config.tol:g}")
+    axes[0].axvline(np.log10(config.convergence.tol), color="k", ls="--", label=f"tol {config.convergence.tol:g}")
     axes[0].set(xlabel="log10 final relative error, well-determined directions", ylabel="legs",
                 title=f"Final parameter error ({final.size - shown.size} of {final.size} legs off the axis)")
     axes[0].legend()
-    hold = f"hold {config.hold * loop.control_dt:g} s"
+    hold = f"hold {config.convergence.hold * loop.control_dt:g} s"
     plot_convergence_cdf({f"well-determined directions, {hold}": stats.convergence_time,
                           f"all directions, {hold}": stats.convergence_time_all_directions}, duration, axes[1])
     history = np.where(bad[:, None], np.inf, np.asarray(stats.well_determined_error, float))
@@ -183,7 +183,7 @@ def monte_carlo_figure(stats, config):
     bands = np.where(np.isfinite(bands), bands, np.nan)
     axes[2].fill_between(t, bands[0], bands[2], alpha=0.3, label="p5-p95")
     axes[2].semilogy(t, bands[1], label="median")
-    axes[2].axhline(config.tol, color="k", ls="--")
+    axes[2].axhline(config.convergence.tol, color="k", ls="--")
     axes[2].set(xlabel="t (s)", ylabel="relative error, well-determined directions", title="Error over time (all legs)")
     axes[2].legend()
     fig.suptitle(f"{final.size} legs, scenario {config.scenario}, {loop.controller} + {loop.estimator} "

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 import jaxleg
-from jaxleg import _monte_carlo
+from jaxleg import montecarlo
 
 LEG = jaxleg.LegParams.default()
 REF = jaxleg.default_multisine()
 SETTINGS = jaxleg.LoopSettings.default()
 LOOP = jaxleg.LoopConfig(n_steps=200)
-CONFIG = _monte_carlo.MonteCarloConfig.make(LOOP, legs=4, spread=0.1, tol=0.05, chunk=4)
+CONFIG = montecarlo.MonteCarloConfig.make(LOOP, legs=4, spread=0.1, tol=0.05, chunk=4)
 
 
 def _as(dtype, tree):
@@ -77,7 +77,7 @@ def test_a_batch_where_one_is_expected_is_refused(tmp_path):
 def test_monte_carlo_fields_are_validated(field, value):
     fields = dict(legs=4, spread=0.1, tol=0.05, chunk=4)
     with pytest.raises(ValueError, match=rf"MonteCarloConfig.{field} = "):
-        _monte_carlo.MonteCarloConfig.make(LOOP, **{**fields, field: value}).validate()
+        montecarlo.MonteCarloConfig.make(LOOP, **{**fields, field: value}).validate()
 
 
 def test_tune_refuses_a_quintic():

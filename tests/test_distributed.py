@@ -23,12 +23,12 @@ RUN = ["montecarlo", "--legs", "32", "--chunk", "16", "--block", "8", "--duratio
 KILLED = """
 import os, sys
 import jax
-from jaxleg import _cli, _monte_carlo
-run = _monte_carlo.run_monte_carlo
+from jaxleg import _cli, montecarlo
+run = montecarlo.run_monte_carlo
 def after_write(i, j):
     if jax.process_index() == 1:
         os._exit(9)
-_monte_carlo.run_monte_carlo = lambda *args, **kwargs: run(*args, after_write=after_write, **kwargs)
+montecarlo.run_monte_carlo = lambda *args, **kwargs: run(*args, after_write=after_write, **kwargs)
 sys.exit(_cli.main(sys.argv[1:]))
 """
 
@@ -127,12 +127,12 @@ def test_a_killed_process_stops_the_run_and_one_process_resumes_it_to_the_same_r
 SIGNALLED = """
 import os, signal, sys
 import jax
-from jaxleg import _cli, _monte_carlo
-run = _monte_carlo.run_monte_carlo
+from jaxleg import _cli, montecarlo
+run = montecarlo.run_monte_carlo
 def after_write(i, j):
     if jax.process_index() == {who}:
         os.kill(os.getpid(), signal.{signal})
-_monte_carlo.run_monte_carlo = lambda *args, **kwargs: run(*args, after_write=after_write, **kwargs)
+montecarlo.run_monte_carlo = lambda *args, **kwargs: run(*args, after_write=after_write, **kwargs)
 sys.exit(_cli.main(sys.argv[1:]))
 """
 

@@ -59,7 +59,7 @@ def test_sensitivity_tables_are_the_committed_run():
 def test_the_committed_table_bears_out_the_reading_and_the_headline():
     """The reading's statements on the committed rows; the pages name the run and print the verdict's ranges."""
     import jaxleg
-    from jaxleg import _monte_carlo
+    from jaxleg import montecarlo
     study = _study()
     rows, run = study["rows"], study["settings"]
     failed = [claim for claim, holds in jaxleg.sensitivity_reading(rows).items() if not holds]
@@ -68,8 +68,8 @@ def test_the_committed_table_bears_out_the_reading_and_the_headline():
     assert run["device"] == "cpu:cpu" and run["duration_s"] == 5.0
     paper = next(r for r in rows if (r["factor"], r["level"]) == ("strategy", "com + rls-sqrt"))
     fraction = lambda r, suffix="": (
-        f"{_monte_carlo.format_fraction(r['converged_fraction' + suffix])} (95 % interval "
-        f"[{', '.join(map(_monte_carlo.format_fraction, r['converged_ci95' + suffix]))}])")
+        f"{montecarlo.format_fraction(r['converged_fraction' + suffix])} (95 % interval "
+        f"[{', '.join(map(montecarlo.format_fraction, r['converged_ci95' + suffix]))}])")
     for page in ("README.md", "docs/statistics.md"):
         text = " ".join((ROOT / page).read_text().split())
         assert (f"2 048 legs a cell, {run['duration_s']:g} s, tol 5 % held for the last 1 s, cutoff 1 %, float32, "

@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 
 import jaxleg
-from jaxleg import _folder, _monte_carlo
+from jaxleg import _folder, montecarlo
 
 P_NOM = jaxleg.LegParams.default()
 REF = jaxleg.default_multisine()
 SETTINGS = jaxleg.LoopSettings.default(p0=1e4)
-CONFIG = _monte_carlo.MonteCarloConfig.make(jaxleg.LoopConfig(n_steps=40), legs=4, spread=0.2, tol=0.05, chunk=2,
+CONFIG = montecarlo.MonteCarloConfig.make(jaxleg.LoopConfig(n_steps=40), legs=4, spread=0.2, tol=0.05, chunk=2,
                                             seed=1, time_chunk=20, hold=10)
 
 
@@ -25,7 +25,7 @@ class _Stop(Exception):
 
 
 def _run(out, **kwargs):
-    return _monte_carlo.run_monte_carlo(CONFIG, P_NOM, REF, SETTINGS, out, progress=False, **kwargs)
+    return montecarlo.run_monte_carlo(CONFIG, P_NOM, REF, SETTINGS, out, progress=False, **kwargs)
 
 
 def _interrupted(out, at=(1, 0)):
@@ -99,10 +99,10 @@ def test_results_without_config_are_refused_and_stale_temporaries_removed(tmp_pa
 
 def test_a_rerun_of_a_finished_folder_keeps_its_timing_and_files_are_readable_by_all(tmp_path):
     stats, timing = _run(tmp_path)
-    summary = _monte_carlo.summarise(stats, CONFIG, SETTINGS, timing, {})
+    summary = montecarlo.summarise(stats, CONFIG, SETTINGS, timing, {})
     again, timing_again = _run(tmp_path)
     assert timing_again == timing and timing["run_s"] > 0 and timing["plant_steps"] == 4 * 40 * 10
-    assert _monte_carlo.summarise(again, CONFIG, SETTINGS, timing_again, {})["plant_steps_per_s"] == \
+    assert montecarlo.summarise(again, CONFIG, SETTINGS, timing_again, {})["plant_steps_per_s"] == \
         summary["plant_steps_per_s"]
     umask = os.umask(0)
     os.umask(umask)
@@ -114,9 +114,9 @@ def test_a_rerun_of_a_finished_folder_keeps_its_timing_and_files_are_readable_by
 READER = """
 import resource, sys
 import numpy as np
-from jaxleg import _folder, _monte_carlo
+from jaxleg import _folder, montecarlo
 resource.setrlimit(resource.RLIMIT_NOFILE, (256, 256))
-stats = _monte_carlo.read_stats(sys.argv[1], int(sys.argv[2]))
+stats = montecarlo.read_stats(sys.argv[1], int(sys.argv[2]))
 print(stats.final_rel_error.shape[0])
 """
 
@@ -124,7 +124,7 @@ print(stats.final_rel_error.shape[0])
 def test_thousands_of_chunks_are_read_within_a_small_file_limit(tmp_path):
     n = 2000
     fields = {f: np.zeros((1, 2)) if f in ("rel_error", "com_distance", "true_com_distance") else np.zeros(1)
-              for f in _monte_carlo.LegStats._fields}
+              for f in montecarlo.LegStats._fields}
     for i in range(n):
         np.savez(tmp_path / f"chunk_{i:05d}.npz", legs=np.array([i]), **fields)
     done = subprocess.run([sys.executable, "-c", READER, str(tmp_path), str(n)], capture_output=True, text=True,
@@ -183,7 +183,7 @@ def test_a_chunk_or_piece_of_another_configuration_is_refused(tmp_path):
     _interrupted(ours)
     other = CONFIG.replace(seed=2)
     with pytest.raises(_Stop):
-        _monte_carlo.run_monte_carlo(other, P_NOM, REF, SETTINGS, theirs, progress=False,
+        montecarlo.run_monte_carlo(other, P_NOM, REF, SETTINGS, theirs, progress=False,
                                      after_write=lambda i, j: (_ for _ in ()).throw(_Stop) if (i, j) == (1, 0) else 0)
     for name, bring in (("chunk_00000.npz", lambda a, b: b.write_bytes(a.read_bytes())),
                         ("piece_00001_000.npz", lambda a, b: b.symlink_to(a))):

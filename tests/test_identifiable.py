@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import jaxleg
-from jaxleg import _monte_carlo, _scenarios
+from jaxleg import montecarlo, _scenarios
 
 P_NOM = jaxleg.LegParams.default()
 REF = jaxleg.default_multisine()
@@ -100,7 +100,7 @@ def test_the_well_determined_error_is_the_error_on_the_kept_directions():
 def test_a_leg_wrong_only_along_the_weak_direction_converges_there_and_not_on_all_directions():
     loop = jaxleg.LoopConfig(n_steps=200)
     well = jaxleg.well_determined(loop, P_NOM, REF, SETTINGS)
-    config = _monte_carlo.MonteCarloConfig.make(loop, legs=1, spread=0.2, tol=0.05, chunk=1, hold=100)
+    config = montecarlo.MonteCarloConfig.make(loop, legs=1, spread=0.2, tol=0.05, chunk=1, hold=100)
     k = 200
     theta_hat = jnp.tile(jnp.ones(5) + 0.5 * jnp.asarray(well.directions[4]), (k, 1))
     q = jnp.zeros((k, 4))
@@ -108,17 +108,17 @@ def test_a_leg_wrong_only_along_the_weak_direction_converges_there_and_not_on_al
                      theta_true=jnp.ones((k, 5)), trace_p=q[:, 0], pred_error=q[:, 0],
                      rel_error=jnp.full(k, 0.5 / np.sqrt(5.0)), physical=jnp.ones(k, bool),
                      diverged=jnp.zeros(k, bool))
-    stats = _monte_carlo.leg_stats(log, P_NOM, P_NOM, config, well)
+    stats = montecarlo.leg_stats(log, P_NOM, P_NOM, config, well)
     assert float(stats.convergence_time) == 0.0 and np.isinf(stats.convergence_time_all_directions)
     np.testing.assert_allclose(stats.final_well_determined_error, 0.0, atol=1e-12)
 
 
 def test_fractions_print_two_significant_digits_and_never_a_converged_leg_as_zero():
-    fmt = _monte_carlo.format_fraction
+    fmt = montecarlo.format_fraction
     assert [fmt(x) for x in (0.0, 1.0, 0.00023, 0.99977, 0.332, 0.5, 0.016)] == [
         "0", "1", "0.00023", "0.99977", "0.33", "0.50", "0.016"]
     assert fmt(1 / 16384) == "0.000061" and fmt(2 / 16384) == "0.00012" and fmt(16383 / 16384) == "0.999939"
-    lo, hi = _monte_carlo.wilson_interval(0, 16384)
+    lo, hi = montecarlo.wilson_interval(0, 16384)
     assert fmt(hi) == "0.00023"
 
 

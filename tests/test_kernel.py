@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import jaxleg
-from jaxleg import _kernel, _monte_carlo
+from jaxleg import _kernel, montecarlo
 from helpers import documentation
 
 
@@ -298,7 +298,7 @@ def test_leg_map_refuses_what_it_cannot_evaluate():
 def _mc_config(**overrides):
     values = dict(legs=8, spread=0.2, tol=0.05, chunk=8, seed=0, mass_spread=0.1, hold=10)
     values.update(overrides)
-    return _monte_carlo.MonteCarloConfig.make(values.pop("loop", jaxleg.LoopConfig(n_steps=20)), **values)
+    return montecarlo.MonteCarloConfig.make(values.pop("loop", jaxleg.LoopConfig(n_steps=20)), **values)
 
 
 REALISTIC = dict(q_noise=1e-4, qd_noise=1e-3, effects=jaxleg.PlantEffects.none(damping=0.05, friction=0.1,
@@ -314,10 +314,10 @@ def test_monte_carlo_with_the_pallas_kernel_equals_the_vmapped_run(scenario, tmp
     settings = jaxleg.LoopSettings.default(p0=1e6, **(REALISTIC if realistic else {}))
     extra = dict(loop=jaxleg.LoopConfig(n_steps=20, accel="difference"), inertia_spread=0.2) if realistic else {}
     p_nom, ref = jaxleg.LegParams.default(), jaxleg.default_multisine()
-    xla, _ = _monte_carlo.run_monte_carlo(_mc_config(**extra), p_nom, ref, settings, tmp_path / "xla", progress=False)
-    kernel, _ = _monte_carlo.run_monte_carlo(_mc_config(kernel="pallas", **extra), p_nom, ref, settings,
+    xla, _ = montecarlo.run_monte_carlo(_mc_config(**extra), p_nom, ref, settings, tmp_path / "xla", progress=False)
+    kernel, _ = montecarlo.run_monte_carlo(_mc_config(kernel="pallas", **extra), p_nom, ref, settings,
                                              tmp_path / "pallas", progress=False)
-    for field in _monte_carlo.LegStats._fields:
+    for field in montecarlo.LegStats._fields:
         np.testing.assert_allclose(getattr(kernel, field), getattr(xla, field), rtol=1e-9, atol=1e-14, err_msg=field)
 
 
@@ -422,7 +422,7 @@ def test_pallas_kernel_refuses_the_mjx_plant_and_noise_without_keys(tmp_path):
     with pytest.raises(ValueError, match="MonteCarloConfig.kernel = 'triton'"):
         _mc_config(kernel="triton").validate()
     with pytest.raises(ValueError, match="MonteCarloConfig.block = 6"):
-        _monte_carlo.run_monte_carlo(_mc_config(kernel="pallas", legs=6, chunk=6), p_nom, ref,
+        montecarlo.run_monte_carlo(_mc_config(kernel="pallas", legs=6, chunk=6), p_nom, ref,
                                      jaxleg.LoopSettings.default(), tmp_path / "block", progress=False)
     assert not (tmp_path / "block").exists()  # refused before its folder pins a configuration
 
@@ -431,7 +431,7 @@ def test_auto_kernel_is_pallas_only_where_it_applies_and_says_why(monkeypatch):
     p64, ref, settings = jaxleg.LegParams.default(), jaxleg.default_multisine(), jaxleg.LoopSettings.default()
     p32 = jax.tree.map(lambda x: x.astype(jnp.float32), p64)
     auto = _mc_config(legs=256, chunk=256)
-    assert auto.kernel == "auto"
+    assert auto.execution.kernel == "auto"
     kernel, reason = jaxleg.kernel_choice(auto, p32, ref, settings)
     assert kernel == "xla" and reason == f"the Pallas kernels run on GPUs, this is {jax.default_backend()}"
     assert jaxleg.kernel_choice(auto.replace(kernel="pallas"), p32, ref, settings) == ("pallas", "")
@@ -466,11 +466,11 @@ def test_on_an_untested_jax_a_kernel_that_cannot_trace_falls_back_to_the_vmapped
     monkeypatch.delitem(_kernel._interpreter._OPS, "dot_general")  # as if a release renamed the primitive
     with pytest.warns(RuntimeWarning, match=r"kernel = 'pallas' runs as 'xla'.*outside the releases leg_map was "
                       r"tested on \(0.0.1 to 0.0.2\).*NotImplementedError: leg_map: primitive 'dot_general'"):
-        kernel, _ = _monte_carlo.run_monte_carlo(_mc_config(kernel="pallas"), p_nom, ref, settings,
+        kernel, _ = montecarlo.run_monte_carlo(_mc_config(kernel="pallas"), p_nom, ref, settings,
                                                  tmp_path / "pallas", progress=False)
     assert '"kernel": "xla"' in (tmp_path / "pallas" / "config.json").read_text()  # the loop that ran is recorded
-    xla, _ = _monte_carlo.run_monte_carlo(_mc_config(), p_nom, ref, settings, tmp_path / "xla", progress=False)
-    for field in _monte_carlo.LegStats._fields:
+    xla, _ = montecarlo.run_monte_carlo(_mc_config(), p_nom, ref, settings, tmp_path / "xla", progress=False)
+    for field in montecarlo.LegStats._fields:
         np.testing.assert_array_equal(getattr(kernel, field), getattr(xla, field), err_msg=field)
     with pytest.raises(ValueError, match="keys = None"):  # the caller's error is still an error, not a fallback
         _kernel.fallback_reason(lambda: jaxleg.rollout_legs(jaxleg.LoopConfig(n_steps=1), *_noisy_batch()))

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import jaxleg
-from jaxleg import _monte_carlo
+from jaxleg import montecarlo
 
 P_NOM = jaxleg.LegParams.default()
 REF = jaxleg.default_multisine()
@@ -21,7 +21,7 @@ LOOP = jaxleg.LoopConfig(n_steps=40)
 def _config(**overrides):
     values = dict(legs=6, spread=0.2, tol=0.05, chunk=2, seed=3, hold=10)
     values.update(overrides)
-    return _monte_carlo.MonteCarloConfig.make(values.pop("loop", LOOP), **values)
+    return montecarlo.MonteCarloConfig.make(values.pop("loop", LOOP), **values)
 
 
 def _synthetic_log(rel_error, diverged=False):
@@ -39,7 +39,7 @@ WELL = jaxleg.well_determined(LOOP, P_NOM, REF, jaxleg.LoopSettings.default())
 
 def _stats(log, hold, well=WELL):
     """leg_stats of a synthetic log; the convergence rule read off its all-directions time (log.rel_error's)."""
-    stats = _monte_carlo.leg_stats(log, P_NOM, P_NOM, _config(tol=0.05, hold=hold, loop=LOOP._replace(n_steps=200)),
+    stats = montecarlo.leg_stats(log, P_NOM, P_NOM, _config(tol=0.05, hold=hold, loop=LOOP._replace(n_steps=200)),
                                    well)
     return stats._replace(convergence_time=stats.convergence_time_all_directions)
 
@@ -74,14 +74,14 @@ def test_a_leg_that_dips_below_tol_at_the_end_has_not_converged():
     np.testing.assert_allclose(_stats(log, hold=0).convergence_time, 1.5)
     np.testing.assert_allclose(_stats(log, hold=50).convergence_time, 1.5)
     assert np.isinf(_stats(log, hold=51).convergence_time)
-    assert np.isinf(_stats(log, hold=int(round(_monte_carlo.DEFAULT_HOLD_S / 0.01))).convergence_time)
+    assert np.isinf(_stats(log, hold=int(round(montecarlo.DEFAULT_HOLD_S / 0.01))).convergence_time)
 
 
 def _table(convergence, final, diverged=None, initial=None):
     n = len(convergence)
     diverged = np.zeros(n, bool) if diverged is None else np.asarray(diverged)
     initial = np.full(n, 0.2) if initial is None else np.asarray(initial)
-    stats = _monte_carlo.LegStats(
+    stats = montecarlo.LegStats(
         rel_error=np.ones((n, 3)), well_determined_error=np.ones((n, 3)), final_error_per_param=np.ones((n, 5)),
         initial_rel_error=initial, initial_well_determined_error=initial, final_rel_error=10 * np.asarray(final),
         final_well_determined_error=np.asarray(final, float), period_mean_error=2 * np.asarray(final, float),
@@ -97,7 +97,7 @@ def _table(convergence, final, diverged=None, initial=None):
 def test_summary_counts_every_leg_in_every_statistic():
     stats = _table([0.1, 0.2, 0.3, np.inf, np.inf], [1e-6, 2e-6, 3e-6, 4e-6, 0.3],
                    diverged=[False, False, False, False, True], initial=[0.2, 0.2, 0.2, 0.2, 0.01])
-    summary = _monte_carlo.summarise(stats, _config(legs=5), jaxleg.LoopSettings.default(),
+    summary = montecarlo.summarise(stats, _config(legs=5), jaxleg.LoopSettings.default(),
                                      {"compile_s": 1.0, "run_s": 2.0, "plant_steps": 10}, {"jax": jax.__version__})
     assert summary["legs"] == 5 and summary["diverged"] == 1 and summary["diverged_fraction"] == 0.2
     assert summary["converged_fraction"] == 3 / 5  # the never-converged and the diverged leg count
@@ -131,24 +131,24 @@ def test_summary_counts_every_leg_in_every_statistic():
 def test_intervals_against_closed_forms_and_their_coverage():
     # Wilson: 0 of 10 -> [0, z^2 / (n + z^2)]; all of them -> [n / (n + z^2), 1]
     z2 = 1.959963984540054 ** 2
-    np.testing.assert_allclose(_monte_carlo.wilson_interval(0, 10), [0.0, z2 / (10 + z2)], atol=1e-12)
-    np.testing.assert_allclose(_monte_carlo.wilson_interval(10, 10), [10 / (10 + z2), 1.0], atol=1e-12)
+    np.testing.assert_allclose(montecarlo.wilson_interval(0, 10), [0.0, z2 / (10 + z2)], atol=1e-12)
+    np.testing.assert_allclose(montecarlo.wilson_interval(10, 10), [10 / (10 + z2), 1.0], atol=1e-12)
     # the median of 10 samples: the 2nd and 9th order statistics (coverage 97.9 %); of 9, the 2nd and 8th
-    assert _monte_carlo.quantile_interval(np.arange(1.0, 11.0)) == [2.0, 9.0]
-    assert _monte_carlo.quantile_interval([1.0, 2.0, 3.0, 4.0, np.inf, np.inf, np.inf, np.inf, np.inf]) == [2.0, None]
+    assert montecarlo.quantile_interval(np.arange(1.0, 11.0)) == [2.0, 9.0]
+    assert montecarlo.quantile_interval([1.0, 2.0, 3.0, 4.0, np.inf, np.inf, np.inf, np.inf, np.inf]) == [2.0, None]
     # coverage of the median's interval over many samples from a known distribution
     rng = np.random.default_rng(0)
-    hits = [lo <= 0.0 <= hi for lo, hi in (_monte_carlo.quantile_interval(rng.normal(size=41)) for _ in range(400))]
+    hits = [lo <= 0.0 <= hi for lo, hi in (montecarlo.quantile_interval(rng.normal(size=41)) for _ in range(400))]
     assert 0.92 <= np.mean(hits) <= 1.0
 
 
 def test_legs_npz_holds_what_the_summary_is_computed_from(tmp_path):
     config = _config(mass_spread=0.1, inertia_spread=0.1)
     settings = jaxleg.LoopSettings.default(p0=1e4, q_noise=1e-4, qd_noise=1e-3)
-    stats, timing = _monte_carlo.run_monte_carlo(config, P_NOM, REF, settings, tmp_path, progress=False)
-    summary = _monte_carlo.summarise(stats, config, settings, timing, {})
-    assert config.kernel == "auto" and summary["config"]["execution"]["kernel"] == "xla"  # what ran, on this CPU
-    assert config.block == 0 and summary["config"]["execution"]["block"] == json.loads(
+    stats, timing = montecarlo.run_monte_carlo(config, P_NOM, REF, settings, tmp_path, progress=False)
+    summary = montecarlo.summarise(stats, config, settings, timing, {})
+    assert config.execution.kernel == "auto" and summary["config"]["execution"]["kernel"] == "xla"  # what ran, on this CPU
+    assert config.execution.block == 0 and summary["config"]["execution"]["block"] == json.loads(
         (tmp_path / "config.json").read_text())["execution"]["block"] > 0
     legs = dict(np.load(tmp_path / "legs.npz"))
     assert set(legs) >= {"index", "true_com_distance", "convergence_time", "initial_rel_error", "final_rel_error",
@@ -202,7 +202,7 @@ def test_legs_npz_holds_what_the_summary_is_computed_from(tmp_path):
     true = jaxleg.perturb(jax.random.key(3), P_NOM, 6, com_spread=0.2, mass_spread=0.1, inertia_spread=0.1)
     np.testing.assert_allclose(legs["true_com_distance"], np.asarray(true.com[:, :, 2]))
     np.testing.assert_allclose(summary["tracking_rms"]["p50"], np.median(legs["tracking_rms"]))
-    assert summary["converged_at_start"] == np.mean(legs["initial_well_determined_error"] < config.tol)
+    assert summary["converged_at_start"] == np.mean(legs["initial_well_determined_error"] < config.convergence.tol)
     assert summary["truth"] == "best 5-parameter fit"
 
 
@@ -220,18 +220,18 @@ def test_resume_after_interruption_equals_an_uninterrupted_run(tmp_path, time_ch
         if (i, j) == stop_at:
             raise _Interrupt
     with pytest.raises(_Interrupt):
-        _monte_carlo.run_monte_carlo(config, P_NOM, REF, settings, tmp_path / "a", progress=False,
+        montecarlo.run_monte_carlo(config, P_NOM, REF, settings, tmp_path / "a", progress=False,
                                      after_write=interrupt)
     written = sorted(p.name for p in (tmp_path / "a").glob("*.npz"))
     expected = ["chunk_00000.npz", "piece_00001_000.npz"] if time_chunk else ["chunk_00000.npz", "chunk_00001.npz"]
     assert written == expected  # only the piece in flight was lost
     assert not list((tmp_path / "a").glob(".*tmp"))  # no half-written files
-    resumed, timing = _monte_carlo.run_monte_carlo(config, P_NOM, REF, settings, tmp_path / "a", progress=False)
+    resumed, timing = montecarlo.run_monte_carlo(config, P_NOM, REF, settings, tmp_path / "a", progress=False)
     remaining = 2 * 40 + 2 * 20 if time_chunk else 2 * 40  # legs x control steps still to run
     done = 6 * 40 - remaining
     assert timing["plant_steps"] == (done + remaining) * 10  # the folder's total: both runs
-    whole, _ = _monte_carlo.run_monte_carlo(config, P_NOM, REF, settings, tmp_path / "b", progress=False)
-    for field in _monte_carlo.LegStats._fields:
+    whole, _ = montecarlo.run_monte_carlo(config, P_NOM, REF, settings, tmp_path / "b", progress=False)
+    for field in montecarlo.LegStats._fields:
         np.testing.assert_array_equal(getattr(resumed, field), getattr(whole, field), err_msg=field)
     assert np.all(whole.final_rel_error < whole.rel_error[:, 0])  # the statistics say something
     assert sorted(p.name for p in (tmp_path / "a").glob("*.npz")) == [f"chunk_0000{i}.npz" for i in range(3)] + [
@@ -241,7 +241,7 @@ def test_resume_after_interruption_equals_an_uninterrupted_run(tmp_path, time_ch
 def test_a_folder_refuses_any_other_configuration_naming_what_differs(tmp_path):
     config = _config()
     settings = jaxleg.LoopSettings.default(p0=1e4)
-    _monte_carlo.run_monte_carlo(config, P_NOM, REF, settings, tmp_path, progress=False)
+    montecarlo.run_monte_carlo(config, P_NOM, REF, settings, tmp_path, progress=False)
     other_leg = P_NOM.replace(mass=P_NOM.mass * 1.1)
     other_ref = jaxleg.multisine(REF.center, REF.sin_coef * 0.9, REF.cos_coef, 0.5)
     cases = [((config.replace(spread=0.3), P_NOM, REF, settings), "population.spread"),
@@ -255,7 +255,7 @@ def test_a_folder_refuses_any_other_configuration_naming_what_differs(tmp_path):
              ((config, *jax.tree.map(lambda x: x.astype(jnp.float32), (P_NOM, REF, settings))), "dtype")]
     for args, differs in cases:
         with pytest.raises(jaxleg.FolderError, match="another configuration") as error:
-            _monte_carlo.run_monte_carlo(*args, tmp_path, progress=False)
+            montecarlo.run_monte_carlo(*args, tmp_path, progress=False)
         assert differs in str(error.value), (differs, str(error.value))
     pinned = json.loads((tmp_path / "config.json").read_text())
     assert pinned["versions"]["jaxleg"] == jaxleg.__version__ and pinned["p_nom"]["mass"] == [3.0, 1.5]
@@ -263,27 +263,27 @@ def test_a_folder_refuses_any_other_configuration_naming_what_differs(tmp_path):
 
 def test_time_chunks_give_the_statistics_of_the_whole_run(tmp_path):
     settings = jaxleg.LoopSettings.default(p0=1e4, q_noise=1e-4)
-    pieces, _ = _monte_carlo.run_monte_carlo(_config(time_chunk=10), P_NOM, REF, settings, tmp_path / "a",
+    pieces, _ = montecarlo.run_monte_carlo(_config(time_chunk=10), P_NOM, REF, settings, tmp_path / "a",
                                              progress=False)
-    whole, _ = _monte_carlo.run_monte_carlo(_config(), P_NOM, REF, settings, tmp_path / "b", progress=False)
-    for field in _monte_carlo.LegStats._fields:
+    whole, _ = montecarlo.run_monte_carlo(_config(), P_NOM, REF, settings, tmp_path / "b", progress=False)
+    for field in montecarlo.LegStats._fields:
         np.testing.assert_allclose(getattr(pieces, field), getattr(whole, field), rtol=1e-8, err_msg=field)
     # and both agree with leg_stats of the leg's own full rollout
     legs = jaxleg.perturb(jax.random.key(3), P_NOM, 6, com_spread=0.2)
     leg = jax.tree.map(lambda x: x[4], legs)
     key = jax.random.fold_in(jax.random.fold_in(jax.random.key(3), 1), 4)
     log = jaxleg.rollout(LOOP, leg, P_NOM, REF, settings, key)
-    alone = _monte_carlo.leg_stats(log, leg, P_NOM, _config(), _monte_carlo.read_well_determined(tmp_path / "b"))
-    for field in _monte_carlo.LegStats._fields:
+    alone = montecarlo.leg_stats(log, leg, P_NOM, _config(), montecarlo.read_well_determined(tmp_path / "b"))
+    for field in montecarlo.LegStats._fields:
         np.testing.assert_allclose(getattr(whole, field)[4], getattr(alone, field), rtol=1e-8, err_msg=field)
 
 
 def test_mjx_plant_monte_carlo_equals_the_jax_plants(tmp_path):
     settings = jaxleg.LoopSettings.default(p0=1e4)
     config = _config(loop=jaxleg.LoopConfig(n_steps=20), legs=2, chunk=2)
-    on_jax, _ = _monte_carlo.run_monte_carlo(config, P_NOM, REF, settings, tmp_path / "jax", progress=False)
+    on_jax, _ = montecarlo.run_monte_carlo(config, P_NOM, REF, settings, tmp_path / "jax", progress=False)
     mjx_config = config._replace(loop=config.loop._replace(plant="mjx"))
-    on_mjx, _ = _monte_carlo.run_monte_carlo(mjx_config, P_NOM, REF, settings, tmp_path / "mjx", progress=False)
+    on_mjx, _ = montecarlo.run_monte_carlo(mjx_config, P_NOM, REF, settings, tmp_path / "mjx", progress=False)
     for field in ("rel_error", "final_rel_error", "tracking_rms"):
         np.testing.assert_allclose(getattr(on_mjx, field), getattr(on_jax, field), rtol=1e-6, err_msg=field)
 
@@ -292,21 +292,21 @@ def test_bad_monte_carlo_config_is_refused_naming_the_field(tmp_path):
     for field, value in (("time_chunk", 15), ("block", 3), ("legs", 0), ("distribution", "cauchy"), ("hold", 41),
                          ("tol", 0.0)):
         with pytest.raises(ValueError, match=f"MonteCarloConfig.{field}"):
-            _monte_carlo.run_monte_carlo(_config(**{field: value}), P_NOM, REF, jaxleg.LoopSettings.default(),
+            montecarlo.run_monte_carlo(_config(**{field: value}), P_NOM, REF, jaxleg.LoopSettings.default(),
                                          tmp_path, progress=False)
     with pytest.raises(ValueError, match="MonteCarloConfig.legs = 1000000000000: the run needs at least"):
-        _monte_carlo.run_monte_carlo(_config(legs=10**12, chunk=128), P_NOM, REF, jaxleg.LoopSettings.default(),
+        montecarlo.run_monte_carlo(_config(legs=10**12, chunk=128), P_NOM, REF, jaxleg.LoopSettings.default(),
                                      tmp_path, progress=False)
     assert not list(tmp_path.iterdir())  # refused before the folder was touched
 
 
 def test_divergent_legs_do_not_spoil_the_batch(tmp_path):
     config = _config(loop=jaxleg.LoopConfig(n_steps=60, controller="ctc-paper"), legs=4, chunk=4)
-    stats, timing = _monte_carlo.run_monte_carlo(config, P_NOM, REF, jaxleg.LoopSettings.default(p0=1e4), tmp_path,
+    stats, timing = montecarlo.run_monte_carlo(config, P_NOM, REF, jaxleg.LoopSettings.default(p0=1e4), tmp_path,
                                                  progress=False)
     assert np.all(stats.diverged)
     assert np.all(np.isfinite(stats.tracking_rms)) and np.all(np.isfinite(stats.rel_error))
-    summary = _monte_carlo.summarise(stats, config, jaxleg.LoopSettings.default(), timing, {})
+    summary = montecarlo.summarise(stats, config, jaxleg.LoopSettings.default(), timing, {})
     assert summary["converged_fraction"] == 0.0 and summary["final_rel_error"]["p50"] is None
     # a NaN leg in a batch is flagged and frozen; its neighbour's run is exactly its run alone
     loop = jaxleg.LoopConfig(n_steps=60)
@@ -324,10 +324,10 @@ SHARDED = """
 import json, sys, numpy as np, jax
 jax.config.update("jax_enable_x64", True)
 import jaxleg
-from jaxleg import _monte_carlo
-config = _monte_carlo.MonteCarloConfig.make(jaxleg.LoopConfig(n_steps=30), legs=10, spread=0.2, tol=0.05, chunk=8,
+from jaxleg import montecarlo
+config = montecarlo.MonteCarloConfig.make(jaxleg.LoopConfig(n_steps=30), legs=10, spread=0.2, tol=0.05, chunk=8,
                                             seed=5, block=2, kernel=sys.argv[2], hold=10)
-stats, _ = _monte_carlo.run_monte_carlo(config, jaxleg.LegParams.default(), jaxleg.default_multisine(),
+stats, _ = montecarlo.run_monte_carlo(config, jaxleg.LegParams.default(), jaxleg.default_multisine(),
     jaxleg.LoopSettings.default(p0=1e4), sys.argv[1], progress=False)
 print(json.dumps({"devices": jax.device_count(), "theta": np.asarray(stats.rel_error).tolist()}))
 """
@@ -353,7 +353,7 @@ def test_config_is_grouped_and_reads_single_fields_through_its_groups():
     assert config.population == jaxleg.Population(legs=6, spread=0.2, seed=3, mass_spread=0.1)
     assert config.convergence == jaxleg.Convergence(tol=0.05, hold=10)
     assert config.execution == jaxleg.Execution(chunk=2, block=1)
-    assert (config.legs, config.tol, config.block) == (6, 0.05, 1)
+    assert (config.population.legs, config.convergence.tol, config.execution.block) == (6, 0.05, 1)
     assert config.replace(tol=0.1, kernel="pallas").convergence.tol == 0.1
     assert set(config.to_json()) == {"loop", "population", "convergence", "execution", "scenario"}
     with pytest.raises(ValueError, match="MonteCarloConfig.forgetting: no such setting"):
@@ -372,7 +372,7 @@ def test_finish_runs_while_the_folder_is_still_locked(tmp_path):
             with _folder.exclusive(tmp_path):
                 pass
         seen.append((stats.convergence_time.shape, timing["kernel"]))
-    _monte_carlo.run_monte_carlo(_config(legs=2, chunk=2), P_NOM, REF, jaxleg.LoopSettings.default(p0=1e4), tmp_path,
+    montecarlo.run_monte_carlo(_config(legs=2, chunk=2), P_NOM, REF, jaxleg.LoopSettings.default(p0=1e4), tmp_path,
                                  progress=False, finish=finish)
     assert seen == [((2,), "xla")]
     with _folder.exclusive(tmp_path):  # released once the run returns

@@ -12,7 +12,7 @@ import pytest
 from jax.extend import core as jex_core
 
 import jaxleg
-from jaxleg import _monte_carlo
+from jaxleg import montecarlo
 
 F32 = jnp.float32
 P_NOM = jax.tree.map(lambda x: x.astype(F32), jaxleg.LegParams.default())
@@ -99,12 +99,12 @@ def test_rollout_legs_in_float32_uses_full_precision_products():
 
 @pytest.mark.parametrize("kernel", ["xla", "pallas"])  # what "auto" resolves to
 def test_monte_carlo_programs_and_statistics_in_float32_use_full_precision_products(kernel):
-    config = _monte_carlo.MonteCarloConfig.make(jaxleg.LoopConfig(n_steps=20), legs=4, spread=0.2, tol=0.05, chunk=4,
+    config = montecarlo.MonteCarloConfig.make(jaxleg.LoopConfig(n_steps=20), legs=4, spread=0.2, tol=0.05, chunk=4,
                                                 mass_spread=0.1, kernel=kernel, hold=10)
     settings = jaxleg.LoopSettings.default(F32)
     well = jaxleg.well_determined(config.loop, P_NOM, REF, settings)
-    shared = _monte_carlo._shared(config.loop, P_NOM, REF, settings, _monte_carlo.criteria(config, well, F32))
-    programs, _ = _monte_carlo._programs(config, shared, None)
+    shared = montecarlo._programs.shared_values(config.loop, P_NOM, REF, settings, montecarlo.criteria(config, well, F32))
+    programs, _ = montecarlo._programs.make_programs(config, shared, None)
     setup = jax.make_jaxpr(jaxleg.make_setup, static_argnums=0)(config.loop, P_NOM)  # computed once, before the programs
     assert low_precision_products(setup.jaxpr) == []
     legs = jaxleg.perturb(jax.random.key(0), P_NOM, 4, com_spread=0.2)
