@@ -88,7 +88,7 @@ def plant_step_flops(p_nom, config, settings, reference) -> dict:
 
     def control(est, q, qd, qdd):
         tau = jaxleg.ctc().torque(model, est.theta_hat, settings.gains, q, qd, reference, 0.1, 0.01)
-        return jaxleg.rls_sqrt().update(est, jaxleg.Measurement(jaxleg.model_regressor(model, q, qd, qdd), tau))
+        return jaxleg.rls_sqrt().update(est, jaxleg.Measurement(jaxleg.regressor(model, q, qd, qdd), tau))
     ctrl = jax.make_jaxpr(control)(est, q, q, q)
     plant, period = count(step.jaxpr), count(ctrl.jaxpr)
     return {"plant_step": plant, "control_period": period, "per_plant_step": plant + period / config.substeps}

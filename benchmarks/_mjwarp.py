@@ -32,7 +32,7 @@ def pd_gains(p_nom, ref, gains):
 
 def c_reference(p, ref, gains_pd, config):
     """Final (q, qd) of one leg p under the same PD hold loop in MuJoCo C, float64: the oracle."""
-    model = mujoco.MjModel.from_xml_string(jaxleg.to_mjcf(p, timestep=config.plant_dt))
+    model = mujoco.MjModel.from_xml_string(jaxleg.mjx.to_mjcf(p, timestep=config.plant_dt))
     data = mujoco.MjData(model)
     r0 = ref(0.0)
     data.qpos[:], data.qvel[:] = np.asarray(r0.q), np.asarray(r0.qd)
@@ -59,7 +59,7 @@ def open_loop(legs, p_nom, ref, gains, config, repeat: int, check_legs: int = 4)
         raise ValueError("the MJWarp row shares gravity between worlds; these legs' gravity differs")
     start = time.perf_counter()
     n = int(legs.mass.shape[0])
-    mj = mujoco.MjModel.from_xml_string(jaxleg.to_mjcf(p_nom, timestep=config.plant_dt))
+    mj = mujoco.MjModel.from_xml_string(jaxleg.mjx.to_mjcf(p_nom, timestep=config.plant_dt))
     base = _mjx_plant.base_model(p_nom, config.plant_dt)
     per_leg = jax.vmap(lambda p: _mjx_plant.leg_model(base, p))(legs)
     model = mjw.put_model(mj, batch_sizes={f: n for f in LEG_FIELDS + DERIVED})

@@ -61,7 +61,7 @@ controller = jaxleg.ctc(hold_compensation=True)
 @jax.jit
 def control_step(est, q, qd, qdd, tau, q1, qd1, t1):
     """RLS update with period k's data, then the torque for period k + 1."""
-    est = estimator.update(est, jaxleg.Measurement(jaxleg.model_regressor(model_nom, q, qd, qdd), tau))
+    est = estimator.update(est, jaxleg.Measurement(jaxleg.regressor(model_nom, q, qd, qdd), tau))
     return est, controller.torque(model_nom, est.theta_hat, settings.gains, q1, qd1, ref, t1, config.control_dt)
 
 
@@ -70,7 +70,7 @@ def first_torque(est, q, qd):
     return controller.torque(model_nom, est.theta_hat, settings.gains, q, qd, ref, 0.0, config.control_dt)
 
 
-mj_model = mujoco.MjModel.from_xml_string(jaxleg.to_mjcf(jaxleg.LegParams.default().replace(
+mj_model = mujoco.MjModel.from_xml_string(jaxleg.mjx.to_mjcf(jaxleg.LegParams.default().replace(
     com=np.asarray(p_true.com, np.float64)), timestep=config.plant_dt, integrator="RK4"))
 mj_data = mujoco.MjData(mj_model)
 

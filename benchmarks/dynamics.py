@@ -53,7 +53,7 @@ def time_one(fn, n, kinds):
 
 
 def mujoco_times():
-    model = mujoco.MjModel.from_xml_string(jaxleg.to_mjcf(jaxleg.LegParams.default()))
+    model = mujoco.MjModel.from_xml_string(jaxleg.mjx.to_mjcf(jaxleg.LegParams.default()))
     data = mujoco.MjData(model)
     q, qd, qdd = (np.asarray(x, np.float64) for x in jaxleg.random_states(jax.random.key(0), 1000))
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxleg._cli import main
+from jaxleg.cli import main
 
 
 def _relative_difference(a: np.ndarray, b: np.ndarray) -> float:

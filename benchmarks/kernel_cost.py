@@ -4,7 +4,7 @@
     python benchmarks/kernel_cost.py --max-ops 1000 4000   # the same with other kernel lengths
 
 For each strategy (the sensitivity study's cells: the realistic baseline and its strategies,
-plus the ideal scenario), the control step that ``jaxleg.rollout_legs`` runs is traced in
+plus the ideal scenario), the control step that ``jaxleg.kernels.rollout_legs`` runs is traced in
 Pallas' interpreter on one block of legs, and its kernels are read: how many a control step,
 the arithmetic inside them (``_common.OP_WEIGHTS``, as ``throughput.py`` weighs a jaxpr; loops
 counted per trip; after the interpreter's constant folding, so what the GPU executes), and the bytes of leg values the
@@ -93,12 +93,12 @@ def kernel_live(jaxpr) -> list[int]:
 def strategies() -> dict:
     """{name: (LoopConfig, reference, LoopSettings)}: the ideal scenario and the study's strategy cells."""
     setup = _study.StudySetup(jaxleg.LegParams.default(), legs=1, duration=0.01, tuned=None)
-    cells = {cell.level: cell for cell in jaxleg.SENSITIVITY if cell.factor == "strategy"}
+    cells = {cell.level: cell for cell in jaxleg.study.SENSITIVITY if cell.factor == "strategy"}
     out = {}
     for level, cell in cells.items():
         config, reference, settings = _study.cell_config(cell, setup)
         out[f"realistic, {level}"] = (config.loop, reference, settings)
-    ideal = jaxleg.scenario("ideal")
+    ideal = jaxleg.scenarios.scenario("ideal")
     config, reference, _ = _study.cell_config(cells["com + rls-sqrt"], setup)
     out["ideal, com + rls-sqrt"] = (config.loop._replace(accel=ideal.accel), reference,
                                     jaxleg.LoopSettings.default(p0=jaxleg.DEFAULT_P0["rls-sqrt"]))
@@ -113,7 +113,7 @@ def strategy_run(loop, reference, settings, legs: int, steps: int, **options):
     p_true = jaxleg.perturb(jax.random.key(1), p_nom, legs)
     keys = jax.random.split(jax.random.key(2), legs)
     state = jax.vmap(lambda p, k: jaxleg.initial_state(loop, p, p_nom, reference, settings, k))(p_true, keys)
-    run = lambda st: jaxleg.rollout_legs(loop, p_true, p_nom, reference, settings, st, 0, keys=keys, **options)
+    run = lambda st: jaxleg.kernels.rollout_legs(loop, p_true, p_nom, reference, settings, st, 0, keys=keys, **options)
     return run, state
 
 

@@ -4,7 +4,7 @@
     python benchmarks/kernel_times.py --only "ideal, com + rls-sqrt" --max-ops 1000 4000
 
 For each strategy (``kernel_cost.py``'s: the ideal scenario and the sensitivity study's strategy
-cells), ``jaxleg.rollout_legs`` runs --steps control steps on --legs legs, compiled and run once
+cells), ``jaxleg.kernels.rollout_legs`` runs --steps control steps on --legs legs, compiled and run once
 before a second run is traced with ``jax.profiler``. The trace's device events (CUDA kernels and
 copies, on the GPU's streams) give per control step: the wall time, the time the GPU was busy
 (the union of its events), the Pallas kernels' time, XLA's other kernels' time (the glue between

@@ -38,7 +38,7 @@ def _rollout_rate(summary: dict, legs: int, duration: float, threads: int, repea
                             distribution=population["distribution"])
     plant_dt = config["loop"]["control_dt"] / config["loop"]["substeps"]
     one = lambda i: jax.tree.map(lambda x: np.asarray(x[i], np.float64), legs_p)
-    models = [mujoco.MjModel.from_xml_string(jaxleg.to_mjcf(one(i), timestep=plant_dt)) for i in range(legs)]
+    models = [mujoco.MjModel.from_xml_string(jaxleg.mjx.to_mjcf(one(i), timestep=plant_dt)) for i in range(legs)]
     data = [mujoco.MjData(models[0]) for _ in range(threads)]
     q0 = np.asarray(jaxleg.default_multisine()(0.0).q, np.float64)
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS

@@ -4,7 +4,7 @@
     python benchmarks/lowering_time.py                                   # every strategy
     python benchmarks/lowering_time.py --only "realistic, inertial + rls-physical"
 
-For each strategy (``kernel_cost.py``'s), ``jaxleg.rollout_legs`` over --steps control steps of --legs
+For each strategy (``kernel_cost.py``'s), ``jaxleg.kernels.rollout_legs`` over --steps control steps of --legs
 legs is traced and lowered for CUDA (no GPU needed: the Triton kernels are lowered on the host), first
 with MLIR searching sys.path for the dialect module at every Triton value, as jax does by itself, then
 with the search remembered. On a GPU the second lowering is also compiled; the compile time is the

@@ -8,7 +8,7 @@ DIR/summary.json (with device, dtype and versions), montecarlo.png and the chunk
 
 import sys
 
-from jaxleg._cli import main
+from jaxleg.cli import main
 
 if __name__ == "__main__":
     sys.exit(main(["montecarlo", *sys.argv[1:]]))

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxleg import _cli, _defaults
+from jaxleg import cli, _defaults
 from jaxleg._io import write_atomic
 from jaxleg.montecarlo import read_stats
 
@@ -98,7 +98,7 @@ def main(argv=None) -> int:
         counts = getattr(args, name)
         if any(n < 1 for n in counts) or len(set(counts)) < len(counts):
             parser.error(f"argument --{name}: {counts}; expected distinct positive counts")
-    mc = _cli._parser().parse_args(["montecarlo", *rest])  # refuses a bad option as the command does
+    mc = cli.parser().parse_args(["montecarlo", *rest])  # refuses a bad option as the command does
     platform, available = subprocess.run([sys.executable, "-c", PROBE], capture_output=True, text=True,
                                          check=True).stdout.split()
     if platform != "cpu" and max(args.devices) * max(args.processes) > int(available):

@@ -3,14 +3,14 @@
     python benchmarks/sensitivity.py --legs 16384 --duration 5 --dtype float32 --out runs/sensitivity   # a GPU
     python benchmarks/sensitivity.py --legs 64 --duration 3 --out runs/sensitivity                     # this CPU
 
-Each cell of ``jaxleg.SENSITIVITY`` is a Monte Carlo over the same legs (seed --seed): each
+Each cell of ``jaxleg.study.SENSITIVITY`` is a Monte Carlo over the same legs (seed --seed): each
 plant effect alone and together (0 to 2x), position and velocity noise, the tolerance, the mass
 spread, the well-determined cutoff, the duration, the excitation (the paper's quintic, the
 default multi-sine, a multi-sine designed first by tune's information loss to raise the weakest
 directions, or read from a ``tune`` summary with --tuned), the acceleration source, the
 forgetting factor and the strategy (with and without friction columns). A cell whose values
 equal an earlier cell's (the baseline appears once per factor) is that run, not a second one.
-Prints a markdown table (``jaxleg.SENSITIVITY_TABLE_HEADER``) with the device, versions, dtype
+Prints a markdown table (``jaxleg.study.TABLE_HEADER``) with the device, versions, dtype
 and seed above it, and writes OUT/sensitivity.json and one Monte Carlo folder per distinct run.
 OUT/sensitivity.json is rewritten (atomically) after the tuning and after every cell, with
 "complete" false until the last: run the same command again and it takes the tuned multi-sine
@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jaxleg._cli import _versions
+from jaxleg._reports import versions as _versions
 from jaxleg._io import write_atomic
 
 
@@ -50,7 +50,7 @@ def _tuned_coefficients(path: Path, error) -> dict:
 
 def options(argv=None) -> argparse.Namespace:
     """The options, every one checked before any work (argparse's one-line error and status 2 if not)."""
-    from jaxleg._cli import _number
+    from jaxleg.cli._options import number as _number
     from jaxleg._defaults import CONTROL_DT
     from jaxleg.montecarlo import DEFAULT_HOLD_S
 
@@ -155,7 +155,7 @@ def main(argv=None) -> int:
             save()
             print(_study.format_row(row) + f"  <!-- compile {row['compile_s']:.0f} s, run {row['run_s']:.1f} s"
                   + notes[how] + " -->", flush=True)
-    except jaxleg.FolderError as error:  # a cell's folder left by a run of other options
+    except jaxleg.montecarlo.FolderError as error:  # a cell's folder left by a run of other options
         print(f"sensitivity.py: error: argument --out: {' '.join(str(error).split())}", file=sys.stderr)
         return 2
     print(f"wrote {path}")

@@ -11,7 +11,7 @@ Rows (leg plant steps per second = legs x control steps x substeps / wall s, bes
   jax sharded  the same with the legs split over all JAX devices (shard_map); on CPU, with
                --cpu-devices 2, one device per core as mujoco.rollout's 2 threads
   jax unrolled the same with rollout(..., unroll=True): RK4 stages written out
-  jax pallas   the same loop by jaxleg.rollout_legs: each control step of a block of 128 legs runs as
+  jax pallas   the same loop by jaxleg.kernels.rollout_legs: each control step of a block of 128 legs runs as
                four Pallas kernels (GPU only; legs a multiple of 128)
   mjx closed   the same rollout with the MJX plant (LoopConfig(plant="mjx"))
   mjx open     MJX alone: a PD torque (the CTC gains times M's diagonal) per 10 ms hold, then 10
@@ -118,7 +118,7 @@ def sharded(run):
 def pallas_loop(legs):
     keys = leg_keys(legs)
     state = jax.vmap(lambda p, k: jaxleg.initial_state(config, p, p_nom, ref, settings, k))(legs, keys)
-    state, log = jaxleg.rollout_legs(config, legs, p_nom, ref, settings, state, 0)
+    state, log = jaxleg.kernels.rollout_legs(config, legs, p_nom, ref, settings, state, 0)
     return ~log.diverged[:, -1] & jnp.all(jnp.isfinite(log.q[:, -1]), axis=-1), log.rel_error[:, -1]
 
 
@@ -128,7 +128,7 @@ def mjx_open(base):
 
     def run(legs):
         def one(p):
-            model = jaxleg.mjx_leg_model(base, p)
+            model = jaxleg.mjx.leg_model(base, p)
             data = mjx.make_data(base).replace(qpos=r0.q, qvel=r0.qd)
 
             def hold(k, d):
@@ -143,7 +143,7 @@ def mjx_open(base):
 def mj_rollout(n_legs):
     """mujoco.rollout of n_legs RK4 legs from reference(0), constant gravity-holding torque."""
     from mujoco import rollout
-    model = mujoco.MjModel.from_xml_string(jaxleg.to_mjcf(jaxleg.LegParams.default(), timestep=config.plant_dt))
+    model = mujoco.MjModel.from_xml_string(jaxleg.mjx.to_mjcf(jaxleg.LegParams.default(), timestep=config.plant_dt))
     data = [mujoco.MjData(model) for _ in range(args.threads)]
     r0 = ref(0.0)
     data[0].qpos[:], data[0].qvel[:] = np.asarray(r0.q), np.asarray(r0.qd)

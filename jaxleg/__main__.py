@@ -1,5 +1,5 @@
 import sys
 
-from jaxleg._cli import main
+from jaxleg.cli import main
 
 sys.exit(main())

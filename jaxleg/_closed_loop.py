@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxleg import _measurement, _mjx_plant, _settings_check, _step, _trajectories
+from jaxleg._dims import LEG
 from jaxleg._loop_config import LoopConfig, LoopSettings
 from jaxleg._params import LegParams
 from jaxleg._step import Log, LoopState, Setup, as_setup
@@ -82,7 +83,7 @@ def check_dtypes(p_true: LegParams, p_nom, reference, settings: LoopSettings) ->
 def check_inputs(p_nom: LegParams, reference, settings: LoopSettings) -> None:
     """Where a run of many legs starts (``run_monte_carlo``, ``tune``): one nominal leg, a reference its builder
     would accept, one concrete setting of each field, all in p_nom's dtype (ValueError naming the argument)."""
-    if p_nom.mass.shape != (2,):
+    if p_nom.mass.shape != (LEG.bodies,):
         raise ValueError(f"p_nom is a batch of legs (mass of shape {p_nom.mass.shape}); expected one nominal leg "
                          "(the run perturbs it)")
     check_dtypes(p_nom, p_nom, reference, settings)

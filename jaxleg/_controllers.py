@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxleg import _inertia, _linalg, _newton_euler, _regressors
+from jaxleg._dims import LEG
 from jaxleg._params import LegParams
 from jaxleg._trajectories import Reference
 from jaxleg._types import ComDistances, Joints, Regressor, Theta
@@ -32,7 +33,8 @@ class Gains(NamedTuple):
     @classmethod
     def default(cls, dtype=None) -> "Gains":
         """kp = 100 1/s^2, kd = 20 1/s: a critically damped 10 rad/s error response, no torque limit."""
-        return cls(jnp.full(4, 100.0, dtype), jnp.full(4, 20.0, dtype), jnp.full(4, jnp.inf, dtype))
+        full = lambda value: jnp.full(LEG.joints, value, dtype)
+        return cls(full(100.0), full(20.0), full(jnp.inf))
 
 
 class Model(NamedTuple):

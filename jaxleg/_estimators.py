@@ -20,7 +20,8 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxleg import _inertia, _linalg, _physical
+from jaxleg import _inertia, _linalg, _physical, _square_root
+from jaxleg._dims import BODY_PARAMS, LEG
 
 RLS_ESTIMATORS = ("rls", "rls-sqrt")  # least squares on regression pairs (y, tau)
 PAIR_ESTIMATORS = RLS_ESTIMATORS + ("rls-physical", "gradient")  # every estimator of regression pairs alone
@@ -124,19 +125,10 @@ def _init(p0, state_type, square_root: bool = False):
         if shape is None:
             matrix = (jnp.sqrt(p0_) if square_root else p0_) * jnp.eye(theta0.shape[0], dtype=theta0.dtype)
         else:
-            matrix = jnp.sqrt(p0_) * _upper_root(shape) if square_root else p0_ * _linalg.matmul(shape, shape.T)
+            root = _square_root.upper_root
+            matrix = jnp.sqrt(p0_) * root(shape) if square_root else p0_ * _linalg.matmul(shape, shape.T)
         return state_type(theta0, matrix, jnp.zeros((), jnp.int32))
     return init
-
-
-def _upper_root(shape: jax.Array) -> jax.Array:
-    """Upper triangular U (n, n) with U U^T = shape shape^T, shape (n, n) of any rank.
-
-    From the QR factorisation of the flipped transpose, shape^T J = Q R (J reverses the order):
-    shape shape^T = J R^T R J, so U = J R^T J (Householder's QR needs no definiteness).
-    """
-    r = jnp.linalg.qr(shape.T[:, ::-1], mode="r")
-    return r.T[::-1, ::-1]
 
 
 def _sqrt_update(state: SqrtRLSState, y, tau, forgetting, noise, max_trace) -> SqrtRLSState:
@@ -152,38 +144,12 @@ def _sqrt_update(state: SqrtRLSState, y, tau, forgetting, noise, max_trace) -> S
     columns = [state.sqrt_cov[:j + 1, j] * unforget for j in range(n)]  # S's column j, rows 0..j
     theta = state.theta_hat
     for y_i, tau_i in zip(y, tau):
-        columns, gain, inverse_root = _carlson_columns(columns, y_i, r, inverse_sqrt_r)
+        columns, gain, inverse_root = _square_root.carlson_columns(columns, y_i, r, inverse_sqrt_r)
         theta = theta + gain * ((tau_i - jnp.sum(y_i * theta)) * inverse_root**2)
     cap = jnp.sqrt(_cap(sum(jnp.sum(column**2) for column in columns), max_trace))
     s = jnp.stack([jnp.concatenate([column * cap, jnp.zeros((n - 1 - j,), y.dtype)])
                    for j, column in enumerate(columns)], axis=1)
     return SqrtRLSState(theta, s, state.count + 1)
-
-
-def _carlson_columns(columns, y_i, r, inverse_sqrt_r):
-    """One scalar measurement's update of an upper triangular root S, P = S S^T, given as its columns.
-
-    Returns (the new columns, P y_i, 1 / sqrt(y_i^T P y_i + r)). Column j takes f_j = (S^T y_i)_j,
-    alpha_j = r + f_1^2 + ... + f_j^2 and the partial gain k_j = S_:j f_:j of the columns before it:
-    S_:j <- sqrt(alpha_{j-1} / alpha_j) (S_:j - f_j k_{j-1} / alpha_{j-1}) (Carlson 1973), so
-    S S^T becomes P - P y_i y_i^T P / alpha_n. Both factors are alpha_{j-1} g and f_j g with
-    g = 1 / sqrt(alpha_{j-1} alpha_j): one reciprocal square root a column, no division.
-    """
-    alpha, inverse, k, new = r, inverse_sqrt_r, None, []
-    for j, column in enumerate(columns):
-        f = jnp.sum(column * y_i[:j + 1])
-        alpha_next = alpha + f**2
-        inverse_next = jax.lax.rsqrt(alpha_next)
-        g = inverse * inverse_next
-        if k is None:  # k_0 = 0
-            new.append((alpha * g) * column)
-            k = f * column
-        else:
-            k = jnp.concatenate([k, jnp.zeros((1,), y_i.dtype)])
-            new.append((alpha * g) * column - (f * g) * k)
-            k = k + f * column
-        alpha, inverse = alpha_next, inverse_next
-    return new, k, inverse
 
 
 def _sqrt_covariance(state) -> jax.Array:
@@ -276,9 +242,10 @@ def _floor_log_diagonal(phi: jax.Array) -> jax.Array:
     """
     floor = 0.25 * jnp.log(jnp.finfo(phi.dtype).eps)
     parts = []
-    for i in range(2):
-        diagonal = phi[10 * i:10 * i + 4]
-        parts += [jnp.maximum(diagonal, jnp.max(diagonal) + floor), phi[10 * i + 4:10 * i + 10]]
+    for i in range(LEG.bodies):
+        start = BODY_PARAMS * i
+        diagonal = phi[start:start + 4]  # the log-Cholesky diagonal of body i
+        parts += [jnp.maximum(diagonal, jnp.max(diagonal) + floor), phi[start + 4:start + BODY_PARAMS]]
     return jnp.concatenate(parts + [phi[_inertia.N_INERTIAL:]])
 
 

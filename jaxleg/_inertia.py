@@ -9,13 +9,14 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from jaxleg._dims import LEG
 from jaxleg._params import LegParams, replace_unchecked
 from jaxleg._types import Inertial
 
-N_INERTIAL = 20
+N_INERTIAL = LEG.inertial
 INERTIAL_NAMES = tuple(
     f"{link}.{name}"
-    for link in ("upper", "lower")
+    for link in LEG.body_names
     for name in ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz"))
 _TRIU = ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))
 
@@ -34,7 +35,7 @@ def link_inertial(mass, com, inertia):
 
 def inertial_parameters(p: LegParams) -> Inertial:
     """The 20 inertial parameters of a leg, (20,) in kg, kg m, kg m^2."""
-    return jnp.concatenate([link_inertial(p.mass[i], p.com[i], p.inertia[i]) for i in range(2)])
+    return jnp.concatenate([link_inertial(p.mass[i], p.com[i], p.inertia[i]) for i in range(LEG.bodies)])
 
 
 def unpack_link(pi: jax.Array):

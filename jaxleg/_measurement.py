@@ -24,11 +24,12 @@ import numpy as np
 
 from jaxleg import _controllers, _inertia, _linalg, _newton_euler, _regressors
 from jaxleg._controllers import Model
+from jaxleg._dims import LEG
 
 ACCELERATIONS = ("true", "difference", "filtered")
 # Per joint j, b_j qd_j + f_j tanh(qd_j / v) + o_j appended to the regressor, with the plant's own smoothing
 # speed v (PlantEffects.friction_velocity); o_j absorbs a torque-sensor bias.
-FRICTION_COLUMNS = 12  # b_1..b_4 (N m s/rad), f_1..f_4 (N m), o_1..o_4 (N m)
+FRICTION_COLUMNS = LEG.friction_columns  # b_1..b_4 (N m s/rad), f_1..f_4 (N m), o_1..o_4 (N m)
 
 
 class FilterState(NamedTuple):
@@ -50,7 +51,7 @@ def standard_noise(key: jax.Array, k, dtype) -> tuple[jax.Array, jax.Array]:
     """The standard normal draws (4,), (4,) of the measurement after control step k - 1, keyed by key and k
     (so any split of a run into segments, and any driver of the loop, draws the same)."""
     kq, kqd = jax.random.split(jax.random.fold_in(key, k))
-    return jax.random.normal(kq, (4,), dtype), jax.random.normal(kqd, (4,), dtype)
+    return jax.random.normal(kq, (LEG.joints,), dtype), jax.random.normal(kqd, (LEG.joints,), dtype)
 
 
 def noise_source(key: jax.Array, dtype):
@@ -71,8 +72,8 @@ def friction_columns(friction_velocity, qd, offset: bool = True) -> jax.Array:
     """(4, FRICTION_COLUMNS) [diag(qd), diag(tanh(qd / v)), I] (the offset's I zero where offset is False),
     or (4, 0) where friction_velocity (v, rad/s) is None."""
     if friction_velocity is None:
-        return jnp.zeros((4, 0), qd.dtype)
-    eye = jnp.eye(4, dtype=qd.dtype)
+        return jnp.zeros((LEG.joints, 0), qd.dtype)
+    eye = jnp.eye(LEG.joints, dtype=qd.dtype)
     return jnp.concatenate([_regressors.friction_regressor(qd, friction_velocity), eye if offset else 0.0 * eye],
                            axis=1)
 
@@ -101,7 +102,7 @@ def initial_filter(mode: str, model: Model, friction_velocity, q, qd) -> FilterS
     if mode != "filtered":
         return ()
     yp, yn = filter_regressors(model, friction_velocity, q, qd)
-    return FilterState(jnp.zeros(4, q.dtype), yp, jnp.zeros_like(yn), yp, yn)
+    return FilterState(jnp.zeros(LEG.joints, q.dtype), yp, jnp.zeros_like(yn), yp, yn)
 
 
 def _pair_true(model, friction_velocity, lowpass, dt, filt, before, after, qdd_true, tau):

@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxleg import _mjcf, _newton_euler
+from jaxleg._dims import LEG
 from jaxleg._params import LegParams
 from jaxleg._plant import Plant, PlantEffects
 
@@ -83,7 +84,7 @@ def leg_model(base, p: LegParams, effects: PlantEffects | None = None):
     dtype = base.body_mass.dtype
     moments, quats = jax.vmap(principal_inertia)(p.inertia.astype(dtype))
     mass = p.mass.astype(dtype)
-    q0 = jnp.zeros(4, dtype)
+    q0 = jnp.zeros(LEG.joints, dtype)
     m0 = _newton_euler.mass_matrix_ne(jax.tree.map(lambda x: x.astype(dtype), p), q0)
     if effects is not None:
         m0 = m0 + jnp.diag(effects.armature.astype(dtype))

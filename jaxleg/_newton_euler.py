@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxleg import _dynamics, _inertia, _linalg
+from jaxleg._dims import BODY_PARAMS, LEG
 from jaxleg._params import LegParams
 from jaxleg._types import Inertial, InertialRegressor, Joints, MassMatrix
 
@@ -93,8 +94,9 @@ class _Link(NamedTuple):
 
 
 def _links(pi: jax.Array) -> tuple[_Link, _Link]:
-    return tuple(_Link(pi[10 * l], tuple(pi[10 * l + 1:10 * l + 4]), tuple(pi[10 * l + 4:10 * l + 10]))
-                 for l in range(2))
+    start = lambda body: BODY_PARAMS * body
+    return tuple(_Link(pi[start(b)], tuple(pi[start(b) + 1:start(b) + 4]), tuple(pi[start(b) + 4:start(b + 1)]))
+                 for b in range(LEG.bodies))
 
 
 class _Knee(NamedTuple):

@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxleg import _inertia, _linalg
+from jaxleg._dims import BODY_PARAMS, LEG
 from jaxleg._params import LegParams, replace_unchecked
 from jaxleg._types import Flag, Inertial, LinkInertial, PseudoInertia
 
@@ -68,7 +69,7 @@ def is_physical(pi: Inertial) -> Flag:
     Closed form (four elimination pivots per link, no LAPACK call), so it fuses
     into a batched loop; a non-finite pi is not physical.
     """
-    links = [jnp.moveaxis(pi[..., 10 * i:10 * i + 10], -1, 0) for i in range(2)]
+    links = [jnp.moveaxis(pi[..., BODY_PARAMS * i:BODY_PARAMS * (i + 1)], -1, 0) for i in range(LEG.bodies)]
     pivots = jnp.stack(_link_pivots(links[0]) + _link_pivots(links[1]), axis=-1)
     return jnp.all(pivots > 0, axis=-1) & jnp.all(jnp.isfinite(pi), axis=-1)
 
@@ -90,7 +91,7 @@ def project_physical(pi: Inertial, min_eigenvalue=MIN_EIGENVALUE) -> Inertial:
         j_new = _linalg.einsum("ik,k,jk->ij", vec, clamped, vec)
         # An already physical link passes through exactly, not through eigh's rounding.
         return jnp.where(jnp.all(lam >= floor), pi_link, link_from_pseudo_inertia(0.5 * (j_new + j_new.T)))
-    return jnp.concatenate([link(pi[10 * i:10 * i + 10]) for i in range(2)])
+    return jnp.concatenate([link(pi[BODY_PARAMS * i:BODY_PARAMS * (i + 1)]) for i in range(LEG.bodies)])
 
 
 def _upper_entries(phi_link: jax.Array) -> dict:
@@ -109,7 +110,7 @@ def from_log_cholesky(phi: Inertial) -> Inertial:
         zero = jnp.zeros((), phi_link.dtype)
         u = jnp.stack([jnp.stack([entries.get((i, k), zero) for k in range(4)]) for i in range(4)])
         return link_from_pseudo_inertia(_linalg.matmul(u, u.T))
-    return jnp.concatenate([link(phi[10 * i:10 * i + 10]) for i in range(2)])
+    return jnp.concatenate([link(phi[BODY_PARAMS * i:BODY_PARAMS * (i + 1)]) for i in range(LEG.bodies)])
 
 
 def log_cholesky_regressor(y: jax.Array, phi: Inertial) -> jax.Array:
@@ -131,7 +132,8 @@ def log_cholesky_regressor(y: jax.Array, phi: Inertial) -> jax.Array:
             return sum((g2[i][a] * u[a, k] for a in range(1, k + 1)), g2[i][0] * u[0, k])
         columns = [g2_u(i, i) * u[i, i] for i in range(4)] + [g2_u(i, k) for i, k in _UPPER]
         return jnp.stack(columns, axis=1)
-    links = [link(y[:, 10 * i:10 * i + 10], phi[10 * i:10 * i + 10]) for i in range(2)]
+    body = lambda i: slice(BODY_PARAMS * i, BODY_PARAMS * (i + 1))
+    links = [link(y[:, body(i)], phi[body(i)]) for i in range(LEG.bodies)]
     return jnp.concatenate(links, axis=1)
 
 
@@ -145,7 +147,7 @@ def to_log_cholesky(pi: Inertial) -> Inertial:
         j = pseudo_inertia(pi_link)
         u = jnp.linalg.cholesky(j[::-1, ::-1])[::-1, ::-1]
         return jnp.concatenate([jnp.log(jnp.diagonal(u)), jnp.stack([u[i, k] for i, k in _UPPER])])
-    return jnp.concatenate([link(pi[10 * i:10 * i + 10]) for i in range(2)])
+    return jnp.concatenate([link(pi[BODY_PARAMS * i:BODY_PARAMS * (i + 1)]) for i in range(LEG.bodies)])
 
 
 def params_from_inertial(p: LegParams, pi: Inertial) -> LegParams:
@@ -154,8 +156,8 @@ def params_from_inertial(p: LegParams, pi: Inertial) -> LegParams:
     Per link: mass m, CoM c = h / m, inertia about the CoM I_o - m (c.c 1 - c c^T).
     """
     masses, coms, inertias = [], [], []
-    for i in range(2):
-        mass, first, i_origin = _inertia.unpack_link(pi[10 * i:10 * i + 10])
+    for i in range(LEG.bodies):
+        mass, first, i_origin = _inertia.unpack_link(pi[BODY_PARAMS * i:BODY_PARAMS * (i + 1)])
         com = first / mass
         masses.append(mass)
         coms.append(com)

@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxleg import _newton_euler
+from jaxleg._dims import LEG
 from jaxleg._params import LegParams
 from jaxleg._types import Joints
 
@@ -35,7 +36,8 @@ class PlantEffects(NamedTuple):
         """All effects off (friction_velocity 0.01 rad/s); overrides are scalars or (4,) values."""
         values = dict(damping=0.0, friction=0.0, armature=0.0, sensor_bias=0.0)
         values.update(overrides)
-        vec = {k: jnp.broadcast_to(jnp.asarray(v, dtype), (4,)) for k, v in values.items() if k != "friction_velocity"}
+        per_joint = lambda v: jnp.broadcast_to(jnp.asarray(v, dtype), (LEG.joints,))
+        vec = {k: per_joint(v) for k, v in values.items() if k != "friction_velocity"}
         return cls(friction_velocity=jnp.asarray(values.get("friction_velocity", 0.01), dtype), **vec)
 
     def friction_torque(self, qd: jax.Array) -> jax.Array:

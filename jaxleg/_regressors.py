@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxleg import _dynamics, _inertia, _kinematics, _linalg, _newton_euler
+from jaxleg._dims import BODY_PARAMS, LEG
 from jaxleg._params import LegParams, replace_unchecked
 from jaxleg._types import ComBasis, ComParameters, ComRegressor, InertialRegressor, Joints, Key, Regressor
 
@@ -33,8 +34,8 @@ def _inertial_lagrangian(p: LegParams, pi: jax.Array, q: Joints, qd: Joints) -> 
     """
     rot, origins, origins_dot, omega = _kinematics.link_velocities(p, q, qd)
     total = jnp.zeros((), q.dtype)
-    for link in range(2):
-        mass, first, i_origin = _inertia.unpack_link(pi[10 * link:10 * link + 10])
+    for link in range(LEG.bodies):
+        mass, first, i_origin = _inertia.unpack_link(pi[BODY_PARAMS * link:BODY_PARAMS * (link + 1)])
         v = _linalg.matmul(rot[link].T, origins_dot[link])
         w = omega[link]
         kinetic = 0.5 * mass * _linalg.dot(v, v) + _linalg.dot(v, jnp.cross(w, first)) + 0.5 * _linalg.dot(w, _linalg.matmul(i_origin, w))

@@ -5,13 +5,16 @@ from __future__ import annotations
 import jax
 import numpy as np
 
+from jaxleg._dims import LEG
 from jaxleg._errors import ConfigError
+
+JOINTS = (LEG.joints,)  # the trailing shape of a per-joint setting
 
 # field -> (trailing shape, lowest value, lowest excluded, infinity allowed, highest value, unit)
 _RULES = {
-    "gains.kp": ((4,), 0.0, False, False, np.inf, "1/s^2"),
-    "gains.kd": ((4,), 0.0, False, False, np.inf, "1/s"),
-    "gains.torque_limit": ((4,), 0.0, True, True, np.inf, "N m (inf: none)"),
+    "gains.kp": (JOINTS, 0.0, False, False, np.inf, "1/s^2"),
+    "gains.kd": (JOINTS, 0.0, False, False, np.inf, "1/s"),
+    "gains.torque_limit": (JOINTS, 0.0, True, True, np.inf, "N m (inf: none)"),
     "estimator.forgetting": ((), 0.0, True, False, 1.0, ""),
     "estimator.noise_weight": ((), 0.0, True, False, np.inf, ""),
     "estimator.p0": ((), 0.0, False, False, np.inf, "(0: the estimate never moves)"),
@@ -21,11 +24,11 @@ _RULES = {
     "sensor.filter_bandwidth": ((), 0.0, True, False, np.inf, "rad/s"),
     "scenario.payload_mass": ((), 0.0, False, False, np.inf, "kg"),
     "scenario.payload_time": ((), 0.0, False, True, np.inf, "s (inf: never)"),
-    "effects.damping": ((4,), 0.0, False, False, np.inf, "N m s/rad"),
-    "effects.friction": ((4,), 0.0, False, False, np.inf, "N m"),
+    "effects.damping": (JOINTS, 0.0, False, False, np.inf, "N m s/rad"),
+    "effects.friction": (JOINTS, 0.0, False, False, np.inf, "N m"),
     "effects.friction_velocity": ((), 0.0, True, False, np.inf, "rad/s"),
-    "effects.armature": ((4,), 0.0, False, False, np.inf, "kg m^2"),
-    "effects.sensor_bias": ((4,), -np.inf, False, False, np.inf, "N m"),
+    "effects.armature": (JOINTS, 0.0, False, False, np.inf, "kg m^2"),
+    "effects.sensor_bias": (JOINTS, -np.inf, False, False, np.inf, "N m"),
     "speed_limit": ((), 0.0, True, True, np.inf, "rad/s (inf: no divergence by speed)"),
 }
 

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 from jaxleg import _estimators, montecarlo, _scenarios, _trajectories
+from jaxleg._dims import LEG
 from jaxleg._loop_config import LoopConfig, LoopSettings
 from jaxleg._identifiable import DEFAULT_CUTOFF
 from jaxleg._params import LegParams
@@ -141,7 +142,7 @@ def run_cell(cell: Cell, setup: StudySetup, out: Path, *, progress: bool = False
     stats, timing = montecarlo.run_monte_carlo(config, setup.p_nom, reference, settings, out, progress=progress)
     well = montecarlo.read_well_determined(out)
     summary = montecarlo.summarise(stats, config, settings, timing, {}, well, setup.p_nom)
-    links = lambda key, q: [summary[key][link][q] for link in ("upper", "lower")]
+    links = lambda key, q: [summary[key][link][q] for link in LEG.body_names]
     ident = summary["identifiability"]
     return {"factor": cell.factor, "level": cell.level, "scenario": summary["scenario"], "legs": summary["legs"],
             "converged": summary["converged"], "converged_fraction": summary["converged_fraction"],
@@ -205,7 +206,7 @@ TABLE_HEADER = ("| factor | level | converged [95 %] | all directions [95 %] | m
 
 def tune_excitation(setup: StudySetup, *, legs: int = 8, duration: float = 1.0, iters: int = 20,
                     loss: str = "information", progress: bool = False) -> _trajectories.MultiSine:
-    """The default multi-sine tuned by ``jaxleg.tune`` (Adam) for the baseline, on legs of its own.
+    """The default multi-sine tuned by ``jaxleg.tuning.tune`` (Adam) for the baseline, on legs of its own.
 
     ``loss="information"`` (the default): the information-based design, which raises the
     information matrix's smallest eigenvalues with the rest (its mean log-eigenvalue; no

@@ -12,6 +12,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxleg._dims import LEG
+
 
 class Reference(NamedTuple):
     """A joint-space reference at one instant."""
@@ -90,8 +92,8 @@ class MultiSine(NamedTuple):
 
 def _limits(lower, upper):
     lower, upper = np.asarray(lower, float), np.asarray(upper, float)
-    if lower.shape != (4,) or upper.shape != (4,) or not np.all(lower < upper):
-        raise ValueError(f"joint limits lower={lower.tolist()}, upper={upper.tolist()}; expected two (4,) "
+    if lower.shape != (LEG.joints,) or upper.shape != (LEG.joints,) or not np.all(lower < upper):
+        raise ValueError(f"joint limits lower={lower.tolist()}, upper={upper.tolist()}; expected two ({LEG.joints},) "
                          "arrays with lower < upper (rad)")
     if np.any(np.abs(np.concatenate([lower[1:2], upper[1:2]])) >= np.pi / 2):
         raise ValueError(f"hip_y limits {lower[1]}, {upper[1]} reach the gimbal lock at +-pi/2; expected "
@@ -129,9 +131,9 @@ def multisine(center, sin_coef, cos_coef, base_frequency, lower=DEFAULT_LOWER, u
     lower, upper = _limits(lower, upper)
     center = np.asarray(center, float)
     sin_coef, cos_coef = np.asarray(sin_coef, float), np.asarray(cos_coef, float)
-    if center.shape != (4,) or not np.all((center > lower) & (center < upper)):
-        raise ValueError(f"center = {center.tolist()}; expected (4,) strictly inside the joint limits")
-    if sin_coef.ndim != 2 or sin_coef.shape[0] != 4 or cos_coef.shape != sin_coef.shape:
+    if center.shape != (LEG.joints,) or not np.all((center > lower) & (center < upper)):
+        raise ValueError(f"center = {center.tolist()}; expected ({LEG.joints},) strictly inside the joint limits")
+    if sin_coef.ndim != 2 or sin_coef.shape[0] != LEG.joints or cos_coef.shape != sin_coef.shape:
         raise ValueError(f"sin_coef/cos_coef have shapes {sin_coef.shape}/{cos_coef.shape}; expected equal (4, H)")
     if not (np.isfinite(base_frequency) and base_frequency > 0):
         raise ValueError(f"base_frequency = {base_frequency!r}; expected a finite value > 0 Hz")
@@ -153,7 +155,7 @@ def default_multisine(base_frequency: float = 0.5, harmonics: int = 3, amplitude
     if harmonics < 1:
         raise ValueError(f"harmonics = {harmonics}; expected >= 1")
     h = np.arange(1, harmonics + 1)
-    j = np.arange(4)[:, None]
+    j = np.arange(LEG.joints)[:, None]
     sin_coef = np.cos(1.3 * j + 0.7 * h) / h
     cos_coef = np.sin(0.9 * j + 1.1 * h) / h
     norm = np.sum(np.hypot(sin_coef, cos_coef), axis=1, keepdims=True)

@@ -1,12 +1,24 @@
 """Tests run in float64 (JAX's x64 switched on here, never by the library)."""
 
 import os
+from pathlib import Path
 
 import hypothesis
 import jax
 import pytest
 
 jax.config.update("jax_enable_x64", os.environ.get("JAXLEG_X64", "1") == "1")
+
+# One persistent compilation cache for the test workers, the notebooks' kernels and the command-line
+# subprocesses: the CLI's own (JAXLEG_CACHE_DIR, default ~/.cache/jaxleg/jax), so a program compiled by
+# one of them, or by an earlier run, is read back by the others. JAX keys each entry by the program,
+# its options, the devices and the JAX version: a hit is the same executable.
+CACHE = Path(os.environ.setdefault("JAXLEG_CACHE_DIR", str(Path.home() / ".cache" / "jaxleg" / "jax")))
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(CACHE))  # what a notebook's kernel starts with
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+jax.config.update("jax_persistent_cache_min_compile_time_secs",
+                  float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
 
 # The same examples on every run (CI's result is the clone's, not the draw's); HYPOTHESIS_PROFILE=explore
 # draws new ones and keeps the failures found in .hypothesis/.

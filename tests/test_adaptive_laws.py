@@ -90,10 +90,10 @@ def test_normalised_gradient_never_moves_away_from_the_truth_on_exact_data():
     p = random_leg(7)
     q, qd, qdd = states(7, 200)
     model = jaxleg.make_model("com", p)
-    y = jax.vmap(lambda *s: jaxleg.model_regressor(model, *s))(q, qd, qdd)
+    y = jax.vmap(lambda *s: jaxleg.regressor(model, *s))(q, qd, qdd)
     truth = jnp.asarray(np.random.default_rng(7).uniform(0.5, 1.5, 5))
     gamma, r = 3.0, 0.5
-    est = jaxleg.gradient_estimator(p0=gamma, noise=r)
+    est = jaxleg.gradient(p0=gamma, noise=r)
     _, thetas = jax.lax.scan(lambda s, yt: (est.update(s, jaxleg.Measurement(*yt)),) * 2, est.init(jnp.ones(5)), (y, y @ truth))
     theta = np.concatenate([np.ones((1, 5)), np.asarray(thetas.theta_hat)])
     v = np.sum((theta - np.asarray(truth)) ** 2, axis=1) / gamma

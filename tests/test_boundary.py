@@ -30,7 +30,7 @@ def test_a_reference_s_bad_values_are_refused_where_it_is_built():
 def test_a_quintic_built_through_the_gimbal_lock_is_refused_where_a_run_starts(tmp_path):
     locked = jaxleg.Quintic(jnp.array([[0, 0, 0, .6], [0, 1.7, 0, 1.], [0, 0, 0, .6]]), jnp.array([0., 1., 2.]))
     with pytest.raises(ValueError, match=r"waypoints\[1\] has q_y_hip = 1.7 rad, at or past the gimbal lock"):
-        jaxleg.run_monte_carlo(CONFIG, LEG, locked, SETTINGS, tmp_path, progress=False)
+        jaxleg.montecarlo.run_monte_carlo(CONFIG, LEG, locked, SETTINGS, tmp_path, progress=False)
     assert not list(tmp_path.iterdir())
 
 
@@ -58,16 +58,16 @@ def test_arguments_of_mixed_dtypes_are_refused_naming_the_argument(tmp_path):
         jaxleg.rollout(LOOP, leg32, leg32, jaxleg.default_multisine(dtype=jnp.float64), settings64,
                        jax.random.key(0))
     with pytest.raises(ValueError, match="settings is float64; expected float32, p_nom's"):
-        jaxleg.run_monte_carlo(CONFIG, leg32, ref32, settings64, tmp_path, progress=False)
+        jaxleg.montecarlo.run_monte_carlo(CONFIG, leg32, ref32, settings64, tmp_path, progress=False)
 
 
 def test_a_batch_where_one_is_expected_is_refused(tmp_path):
     with pytest.raises(ValueError, match=r"p_nom is a batch of legs \(mass of shape \(3, 2\)\)"):
-        jaxleg.run_monte_carlo(CONFIG, jaxleg.perturb(jax.random.key(0), LEG, 3), REF, SETTINGS, tmp_path,
+        jaxleg.montecarlo.run_monte_carlo(CONFIG, jaxleg.perturb(jax.random.key(0), LEG, 3), REF, SETTINGS, tmp_path,
                                progress=False)
     batched = jaxleg.LoopSettings.default(forgetting=[1.0, 1.0])
     with pytest.raises(ValueError, match="settings are batched"):
-        jaxleg.run_monte_carlo(CONFIG, LEG, REF, batched, tmp_path, progress=False)
+        jaxleg.montecarlo.run_monte_carlo(CONFIG, LEG, REF, batched, tmp_path, progress=False)
     assert not list(tmp_path.iterdir())
 
 
@@ -83,5 +83,5 @@ def test_monte_carlo_fields_are_validated(field, value):
 def test_tune_refuses_a_quintic():
     legs = jaxleg.perturb(jax.random.key(0), LEG, 2)
     with pytest.raises(ValueError, match="reference is a Quintic; expected a MultiSine"):
-        jaxleg.tune(jaxleg.TuneConfig(LOOP), LEG, jaxleg.default_quintic(), SETTINGS, legs,
+        jaxleg.tuning.tune(jaxleg.tuning.TuneConfig(LOOP), LEG, jaxleg.default_quintic(), SETTINGS, legs,
                     jax.random.split(jax.random.key(0), 2))

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jaxleg import _cli, _defaults
+from jaxleg import cli, _defaults
 from helpers import documentation
 
 
@@ -63,7 +63,7 @@ from helpers import documentation
 ]] + [("tune", ["--estimator", "composite"], "--estimator"), ("tune", ["--p0", "-1"], "--p0")])
 def test_bad_options_exit_nonzero_with_one_line_naming_the_option(command, argv, option, capsys):
     with pytest.raises(SystemExit) as exit_info:
-        _cli.main([command, *argv])
+        cli.main([command, *argv])
     assert exit_info.value.code != 0
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and option in err, err
@@ -74,7 +74,7 @@ def test_simulate_writes_log_and_summary(tmp_path):
     # a subprocess, as a user runs it (and so the CLI's x64 switch stays out of this test process)
     done = subprocess.run([sys.executable, "-m", "jaxleg", "simulate", "--duration", "1.0", "--params", "inertial",
                            "--estimator", "rls-physical", "--dtype", "float32", "--out", str(out)], capture_output=True, text=True, timeout=600,
-                          env={"JAXLEG_CACHE_DIR": str(tmp_path / "cache"), "PATH": "/usr/bin:/bin"})
+                          env={"JAXLEG_CACHE_DIR": os.environ["JAXLEG_CACHE_DIR"], "PATH": "/usr/bin:/bin"})
     assert done.returncode == 0, done.stderr
     assert "tracking RMS" in done.stdout
     summary = json.loads((out / "summary.json").read_text())
@@ -112,7 +112,7 @@ def test_out_naming_a_file_and_impossible_legs_are_refused_before_any_work(tmp_p
                          (["montecarlo", "--out", str(a_file)], "--out"),
                          (["montecarlo", "--legs", "1000000000", "--out", str(tmp_path / "mc")], "--legs")):
         with pytest.raises(SystemExit) as exit_info:
-            _cli.main(argv)
+            cli.main(argv)
         assert exit_info.value.code == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and option in err, err
@@ -122,18 +122,18 @@ def test_out_naming_a_file_and_impossible_legs_are_refused_before_any_work(tmp_p
 def test_the_cpu_is_split_into_one_device_per_core_unless_the_user_chose(monkeypatch):
     monkeypatch.delenv("JAX_NUM_CPU_DEVICES", raising=False)
     monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_enable_fast_math=false")  # another flag: still split
-    assert _cli._cpu_split() == (len(os.sched_getaffinity(0)), "one per core (set JAX_NUM_CPU_DEVICES to choose)")
+    assert cli._runtime.cpu_split() == (len(os.sched_getaffinity(0)), "one per core (set JAX_NUM_CPU_DEVICES to choose)")
     monkeypatch.setenv("XLA_FLAGS", "--xla_force_host_platform_device_count=3")
-    assert _cli._cpu_split()[0] is None
+    assert cli._runtime.cpu_split()[0] is None
     monkeypatch.setenv("JAX_NUM_CPU_DEVICES", "1")
-    assert _cli._cpu_split() == (None, "JAX_NUM_CPU_DEVICES=1")
+    assert cli._runtime.cpu_split() == (None, "JAX_NUM_CPU_DEVICES=1")
 
 
 def test_montecarlo_on_its_defaults_uses_every_core_and_records_the_layout(tmp_path):
     out = tmp_path / "mc"
     done = subprocess.run([sys.executable, "-m", "jaxleg", "montecarlo", "--legs", "6", "--duration", "1",
                            "--hold", "0.5", "--out", str(out)], capture_output=True, text=True, timeout=600,
-                          env={"JAXLEG_CACHE_DIR": str(tmp_path / "cache"), "PATH": "/usr/bin:/bin"})
+                          env={"JAXLEG_CACHE_DIR": os.environ["JAXLEG_CACHE_DIR"], "PATH": "/usr/bin:/bin"})
     assert done.returncode == 0, done.stderr[-2000:]
     cores = len(os.sched_getaffinity(0))
     summary = json.loads((out / "summary.json").read_text())
@@ -165,14 +165,14 @@ def test_version_help_and_option_groups(capsys):
     import jaxleg
     assert (Path(jaxleg.__file__).parent / "py.typed").exists()  # PEP 561: the annotations are for type checkers
     with pytest.raises(SystemExit) as exit_info:
-        _cli.main(["--version"])
+        cli.main(["--version"])
     assert exit_info.value.code == 0
     assert capsys.readouterr().out.startswith(f"jaxleg {jaxleg.__version__} (jax {md.version('jax')}, jaxlib ")
     with pytest.raises(SystemExit):
-        _cli.main(["--help"])
+        cli.main(["--help"])
     listing = capsys.readouterr().out.split("for each one's options):\n", 1)[1].split("\n\n")[0].splitlines()
     assert [line.split()[0] for line in listing] == ["simulate", "montecarlo", "tune"]  # one line each
-    parser = _cli._parser()
+    parser = cli.parser()
     for command, sub in parser._subparsers._group_actions[0].choices.items():
         titles = [g.title for g in sub._action_groups if g._group_actions]
         assert titles[1:] == ["experiment", "controller and estimator", "scenario (sensors, population, plant)",
@@ -187,13 +187,13 @@ def test_layout_says_when_the_cpu_could_not_be_split(monkeypatch):
     import jax
 
     import jaxleg
-    config = jaxleg.MonteCarloConfig.make(jaxleg.LoopConfig(), legs=8, spread=0.2, tol=0.05, chunk=8)
+    config = jaxleg.montecarlo.MonteCarloConfig.make(jaxleg.LoopConfig(), legs=8, spread=0.2, tol=0.05, chunk=8)
     n = jax.device_count()
-    monkeypatch.setattr(_cli, "_cpu_split", lambda: (n, "one per core (set JAX_NUM_CPU_DEVICES to choose)"))
-    assert _cli._layout(jax, config)["devices_from"].startswith("one per core")
+    monkeypatch.setattr(cli._runtime, "cpu_split", lambda: (n, "one per core (set JAX_NUM_CPU_DEVICES to choose)"))
+    assert cli._runtime.device_layout(jax, config)["devices_from"].startswith("one per core")
     # main() called where JAX had already started with other devices: the split did not happen, and it says so
-    monkeypatch.setattr(_cli, "_cpu_split", lambda: (n + 1, "one per core (set JAX_NUM_CPU_DEVICES to choose)"))
-    layout = _cli._layout(jax, config)
+    monkeypatch.setattr(cli._runtime, "cpu_split", lambda: (n + 1, "one per core (set JAX_NUM_CPU_DEVICES to choose)"))
+    layout = cli._runtime.device_layout(jax, config)
     assert layout["devices_from"] == "JAX's own: it had started before the command"
     assert layout["devices"] == n and layout["block"] == -(-8 // n)
 
@@ -201,8 +201,8 @@ def test_layout_says_when_the_cpu_could_not_be_split(monkeypatch):
 LIMITED = """
 import resource, sys
 resource.setrlimit(resource.RLIMIT_FSIZE, (3000, 3000))
-from jaxleg import _cli
-sys.exit(_cli.main(sys.argv[1:]))
+from jaxleg import cli
+sys.exit(cli.main(sys.argv[1:]))
 """
 
 

@@ -4,6 +4,7 @@ Every run is ``python -m jaxleg montecarlo`` in subprocesses on localhost, one C
 --block: the per-leg results must be those of the single process bit for bit.
 """
 
+import os
 import socket
 import subprocess
 import sys
@@ -23,13 +24,13 @@ RUN = ["montecarlo", "--legs", "32", "--chunk", "16", "--block", "8", "--duratio
 KILLED = """
 import os, sys
 import jax
-from jaxleg import _cli, montecarlo
+from jaxleg import cli, montecarlo
 run = montecarlo.run_monte_carlo
 def after_write(i, j):
     if jax.process_index() == 1:
         os._exit(9)
 montecarlo.run_monte_carlo = lambda *args, **kwargs: run(*args, after_write=after_write, **kwargs)
-sys.exit(_cli.main(sys.argv[1:]))
+sys.exit(cli.main(sys.argv[1:]))
 """
 
 
@@ -70,8 +71,8 @@ def _legs(out: Path) -> dict:
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    return tmp_path_factory.mktemp("jax-cache")
+def cache():
+    return Path(os.environ["JAXLEG_CACHE_DIR"])  # the suite's (tests/conftest.py)
 
 
 @pytest.fixture(scope="module")
@@ -127,13 +128,13 @@ def test_a_killed_process_stops_the_run_and_one_process_resumes_it_to_the_same_r
 SIGNALLED = """
 import os, signal, sys
 import jax
-from jaxleg import _cli, montecarlo
+from jaxleg import cli, montecarlo
 run = montecarlo.run_monte_carlo
 def after_write(i, j):
     if jax.process_index() == {who}:
         os.kill(os.getpid(), signal.{signal})
 montecarlo.run_monte_carlo = lambda *args, **kwargs: run(*args, after_write=after_write, **kwargs)
-sys.exit(_cli.main(sys.argv[1:]))
+sys.exit(cli.main(sys.argv[1:]))
 """
 
 
@@ -233,14 +234,14 @@ def test_a_missing_process_times_out_naming_the_coordinator(cache, tmp_path):
 def test_a_launch_of_several_tasks_is_detected(monkeypatch):
     import argparse
 
-    from jaxleg import _cli
+    from jaxleg import cli
     args = argparse.Namespace(coordinator=None, num_processes=None, process_id=None)
-    for name in _cli.CLUSTER_SIZES:
+    for name in cli._runtime.CLUSTER_SIZES:
         monkeypatch.delenv(name, raising=False)
-    assert _cli._process_options(args) is None  # one process: jax.distributed is not started
+    assert cli._runtime.process_options(args) is None  # one process: jax.distributed is not started
     monkeypatch.setenv("SLURM_STEP_NUM_TASKS", "1")  # a batch script's own step, or srun -n 1
-    assert _cli._process_options(args) is None
+    assert cli._runtime.process_options(args) is None
     monkeypatch.setenv("OMPI_COMM_WORLD_SIZE", "4")  # mpirun -n 4: JAX reads the rest from the launcher
-    assert _cli._process_options(args) == {}
+    assert cli._runtime.process_options(args) == {}
     given = argparse.Namespace(coordinator="node1:1234", num_processes=2, process_id=1)
-    assert _cli._process_options(given) == dict(coordinator_address="node1:1234", num_processes=2, process_id=1)
+    assert cli._runtime.process_options(given) == dict(coordinator_address="node1:1234", num_processes=2, process_id=1)

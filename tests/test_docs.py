@@ -48,11 +48,11 @@ def test_sensitivity_tables_are_the_committed_run():
     """README and docs/statistics.md: the committed CPU run's table, each row formatted from its stored row."""
     import jaxleg
     study = _study()
-    table = (jaxleg.SENSITIVITY_TABLE_HEADER + "\n" + "\n".join(map(jaxleg.format_sensitivity_row, study["rows"]))
+    table = (jaxleg.study.TABLE_HEADER + "\n" + "\n".join(map(jaxleg.study.format_row, study["rows"]))
              ).splitlines()
     assert _tables((ROOT / "README.md").read_text()) == [table]
     assert _tables((ROOT / "docs" / "statistics.md").read_text()) == [table]
-    assert [(r["factor"], r["level"]) for r in study["rows"]] == [(c.factor, c.level) for c in jaxleg.SENSITIVITY]
+    assert [(r["factor"], r["level"]) for r in study["rows"]] == [(c.factor, c.level) for c in jaxleg.study.SENSITIVITY]
     assert study["complete"] and all(r["scenario"].startswith("realistic") for r in study["rows"])
 
 
@@ -62,7 +62,7 @@ def test_the_committed_table_bears_out_the_reading_and_the_headline():
     from jaxleg import montecarlo
     study = _study()
     rows, run = study["rows"], study["settings"]
-    failed = [claim for claim, holds in jaxleg.sensitivity_reading(rows).items() if not holds]
+    failed = [claim for claim, holds in jaxleg.study.reading(rows).items() if not holds]
     assert not failed, failed
     assert {r["legs"] for r in rows} == {run["legs"]} == {2048} and run["dtype"] == "float32"
     assert run["device"] == "cpu:cpu" and run["duration_s"] == 5.0
@@ -75,7 +75,7 @@ def test_the_committed_table_bears_out_the_reading_and_the_headline():
         assert (f"2 048 legs a cell, {run['duration_s']:g} s, tol 5 % held for the last 1 s, cutoff 1 %, float32, "
                 f"seed {run['seed']}" in text), page
         assert f"jax {run['versions']['jax']}" in text and f"mujoco {run['versions']['mujoco']}" in text, page
-        for line in jaxleg.sensitivity_verdict_ranges(rows):
+        for line in jaxleg.study.verdict_ranges(rows):
             assert f"- {line}" in text, (page, line)
     readme = " ".join((ROOT / "README.md").read_text().split())
     assert f"converges on the well-determined directions on a fraction {fraction(paper)} of the legs" in readme
@@ -105,7 +105,7 @@ def test_the_gpu_study_agrees_with_the_cpu_study():
         for key in ("converged_ci95", "converged_ci95_all_directions"):
             (low, high), (other_low, other_high) = row[key], other[key]
             assert low <= other_high and other_low <= high, (row["factor"], row["level"], key)
-    failed = [claim for claim, holds in jaxleg.sensitivity_reading(gpu["rows"]).items() if not holds]
+    failed = [claim for claim, holds in jaxleg.study.reading(gpu["rows"]).items() if not holds]
     assert not failed, failed
     cell = {(r["factor"], r["level"]): r for r in gpu["rows"]}
     assert cell[("velocity noise", "0.1 rad/s")]["converged"] == 1
@@ -120,7 +120,7 @@ def test_the_gpu_study_agrees_with_the_cpu_study():
 def test_the_scenario_s_values_are_the_documented_ones():
     """docs/statistics.md's table of the realistic scenario's values: each one the scenario's, with its source."""
     import jaxleg
-    realistic = jaxleg.scenario("realistic")
+    realistic = jaxleg.scenarios.scenario("realistic")
     text = (ROOT / "docs" / "statistics.md").read_text()
     for field, shown in (("q_noise", "1.0e-5 rad"), ("qd_noise", "1.4e-3 rad/s"), ("friction", "0.2 N m"),
                          ("damping", "0.01 N m s/rad"), ("sensor_bias", "0.05 N m"), ("mass_spread", "+-10 %"),
@@ -565,8 +565,8 @@ def test_the_in_place_state_rows_are_the_stored_run_and_the_bytes_follow():
 
 
 def test_the_first_gpu_calls_time_limits_are_what_the_readme_says():
-    """issue19_gpu.sh's `first` case: the sum of its steps' timeouts, as benchmarks/README.md states it."""
-    script = (ROOT / "benchmarks" / "issue19_gpu.sh").read_text()
+    """gpu_targets.sh's `first` case: the sum of its steps' timeouts, as benchmarks/README.md states it."""
+    script = (ROOT / "benchmarks" / "gpu_targets.sh").read_text()
     case = script[script.index("\nfirst)"):script.index(";;", script.index("\nfirst)"))]
     total = sum(int(n) for n in re.findall(r"timeout (\d+)", case))
     assert total > 0 and f"time-limited (at most {total} s in all)" in (ROOT / "benchmarks" / "README.md").read_text()
@@ -765,7 +765,7 @@ def test_the_command_line_page_s_scenario_table_is_the_scenarios():
     import jaxleg
     text = (ROOT / "docs" / "command-line.md").read_text()
     for name in ("sensor", "realistic"):
-        s = jaxleg.scenario(name)
+        s = jaxleg.scenarios.scenario(name)
         row = next(line for line in text.splitlines() if line.startswith(f"| `{name}` |"))
         assert f"| {s.q_noise:.1e} rad / {s.qd_noise:.1e} rad/s |".replace("e-05", "e-5").replace("e-03", "e-3") in row
         if name == "realistic":

@@ -19,7 +19,7 @@ forward = over_states(jaxleg.forward_dynamics)
 
 
 def _mujoco(p):
-    model = mujoco.MjModel.from_xml_string(jaxleg.to_mjcf(p))
+    model = mujoco.MjModel.from_xml_string(jaxleg.mjx.to_mjcf(p))
     return model, mujoco.MjData(model)
 
 

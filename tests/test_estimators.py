@@ -13,7 +13,7 @@ def _leg_regressors(n, seed, dtype=jnp.float64, params="com"):
     p = random_leg(seed)
     model = jaxleg.make_model(params, p)
     q, qd, qdd = jaxleg.random_states(jax.random.key(seed), n, jnp.float64)
-    y = jax.jit(jax.vmap(lambda q, qd, qdd: jaxleg.model_regressor(model, q, qd, qdd)))(q, qd, qdd)
+    y = jax.jit(jax.vmap(lambda q, qd, qdd: jaxleg.regressor(model, q, qd, qdd)))(q, qd, qdd)
     theta = jnp.asarray(np.random.default_rng(seed).uniform(0.5, 1.5, y.shape[-1]))
     return y.astype(dtype), (y @ theta).astype(dtype), theta
 

@@ -51,7 +51,7 @@ def test_a_second_process_is_refused_at_once_naming_the_holder(tmp_path):
     try:
         assert holder.stdout.readline().strip() == "locked"
         start = time.perf_counter()
-        with pytest.raises(jaxleg.FolderError, match=rf"in use by another Monte Carlo run \(pid {holder.pid}\)"):
+        with pytest.raises(jaxleg.montecarlo.FolderError, match=rf"in use by another Monte Carlo run \(pid {holder.pid}\)"):
             _run(tmp_path)
         assert time.perf_counter() - start < 30  # refused before any compile
         assert not list(tmp_path.glob("*.npz")) and not (tmp_path / "config.json").exists()
@@ -69,7 +69,7 @@ def test_damaged_files_are_named_before_any_work(tmp_path):
         original = damaged.read_bytes()
         damaged.write_bytes(original[:len(original) // 2])
         called = []
-        with pytest.raises(jaxleg.FolderError) as error:
+        with pytest.raises(jaxleg.montecarlo.FolderError) as error:
             _run(tmp_path, after_write=lambda i, j: called.append((i, j)))
         message = str(error.value)
         assert str(damaged) in message and "delete it" in message and "allow_pickle" not in message
@@ -78,7 +78,7 @@ def test_damaged_files_are_named_before_any_work(tmp_path):
     config = tmp_path / "config.json"
     original = config.read_text()
     config.write_text(original[:40])
-    with pytest.raises(jaxleg.FolderError, match="config.json is damaged"):
+    with pytest.raises(jaxleg.montecarlo.FolderError, match="config.json is damaged"):
         _run(tmp_path)
     config.write_text(original)
     stats, _ = _run(tmp_path)  # mended, it resumes
@@ -88,7 +88,7 @@ def test_damaged_files_are_named_before_any_work(tmp_path):
 def test_results_without_config_are_refused_and_stale_temporaries_removed(tmp_path):
     _interrupted(tmp_path)
     (tmp_path / "config.json").unlink()
-    with pytest.raises(jaxleg.FolderError, match="holds results .* but no config.json"):
+    with pytest.raises(jaxleg.montecarlo.FolderError, match="holds results .* but no config.json"):
         _run(tmp_path)
     other = tmp_path.parent / f"{tmp_path.name}_b"
     _interrupted(other)
@@ -139,7 +139,7 @@ def test_the_command_line_refuses_a_busy_folder_in_one_line(tmp_path):
         assert holder.stdout.readline().strip() == "locked"
         done = subprocess.run([sys.executable, "-m", "jaxleg", "montecarlo", "--legs", "2", "--duration", "1",
                                "--out", str(tmp_path)], capture_output=True, text=True, timeout=300,
-                              env={**os.environ, "JAXLEG_CACHE_DIR": str(tmp_path.parent / "cache")})
+                              env={**os.environ, "JAXLEG_CACHE_DIR": os.environ["JAXLEG_CACHE_DIR"]})
     finally:
         holder.kill()
         holder.wait()
@@ -191,7 +191,7 @@ def test_a_chunk_or_piece_of_another_configuration_is_refused(tmp_path):
         (ours / name).unlink()
         bring(theirs / name, ours / name)
         called = []
-        with pytest.raises(jaxleg.FolderError, match=rf"{name} was written for another configuration"):
+        with pytest.raises(jaxleg.montecarlo.FolderError, match=rf"{name} was written for another configuration"):
             _run(ours, after_write=lambda i, j: called.append((i, j)))
         assert called == []
         (ours / name).unlink()

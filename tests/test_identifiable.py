@@ -27,7 +27,7 @@ def test_the_spectrum_is_the_information_matrix_s_eigen_decomposition(params):
     """Singular values: square roots of the eigenvalues of sum Y^T Y / K (numpy's eigh of the Lagrangian
     regressor's information); each direction an eigenvector of it, to sign."""
     loop = jaxleg.LoopConfig(params=params, n_steps=500)
-    well = jaxleg.well_determined(loop, P_NOM, REF, SETTINGS)
+    well = jaxleg.identification.well_determined(loop, P_NOM, REF, SETTINGS)
     y, _ = _reference_rows(params)
     info = np.einsum("kmi,kmj->ij", y, y) / y.shape[0]
     eig, vec = np.linalg.eigh(info)
@@ -37,7 +37,7 @@ def test_the_spectrum_is_the_information_matrix_s_eigen_decomposition(params):
     overlap = np.abs(np.sum(well.directions[strong] * vec[:, ::-1].T[strong], axis=1))
     np.testing.assert_allclose(overlap, 1.0, atol=1e-6)
     assert well.period_s == 2.0 and well.cutoff == 0.01
-    quintic = jaxleg.well_determined(loop, P_NOM, jaxleg.default_quintic(5.0), SETTINGS)
+    quintic = jaxleg.identification.well_determined(loop, P_NOM, jaxleg.default_quintic(5.0), SETTINGS)
     assert quintic.period_s == 5.0  # no period to repeat: the whole run
     np.testing.assert_array_equal(well.well_determined, np.flatnonzero(well.singular_values >= 0.01 * well.singular_values[0]))
 
@@ -45,7 +45,7 @@ def test_the_spectrum_is_the_information_matrix_s_eigen_decomposition(params):
 def test_with_friction_columns_the_spectrum_is_the_schur_complement_s():
     """The rigid-body information less what the friction columns can explain too: F_rr - F_rf F_ff^-1 F_fr."""
     loop = jaxleg.LoopConfig(params="com", n_steps=500, friction_columns=True)
-    well = jaxleg.well_determined(loop, P_NOM, REF, SETTINGS)
+    well = jaxleg.identification.well_determined(loop, P_NOM, REF, SETTINGS)
     y, qd = _reference_rows("com")
     v = float(SETTINGS.effects.friction_velocity)
     f = np.stack([np.concatenate([np.diag(w), np.diag(np.tanh(w / v)), np.eye(4)], axis=1) for w in qd])
@@ -53,14 +53,14 @@ def test_with_friction_columns_the_spectrum_is_the_schur_complement_s():
     info = np.einsum("kmi,kmj->ij", full, full) / full.shape[0]
     schur = info[:5, :5] - info[:5, 5:] @ np.linalg.solve(info[5:, 5:], info[5:, :5])
     np.testing.assert_allclose(well.singular_values, np.sqrt(np.linalg.eigvalsh(schur)[::-1]), rtol=1e-6)
-    plain = jaxleg.well_determined(loop._replace(friction_columns=False), P_NOM, REF, SETTINGS)
+    plain = jaxleg.identification.well_determined(loop._replace(friction_columns=False), P_NOM, REF, SETTINGS)
     assert np.all(well.singular_values <= plain.singular_values * (1 + 1e-9))  # estimating more sees less
 
 
 def test_the_paper_s_weak_direction_trades_the_lower_mass_against_the_upper_first_moment():
     """The weakest "com" direction below the cutoff; along it m1 c1z + m2 L1 (what a hip torque sees) stays put."""
     loop = jaxleg.LoopConfig(params="com", n_steps=500)
-    well = jaxleg.well_determined(loop, P_NOM, REF, SETTINGS)
+    well = jaxleg.identification.well_determined(loop, P_NOM, REF, SETTINGS)
     s = well.singular_values
     assert list(well.well_determined) == [0, 1, 2, 3] and s[4] / s[0] < 0.003 and s[3] / s[0] > 0.1
     pi = np.asarray(jaxleg.com_basis(P_NOM)) @ well.directions[4]
@@ -87,19 +87,19 @@ def test_the_first_moments_reported_are_identifiable_and_the_upper_mcz_alone_is_
 def test_the_well_determined_error_is_the_error_on_the_kept_directions():
     rng = np.random.default_rng(0)
     directions = np.linalg.qr(rng.normal(size=(5, 5)))[0].T
-    well = jaxleg.WellDetermined(np.array([5.0, 3, 1, 0.5, 0.001]), directions, 0.01, np.arange(4), 2.0)
+    well = jaxleg.identification.WellDetermined(np.array([5.0, 3, 1, 0.5, 0.001]), directions, 0.01, np.arange(4), 2.0)
     rows = well.weights()[:, None] * directions
     theta, weak = np.ones(5), directions[4]
-    np.testing.assert_allclose(jaxleg.well_determined_error(jnp.asarray(rows), theta + 0.3 * weak, theta), 0.0,
+    np.testing.assert_allclose(jaxleg.identification.well_determined_error(jnp.asarray(rows), theta + 0.3 * weak, theta), 0.0,
                                atol=1e-12)  # an error along the weak direction alone is not seen
     strong = theta + 0.02 * directions[0]
-    np.testing.assert_allclose(jaxleg.well_determined_error(jnp.asarray(rows), strong, theta),
+    np.testing.assert_allclose(jaxleg.identification.well_determined_error(jnp.asarray(rows), strong, theta),
                                0.02 / np.linalg.norm(directions[:4] @ theta), rtol=1e-12)
 
 
 def test_a_leg_wrong_only_along_the_weak_direction_converges_there_and_not_on_all_directions():
     loop = jaxleg.LoopConfig(n_steps=200)
-    well = jaxleg.well_determined(loop, P_NOM, REF, SETTINGS)
+    well = jaxleg.identification.well_determined(loop, P_NOM, REF, SETTINGS)
     config = montecarlo.MonteCarloConfig.make(loop, legs=1, spread=0.2, tol=0.05, chunk=1, hold=100)
     k = 200
     theta_hat = jnp.tile(jnp.ones(5) + 0.5 * jnp.asarray(well.directions[4]), (k, 1))

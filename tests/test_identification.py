@@ -22,7 +22,7 @@ def _rel(fit, theta):
 def test_offline_least_squares_recovers_the_identifiable_parameters_exactly(params):
     config = CONFIG._replace(params=params)
     log = jaxleg.rollout(config, P_TRUE, P_NOM, REF, jaxleg.LoopSettings.default(p0=1e4), jax.random.key(0))
-    fit = jaxleg.offline_least_squares(jaxleg.make_model(params, P_NOM), log.q, log.qd, log.qdd, log.tau)
+    fit = jaxleg.identification.least_squares(jaxleg.make_model(params, P_NOM), log.q, log.qd, log.qdd, log.tau)
     assert int(fit.rank) == {"com": 5, "inertial": 16}[params]  # the identifiability analysis' rank
     assert _rel(fit, log.theta_true[-1]) < 1e-9
     assert np.all(np.asarray(fit.residual_std) < 1e-9)
@@ -37,11 +37,11 @@ def test_friction_is_identified_on_a_plant_with_friction(plant):
     settings = jaxleg.LoopSettings.default(p0=1e4, effects=FRICTION)
     log = jaxleg.rollout(config, P_TRUE, P_NOM, REF, settings, jax.random.key(0), mjx_model=base)
     model = jaxleg.make_model("com", P_NOM)
-    fit = jaxleg.offline_least_squares(model, log.q, log.qd, log.qdd, log.tau, friction_velocity=0.05)
+    fit = jaxleg.identification.least_squares(model, log.q, log.qd, log.qdd, log.tau, friction_velocity=0.05)
     truth = np.concatenate([FRICTION.damping, FRICTION.friction])
     np.testing.assert_allclose(fit.friction, truth, rtol=1e-7)
     assert _rel(fit, log.theta_true[-1]) < 1e-7
-    without = jaxleg.offline_least_squares(model, log.q, log.qd, log.qdd, log.tau)
+    without = jaxleg.identification.least_squares(model, log.q, log.qd, log.qdd, log.tau)
     assert _rel(without, log.theta_true[-1]) > 1e-2  # unmodelled friction biases the fit
 
 
@@ -50,8 +50,8 @@ def test_weighting_discounts_a_noisy_joint():
     noise = np.random.default_rng(0).normal(size=log.tau.shape) * np.array([1e-3, 1e-3, 1.0, 1e-3])
     model = jaxleg.make_model("com", P_NOM)
     args = (model, log.q, log.qd, log.qdd, np.asarray(log.tau) + noise)
-    weighted = jaxleg.offline_least_squares(*args)
-    plain = jaxleg.offline_least_squares(*args, weighted=False)
+    weighted = jaxleg.identification.least_squares(*args)
+    plain = jaxleg.identification.least_squares(*args, weighted=False)
     np.testing.assert_allclose(weighted.residual_std, [1e-3, 1e-3, 1.0, 1e-3], rtol=0.2)
     assert _rel(weighted, log.theta_true[-1]) < 0.2 * _rel(plain, log.theta_true[-1])
 
@@ -63,12 +63,12 @@ def test_trajectory_fit_through_the_simulation_finds_a_physical_leg_that_reprodu
                                                          mass_spread=0.2, inertia_spread=0.2))
     log = jaxleg.rollout(config, p_true, P_NOM, REF, jaxleg.LoopSettings.default(p0=1.0), jax.random.key(0))
     model = jaxleg.make_model("inertial", P_NOM)
-    fit = jaxleg.trajectory_fit(config, model, log.q, log.qd, log.tau, iters=150, physical=True, progress=False)
+    fit = jaxleg.identification.trajectory_fit(config, model, log.q, log.qd, log.tau, iters=150, physical=True, progress=False)
     assert fit.losses.min() < 2e-3 * fit.losses[0]
     assert bool(jaxleg.is_physical(fit.theta))
-    offline = jaxleg.offline_least_squares(model, log.q, log.qd, log.qdd, log.tau)  # the identifiable part
+    offline = jaxleg.identification.least_squares(model, log.q, log.qd, log.qdd, log.tau)  # the identifiable part
     error = lambda theta: float(np.linalg.norm(offline.projector @ (theta - log.theta_true[-1]))
                                 / np.linalg.norm(offline.projector @ log.theta_true[-1]))
     assert error(fit.theta) < 0.1 * error(log.theta_hat[0])  # from the nominal leg most of the way to the truth
     with pytest.raises(ValueError, match="physical = True with 5 parameters"):
-        jaxleg.trajectory_fit(CONFIG, jaxleg.make_model("com", P_NOM), log.q, log.qd, log.tau, physical=True)
+        jaxleg.identification.trajectory_fit(CONFIG, jaxleg.make_model("com", P_NOM), log.q, log.qd, log.tau, physical=True)

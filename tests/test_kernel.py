@@ -334,7 +334,7 @@ def test_the_papers_strategy_runs_as_four_kernels_a_control_step():
     p_nom, ref = jaxleg.LegParams.default(), jaxleg.default_multisine()
     legs = jaxleg.perturb(jax.random.key(1), p_nom, 2)
     state = jax.vmap(lambda p: jaxleg.initial_state(config, p, p_nom, ref, settings, jax.random.key(0)))(legs)
-    jaxpr = jax.make_jaxpr(lambda st: jaxleg.rollout_legs(config, legs, p_nom, ref, settings, st, 0, block=2,
+    jaxpr = jax.make_jaxpr(lambda st: jaxleg.kernels.rollout_legs(config, legs, p_nom, ref, settings, st, 0, block=2,
                                                           interpret=True))(state).jaxpr
     assert _pallas_calls(jaxpr) == 4
     # the loop carries the kernels' rows: between two steps' kernels only the step index is made (CHANGELOG)
@@ -366,7 +366,7 @@ def _assert_kernels_equal_the_vmapped_segment(loop: dict, fields: dict, n_steps:
                                 )(legs, keys, state)
     setup = jaxleg.make_setup(config, p_nom)  # made before: jax.disable_jit cannot run rollout_legs' compiled one
     with jax.disable_jit(eager):
-        got_state, got = jaxleg.rollout_legs(config, legs, setup, ref, settings, state, 0, keys=keys, block=2,
+        got_state, got = jaxleg.kernels.rollout_legs(config, legs, setup, ref, settings, state, 0, keys=keys, block=2,
                                              interpret=True, backend=backend)
     _assert_trees_close(got_state, want_state, rtol=1e-9, atol=1e-12)
     for field in ("q", "q_ref", "theta_hat", "rel_error", "physical", "diverged"):
@@ -416,7 +416,7 @@ def _noisy_batch():
 def test_pallas_kernel_refuses_the_mjx_plant_and_noise_without_keys(tmp_path):
     p_nom, ref = jaxleg.LegParams.default(), jaxleg.default_multisine()
     with pytest.raises(ValueError, match="keys = None with settings.sensor.q_noise"):
-        jaxleg.rollout_legs(jaxleg.LoopConfig(n_steps=1), *_noisy_batch(), block=2, interpret=True)
+        jaxleg.kernels.rollout_legs(jaxleg.LoopConfig(n_steps=1), *_noisy_batch(), block=2, interpret=True)
     with pytest.raises(ValueError, match="MonteCarloConfig.kernel = 'pallas' with loop.plant = 'mjx'"):
         _mc_config(kernel="pallas", loop=jaxleg.LoopConfig(plant="mjx")).validate()
     with pytest.raises(ValueError, match="MonteCarloConfig.kernel = 'triton'"):
@@ -432,17 +432,17 @@ def test_auto_kernel_is_pallas_only_where_it_applies_and_says_why(monkeypatch):
     p32 = jax.tree.map(lambda x: x.astype(jnp.float32), p64)
     auto = _mc_config(legs=256, chunk=256)
     assert auto.execution.kernel == "auto"
-    kernel, reason = jaxleg.kernel_choice(auto, p32, ref, settings)
+    kernel, reason = jaxleg.montecarlo.kernel_choice(auto, p32, ref, settings)
     assert kernel == "xla" and reason == f"the Pallas kernels run on GPUs, this is {jax.default_backend()}"
-    assert jaxleg.kernel_choice(auto.replace(kernel="pallas"), p32, ref, settings) == ("pallas", "")
+    assert jaxleg.montecarlo.kernel_choice(auto.replace(kernel="pallas"), p32, ref, settings) == ("pallas", "")
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")  # what it would choose there
-    assert jaxleg.kernel_choice(auto, p32, ref, settings, devices=1) == ("pallas", "")
-    assert jaxleg.kernel_choice(auto, p32, ref, settings, devices=2) == ("pallas", "")  # 128 legs a device
-    assert jaxleg.kernel_choice(auto, p64, ref, settings, devices=1) == (
+    assert jaxleg.montecarlo.kernel_choice(auto, p32, ref, settings, devices=1) == ("pallas", "")
+    assert jaxleg.montecarlo.kernel_choice(auto, p32, ref, settings, devices=2) == ("pallas", "")  # 128 legs a device
+    assert jaxleg.montecarlo.kernel_choice(auto, p64, ref, settings, devices=1) == (
         "xla", "float64: the kernels are measured in float32 only")
-    assert jaxleg.kernel_choice(auto.replace(loop=jaxleg.LoopConfig(plant="mjx")), p32, ref, settings) == (
+    assert jaxleg.montecarlo.kernel_choice(auto.replace(loop=jaxleg.LoopConfig(plant="mjx")), p32, ref, settings) == (
         "xla", "loop.plant = 'mjx': the kernels evaluate jaxleg's own plant")
-    assert jaxleg.kernel_choice(auto.replace(block=96, chunk=192), p32, ref, settings) == (
+    assert jaxleg.montecarlo.kernel_choice(auto.replace(block=96, chunk=192), p32, ref, settings) == (
         "xla", "96 legs per device: the kernels need a multiple of 128 or a power of 2")
 
 
@@ -473,7 +473,7 @@ def test_on_an_untested_jax_a_kernel_that_cannot_trace_falls_back_to_the_vmapped
     for field in montecarlo.LegStats._fields:
         np.testing.assert_array_equal(getattr(kernel, field), getattr(xla, field), err_msg=field)
     with pytest.raises(ValueError, match="keys = None"):  # the caller's error is still an error, not a fallback
-        _kernel.fallback_reason(lambda: jaxleg.rollout_legs(jaxleg.LoopConfig(n_steps=1), *_noisy_batch()))
+        _kernel.fallback_reason(lambda: jaxleg.kernels.rollout_legs(jaxleg.LoopConfig(n_steps=1), *_noisy_batch()))
 
 
 def test_constants_folded_in_numpy_are_xlas_bit_for_bit():

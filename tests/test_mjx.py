@@ -41,7 +41,7 @@ def test_mjx_acceleration_matches_forward_dynamics_per_perturbed_leg(base):
     legs = jaxleg._params.replace_unchecked(legs, upper_length=jnp.linspace(0.3, 0.5, 8))
     q, qd, _ = states(3, 8)
     tau = np.random.default_rng(0).uniform(-15, 15, (8, 4))
-    models = jax.vmap(jaxleg.mjx_leg_model, (None, 0))(base, legs)
+    models = jax.vmap(jaxleg.mjx.leg_model, (None, 0))(base, legs)
     data = mjx.make_data(base)
     qacc = jax.jit(jax.vmap(lambda m, q, qd, t: mjx.forward(m, data.replace(qpos=q, qvel=qd, ctrl=t)).qacc))(
         models, q, qd, tau)
@@ -52,8 +52,8 @@ def test_mjx_acceleration_matches_forward_dynamics_per_perturbed_leg(base):
 
 def test_derived_constants_match_mujocos_own_compiler(base):
     leg = random_leg(2).replace(upper_length=P_NOM.upper_length, lower_length=P_NOM.lower_length)
-    ours = jaxleg.mjx_leg_model(base, leg)
-    compiled = mujoco.MjModel.from_xml_string(jaxleg.to_mjcf(leg))
+    ours = jaxleg.mjx.leg_model(base, leg)
+    compiled = mujoco.MjModel.from_xml_string(jaxleg.mjx.to_mjcf(leg))
     for field in ("body_mass", "body_ipos", "body_subtreemass", "dof_M0", "dof_invweight0"):
         np.testing.assert_allclose(getattr(ours, field), getattr(compiled, field), rtol=1e-10, atol=1e-14,
                                    err_msg=field)
@@ -72,7 +72,7 @@ def test_plant_effects_match_mujoco_c_per_step(integrator):
     leg, effects = random_leg(4), _effects(4)
     q, qd, _ = states(5, 20)
     tau = np.random.default_rng(1).uniform(-10, 10, (20, 4))
-    mj = mujoco.MjModel.from_xml_string(jaxleg.to_mjcf(leg, integrator={"rk4": "RK4", "euler": "Euler"}[integrator]))
+    mj = mujoco.MjModel.from_xml_string(jaxleg.mjx.to_mjcf(leg, integrator={"rk4": "RK4", "euler": "Euler"}[integrator]))
     mj.dof_damping[:] = effects.damping
     mj.dof_armature[:] = effects.armature
     data = mujoco.MjData(mj)
@@ -90,8 +90,8 @@ def test_plant_effects_match_mujoco_c_per_step(integrator):
 
 def test_mjx_model_with_effects_and_payload_matches_mujocos_constants_and_the_jax_plant(base):
     leg, effects = random_leg(6).replace(lower_length=P_NOM.lower_length), _effects(6)
-    ours = jaxleg.mjx_leg_model(base, leg, effects)
-    compiled = mujoco.MjModel.from_xml_string(jaxleg.to_mjcf(leg))
+    ours = jaxleg.mjx.leg_model(base, leg, effects)
+    compiled = mujoco.MjModel.from_xml_string(jaxleg.mjx.to_mjcf(leg))
     compiled.dof_damping[:], compiled.dof_armature[:] = effects.damping, effects.armature
     mujoco.mj_setConst(compiled, mujoco.MjData(compiled))
     for field in ("dof_M0", "dof_invweight0", "dof_damping", "dof_armature"):
@@ -121,7 +121,7 @@ def test_both_plants_step_one_control_period_alike(base):
     state = (jnp.array([0.2, -0.4, 0.3, 0.9]), jnp.array([0.5, -0.2, 0.1, 0.3]))
     tau = jnp.array([0.3, 2.0, -0.5, 1.0])
     plants = (jaxleg.jax_plant(leg, config.plant_dt, config.substeps),
-              jaxleg.mjx_plant(jaxleg.mjx_leg_model(base, leg), mjx.make_data(base), config.substeps))
+              jaxleg.mjx.mjx_plant(jaxleg.mjx.leg_model(base, leg), mjx.make_data(base), config.substeps))
     (q_a, qd_a), qdd_a = jax.jit(plants[0].step)(state, tau)
     (q_b, qd_b), qdd_b = jax.jit(plants[1].step)(state, tau)
     assert float(jnp.max(jnp.abs(q_a - state[0]))) > 1e-3  # it moved

@@ -34,7 +34,7 @@ def _synthetic_log(rel_error, diverged=False):
                       physical=jnp.arange(k) >= 10, diverged=jnp.full(k, diverged))
 
 
-WELL = jaxleg.well_determined(LOOP, P_NOM, REF, jaxleg.LoopSettings.default())
+WELL = jaxleg.identification.well_determined(LOOP, P_NOM, REF, jaxleg.LoopSettings.default())
 
 
 def _stats(log, hold, well=WELL):
@@ -254,7 +254,7 @@ def test_a_folder_refuses_any_other_configuration_naming_what_differs(tmp_path):
              ((config.replace(loop=LOOP._replace(n_steps=41)), P_NOM, REF, settings), "loop.n_steps"),
              ((config, *jax.tree.map(lambda x: x.astype(jnp.float32), (P_NOM, REF, settings))), "dtype")]
     for args, differs in cases:
-        with pytest.raises(jaxleg.FolderError, match="another configuration") as error:
+        with pytest.raises(jaxleg.montecarlo.FolderError, match="another configuration") as error:
             montecarlo.run_monte_carlo(*args, tmp_path, progress=False)
         assert differs in str(error.value), (differs, str(error.value))
     pinned = json.loads((tmp_path / "config.json").read_text())
@@ -350,9 +350,9 @@ def test_sharded_over_4_cpu_devices_equals_one_device(tmp_path, kernel):
 
 def test_config_is_grouped_and_reads_single_fields_through_its_groups():
     config = _config(block=1, mass_spread=0.1)
-    assert config.population == jaxleg.Population(legs=6, spread=0.2, seed=3, mass_spread=0.1)
-    assert config.convergence == jaxleg.Convergence(tol=0.05, hold=10)
-    assert config.execution == jaxleg.Execution(chunk=2, block=1)
+    assert config.population == jaxleg.montecarlo.Population(legs=6, spread=0.2, seed=3, mass_spread=0.1)
+    assert config.convergence == jaxleg.montecarlo.Convergence(tol=0.05, hold=10)
+    assert config.execution == jaxleg.montecarlo.Execution(chunk=2, block=1)
     assert (config.population.legs, config.convergence.tol, config.execution.block) == (6, 0.05, 1)
     assert config.replace(tol=0.1, kernel="pallas").convergence.tol == 0.1
     assert set(config.to_json()) == {"loop", "population", "convergence", "execution", "scenario"}

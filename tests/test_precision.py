@@ -92,7 +92,7 @@ def test_rollout_legs_in_float32_uses_full_precision_products():
     settings = jaxleg.LoopSettings.default(F32)
     legs = jaxleg.perturb(jax.random.key(0), P_NOM, 4, com_spread=0.2)
     state = jax.vmap(lambda p: jaxleg.initial_state(config, p, P_NOM, REF, settings, jax.random.key(0)))(legs)
-    jaxpr = jax.make_jaxpr(lambda p, st: jaxleg.rollout_legs(config, p, P_NOM, REF, settings, st, 0, block=4,
+    jaxpr = jax.make_jaxpr(lambda p, st: jaxleg.kernels.rollout_legs(config, p, P_NOM, REF, settings, st, 0, block=4,
                                                             interpret=True))(legs, state)
     assert low_precision_products(jaxpr.jaxpr) == []
 
@@ -102,7 +102,7 @@ def test_monte_carlo_programs_and_statistics_in_float32_use_full_precision_produ
     config = montecarlo.MonteCarloConfig.make(jaxleg.LoopConfig(n_steps=20), legs=4, spread=0.2, tol=0.05, chunk=4,
                                                 mass_spread=0.1, kernel=kernel, hold=10)
     settings = jaxleg.LoopSettings.default(F32)
-    well = jaxleg.well_determined(config.loop, P_NOM, REF, settings)
+    well = jaxleg.identification.well_determined(config.loop, P_NOM, REF, settings)
     shared = montecarlo._programs.shared_values(config.loop, P_NOM, REF, settings, montecarlo.criteria(config, well, F32))
     programs, _ = montecarlo._programs.make_programs(config, shared, None)
     setup = jax.make_jaxpr(jaxleg.make_setup, static_argnums=0)(config.loop, P_NOM)  # computed once, before the programs

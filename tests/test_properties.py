@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import jaxleg
-from jaxleg import _cli
+from jaxleg import cli
 
 FIELDS = ("upper_length", "lower_length", "mass", "com", "inertia", "gravity")
 NUMBERS = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-1e3, 1e3),
@@ -94,16 +94,17 @@ class _Accepted(Exception):
 def dry_run(monkeypatch):
     """Stop each command where the work starts, and leave JAX's configuration alone."""
     from jaxleg import _folder, _tuning
-    monkeypatch.setattr(_cli, "_setup_jax", lambda dtype, split_cpu=False: jax)
+    for command in (cli._simulate, cli._montecarlo, cli._tune):
+        monkeypatch.setattr(command, "setup_jax", lambda dtype, split_cpu=False: jax)
     stop = lambda *a, **k: (_ for _ in ()).throw(_Accepted())
     monkeypatch.setattr(_folder, "exclusive", stop)  # montecarlo: after validation and the memory estimate
     monkeypatch.setattr(jaxleg.rollout, "lower", stop)  # simulate
     monkeypatch.setattr(_tuning, "tune", stop)  # tune
-    monkeypatch.setattr(jaxleg, "tune", stop)
+    monkeypatch.setattr(jaxleg.tuning, "tune", stop)
 
 
 def _options(command: str) -> list[str]:
-    sub = _cli._parser()._subparsers._group_actions[0].choices[command]
+    sub = cli.parser()._subparsers._group_actions[0].choices[command]
     return [a.option_strings[-1] for a in sub._actions if a.option_strings and a.option_strings[-1] != "--help"]
 
 
@@ -121,14 +122,14 @@ CASES = [(command, option) for command in ("simulate", "montecarlo", "tune") for
 def test_any_option_value_is_accepted_or_refused_in_one_line_naming_it(dry_run, tmp_path, capsys, monkeypatch,
                                                                        command, option, value):
     monkeypatch.chdir(tmp_path)  # a relative --out value is made here, not in the repository
-    flags = {a.option_strings[-1]: a for a in _cli._parser()._subparsers._group_actions[0].choices[command]._actions
+    flags = {a.option_strings[-1]: a for a in cli.parser()._subparsers._group_actions[0].choices[command]._actions
              if a.option_strings}
     takes_value = flags[option].nargs != 0
     argv = [command, option] + ([value] if takes_value else [])
     if option != "--out":
         argv += ["--out", str(tmp_path / "out")]
     try:
-        _cli.main(argv)
+        cli.main(argv)
     except _Accepted:
         return
     except SystemExit as exit_info:

@@ -69,7 +69,7 @@ def test_model_regressor_times_theta_is_the_plants_inverse_dynamics(params):
              else jaxleg.inertial_parameters(p_true))
     model = jaxleg.make_model(params, p_nom)
     q, qd, qdd = states(7, 20)
-    y = jax.vmap(lambda *s: jaxleg.model_regressor(model, *s))(q, qd, qdd)
+    y = jax.vmap(lambda *s: jaxleg.regressor(model, *s))(q, qd, qdd)
     assert y.shape == (20, 4, theta.shape[0])
     np.testing.assert_allclose(y @ theta, inverse(p_true, q, qd, qdd), atol=ATOL)
 

@@ -8,20 +8,20 @@ import numpy as np
 import pytest
 
 import jaxleg
-from jaxleg import _cli
+from jaxleg import cli
 
 P_NOM = jaxleg.LegParams.default()
 REF = jaxleg.default_multisine()
 SETTINGS = jaxleg.LoopSettings.default(p0=1e6, q_noise=1e-4, qd_noise=1e-3)
-CONFIG = jaxleg.TuneConfig(loop=jaxleg.LoopConfig(n_steps=30))  # what `tune --duration 0.3` trains on
-LEGS, KEYS = jaxleg.tuning_legs(P_NOM, 2, 0.3, 0)
+CONFIG = jaxleg.tuning.TuneConfig(loop=jaxleg.LoopConfig(n_steps=30))  # what `tune --duration 0.3` trains on
+LEGS, KEYS = jaxleg.tuning.training_legs(P_NOM, 2, 0.3, 0)
 
 
 @pytest.mark.slow  # 200 s; `tune`'s command test checks the same gradient on its own run
 def test_gradient_through_the_closed_loop_matches_central_differences():
-    error = jaxleg.grad_check(CONFIG, P_NOM, REF, SETTINGS, LEGS, KEYS)
+    error = jaxleg.tuning.grad_check(CONFIG, P_NOM, REF, SETTINGS, LEGS, KEYS)
     assert error <= 1e-4, error
-    _, grad = jaxleg._tuning._value_and_grad(jaxleg.tunable_from(REF, SETTINGS), CONFIG, P_NOM, REF, SETTINGS,
+    _, grad = jaxleg._tuning._value_and_grad(jaxleg.tuning.tunable_from(REF, SETTINGS), CONFIG, P_NOM, REF, SETTINGS,
                                              LEGS, KEYS)
     leaves = jax.tree.leaves(grad)
     assert all(np.all(np.isfinite(g)) for g in leaves)
@@ -31,11 +31,11 @@ def test_gradient_through_the_closed_loop_matches_central_differences():
 @pytest.mark.slow  # 71 s; notebook 03 checks the tracking loss's gradient and runs this tuning
 def test_information_gradient_and_tuning_lowers_the_loss():
     config = CONFIG._replace(loss="information")
-    assert jaxleg.grad_check(config, P_NOM, REF, SETTINGS, LEGS, KEYS) <= 1e-4
-    result = jaxleg.tune(config, P_NOM, REF, SETTINGS, LEGS, KEYS, iters=8, learning_rate=0.01, progress=False)
+    assert jaxleg.tuning.grad_check(config, P_NOM, REF, SETTINGS, LEGS, KEYS) <= 1e-4
+    result = jaxleg.tuning.tune(config, P_NOM, REF, SETTINGS, LEGS, KEYS, iters=8, learning_rate=0.01, progress=False)
     assert result.losses.shape == (9,)
     assert result.losses.min() < result.losses[0] - 0.05
-    best = jaxleg.information_loss(config, P_NOM, result.reference) + config.limit_weight * \
+    best = jaxleg.tuning.information_loss(config, P_NOM, result.reference) + config.limit_weight * \
         jaxleg._tuning.limit_penalty(config, result.reference)
     np.testing.assert_allclose(best, result.losses.min(), rtol=1e-9)  # it returns the best iterate
 
@@ -45,16 +45,16 @@ def test_information_loss_is_the_regressors_log_det():
     config = CONFIG._replace(loss="information")
     model = jaxleg.make_model("com", P_NOM)
     t = np.arange(30) * 0.01
-    y = np.concatenate([np.asarray(jaxleg.model_regressor(model, *REF(ti))) for ti in t])
+    y = np.concatenate([np.asarray(jaxleg.regressor(model, *REF(ti))) for ti in t])
     eig = np.linalg.eigvalsh(y.T @ y / len(t))
     rank = np.sum(eig > eig.max() * 1e-10)
     expected = -np.mean(np.log(np.sort(eig)[-rank:]))
-    np.testing.assert_allclose(jaxleg.information_loss(config, P_NOM, REF), expected, rtol=1e-8)
+    np.testing.assert_allclose(jaxleg.tuning.information_loss(config, P_NOM, REF), expected, rtol=1e-8)
 
 
 def test_limits_hold_for_a_tuned_reference():
-    wild = jaxleg.tunable_from(REF, SETTINGS)._replace(sin_coef=REF.sin_coef * 40.0)
-    ref, settings = jaxleg.apply_tunable(wild, REF, SETTINGS)
+    wild = jaxleg.tuning.tunable_from(REF, SETTINGS)._replace(sin_coef=REF.sin_coef * 40.0)
+    ref, settings = jaxleg.tuning.apply(wild, REF, SETTINGS)
     t = jnp.linspace(0.0, 4.0, 801)
     q = np.asarray(jax.vmap(ref)(t).q)
     assert np.all(q >= np.asarray(REF.lower) - 1e-12) and np.all(q <= np.asarray(REF.upper) + 1e-12)
@@ -64,7 +64,7 @@ def test_limits_hold_for_a_tuned_reference():
 
 def test_tune_command_evaluates_on_held_out_legs(tmp_path, capsys):
     out = tmp_path / "tune"
-    _cli.main(["tune", "--legs", "2", "--iters", "2", "--duration", "0.3", "--heldout", "4", "--eval-duration",
+    cli.main(["tune", "--legs", "2", "--iters", "2", "--duration", "0.3", "--heldout", "4", "--eval-duration",
                "0.5", "--hold", "0.2", "--scenario", "ideal", "--out", str(out)])
     assert (f"jaxleg tune: kernel xla (the vmapped loop): the Pallas kernels run on GPUs, this is "
             f"{jax.default_backend()}") in capsys.readouterr().out
@@ -75,7 +75,7 @@ def test_tune_command_evaluates_on_held_out_legs(tmp_path, capsys):
     assert summary["loss_final"] < summary["loss_initial"]  # tuning through the closed loop lowers its loss
     for variant in ("before", "after", "quintic", "information"):
         assert {"converged_fraction", "median_convergence_time_s"} <= set(summary["heldout"][variant])
-    train = jaxleg.tuning_legs(P_NOM, 2, 0.3, summary["training_seed"])[0]
+    train = jaxleg.tuning.training_legs(P_NOM, 2, 0.3, summary["training_seed"])[0]
     held = jaxleg.perturb(jax.random.key(summary["heldout_seed"]), P_NOM, 4, com_spread=0.3)
     assert not np.any(np.isclose(np.asarray(train.com)[:, None], np.asarray(held.com)[None]).all(axis=(2, 3)))
     assert (out / "tune.png").stat().st_size > 10_000
@@ -85,7 +85,7 @@ def test_tune_command_evaluates_on_held_out_legs(tmp_path, capsys):
                                           (["--lr", "0"], "--lr"), (["--heldout", "x"], "--heldout")])
 def test_bad_tune_options_are_refused(argv, option, capsys):
     with pytest.raises(SystemExit):
-        _cli.main(["tune", *argv])
+        cli.main(["tune", *argv])
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and option in err
 
@@ -97,9 +97,9 @@ def test_a_held_out_folder_that_is_a_link_is_refused_and_its_target_untouched(tm
     out = tmp_path / "tune"
     out.mkdir()
     (out / "heldout_before").symlink_to(target)
-    config = jaxleg.MonteCarloConfig.make(jaxleg.LoopConfig(n_steps=20), legs=2, spread=0.2, tol=0.05, chunk=2, hold=10)
+    config = jaxleg.montecarlo.MonteCarloConfig.make(jaxleg.LoopConfig(n_steps=20), legs=2, spread=0.2, tol=0.05, chunk=2, hold=10)
     variants = {"before": (jaxleg.default_multisine(), jaxleg.LoopSettings.default())}
     with pytest.raises(ValueError, match="heldout_before is a symbolic link; nothing is written through one"):
-        jaxleg.evaluate_heldout(config, P_NOM, variants, out)
+        jaxleg.tuning.evaluate_heldout(config, P_NOM, variants, out)
     assert (target / "result.txt").read_text() == "keep me\n" and sorted(p.name for p in target.iterdir()) == [
         "result.txt"]

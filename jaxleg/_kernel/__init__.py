@@ -20,7 +20,7 @@ With ``backend="xla"`` the program is left to XLA's fusion.
 
 Only fixed-trip loops, elementwise primitives, shape manipulation, and gathers
 at constant indices are supported: enough for the closed loop's step (see
-``_interpreter._OPS``). Anything else raises NotImplementedError naming the primitive.
+``_shape_ops.OPS``). Anything else raises NotImplementedError naming the primitive.
 
 The package, in the order a call goes through it:
   _leg_map     leg_map and row_map: trace one leg, pack the legs' arrays into rows, run, unpack

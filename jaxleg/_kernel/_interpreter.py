@@ -4,7 +4,7 @@ Every element of every array becomes a (B,) vector over the legs, or a numpy sca
 where it is known at trace time: the program that comes out is elementwise on leg
 vectors, with the constants folded in and work multiplied by a known zero dropped.
 Only fixed-trip loops, elementwise primitives, shape manipulation and gathers at
-constant indices are supported (``_OPS``); anything else raises NotImplementedError
+constant indices are supported (``_shape_ops.OPS`` and the elementwise ones); anything else raises NotImplementedError
 naming the primitive.
 """
 
@@ -18,33 +18,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxleg._kernel._compat import CALLS, Literal, call_body, scan_layout
+from jaxleg._kernel._shape_ops import OPS, const_array, filled, is_const
 
 _ELEMENTWISE = {
     "abs", "add", "and", "convert_element_type", "cos", "div", "eq", "exp", "ge", "gt", "integer_pow", "is_finite",
     "le", "log", "lt", "max", "min", "mul", "ne", "neg", "not", "or", "rsqrt", "select_n", "sign", "sin", "sqrt",
     "square", "stop_gradient", "sub", "tanh", "exp2", "log1p", "expm1", "pow", "xor", "floor", "ceil",
 }
-
-
-def _is_const(x) -> bool:
-    return isinstance(x, np.generic)
-
-
-def _filled(shape, value) -> np.ndarray:
-    """An object array of shape holding value everywhere (np.full would turn numpy scalars into Python ones)."""
-    out = np.empty(shape, object)
-    for idx in np.ndindex(shape):
-        out[idx] = value
-    return out
-
-
-def const_array(value) -> np.ndarray:
-    """A concrete array as an object array of numpy scalars."""
-    value = np.asarray(value)
-    out = np.empty(value.shape, object)
-    for idx in np.ndindex(value.shape):
-        out[idx] = value[idx]
-    return out
 
 
 def _integer_pow(x, y: int):
@@ -121,14 +101,14 @@ class Evaluator:
 
     def vector(self, x, dtype):
         """Element x as a (B,) vector of dtype."""
-        if _is_const(x):
+        if is_const(x):
             return jnp.full((self.legs,), x, dtype)
         return x
 
     # --- elementwise -------------------------------------------------------------------------------------
     def elementwise(self, prim, args, params, dtype):
         name = prim.name
-        if all(_is_const(a) for a in args):
+        if all(is_const(a) for a in args):
             folded = _fold(name, args, params, dtype)
             if folded is not None:
                 return folded
@@ -137,8 +117,8 @@ class Evaluator:
             return np.asarray(out)[()]
         if name in ("mul", "add", "sub") and len(args) == 2:
             a, b = args
-            zero = lambda x: _is_const(x) and x == 0
-            one = lambda x: _is_const(x) and x == 1
+            zero = lambda x: is_const(x) and x == 0
+            one = lambda x: is_const(x) and x == 1
             if name == "mul" and (zero(a) or zero(b)):
                 return np.zeros((), dtype)[()]
             if name == "mul" and one(a):
@@ -149,7 +129,7 @@ class Evaluator:
                 return b
             if name in ("add", "sub") and zero(b):
                 return a
-        if name == "select_n" and _is_const(args[0]):
+        if name == "select_n" and is_const(args[0]):
             return args[1 + int(args[0])]
         if name in ("stop_gradient",):
             return args[0]
@@ -162,8 +142,8 @@ class Evaluator:
             if y == 3:
                 return x * x * x
         # Scalars (a loop's index) are widened too: Triton wants every operand the block's shape.
-        args = [jnp.broadcast_to(a, (self.legs,)) if not _is_const(a) and a.shape == () else a for a in args]
-        operand_dtypes = [np.asarray(a).dtype if _is_const(a) else a.dtype for a in args]
+        args = [jnp.broadcast_to(a, (self.legs,)) if not is_const(a) and a.shape == () else a for a in args]
+        operand_dtypes = [np.asarray(a).dtype if is_const(a) else a.dtype for a in args]
         if name == "select_n":
             vec = [self.vector(args[0], operand_dtypes[0])] + [self.vector(a, dtype) for a in args[1:]]
         else:
@@ -235,8 +215,8 @@ class Evaluator:
             for idx in np.ndindex(shape):
                 out[idx] = self.elementwise(prim, [x[idx] for x in ins], params, dtype)
             return [out]
-        if name in _OPS:
-            return _OPS[name](self, ins, params, out_avals)
+        if name in OPS:
+            return OPS[name](self, ins, params, out_avals)
         if name in CALLS:
             inner, consts = call_body(params)
             n = len(inner.invars)
@@ -256,7 +236,7 @@ class Evaluator:
         index, operands = ins[0][()], ins[1:]
         branches = params["branches"]
         run = lambda br: self.run(br.jaxpr, [const_array(c) for c in br.consts], operands)
-        if _is_const(index):
+        if is_const(index):
             return run(branches[int(np.clip(index, 0, len(branches) - 1))])
         results = [run(br) for br in branches]
         outs = []
@@ -302,7 +282,7 @@ class Evaluator:
             return out
 
         ys_shapes = [(length,) + a.shape for a in ys_avals]
-        ys0 = [_filled(s, np.zeros((), a.dtype)[()]) for s, a in zip(ys_shapes, ys_avals)]
+        ys0 = [filled(s, np.zeros((), a.dtype)[()]) for s, a in zip(ys_shapes, ys_avals)]
 
         def body(step, state):
             carry_flat, ys_flat = state
@@ -329,87 +309,3 @@ def live_vars(jaxpr) -> set:
         if any(v in live for v in eqn.outvars):
             live.update(v for v in eqn.invars if not isinstance(v, Literal))
     return live
-
-
-def _gather(ev, ins, params, avals):
-    operand, indices = ins
-    dn = params["dimension_numbers"]
-    if dn.offset_dims or tuple(dn.collapsed_slice_dims) != tuple(range(operand.ndim)) or \
-            tuple(dn.start_index_map) != tuple(range(operand.ndim)):
-        raise NotImplementedError(f"leg_map: gather with dimension numbers {dn} (only pointwise gathers)")
-    out = np.empty(avals[0].shape, object)
-    for idx in np.ndindex(out.shape):
-        where = tuple(int(indices[idx + (d,)]) for d in range(operand.ndim))
-        out[idx] = operand[where]
-    return [out]
-
-
-def _pad(ev, ins, params, avals):
-    operand, value = ins
-    if any(interior for _, _, interior in params["padding_config"]):
-        raise NotImplementedError("leg_map: pad with interior padding")
-    out = _filled(avals[0].shape, value[()])
-    src = tuple(slice(lo if lo >= 0 else 0, None) for lo, _, _ in params["padding_config"])
-    cut = tuple(slice(-lo if lo < 0 else 0, operand.shape[d] - (-hi if hi < 0 else 0))
-                for d, (lo, hi, _) in enumerate(params["padding_config"]))
-    block = operand[cut]
-    out[tuple(slice(s.start, s.start + block.shape[d]) for d, s in enumerate(src))] = block
-    return [out]
-
-
-def _broadcast_in_dim(ev, ins, params, avals):
-    x = ins[0]
-    shape = [1] * len(params["shape"])
-    for d, size in zip(params["broadcast_dimensions"], x.shape):
-        shape[d] = size
-    return [np.array(np.broadcast_to(x.reshape(shape), params["shape"]), object)]
-
-
-def _slice(ev, ins, params, avals):
-    strides = params["strides"] or (1,) * ins[0].ndim
-    return [ins[0][tuple(slice(a, b, s) for a, b, s in zip(params["start_indices"], params["limit_indices"], strides))]]
-
-
-def _split(ev, ins, params, avals):
-    cuts = np.cumsum(params["sizes"])[:-1]
-    return list(np.split(ins[0], cuts, axis=params["axis"]))
-
-
-def _iota(ev, ins, params, avals):
-    shape, d = params["shape"], params["dimension"]
-    values = np.broadcast_to(np.arange(shape[d], dtype=params["dtype"]).reshape(
-        [-1 if i == d else 1 for i in range(len(shape))]), shape)
-    return [const_array(values)]
-
-
-def _platform_index(ev, ins, params, avals):
-    # The kernel runs on an accelerator that no branch names specially: take the default branch.
-    platforms = params["platforms"]
-    default = next((i for i, p in enumerate(platforms) if p is None), len(platforms) - 1)
-    return [const_array(np.asarray(default, np.int32))]
-
-
-_OPS = {
-    "broadcast_in_dim": _broadcast_in_dim,
-    "reshape": lambda ev, ins, p, a: [ins[0].reshape(p["new_sizes"])],
-    "squeeze": lambda ev, ins, p, a: [np.squeeze(ins[0], axis=tuple(p["dimensions"]))],
-    "expand_dims": lambda ev, ins, p, a: [np.expand_dims(ins[0], tuple(p["dimensions"]))],
-    "transpose": lambda ev, ins, p, a: [np.transpose(ins[0], p["permutation"])],
-    "slice": _slice,
-    "concatenate": lambda ev, ins, p, a: [np.concatenate(ins, axis=p["dimension"])],
-    "stack": lambda ev, ins, p, a: [np.stack(ins, axis=p["axis"])],
-    "split": _split,
-    "unstack": lambda ev, ins, p, a: [np.take(ins[0], [i], axis=p["axis"]).reshape(aval.shape)
-                                      for i, aval in enumerate(a)],
-    "pad": _pad,
-    "iota": _iota,
-    "gather": _gather,
-    "platform_index": _platform_index,
-    "copy": lambda ev, ins, p, a: ins,
-    "reduce_sum": lambda ev, ins, p, a: [ev.reduce("add", ins[0], p["axes"], a[0].dtype)],
-    "reduce_max": lambda ev, ins, p, a: [ev.reduce("max", ins[0], p["axes"], a[0].dtype)],
-    "reduce_min": lambda ev, ins, p, a: [ev.reduce("min", ins[0], p["axes"], a[0].dtype)],
-    "reduce_and": lambda ev, ins, p, a: [ev.reduce("and", ins[0], p["axes"], a[0].dtype)],
-    "reduce_or": lambda ev, ins, p, a: [ev.reduce("or", ins[0], p["axes"], a[0].dtype)],
-    "dot_general": lambda ev, ins, p, a: [ev.dot_general(ins[0], ins[1], p, a[0].dtype)],
-}

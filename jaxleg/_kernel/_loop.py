@@ -17,7 +17,7 @@ from jaxleg._types import Keys
 def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup, reference, settings: LoopSettings,
                  state: LoopState, k0, *, keys: Keys | None = None, block: int = 128, interpret: bool = False,
                  max_ops: int = KERNEL_OPS, backend: str = "pallas") -> tuple[LoopState, Log]:
-    """``rollout_segment`` for a batch of legs, each control step a few Pallas kernels (``jaxleg.leg_map``).
+    """``rollout_segment`` for a batch of legs, each control step a few Pallas kernels (``jaxleg.kernels.leg_map``).
 
     The loop carries the state in the kernels' layout, a (legs,) row per element
     (``_leg_map.row_map``), so only the noise is made between two steps' kernels.

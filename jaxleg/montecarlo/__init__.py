@@ -31,6 +31,8 @@ Modules: ``_config`` (what defines a result), ``_stats`` (per-leg statistics),
 their cache, the kernel choice), ``_output`` (the folder), ``_run`` (``run_monte_carlo``).
 """
 
+from jaxleg._defaults import auto_chunk as auto_chunk
+from jaxleg._folder import FolderError as FolderError
 from jaxleg.montecarlo._config import DEFAULT_HOLD_S as DEFAULT_HOLD_S
 from jaxleg.montecarlo._config import ERROR_STRIDE as ERROR_STRIDE
 from jaxleg.montecarlo._config import KERNELS as KERNELS
@@ -64,8 +66,8 @@ from jaxleg.montecarlo._summary import wilson_interval as wilson_interval
 
 __all__ = [
     "DEFAULT_HOLD_S", "ERROR_STRIDE", "IDENTIFIABILITY", "KERNELS", "TRACKING_WINDOW_S", "Z95",
-    "Convergence", "Criteria", "Execution", "LegStats", "MonteCarloConfig", "Population", "Readout",
-    "available_bytes", "criteria", "format_fraction", "format_summary", "identifiability_summary",
+    "Convergence", "Criteria", "Execution", "FolderError", "LegStats", "MonteCarloConfig", "Population", "Readout",
+    "auto_chunk", "available_bytes", "criteria", "format_fraction", "format_summary", "identifiability_summary",
     "kernel_choice", "leg_stats", "leg_table", "pinned", "quantile_interval", "read_stats",
     "read_well_determined", "readout", "run_monte_carlo", "summarise", "summary_of_table", "wilson_interval",
 ]

@@ -64,7 +64,7 @@ class MonteCarloConfig(NamedTuple):
     population: Population
     convergence: Convergence
     execution: Execution
-    scenario: str = "custom"  # the preset the values came from (jaxleg.SCENARIOS), printed with every number
+    scenario: str = "custom"  # the preset the values came from (jaxleg.scenarios.SCENARIOS), printed with every number
 
     @classmethod
     def make(cls, loop: LoopConfig, *, legs: int, spread: float, tol: float, chunk: int,
@@ -89,7 +89,8 @@ class MonteCarloConfig(NamedTuple):
             raise ConfigError("MonteCarloConfig.time_chunk", f"{run.time_chunk!r}; expected 0 or a multiple of "
                               f"{ERROR_STRIDE} control steps ({ERROR_STRIDE * self.loop.control_dt:g} s)")
         if not (integer(run.block) and run.block >= 0 and (run.block == 0 or run.chunk % run.block == 0)):
-            raise ConfigError("MonteCarloConfig.block", f"{run.block!r}; expected 0 or a divisor of chunk = {run.chunk}")
+            raise ConfigError("MonteCarloConfig.block",
+                              f"{run.block!r}; expected 0 or a divisor of chunk = {run.chunk}")
         if not (integer(conv.hold) and 0 <= conv.hold <= self.loop.n_steps):
             raise ConfigError("MonteCarloConfig.hold", f"{conv.hold!r} control steps; expected an integer in "
                               f"[0, {self.loop.n_steps}] (the run's length: no leg could converge otherwise)")

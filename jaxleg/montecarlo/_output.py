@@ -9,10 +9,11 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
-from jaxleg import _distributed, _folder, _identifiable, _version
+from jaxleg import _distributed, _folder, _identifiable
 from jaxleg._io import write_atomic
 from jaxleg._loop_config import LoopSettings
 from jaxleg._params import LegParams
+from jaxleg._reports import versions
 from jaxleg.montecarlo._config import ERROR_STRIDE, MonteCarloConfig, as_json, settings_json
 from jaxleg.montecarlo._stats import LegStats, Partial
 from jaxleg.montecarlo._summary import leg_table
@@ -20,13 +21,10 @@ from jaxleg.montecarlo._summary import leg_table
 
 def pinned(config: MonteCarloConfig, p_nom: LegParams, reference, settings: LoopSettings) -> dict:
     """What DIR/config.json holds: everything that defines the result, exact (floats as float64 values)."""
-    import importlib.metadata as md
-    versions = {"jaxleg": _version.__version__, "jax": jax.__version__, "jaxlib": md.version("jaxlib")}
-    if config.loop.plant == "mjx":
-        versions["mujoco-mjx"] = md.version("mujoco-mjx")
+    found = versions(("mujoco-mjx",) if config.loop.plant == "mjx" else ())
     return {**config.to_json(), "dtype": np.dtype(p_nom.mass.dtype).name, "settings": settings_json(settings),
             "p_nom": as_json(p_nom), "reference": {"type": type(reference).__name__, **as_json(reference)},
-            "platform": jax.devices()[0].platform, "versions": versions}
+            "platform": jax.devices()[0].platform, "versions": found}
 
 
 IDENTIFIABILITY = "identifiability.npz"  # a finished run's WellDetermined, beside legs.npz

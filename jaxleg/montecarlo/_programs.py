@@ -74,7 +74,8 @@ def make_programs(config: MonteCarloConfig, shared: Shared, mjx_model) -> tuple[
 
     def segment_leg(n, sh, k0, p_true, key, state):
         state, log = _closed_loop.rollout_segment(loop._replace(n_steps=n), p_true, sh.setup, sh.reference,
-                                                  sh.settings, key, state, k0, mjx_model, unroll=config.execution.unroll)
+                                                  sh.settings, key, state, k0, mjx_model,
+                                                  unroll=config.execution.unroll)
         return state, segment_stats(log, k0, loop.n_steps, sh.judge, loop.control_dt,
                                      readout(loop.params, sh.setup.model.p_nom), p_true)
 
@@ -157,7 +158,8 @@ def kernel_or_fallback(config: MonteCarloConfig, p_nom: LegParams, reference, se
 
 def _signature(args) -> tuple:
     leaves, treedef = jax.tree.flatten(args)
-    return treedef, tuple((np.shape(x), str(getattr(x, "dtype", type(x))), getattr(x, "sharding", None)) for x in leaves)
+    return treedef, tuple((np.shape(x), str(getattr(x, "dtype", type(x))), getattr(x, "sharding", None))
+                          for x in leaves)
 
 
 class Executables:

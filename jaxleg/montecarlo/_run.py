@@ -68,8 +68,8 @@ def make_plan(config: MonteCarloConfig, p_nom: LegParams, reference, settings: L
                           "legs (or several folders)")
     n_steps, legs, chunk = config.loop.n_steps, config.population.legs, config.execution.chunk
     span = config.execution.time_chunk or n_steps
-    layout = Layout(-(-legs // chunk), block * devices, [(k0, min(span, n_steps - k0)) for k0 in range(0, n_steps, span)],
-                    chunk, legs)
+    times = [(k0, min(span, n_steps - k0)) for k0 in range(0, n_steps, span)]
+    layout = Layout(-(-legs // chunk), block * devices, times, chunk, legs)
     wanted = pinned(config, p_nom, reference, settings)
     return Plan(config, layout, wanted, _folder.stamp(wanted))
 

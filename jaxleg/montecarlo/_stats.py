@@ -15,15 +15,14 @@ import numpy as np
 
 from jaxleg import _controllers, _identifiable, _inertia, _linalg, _step
 from jaxleg._params import LegParams
+from jaxleg._reports import TRACKING_WINDOW_S
 from jaxleg.montecarlo._config import ERROR_STRIDE, MonteCarloConfig
-
-TRACKING_WINDOW_S = 2.0  # tracking RMS over the run's last 2 s
 
 
 class LegStats(NamedTuple):
     """Per-leg statistics of one rollout (leading axis: legs).
 
-    "Well determined": on the directions the reference excites well (``jaxleg.well_determined``);
+    "Well determined": on the directions the reference excites well (``jaxleg.identification.well_determined``);
     "all directions": on every combination the torques identify at all (the structural projector).
     """
 
@@ -180,7 +179,7 @@ def leg_stats(log: _step.Log, p_true: LegParams, p_nom: LegParams, config: Monte
               well: _identifiable.WellDetermined) -> LegStats:
     """Statistics of one leg's whole Log (its plant p_true, the controller's p_nom), as the Monte Carlo takes them.
 
-    ``well``: the run's well-determined directions (``jaxleg.well_determined``).
+    ``well``: the run's well-determined directions (``jaxleg.identification.well_determined``).
     """
     total, loop = log.rel_error.shape[0], config.loop
     judge = criteria(config, well, log.theta_hat.dtype)

@@ -11,6 +11,7 @@ import jax
 import numpy as np
 
 from jaxleg import _identifiable
+from jaxleg._dims import LEG
 from jaxleg._loop_config import LoopSettings
 from jaxleg._params import LegParams
 from jaxleg.montecarlo._config import MonteCarloConfig, settings_json
@@ -143,7 +144,7 @@ def identifiability_summary(well: _identifiable.WellDetermined, params: str, p_n
 def _links(x: np.ndarray) -> dict:
     """{upper, lower}: p50 with its 95 % interval, p95 and max of a (legs, 2) per-link column, over all legs."""
     return {link: {**_percentiles(x[:, i], (50, 95)), "max": _percentiles(x[:, i], (100,))["p100"],
-                   "p50_ci95": quantile_interval(x[:, i])} for i, link in enumerate(("upper", "lower"))}
+                   "p50_ci95": quantile_interval(x[:, i])} for i, link in enumerate(LEG.body_names)}
 
 
 def _errors(x: np.ndarray) -> dict:
@@ -217,7 +218,7 @@ def format_summary(summary: dict) -> str:
     pm, fa = summary["final_rel_error_period_mean"], summary["final_rel_error_all_directions"]
     links = lambda name, key: [
         f"  {name + ', ' + link:34s} p50 {fmt(summary[key][link]['p50'])} {ci(summary[key][link]['p50_ci95'])}  "
-        f"p95 {fmt(summary[key][link]['p95'])}  max {fmt(summary[key][link]['max'])}" for link in ("upper", "lower")]
+        f"p95 {fmt(summary[key][link]['p95'])}  max {fmt(summary[key][link]['max'])}" for link in LEG.body_names]
     lines = [
         f"  {'converged fraction':34s} {share('converged')} (tol {summary['tol']:g} on the well-determined "
         f"directions, held for the last {summary['hold_s']:g} s)",

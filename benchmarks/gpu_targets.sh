@@ -1,15 +1,15 @@
-# The GPU runs of issue 19 (benchmarks/README.md), from the repository root with OUT set; float32, one GPU:
-#   bash benchmarks/issue19_gpu.sh targets      the Monte Carlo's default (Pallas where it applies), 65 536 legs, 10 s:
+# The GPU performance runs (benchmarks/README.md), from the repository root with OUT set; float32, one GPU:
+#   bash benchmarks/gpu_targets.sh targets      the Monte Carlo's default (Pallas where it applies), 65 536 legs, 10 s:
 #                                               ideal, realistic, inertial + rls-physical, slotine-li + composite
-#   bash benchmarks/issue19_gpu.sh agree        the compiled kernels against the vmapped loop, leg by leg, 4 096 legs
-#   bash benchmarks/issue19_gpu.sh throughput   throughput.py at 65 536 legs, 10 s (the MuJoCo Warp rows need warp-lang)
-#   bash benchmarks/issue19_gpu.sh mjx          the MJX plants (JAX and Warp implementations) closed loop at 65 536 legs, 1 s
-#   bash benchmarks/issue19_gpu.sh profile      lowering_time.py (trace, lower, compile), kernel_times.py (JAX's profiler) on
+#   bash benchmarks/gpu_targets.sh agree        the compiled kernels against the vmapped loop, leg by leg, 4 096 legs
+#   bash benchmarks/gpu_targets.sh throughput   throughput.py at 65 536 legs, 10 s (the MuJoCo Warp rows need warp-lang)
+#   bash benchmarks/gpu_targets.sh mjx          the MJX plants (JAX and Warp implementations) closed loop at 65 536 legs, 1 s
+#   bash benchmarks/gpu_targets.sh profile      lowering_time.py (trace, lower, compile), kernel_times.py (JAX's profiler) on
 #                                               four strategies (the ideal loop's at max_ops 250, 500, 1000 and 2000),
 #                                               then Nsight Compute (ncu) on the ideal loop's four kernels:
 #                                               registers, occupancy, throughputs
-#   bash benchmarks/issue19_gpu.sh scaling      throughput.py from 1 024 to 1 048 576 legs in chunks of 65 536, 1 s
-#   bash benchmarks/issue19_gpu.sh first        what a first short call should measure, most wanted first, each step
+#   bash benchmarks/gpu_targets.sh scaling      throughput.py from 1 024 to 1 048 576 legs in chunks of 65 536, 1 s
+#   bash benchmarks/gpu_targets.sh first        what a first short call should measure, most wanted first, each step
 #                                               time-limited: the ideal and realistic targets, the realistic scenario's
 #                                               agreement in float32, the rls-physical and composite targets, ncu
 set -o pipefail
@@ -77,5 +77,5 @@ first)
     --section Occupancy --section SpeedOfLight python benchmarks/kernel_times.py --legs 65536 --steps 1 \
     --only "ideal, com + rls-sqrt" > $OUT/ncu_ideal.csv 2> $OUT/ncu.err
   python benchmarks/ncu_summary.py $OUT/ncu_ideal.csv > $OUT/ncu_summary.log 2>&1 ;;
-*) echo "usage: bash benchmarks/issue19_gpu.sh targets|agree|throughput|mjx|profile|scaling|first" >&2; exit 2 ;;
+*) echo "usage: bash benchmarks/gpu_targets.sh targets|agree|throughput|mjx|profile|scaling|first" >&2; exit 2 ;;
 esac
