@@ -256,8 +256,18 @@ def make_controller(name: str, *, hold_compensation: bool = True, inertia=None) 
     return factories[name]()
 
 
+# What the closed loop builds each controller from: its model, the reference and the hold-compensation switch.
+_LOOP_FACTORIES = {
+    "ctc": lambda model, reference, hold_compensation: ctc(hold_compensation),
+    "ctc-paper": lambda model, reference, hold_compensation: ctc_paper(),
+    "pd-gravity": lambda model, reference, hold_compensation: pd_gravity_at(
+        model, reference(jnp.zeros((), model.basis.dtype)).q),  # scaled at the reference's start
+    "slotine-li": lambda model, reference, hold_compensation: slotine_li_control(),
+}
+
+
 def loop_controller(name: str, model: Model, reference, hold_compensation: bool = True) -> Controller:
     """The controller called ``name`` as the closed loop builds it: "pd-gravity" scaled at reference(0)."""
-    if name == "pd-gravity":
-        return pd_gravity_at(model, reference(jnp.zeros((), model.basis.dtype)).q)
-    return make_controller(name, hold_compensation=hold_compensation)
+    if name not in _LOOP_FACTORIES:
+        raise ValueError(f"controller = {name!r}; expected one of {CONTROLLERS}")
+    return _LOOP_FACTORIES[name](model, reference, hold_compensation)

@@ -27,6 +27,12 @@ def _tables(text: str) -> list[list[str]]:
     return tables
 
 
+def _benchmarks() -> str:
+    """The benchmark pages' text: benchmarks/README.md (the current results), then benchmarks/HISTORY.md (the dated
+    records, each figure kept where it was stated)."""
+    return "\n".join((ROOT / "benchmarks" / name).read_text() for name in ("README.md", "HISTORY.md"))
+
+
 def _short(x: float, spec: str) -> str:
     """x formatted as the tables write it: 1.1e9 and 4.29e-6, not 1.1e+09 and 4.29e-06."""
     return format(x, spec).replace("e+0", "e").replace("e-0", "e-").replace("e+", "e")
@@ -86,7 +92,7 @@ def test_the_benchmarks_page_counts_the_study_s_cells_runs_and_minutes():
     rows = _study()["rows"]
     distinct = [r for r in rows if "same_run_as" not in r]
     minutes = sum(r["compile_s"] + r["run_s"] for r in distinct) / 60
-    text = " ".join((ROOT / "benchmarks" / "README.md").read_text().split())
+    text = " ".join(_benchmarks().split())
     assert f"({len(rows)} cells, {len(distinct)} distinct runs:" in text
     assert f"distinct runs compiled and ran in {minutes:.0f} minutes together" in text
     real = next(line for line in (STUDY.parent / "sensitivity.log").read_text().splitlines() if line.startswith("real"))
@@ -111,7 +117,7 @@ def test_the_gpu_study_agrees_with_the_cpu_study():
     assert cell[("velocity noise", "0.1 rad/s")]["converged"] == 1
     assert cell[("strategy", "inertial + rls-physical")]["converged_all_directions"] == 16382
     distinct = [r for r in gpu["rows"] if "same_run_as" not in r]
-    text = " ".join((ROOT / "benchmarks" / "README.md").read_text().split())
+    text = " ".join(_benchmarks().split())
     assert (f"the same {len(distinct)} distinct runs compiled and ran in "
             f"{sum(r['compile_s'] + r['run_s'] for r in distinct):.0f} s together "
             f"({sum(r['compile_s'] for r in distinct):.0f} s of it compiling)") in text
@@ -132,14 +138,14 @@ def test_the_scenario_s_values_are_the_documented_ones():
 
 
 def test_float32_against_float64_on_the_gpu_meets_the_criterion():
-    """benchmarks/README.md's issue-16 table: the same 16 384 legs, ideal scenario; float32's median final error
+    """benchmarks/README.md's precision table: the same 16 384 legs, ideal scenario; float32's median final error
     within 10x of float64's, the converged fractions equal."""
     f32, f64 = (json.loads((GPU_RESULTS / f"ideal_{d}_summary.json").read_text()) for d in ("float32", "float64"))
     assert f32["scenario"] == f64["scenario"] == "ideal" and f32["legs"] == f64["legs"] == 16384
     assert (f32["dtype"], f64["dtype"]) == ("float32", "float64") and f32["seed"] == f64["seed"]
     ratio = f32["final_rel_error"]["p50"] / f64["final_rel_error"]["p50"]
     assert ratio < 10 and f32["converged_fraction"] == f64["converged_fraction"]
-    text = (ROOT / "benchmarks" / "README.md").read_text()
+    text = _benchmarks()
     for s in (f32, f64):
         e = s["final_rel_error"]
         row = (f"| {s['dtype']} | 16 384 | {s['converged_fraction']:.3f} [{s['converged_ci95'][0]:.3f}, "
@@ -175,13 +181,13 @@ def test_every_page_of_the_site_is_in_its_navigation_and_every_link_of_the_readm
 @pytest.mark.parametrize("run, options", [("ideal", "`--scenario ideal`"), ("realistic", "`--scenario realistic`"),
                                           ("composite", "`--controller slotine-li --estimator composite`"),
                                           ("rls_physical", "`--params inertial --estimator rls-physical`")])
-def test_issue_19s_gpu_rows_are_the_stored_runs(run, options):
+def test_the_gpu_target_rows_are_the_stored_runs(run, options):
     """benchmarks/README.md's targets table, each row against the summary its run wrote (65 536 legs, 10 s,
     float32, the Pallas kernels that --kernel auto chose)."""
     s = json.loads((GPU_RESULTS / f"mc_{run}_summary.json").read_text())
     assert (s["legs"], s["dtype"], s["config"]["execution"]["kernel"], s["config"]["loop"]["n_steps"]) == (
         65536, "float32", "pallas", 1000)
-    row = next(line for line in (ROOT / "benchmarks" / "README.md").read_text().splitlines()
+    row = next(line for line in _benchmarks().splitlines()
                if line.startswith("| ") and f"| {options} |" in line)
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert cells[3] == f"{_short(s['plant_steps_per_s'], '.3g')} (chunks of 16 384)"
@@ -198,7 +204,7 @@ def test_the_chunk_size_claim_is_the_second_machines_runs():
     assert chunks == [16384, 65536] and len(speed) == 2
     docs = " ".join((ROOT / "docs" / "monte-carlo.md").read_text().split())
     assert f"ran at {speed[0] / speed[1]:.2f}x the speed of one chunk of 65 536" in docs
-    bench = (ROOT / "benchmarks" / "README.md").read_text()
+    bench = _benchmarks()
     assert f"| `--scenario realistic --chunk 65536` | >= 3e9 | **{_short(speed[1], '.2g')}** | {compile_s[1]} |" in bench
     assert f"went from {_short(speed[0], '.3g')} (chunks of 16 384, the same call) to\n  {_short(speed[1], '.2g')}" in bench
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
@@ -212,7 +218,7 @@ CPU_RESULTS_18 = ROOT / "benchmarks" / "results" / "2026-12-18-cpu"
 def test_the_kernel_agreement_table_is_the_stored_runs():
     """benchmarks/README.md's leg-by-leg table and its reading, from the runs' agreement.json (the GPU's from its
     log) and the CPU run's per-leg final errors."""
-    text = (ROOT / "benchmarks" / "README.md").read_text()
+    text = _benchmarks()
     log = (GPU_RESULTS / "second_machine.log").read_text()
     gpu = {k: v for k, v in re.findall(r"^  (\w+): (\S+)$", log, re.M)}
     assert (f"| one H100 (compiled Triton kernels) | 4 096 | float32 | {float(gpu['final_rel_error']):.2g} | "
@@ -251,7 +257,7 @@ def test_the_former_kernel_cost_table_is_the_stored_run():
     stored = (CPU_RESULTS / "kernel_cost_former_dynamics.md").read_text()
     assert stored.startswith("jax 0.10.2, float32")
     rows = _kernel_cost_rows(stored)
-    text = (ROOT / "benchmarks" / "README.md").read_text()
+    text = _benchmarks()
     table = _kernel_cost_table(text, rows)
     assert set(table) == set(rows) and len(rows) == 7
     for name, cells in rows.items():
@@ -300,7 +306,7 @@ def test_the_link_frame_kernel_cost_table_is_the_stored_run():
     commit (stored), and what that rewrite changed against the stored former run."""
     link = _kernel_cost_rows((CPU_RESULTS / "kernel_cost_link_frame.md").read_text())
     former = _kernel_cost_rows((CPU_RESULTS / "kernel_cost_former_dynamics.md").read_text())
-    text = (ROOT / "benchmarks" / "README.md").read_text()
+    text = _benchmarks()
     _assert_kernel_cost_table(text, "### The dynamics in each link's frame", link)
     assert len(link) == 7
     flat = " ".join(text.split())
@@ -317,7 +323,7 @@ def test_the_estimators_kernel_cost_table_is_the_stored_run():
     commit (stored), what those cuts changed against the stored link-frame run, and the longer kernels' claim."""
     potter = _kernel_cost_rows((CPU_RESULTS_18 / "kernel_cost_potter.md").read_text())
     link = _kernel_cost_rows((CPU_RESULTS / "kernel_cost_link_frame.md").read_text())
-    text = (ROOT / "benchmarks" / "README.md").read_text()
+    text = _benchmarks()
     _assert_kernel_cost_table(text, "### The estimators' arithmetic", potter)
     assert len(potter) == 7
     flat = " ".join(text.split())
@@ -368,7 +374,7 @@ def test_the_carlson_kernel_cost_table_is_the_stored_run():
     assert len(rows) == 7 and set(_NAMES) <= set(rows)
     physical = rows[_NAMES[1]]
     assert float(physical[6]) > 1e9
-    text = (ROOT / "benchmarks" / "README.md").read_text()
+    text = _benchmarks()
     _assert_kernel_cost_table(text, "### Carlson's triangular square root", rows)
     potter = _kernel_cost_rows((CPU_RESULTS_18 / "kernel_cost_potter.md").read_text())
     flat = " ".join(text.split())
@@ -414,7 +420,7 @@ def _registers_reading(rows: dict, before: dict) -> list[str]:
 def _assert_kernel_cost_section(rows: dict, heading: str, before_file: str, reading) -> tuple[dict, str]:
     """The section's table is rows and its sentences reading(rows, before), before the stored kernel_cost.py run
     it compares with; returns (before, the README's text on one line)."""
-    text = (ROOT / "benchmarks" / "README.md").read_text()
+    text = _benchmarks()
     _assert_kernel_cost_table(text, heading, rows)
     before = _kernel_cost_rows((CPU_RESULTS_18 / before_file).read_text())
     flat = " ".join(text.split())
@@ -479,8 +485,10 @@ def _operands_reading(rows: dict, loads_before: dict) -> list[str]:
 def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
     """benchmarks/README.md's kernel-cost table of today's code, from benchmarks/kernel_cost.py (the counts are
     jax 0.10.2's, the table's; on another JAX the claims that rls-physical's memory limit is above its 1e9 target
-    and that no kernel holds more than 255 values are checked alone), and what the stacked operands changed
-    against the stored run before them, counted the same way: nothing of kernels, operations or bytes."""
+    and that no kernel holds more than 255 values are checked alone), and what the step's stages changed against
+    the stored run of the code before them (commit 35c6ca6), whose own table is the operands section's: what the
+    stacked operands changed against the run before them, counted the same way: nothing of kernels, operations or
+    bytes."""
     import subprocess
     import sys
 
@@ -492,9 +500,27 @@ def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
     assert float(rows[_NAMES[1]][6]) > 1e9 and all(_most_live(cells)[1] == 0 for cells in rows.values())
     if jax.__version__ != "0.10.2":
         return
-    before, flat = _assert_kernel_cost_section(rows, "### A kernel's operands", "kernel_cost_denominator_loads.md",
-                                               _operands_reading)
-    assert all(cells[2:5] == before[name][2:5] for name, cells in rows.items())
+    results = ROOT / "benchmarks" / "results" / "2026-12-22-cpu"
+    stored = _kernel_cost_rows((results / "kernel_cost_stages.md").read_text())
+    assert {name: cells[2:5] + cells[8:] for name, cells in rows.items()} == {
+        name: cells[2:5] + cells[8:] for name, cells in stored.items()}  # the stored run is today's
+    text = _benchmarks()
+    _assert_kernel_cost_table(text, "## The Pallas kernels' cost", rows)
+    before_stages = _kernel_cost_rows((results / "kernel_cost_before_stages.md").read_text())
+    changed = [name for name in rows if rows[name][2:4] != before_stages[name][2:4]]
+    fewer = {int(before_stages[name][4]) - int(rows[name][4]) for name in rows if name not in changed}
+    assert len(fewer) == 1 and min(fewer) > 0 and len(changed) == 1
+    flat = " ".join(text.split())
+    name = changed[0]
+    then, now = before_stages[name], rows[name]
+    d = int(before_stages[_NAMES[0]][4]) - int(rows[_NAMES[0]][4])
+    assert (f"every other strategy's kernels and operations are the same and its kernels load and store {d} bytes "
+            "a leg plant step fewer") in flat
+    assert (f"{name}: {then[2]} kernels and {_grouped(then[3])} operations before, {now[2]} and {_grouped(now[3])} "
+            f"now, {_grouped(now[4])} bytes ({_grouped(then[4])} before)") in flat
+    before, flat = _assert_kernel_cost_section(before_stages, "### A kernel's operands",
+                                               "kernel_cost_denominator_loads.md", _operands_reading)
+    assert all(cells[2:5] == before[name][2:5] for name, cells in before_stages.items())
     assert "the code before gives the same bytes as today's in every strategy" in flat
     assert "The operations are the same." in flat[flat.index("### A kernel's operands"):]
 
@@ -505,7 +531,7 @@ def test_the_operands_lowering_times_are_the_stored_runs():
     before = json.loads((CPU_RESULTS_18 / "lowering_time_denominator.json").read_text())
     now = json.loads((CPU_RESULTS_18 / "lowering_time_stacks.json").read_text())
     assert (now["legs"], now["steps"]) == (before["legs"], before["steps"]) and set(now["rows"]) == set(before["rows"])
-    text = (ROOT / "benchmarks" / "README.md").read_text()
+    text = _benchmarks()
     section = text[text.index("### A kernel's operands"):]
     total = lambda r: r["trace_s_remembered"] + r["lower_s_remembered"]
     for name, r in now["rows"].items():
@@ -537,13 +563,13 @@ def test_the_operands_lowering_times_are_the_stored_runs():
 def test_the_in_place_state_rows_are_the_stored_run_and_the_bytes_follow():
     """The in-place section's table, from lowering_time.py's JSON (this CPU), and the bytes it says XLA
     copied a leg plant step before: a row read and written, 4 bytes each way, a control step of 10 plant
-    steps; beside kernel_cost.py's bytes (the operands section's stored loads, which today's equal)."""
+    steps; beside kernel_cost.py's bytes (the operands section's stored loads, the code's of that day)."""
     import jaxleg
     run = json.loads((CPU_RESULTS_18 / "lowering_time_in_place.json").read_text())
     assert "float32" in run["banner"] and set(_NAMES) <= set(run["rows"])
-    text = (ROOT / "benchmarks" / "README.md").read_text()
+    text = _benchmarks()
     start = text.index("### The loop's state updated in place")
-    section = text[start:text.index("### The compiled kernels against")]
+    section = text[start:text.index("\n#", start)]
     for name, r in run["rows"].items():
         assert f"| {name} | {r['state_rows']} | {r['state_rows_in_place']} |" in section, name
     loads = _kernel_cost_rows((CPU_RESULTS_18 / "kernel_cost_denominator_loads.md").read_text())
@@ -569,7 +595,7 @@ def test_the_first_gpu_calls_time_limits_are_what_the_readme_says():
     script = (ROOT / "benchmarks" / "gpu_targets.sh").read_text()
     case = script[script.index("\nfirst)"):script.index(";;", script.index("\nfirst)"))]
     total = sum(int(n) for n in re.findall(r"timeout (\d+)", case))
-    assert total > 0 and f"time-limited (at most {total} s in all)" in (ROOT / "benchmarks" / "README.md").read_text()
+    assert total > 0 and f"time-limited (at most {total} s in all)" in _benchmarks()
 
 
 def test_the_operation_counts_are_plant_step_flops():
@@ -594,7 +620,7 @@ def test_the_operation_counts_are_plant_step_flops():
     former = json.loads((CPU_RESULTS / "plant_step_flops_former_dynamics.json").read_text())
     link = json.loads((CPU_RESULTS / "plant_step_flops_link_frame.json").read_text())
     potter = json.loads((CPU_RESULTS_18 / "plant_step_flops_potter.json").read_text())
-    text = (ROOT / "benchmarks" / "README.md").read_text()
+    text = _benchmarks()
     flat = " ".join(text.split())
     limit = lambda counts: _short(6.7e13 / counts["per_plant_step"], ".2g")
     assert (f"they are {_grouped(now['plant_step'])}, {_grouped(now['control_period'])} and "
@@ -630,7 +656,7 @@ def test_the_dynamics_timings_are_the_stored_runs():
         assert "dtype: float64" in text and "N=65536" in text
         return {(m[1], m[2]): float(m[3]) for m in re.finditer(r"(\w+)\s+(lagrangian|newton-e\.)\s+([\d.]+)", text)}
     before, now = read("dynamics_former_dynamics.txt"), read("dynamics.txt")
-    flat = " ".join((ROOT / "benchmarks" / "README.md").read_text().split())
+    flat = " ".join(_benchmarks().split())
     share = lambda run, f: run[(f, "newton-e.")] / run[(f, "lagrangian")]
     for f in ("inverse_dynamics", "mass_matrix", "forward_dynamics", "inertial_regressor"):
         assert (f"| {f.replace('_', ' ')} | {before[(f, 'newton-e.')]:g} | {now[(f, 'newton-e.')]:g} | "
@@ -695,7 +721,7 @@ def test_the_longer_kernels_claim_is_what_kernel_cost_prints():
     out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "kernel_cost.py"), "--only",
                           "realistic, inertial + rls-physical", "--max-ops", "2000", "4000", "8000"],
                          capture_output=True, text=True, timeout=900, check=True).stdout
-    flat = " ".join((ROOT / "benchmarks" / "README.md").read_text().split())
+    flat = " ".join(_benchmarks().split())
     section = flat[flat.index("### The relative error's denominator"):]
     assert f"`--max-ops 2000 4000 8000` on rls-physical now: {_max_ops_sentence(out)}; their most live values " \
            f"{_max_ops_live(out)}." in section
@@ -707,7 +733,7 @@ def test_the_lowering_times_now_are_the_stored_runs():
     former = json.loads((CPU_RESULTS / "lowering_time.json").read_text())
     now = json.loads((ROOT / "benchmarks" / "results" / "2026-12-18-cpu" / "lowering_time.json").read_text())
     assert (now["legs"], now["steps"]) == (former["legs"], former["steps"]) and "jax 0.10.2" in now["banner"]
-    text = (ROOT / "benchmarks" / "README.md").read_text()
+    text = _benchmarks()
     assert set(now["rows"]) == set(former["rows"])
     for name, r in now["rows"].items():
         f = former["rows"][name]
@@ -726,7 +752,7 @@ def test_the_later_lowering_times_are_the_stored_runs(heading, before, after):
     potter = json.loads((CPU_RESULTS_18 / before).read_text())
     now = json.loads((CPU_RESULTS_18 / after).read_text())
     assert (now["legs"], now["steps"]) == (potter["legs"], potter["steps"]) and set(now["rows"]) == set(potter["rows"])
-    text = (ROOT / "benchmarks" / "README.md").read_text()
+    text = _benchmarks()
     section = text[text.index(heading):]
     for name, r in now["rows"].items():
         f = potter["rows"][name]
@@ -742,7 +768,7 @@ def test_the_lowering_table_is_the_stored_run():
     """benchmarks/README.md's lowering table, from lowering_time.py's JSON of that run on this CPU."""
     run = json.loads((CPU_RESULTS / "lowering_time.json").read_text())
     assert (run["legs"], run["steps"]) == (256, 5) and "jax 0.10.2" in run["banner"]
-    text = (ROOT / "benchmarks" / "README.md").read_text()
+    text = _benchmarks()
     for name, r in run["rows"].items():
         searched, remembered = r["lower_s_searched"], r["lower_s_remembered"]
         assert (f"| {name} | {r['trace_s_remembered']:.1f} | {searched:.1f} | {remembered:.1f} | "

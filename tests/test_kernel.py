@@ -463,7 +463,7 @@ def test_on_an_untested_jax_a_kernel_that_cannot_trace_falls_back_to_the_vmapped
     assert _kernel.fallback_reason(lambda: 1 / 0) is None  # this JAX is tested: nothing is probed
     monkeypatch.setattr(_kernel._compat, "TESTED_JAX", ("0.0.1", "0.0.2"))
     assert _kernel.fallback_reason(lambda: None) is None  # untested, but it traces
-    monkeypatch.delitem(_kernel._interpreter._OPS, "dot_general")  # as if a release renamed the primitive
+    monkeypatch.delitem(_kernel._shape_ops.OPS, "dot_general")  # as if a release renamed the primitive
     with pytest.warns(RuntimeWarning, match=r"kernel = 'pallas' runs as 'xla'.*outside the releases leg_map was "
                       r"tested on \(0.0.1 to 0.0.2\).*NotImplementedError: leg_map: primitive 'dot_general'"):
         kernel, _ = montecarlo.run_monte_carlo(_mc_config(kernel="pallas"), p_nom, ref, settings,

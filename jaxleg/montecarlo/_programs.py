@@ -33,9 +33,18 @@ def shared_values(loop: LoopConfig, p_nom: LegParams, reference, settings: LoopS
 
 
 class Programs(NamedTuple):
-    init: Callable  # (shared, legs, keys) -> LoopState, for devices x block legs
-    segment: Callable  # (n) -> jitted (shared, k0, legs, keys, state) -> (state, Partial) over n control steps
+    """A run's jitted programs, each for devices x block legs, and the sharding of their legs axis."""
+
+    init: Callable  # (shared, legs, keys) -> LoopState
+    build_segment: Callable  # n -> the program of n control steps (``segment``)
     sharding: jax.sharding.NamedSharding  # the legs axis over all devices
+    built: dict  # the segment programs built so far, by n
+
+    def segment(self, n: int) -> Callable:
+        """(shared, k0, legs, keys, state) -> (state, Partial) over n control steps, built once for each n."""
+        if n not in self.built:
+            self.built[n] = self.build_segment(n)
+        return self.built[n]
 
 
 _PROGRAMS: dict = {}  # programs that take the shared values as arguments, by everything static they depend on
@@ -85,19 +94,14 @@ def make_programs(config: MonteCarloConfig, shared: Shared, mjx_model) -> tuple[
         return _xla.jit(jax.shard_map(jax.vmap(fn, in_axes=in_axes), mesh=mesh, in_specs=specs,
                                       out_specs=legs_spec, check_vma=False))
 
-    segments = {}
-
-    def segment(n):
-        if n not in segments:
-            specs = (shared_spec, shared_spec) + (legs_spec,) * 3
-            if config.execution.kernel == "pallas":
-                segments[n] = _xla.jit(jax.shard_map(lambda sh, k0, *leg: segment_kernel(n, sh, k0, *leg), mesh=mesh,
-                                                     in_specs=specs, out_specs=legs_spec, check_vma=False))
-            else:
-                segments[n] = on_devices(lambda sh, k0, *leg: segment_leg(n, sh, k0, *leg), specs)
-        return segments[n]
-    programs = Programs(on_devices(init_leg, (shared_spec,) + (legs_spec,) * 2), segment,
-                         jax.sharding.NamedSharding(mesh, legs_spec))
+    def build_segment(n):
+        specs = (shared_spec, shared_spec) + (legs_spec,) * 3
+        if config.execution.kernel == "pallas":
+            return _xla.jit(jax.shard_map(lambda sh, k0, *leg: segment_kernel(n, sh, k0, *leg), mesh=mesh,
+                                          in_specs=specs, out_specs=legs_spec, check_vma=False))
+        return on_devices(lambda sh, k0, *leg: segment_leg(n, sh, k0, *leg), specs)
+    programs = Programs(on_devices(init_leg, (shared_spec,) + (legs_spec,) * 2), build_segment,
+                        jax.sharding.NamedSharding(mesh, legs_spec), {})
     if key is not None:
         _PROGRAMS[key] = programs
     return programs, key
