@@ -26,7 +26,7 @@ from jaxleg._dims import BODY_PARAMS, LEG
 from jaxleg._params import LegParams, replace_unchecked
 from jaxleg._types import Flag, Inertial, LinkInertial, PseudoInertia
 
-N_LOG_CHOLESKY = 20  # 10 per link: 4 log-diagonal and 6 off-diagonal entries of U
+N_LOG_CHOLESKY = LEG.inertial  # BODY_PARAMS per link: 4 log-diagonal and 6 off-diagonal entries of U
 _UPPER = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))
 MIN_EIGENVALUE = 1e-5  # ``project_physical``'s floor, relative to J's largest eigenvalue
 

@@ -21,7 +21,7 @@ from jaxleg._dims import BODY_PARAMS, LEG
 from jaxleg._params import LegParams, replace_unchecked
 from jaxleg._types import ComBasis, ComParameters, ComRegressor, InertialRegressor, Joints, Key, Regressor
 
-N_COM = 5
+N_COM = LEG.com_params
 COM_NAMES = ("a", "b", "c", "d", "e")
 
 
