@@ -3,8 +3,12 @@
 Times inverse dynamics, the mass matrix, forward dynamics and both regressors,
 jitted, for one call and vmapped over 1, 1024 and 65536 legs (compile time
 apart), next to MuJoCo's mj_inverse and mj_forward from Python in the same run.
+With ``--robot panda`` instead: the Franka Panda of example-robot-data through
+``jaxleg.robot`` (M, inverse dynamics and the regressor, vmapped over --sizes
+states) against Pinocchio's crba, rnea and computeJointTorqueRegressor, one
+state a call from Python, in the same process.
 
-    python benchmarks/dynamics.py [--dtype float64] [--sizes 1 1024 65536]
+    python benchmarks/dynamics.py [--dtype float64] [--sizes 1 1024 65536] [--robot panda]
 """
 
 import argparse
@@ -15,6 +19,7 @@ import jax
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("--dtype", choices=("float32", "float64"), default="float64")
 parser.add_argument("--sizes", type=int, nargs="+", default=[1, 1024, 65536])
+parser.add_argument("--robot", choices=("leg", "panda"), default="leg")
 args = parser.parse_args()
 jax.config.update("jax_enable_x64", args.dtype == "float64")
 
@@ -67,7 +72,48 @@ def mujoco_times():
     return {"inverse_dynamics": loop(mujoco.mj_inverse, "qacc"), "forward_dynamics": loop(mujoco.mj_forward, "ctrl")}
 
 
+def panda():
+    """The Panda's rows: jaxleg.robot vmapped over n states against Pinocchio one state a call."""
+    import sysconfig
+    from pathlib import Path
+
+    import pinocchio as pin
+    path = (Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share" / "example-robot-data" / "robots"
+            / "panda_description" / "urdf" / "panda.urdf")
+    robot = jaxleg.Robot.from_file(path)
+    pi = robot.inertials(dtype)
+    model = pin.buildModelFromUrdf(str(path))
+    data = model.createData()
+    print(f"\n{path.name}: nv {robot.nv}, nbody {robot.nbody}; pin {pin.__version__}; us per state, [compile s]")
+    ours = {"mass_matrix": (lambda q, qd, qdd: jaxleg.robot.mass_matrix(robot, pi, q), pin.crba),
+            "inverse_dynamics": (lambda q, qd, qdd: jaxleg.robot.inverse_dynamics(robot, pi, q, qd, qdd), pin.rnea),
+            "inertial_regressor": (lambda q, qd, qdd: jaxleg.robot.inertial_regressor(robot, q, qd, qdd),
+                                   pin.computeJointTorqueRegressor)}
+    for name, (fn, theirs) in ours.items():
+        cells = []
+        for n in args.sizes:
+            states = jaxleg.robot.random_states(robot, jax.random.key(0), n, dtype)
+            start = time.perf_counter()
+            compiled = jax.jit(jax.vmap(fn)).lower(*states).compile()
+            compile_s = time.perf_counter() - start
+            run = median_time(lambda: jax.block_until_ready(compiled(*states)), repeat=5, number=3 if n > 1 else 50)
+            cells.append(f"{run / n * 1e6:10.3f} [{compile_s:5.2f} s]")
+        q, qd, qdd = (np.asarray(x, np.float64) for x in jaxleg.robot.random_states(robot, jax.random.key(1), 1000))
+        args_of = ((lambda i: (model, data, q[i])) if theirs is pin.crba
+                   else (lambda i: (model, data, q[i], qd[i], qdd[i])))
+
+        def loop():
+            for i in range(1000):
+                theirs(*args_of(i))
+        pinocchio_us = median_time(loop, repeat=5) / 1000 * 1e6
+        print(f"{name:20s} {'jaxleg':10s} " + " ".join(f"{c:>22s}" for c in cells)
+              + f"   pinocchio {pinocchio_us:8.3f} (python loop, float64)", flush=True)
+
+
 print(banner(args.dtype))
+if args.robot == "panda":
+    panda()
+    raise SystemExit(0)
 mj = mujoco_times()
 header = f"{'function':20s} {'path':10s} " + " ".join(f"{'N=' + str(n):>22s}" for n in args.sizes)
 print("\nper-call time (us per leg), [compile s]; MuJoCo C from Python: one leg per call, float64")

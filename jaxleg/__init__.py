@@ -110,7 +110,8 @@ from jaxleg._reports import tune_summary as tune_summary
 from jaxleg._reports import versions as versions
 
 # the layers beside the core, each its own namespace (jaxleg.montecarlo.run_monte_carlo, ...)
-from jaxleg import identification, kernels, mjx, montecarlo, scenarios, study, tuning, types  # noqa: E402,F401
+from jaxleg import identification, kernels, mjx, montecarlo, robot, scenarios, study, tuning, types  # noqa: E402,F401
+from jaxleg._robot import Robot as Robot  # noqa: E402
 
 from jaxleg._version import __version__ as __version__
 
@@ -207,6 +208,7 @@ __all__ = [
     "rls_physical",
     "rls_sqrt",
     "RLSState",
+    "Robot",
     "rollout",
     "rollout_segment",
     "ScenarioSettings",

@@ -1,4 +1,5 @@
-"""Physical consistency of the 20 inertial parameters: pseudo-inertia, projection and log-Cholesky.
+"""Physical consistency of inertial parameters, 10 a body (the leg's 20, or any tree's 10 nbody): pseudo-inertia,
+projection and log-Cholesky.
 
 A link's (10,) parameters pi (``_inertia`` order) are those of a rigid body
 with a positive mass density exactly when its pseudo-inertia
@@ -29,6 +30,11 @@ from jaxleg._types import Flag, Inertial, LinkInertial, PseudoInertia
 N_LOG_CHOLESKY = LEG.inertial  # BODY_PARAMS per link: 4 log-diagonal and 6 off-diagonal entries of U
 _UPPER = ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3))
 MIN_EIGENVALUE = 1e-5  # ``project_physical``'s floor, relative to J's largest eigenvalue
+
+
+def _bodies(pi) -> int:
+    """The bodies of parameters pi (..., 10 nbody): any tree's, the leg's two by default."""
+    return pi.shape[-1] // BODY_PARAMS
 
 
 def pseudo_inertia(pi_link: LinkInertial) -> PseudoInertia:
@@ -64,13 +70,14 @@ def _link_pivots(pi_link: jax.Array) -> list:
 
 
 def is_physical(pi: Inertial) -> Flag:
-    """Whether the 20 parameters pi (..., 20) are a physical leg: both pseudo-inertias positive definite, (...) bool.
+    """Whether the parameters pi (..., 10 nbody) are physical: every body's pseudo-inertia positive definite, (...)
+    bool (the leg's 20: both links').
 
     Closed form (four elimination pivots per link, no LAPACK call), so it fuses
     into a batched loop; a non-finite pi is not physical.
     """
-    links = [jnp.moveaxis(pi[..., BODY_PARAMS * i:BODY_PARAMS * (i + 1)], -1, 0) for i in range(LEG.bodies)]
-    pivots = jnp.stack(_link_pivots(links[0]) + _link_pivots(links[1]), axis=-1)
+    links = [jnp.moveaxis(pi[..., BODY_PARAMS * i:BODY_PARAMS * (i + 1)], -1, 0) for i in range(_bodies(pi))]
+    pivots = jnp.stack(sum((_link_pivots(link) for link in links), []), axis=-1)
     return jnp.all(pivots > 0, axis=-1) & jnp.all(jnp.isfinite(pi), axis=-1)
 
 
@@ -91,7 +98,7 @@ def project_physical(pi: Inertial, min_eigenvalue=MIN_EIGENVALUE) -> Inertial:
         j_new = _linalg.einsum("ik,k,jk->ij", vec, clamped, vec)
         # An already physical link passes through exactly, not through eigh's rounding.
         return jnp.where(jnp.all(lam >= floor), pi_link, link_from_pseudo_inertia(0.5 * (j_new + j_new.T)))
-    return jnp.concatenate([link(pi[BODY_PARAMS * i:BODY_PARAMS * (i + 1)]) for i in range(LEG.bodies)])
+    return jnp.concatenate([link(pi[BODY_PARAMS * i:BODY_PARAMS * (i + 1)]) for i in range(_bodies(pi))])
 
 
 def _upper_entries(phi_link: jax.Array) -> dict:
@@ -110,7 +117,7 @@ def from_log_cholesky(phi: Inertial) -> Inertial:
         zero = jnp.zeros((), phi_link.dtype)
         u = jnp.stack([jnp.stack([entries.get((i, k), zero) for k in range(4)]) for i in range(4)])
         return link_from_pseudo_inertia(_linalg.matmul(u, u.T))
-    return jnp.concatenate([link(phi[BODY_PARAMS * i:BODY_PARAMS * (i + 1)]) for i in range(LEG.bodies)])
+    return jnp.concatenate([link(phi[BODY_PARAMS * i:BODY_PARAMS * (i + 1)]) for i in range(_bodies(phi))])
 
 
 def log_cholesky_regressor(y: jax.Array, phi: Inertial) -> jax.Array:
@@ -133,7 +140,7 @@ def log_cholesky_regressor(y: jax.Array, phi: Inertial) -> jax.Array:
         columns = [g2_u(i, i) * u[i, i] for i in range(4)] + [g2_u(i, k) for i, k in _UPPER]
         return jnp.stack(columns, axis=1)
     body = lambda i: slice(BODY_PARAMS * i, BODY_PARAMS * (i + 1))
-    links = [link(y[:, body(i)], phi[body(i)]) for i in range(LEG.bodies)]
+    links = [link(y[:, body(i)], phi[body(i)]) for i in range(_bodies(phi))]
     return jnp.concatenate(links, axis=1)
 
 
@@ -147,7 +154,7 @@ def to_log_cholesky(pi: Inertial) -> Inertial:
         j = pseudo_inertia(pi_link)
         u = jnp.linalg.cholesky(j[::-1, ::-1])[::-1, ::-1]
         return jnp.concatenate([jnp.log(jnp.diagonal(u)), jnp.stack([u[i, k] for i, k in _UPPER])])
-    return jnp.concatenate([link(pi[BODY_PARAMS * i:BODY_PARAMS * (i + 1)]) for i in range(LEG.bodies)])
+    return jnp.concatenate([link(pi[BODY_PARAMS * i:BODY_PARAMS * (i + 1)]) for i in range(_bodies(pi))])
 
 
 def params_from_inertial(p: LegParams, pi: Inertial) -> LegParams:

@@ -12,7 +12,7 @@ import jaxleg.plotting
 from jaxleg import _types
 
 LAYERS = {"": jaxleg, **{f"{name}.": getattr(jaxleg, name) for name in (
-    "identification", "kernels", "mjx", "montecarlo", "scenarios", "study", "tuning")}}
+    "identification", "kernels", "mjx", "montecarlo", "robot", "scenarios", "study", "tuning")}}
 PUBLIC = [(prefix + name, getattr(layer, name)) for prefix, layer in LAYERS.items() for name in layer.__all__
           if callable(getattr(layer, name)) and not hasattr(_types, name)]
 PUBLIC += [(f"plotting.{name}", getattr(jaxleg.plotting, name)) for name in dir(jaxleg.plotting)

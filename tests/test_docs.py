@@ -796,3 +796,23 @@ def test_the_command_line_page_s_scenario_table_is_the_scenarios():
         assert f"| {s.q_noise:.1e} rad / {s.qd_noise:.1e} rad/s |".replace("e-05", "e-5").replace("e-03", "e-3") in row
         if name == "realistic":
             assert f"| {s.damping:g} N m s/rad, {s.friction:g} N m, {s.sensor_bias:g} N m |" in row
+
+
+def test_the_panda_dynamics_rows_are_the_stored_run():
+    """benchmarks/README.md's Panda table from dynamics.py --robot panda's stored output, and its reading."""
+    out = (ROOT / "benchmarks" / "results" / "2026-12-22-cpu" / "dynamics_panda.txt").read_text()
+    assert "dtype: float64" in out and "nv 9, nbody 9" in out
+    text = _benchmarks()
+    cells = {}
+    row = r"^(\w+)\s+jaxleg\s+([\d.]+) \[\s*([\d.]+) s\]\s+([\d.]+) \[\s*([\d.]+) s\]\s+pinocchio\s+([\d.]+)"
+    for m in re.finditer(row, out, re.M):
+        name, one, c1, many, c2, theirs = m.groups()
+        cells[name] = (float(many), float(theirs))
+        assert (f"| {name} | {float(one):.3g} [{float(c1):.2f}] | {float(many):.3g} [{float(c2):.2f}] | "
+                f"{float(theirs):.3g} |") in text, name
+    assert set(cells) == {"mass_matrix", "inverse_dynamics", "inertial_regressor"}
+    ratio = {name: many / theirs for name, (many, theirs) in cells.items()}
+    assert 0.8 <= ratio["inverse_dynamics"] <= 1.25  # "about what Pinocchio's rnea does"
+    assert ratio["mass_matrix"] > 2 and ratio["inertial_regressor"] > 2  # "several times more"
+    flat = " ".join(text.split())
+    assert "Batched, inverse dynamics costs about what Pinocchio's `rnea` does a call from Python" in flat

@@ -66,3 +66,7 @@ def test_the_namespace_is_in_layers():
     for layer in ("montecarlo", "study", "tuning", "identification", "kernels", "scenarios", "mjx", "types"):
         names = getattr(jaxleg, layer).__all__
         assert names and not set(names) & set(jaxleg.__all__), layer
+    # any tree's dynamics under the names the leg's have at the top level (their signatures take the robot)
+    shared = set(jaxleg.robot.__all__) & set(jaxleg.__all__)
+    assert shared == {"bias_torque", "forward_dynamics", "gravity_torque", "inertial_regressor", "inverse_dynamics",
+                      "kinetic_energy", "mass_matrix", "potential_energy", "random_states"}

@@ -1,0 +1,203 @@
+"""Any robot from MJCF or URDF against independent oracles: MuJoCo C (mj_fullM, mj_inverse with passive forces and
+constraints off) and Pinocchio (crba, rnea, computeJointTorqueRegressor, the dynamic parameters), on models nobody
+here wrote (the Franka Panda, the UR5 and the Solo12 of example-robot-data) and on the paper's leg."""
+
+import sysconfig
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+import jaxleg
+from jaxleg import robot as rb
+
+ROBOTS = Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share" / "example-robot-data" / "robots"
+URDFS = {"panda": "panda_description/urdf/panda.urdf", "ur5": "ur_description/urdf/ur5_robot.urdf",
+         "solo12": "solo_description/robots/solo12.urdf"}
+# A tree that exercises what the URDFs do not: three hinges in one body about an offset anchor, a slide,
+# a branch, and a body welded to a moving one (its inertia joins its parent's).
+BRANCHED = """<mujoco model="branched"><compiler angle="radian" autolimits="true"/><option gravity="0.3 -0.2 -9.81"/>
+<worldbody><body name="a" pos="0.1 0 0.2" quat="0.9 0.1 0.3 0.2">
+  <inertial pos="0.02 0.01 0.1" mass="2" fullinertia="0.03 0.025 0.015 0.001 0.002 0.003"/>
+  <joint name="a1" type="hinge" axis="0 0 1"/><joint name="a2" type="hinge" axis="0 1 0" pos="0.05 0 0"/>
+  <joint name="a3" type="hinge" axis="1 0 0" range="-1 1"/>
+  <body name="b" pos="0 0 0.3"><inertial pos="0 0.01 0.1" mass="1" diaginertia="0.01 0.012 0.003"/>
+    <joint name="b" type="slide" axis="0 0.6 0.8" range="-0.2 0.2"/>
+    <body name="welded" pos="0.1 0 0.2" quat="0.7 0.7 0 0"><inertial pos="0 0 0.05" mass="0.5"
+      diaginertia="0.002 0.002 0.001"/></body></body>
+  <body name="c" pos="0 0.1 0.1"><inertial pos="0 0 0.05" mass="0.7" diaginertia="0.004 0.003 0.002"/>
+    <joint name="c" type="hinge" axis="0.6 0 0.8" range="-2 2"/></body></body></worldbody></mujoco>"""
+
+
+def _model(name: str):
+    """(Robot, its MuJoCo model with passive forces and constraints off)."""
+    if name == "leg":
+        model = mujoco.MjModel.from_xml_string(jaxleg.mjx.to_mjcf(jaxleg.LegParams.default()))
+    elif name == "branched":
+        model = mujoco.MjModel.from_xml_string(BRANCHED)
+    else:
+        root = ET.parse(ROBOTS / URDFS[name]).getroot()
+        for parent in root.iter():
+            for child in [c for c in parent if c.tag in ("visual", "collision", "mimic")]:
+                parent.remove(child)
+        model = mujoco.MjModel.from_xml_string(ET.tostring(root, encoding="unicode"))
+    robot = rb.Robot.from_file(ROBOTS / URDFS[name]) if name in URDFS else rb.Robot.from_mujoco(model, name)
+    off = mujoco.mjtDisableBit
+    model.opt.disableflags |= off.mjDSBL_SPRING | off.mjDSBL_DAMPER | off.mjDSBL_CONSTRAINT
+    return robot, model
+
+
+def _states(robot, n: int, seed: int = 0):
+    return [np.asarray(x) for x in rb.random_states(robot, jax.random.key(seed), n, jnp.float64)]
+
+
+def _relative(a, b) -> float:
+    return float(np.max(np.abs(np.asarray(a) - b)) / np.max(np.abs(b)))
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5", "solo12", "leg", "branched"])
+def test_mass_matrix_and_torque_are_mujoco_c_s(name):
+    robot, model = _model(name)
+    data, pi = mujoco.MjData(model), robot.inertials(jnp.float64)
+    assert robot.nv == model.nv
+    tau_of = jax.jit(rb.inverse_dynamics, static_argnums=0)
+    mass_of = jax.jit(rb.mass_matrix, static_argnums=0)
+    for q, qd, qdd in zip(*_states(robot, 5)):
+        data.qpos[:], data.qvel[:], data.qacc[:] = q, qd, qdd
+        mujoco.mj_inverse(model, data)
+        full = np.zeros((model.nv, model.nv))
+        mujoco.mj_fullM(model, data, full) if not hasattr(data, "qM") else mujoco.mj_fullM(model, full, data.qM)
+        assert _relative(tau_of(robot, pi, q, qd, qdd), data.qfrc_inverse) <= 1e-9
+        assert _relative(mass_of(robot, pi, q), full) <= 1e-9
+
+
+@pytest.fixture(scope="module")
+def pinocchio():
+    return pytest.importorskip("pinocchio")
+
+
+@pytest.mark.parametrize("name", list(URDFS))
+def test_dynamics_regressor_rank_and_inertials_are_pinocchio_s(pinocchio, name):
+    pin = pinocchio
+    robot = rb.Robot.from_file(ROBOTS / URDFS[name])
+    model = pin.buildModelFromUrdf(str(ROBOTS / URDFS[name]))
+    data, pi = model.createData(), robot.inertials(jnp.float64)
+    names = list(model.names)[1:]
+    assert model.nq == model.nv == robot.nv and sorted(names) == sorted(robot.joint_names)
+    index = np.array([model.joints[names.index(j) + 1].idx_v for j in robot.joint_names])
+    theirs = [model.inertias[names.index(robot.joint_names[robot.frames[f].joint]) + 1].toDynamicParameters()
+              for f in robot.body_frames]
+    assert _relative(pi, np.array(theirs)) <= 1e-9
+    ours_stack, theirs_stack = [], []
+    regressor, tau_of, mass_of = (jax.jit(f, static_argnums=0) for f in (
+        rb.inertial_regressor, rb.inverse_dynamics, rb.mass_matrix))
+    for k, (q, qd, qdd) in enumerate(zip(*_states(robot, 50))):
+        qp, qdp, qddp = (np.zeros(robot.nv) for _ in range(3))
+        qp[index], qdp[index], qddp[index] = q, qd, qdd
+        if k < 5:
+            mass = pin.crba(model, data, qp)
+            mass = np.triu(mass) + np.triu(mass, 1).T
+            assert _relative(mass_of(robot, pi, q), mass[np.ix_(index, index)]) <= 1e-9
+            tau = pin.rnea(model, data, qp, qdp, qddp)[index]
+            assert _relative(tau_of(robot, pi, q, qd, qdd), tau) <= 1e-9
+        ours_stack.append(np.asarray(regressor(robot, q, qd, qdd)))
+        theirs_stack.append(pin.computeJointTorqueRegressor(model, data, qp, qdp, qddp)[index])
+    def rank(stack):
+        s = np.linalg.svd(np.concatenate(stack), compute_uv=False)
+        return int(np.sum(s >= 1e-9 * s[0]))
+    base = rb.base_parameters(robot, jax.random.key(0), 50, dtype=jnp.float64)
+    assert rank(ours_stack) == rank(theirs_stack) == base.rank < 10 * robot.nbody
+
+
+def test_the_leg_as_a_robot_is_its_hand_written_dynamics():
+    p = jaxleg.LegParams.default()
+    robot, _ = _model("leg")
+    pi = robot.inertials(jnp.float64)
+    tau_of, mass_of, regressor_of = (jax.jit(f, static_argnums=0) for f in (
+        rb.inverse_dynamics, rb.mass_matrix, rb.inertial_regressor))
+    leg_tau, leg_mass, leg_regressor = map(jax.jit, (jaxleg.inverse_dynamics, jaxleg.mass_matrix,
+                                                     jaxleg.inertial_regressor))
+    assert robot.joint_names == jaxleg.mjx.JOINT_NAMES and robot.body_names == ("upper", "lower")
+    np.testing.assert_allclose(pi.ravel(), jaxleg.inertial_parameters(p), rtol=0, atol=1e-15)
+    for q, qd, qdd in zip(*_states(robot, 3, seed=1)):
+        assert _relative(tau_of(robot, pi, q, qd, qdd), leg_tau(p, q, qd, qdd)) <= 1e-12
+        assert _relative(mass_of(robot, pi, q), leg_mass(p, q)) <= 1e-12
+        assert _relative(regressor_of(robot, q, qd, qdd), leg_regressor(p, q, qd, qdd)) <= 1e-12
+
+
+@pytest.mark.parametrize("name", ["leg", "branched", pytest.param("ur5", marks=pytest.mark.slow)])
+def test_the_lagrangian_regressor_is_the_recursive_one(name):
+    robot, _ = _model(name)
+    pi = robot.inertials(jnp.float64)
+    (q,), (qd,), (qdd,) = _states(robot, 1, seed=2)
+    lagrangian = jax.jit(rb.lagrangian_regressor, static_argnums=0)(robot, q, qd, qdd)
+    assert _relative(lagrangian, rb.inertial_regressor(robot, q, qd, qdd)) <= 1e-9
+    assert _relative(lagrangian @ pi.ravel(), rb.inverse_dynamics(robot, pi, q, qd, qdd)) <= 1e-9
+
+
+def test_power_balance_and_forward_dynamics():
+    """d/dt (T + V) = qd . tau without other forces (a physical identity), and forward dynamics inverts inverse."""
+    robot, _ = _model("branched")
+    pi = robot.inertials(jnp.float64)
+    (q,), (qd,), (tau,) = _states(robot, 1, seed=3)
+    qdd = rb.forward_dynamics(robot, pi, q, qd, tau)
+    assert _relative(rb.inverse_dynamics(robot, pi, q, qd, qdd), tau) <= 1e-10
+    energy = lambda x, xd: rb.kinetic_energy(robot, pi, x, xd) + rb.potential_energy(robot, pi, x)
+    _, power = jax.jvp(energy, (q, qd), (qd, qdd))
+    assert abs(float(power) - float(qd @ tau)) <= 1e-10 * float(np.abs(qd) @ np.abs(tau))
+
+
+def test_float32_jit_vmap_and_grad():
+    robot, _ = _model("panda")
+    q, qd, qdd = _states(robot, 16)
+    tau64 = jax.vmap(lambda *x: rb.inverse_dynamics(robot, robot.inertials(jnp.float64), *x))(q, qd, qdd)
+    f32 = lambda x: jnp.asarray(x, jnp.float32)
+    tau32 = jax.jit(jax.vmap(lambda *x: rb.inverse_dynamics(robot, robot.inertials(jnp.float32), *x)))(
+        f32(q), f32(qd), f32(qdd))
+    assert tau32.dtype == jnp.float32 and _relative(tau32, np.asarray(tau64)) <= 1e-4
+    grad = jax.grad(lambda pi: jnp.sum(rb.inverse_dynamics(robot, pi, q[0], qd[0], qdd[0]) ** 2))(
+        robot.inertials(jnp.float64))
+    assert grad.shape == (robot.nbody, 10) and bool(jnp.all(jnp.isfinite(grad)))
+
+
+def test_physical_consistency_for_any_number_of_bodies():
+    robot, _ = _model("panda")
+    pi = robot.inertials(jnp.float64).ravel()
+    assert bool(jaxleg.is_physical(pi)) and not bool(jaxleg.is_physical(pi.at[10].set(-1.0)))
+    np.testing.assert_allclose(jaxleg.from_log_cholesky(jaxleg.to_log_cholesky(pi)), pi, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("change, message", [
+    ('<joint name="c" type="hinge" axis="0.6 0 0.8" range="-2 2"/>', ('<joint name="c" type="ball"/>',
+                                                                   "joint 'c' is a ball joint")),
+    ('</body></worldbody>', ('</body><body name="f"><freejoint name="fly"/><inertial pos="0 0 0" mass="1" '
+                             'diaginertia="1 1 1"/></body></worldbody>', "joint 'fly' is a free joint")),
+    ('</worldbody>', ('</worldbody><equality><joint joint1="a1" joint2="c"/></equality>', "1 equality constraints")),
+])
+def test_what_a_robot_cannot_be_is_refused_naming_it(change, message):
+    text, expected = BRANCHED.replace(change, message[0], 1), message[1]
+    assert text != BRANCHED
+    with pytest.raises(ValueError, match=expected):
+        rb.Robot.from_mujoco(mujoco.MjModel.from_xml_string(text))
+
+
+def test_a_missing_file_and_what_mujoco_refuses_are_one_error_naming_them(tmp_path):
+    with pytest.raises(ValueError, match="no such file"):
+        rb.Robot.from_file(tmp_path / "absent.urdf")
+    leaf = BRANCHED.replace('<inertial pos="0 0 0.05" mass="0.7" diaginertia="0.004 0.003 0.002"/>', "")
+    (tmp_path / "massless.xml").write_text(leaf)
+    with pytest.raises(ValueError, match="Element name 'c'"):  # MuJoCo's compiler: a moving body of no inertia
+        rb.Robot.from_file(tmp_path / "massless.xml")
+
+
+def test_the_robot_is_static_structure():
+    robot, _ = _model("branched")
+    again, _ = _model("branched")
+    assert hash(robot) == hash(again) and robot == again
+    assert (robot.nv, robot.nbody, robot.joint_types) == (5, 3, ("hinge", "hinge", "hinge", "slide", "hinge"))
+    assert robot.body_parents == (-1, 0, 0) and robot.joint_ranges[0] == (-np.inf, np.inf)
+    assert robot.joint_ranges[2] == (-1.0, 1.0)
