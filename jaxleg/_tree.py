@@ -2,11 +2,12 @@
 
 The fast path is the recursive Newton-Euler algorithm over the tree in each frame's own coordinates,
 spatial vectors as pairs of 3-vectors (angular, linear), a Python loop over the static frames: no
-scatter and no traced gather, so the Pallas interpreter takes it. The mass matrix is its derivative
-in qdd and the regressor its derivative in the inertial parameters (both exact: it is linear in
-each). The reference is the Lagrangian: kinetic and potential energy from the frames' poses and
-velocities, the torque by the Euler-Lagrange equation through ``jax`` derivatives, and from it the
-regressor by ``jax.jacfwd``, the product card's construction (tested equal to the fast one).
+scatter and no traced gather, so the Pallas interpreter takes it. The mass matrix is the
+composite-rigid-body algorithm, and the regressor is recursive too: each body's force regressor
+carried up its path to the root. The reference is the Lagrangian: kinetic and potential energy
+from the frames' poses and velocities, the torque by the Euler-Lagrange equation through ``jax``
+derivatives, and from it the regressor by ``jax.jacfwd``, the product card's construction (tested
+equal to the fast one).
 
 Shapes: q, qd, qdd, tau (nv,) in rad or m, rad/s or m/s, N m or N; pi (nbody, 10) as
 ``Robot.inertials``; the regressor (nv, 10 nbody) with regressor @ pi.ravel() = tau.
@@ -66,16 +67,14 @@ def _body_of_frame(robot: Robot) -> dict:
     return {frame: b for b, frame in enumerate(robot.body_frames)}
 
 
-def inverse_dynamics(robot: Robot, pi, q, qd, qdd, gravity=None):
-    """tau (nv,) of the tree with inertial parameters pi (nbody, 10) at q, qd, qdd; gravity (3,) m/s^2 in the
-    world frame, default the robot's (zeros: no gravity)."""
-    dtype = q.dtype
-    g = jnp.asarray(robot.gravity if gravity is None else gravity, dtype)
-    bodies, zero = _body_of_frame(robot), jnp.zeros(3, dtype)
-    motion, forces, placements = [], [], []
-    for i, frame in enumerate(robot.frames):
+def _forward_pass(robot: Robot, q, qd, qdd, gravity):
+    """Each frame's placement in its parent (axes, origin, motion subspace or None) and its spatial velocity and
+    acceleration (angular, linear) in its own axes, the base accelerating at -gravity (3,)."""
+    zero = jnp.zeros(3, q.dtype)
+    placements, motion = [], []
+    for frame in robot.frames:
         rot, pos, s = _placement(frame, q)
-        (wp, vp), (ap_w, ap_v) = ((zero, zero), (zero, -g)) if frame.parent < 0 else motion[frame.parent]
+        (wp, vp), (ap_w, ap_v) = ((zero, zero), (zero, -gravity)) if frame.parent < 0 else motion[frame.parent]
         w, v = _motion_in(rot, pos, wp, vp)
         aw, av = _motion_in(rot, pos, ap_w, ap_v)
         if s is not None:
@@ -83,34 +82,111 @@ def inverse_dynamics(robot: Robot, pi, q, qd, qdd, gravity=None):
             sw, sv = s[0] * qd[j], s[1] * qd[j]
             aw, av = aw + s[0] * qdd[j] + jnp.cross(w, sw), av + s[1] * qdd[j] + jnp.cross(w, sv) + jnp.cross(v, sw)
             w, v = w + sw, v + sv
-        motion.append(((w, v), (aw, av)))
         placements.append((rot, pos, s))
-        if i in bodies:
-            m, h, inertia = _unpack(pi[bodies[i]])
-            n = _linalg.matmul(inertia, w) + jnp.cross(h, v)
-            f = m * v + jnp.cross(w, h)
-            na = _linalg.matmul(inertia, aw) + jnp.cross(h, av)
-            fa = m * av + jnp.cross(aw, h)
-            forces.append([na + jnp.cross(w, n) + jnp.cross(v, f), fa + jnp.cross(w, f)])
-        else:
-            forces.append([zero, zero])
+        motion.append(((w, v), (aw, av)))
+    return placements, motion
+
+
+def _body_force(pi_body, velocity, acceleration):
+    """The spatial force (moment, force) I a + v x* I v of one body, (3,), (3,), at its frame's origin."""
+    (w, v), (aw, av) = velocity, acceleration
+    m, h, inertia = _unpack(pi_body)
+    n, f = _linalg.matmul(inertia, w) + jnp.cross(h, v), m * v + jnp.cross(w, h)
+    na, fa = _linalg.matmul(inertia, aw) + jnp.cross(h, av), m * av + jnp.cross(aw, h)
+    return na + jnp.cross(w, n) + jnp.cross(v, f), fa + jnp.cross(w, f)
+
+
+def _to_parent(rot, pos, n, f):
+    """A spatial force (n, f) at a frame's origin in its axes, at its parent's origin in the parent's axes (the
+    trailing axes of n and f, if any, ride along: (3,) or (3, k))."""
+    fp = _linalg.matmul(rot, f)
+    return _linalg.matmul(rot, n) + jnp.cross(pos, fp, axis=0), fp
+
+
+def _gravity(robot: Robot, gravity, dtype):
+    return jnp.asarray(robot.gravity if gravity is None else gravity, dtype)
+
+
+def inverse_dynamics(robot: Robot, pi, q, qd, qdd, gravity=None):
+    """tau (nv,) of the tree with inertial parameters pi (nbody, 10) at q, qd, qdd; gravity (3,) m/s^2 in the
+    world frame, default the robot's (zeros: no gravity)."""
+    placements, motion = _forward_pass(robot, q, qd, qdd, _gravity(robot, gravity, q.dtype))
+    bodies, zero = _body_of_frame(robot), jnp.zeros(3, q.dtype)
+    forces = [list(_body_force(pi[bodies[i]], *motion[i])) if i in bodies else [zero, zero]
+              for i in range(len(robot.frames))]
     tau = [None] * robot.nv
     for i in reversed(range(len(robot.frames))):
         frame, (rot, pos, s), (n, f) = robot.frames[i], placements[i], forces[i]
         if s is not None:
             tau[frame.joint] = _linalg.dot(s[0], n) + _linalg.dot(s[1], f)
         if frame.parent >= 0:
-            fp = _linalg.matmul(rot, f)
-            parent = forces[frame.parent]
-            parent[0] = parent[0] + _linalg.matmul(rot, n) + jnp.cross(pos, fp)
-            parent[1] = parent[1] + fp
+            n_parent, f_parent = _to_parent(rot, pos, n, f)
+            forces[frame.parent][0] = forces[frame.parent][0] + n_parent
+            forces[frame.parent][1] = forces[frame.parent][1] + f_parent
     return jnp.stack(tau)
 
 
+def inertial_regressor(robot: Robot, q, qd, qdd, gravity=None):
+    """Y (nv, 10 nbody) with Y @ pi.ravel() = inverse_dynamics(robot, pi, ...), recursively: each body's force
+    regressor (6, 10) (the force is linear in its parameters) carried up its path to the root, each joint on the
+    way taking its motion subspace's share; zeros where a joint is not on a body's path."""
+    placements, motion = _forward_pass(robot, q, qd, qdd, _gravity(robot, gravity, q.dtype))
+    zero = jnp.zeros(10, q.dtype)
+    blocks = [[zero] * robot.nbody for _ in range(robot.nv)]
+    for b, i in enumerate(robot.body_frames):
+        n, f = jax.jacfwd(lambda x: _body_force(x, *motion[i]))(zero)  # (3, 10) each
+        while i >= 0:
+            frame, (rot, pos, s) = robot.frames[i], placements[i]
+            if s is not None:
+                blocks[frame.joint][b] = _linalg.matmul(s[0], n) + _linalg.matmul(s[1], f)
+            n, f = _to_parent(rot, pos, n, f)
+            i = frame.parent
+    return jnp.stack([jnp.concatenate(row) for row in blocks])
+
+
+def _moved(pi_body, rot, pos):
+    """A body's (10,) parameters about the parent's origin in its axes, from those about its frame's origin: the
+    frame has axes rot and origin pos in the parent. I' = R I R^T + m (|p|^2 1 - p p^T) + 2 (p.h') 1 - p h'^T - h' p^T
+    with h' = R h, the first moment about the parent's origin then m p + h'."""
+    m, h, inertia = _unpack(pi_body)
+    h_rot = _linalg.matmul(rot, h)
+    eye = jnp.eye(3, dtype=pi_body.dtype)
+    shift = m * (_linalg.dot(pos, pos) * eye - jnp.outer(pos, pos))
+    i_new = (_linalg.matmul(rot, _linalg.matmul(inertia, rot.T)) + shift + 2.0 * _linalg.dot(pos, h_rot) * eye
+             - jnp.outer(pos, h_rot) - jnp.outer(h_rot, pos))
+    h_new = m * pos + h_rot
+    return jnp.concatenate([m[None], h_new, jnp.stack([i_new[0, 0], i_new[0, 1], i_new[1, 1], i_new[0, 2],
+                                                       i_new[1, 2], i_new[2, 2]])])
+
+
 def mass_matrix(robot: Robot, pi, q):
-    """M(q) (nv, nv): inverse dynamics' derivative in qdd, without velocity and gravity."""
-    zero = jnp.zeros_like(q)
-    return jax.jacfwd(lambda a: inverse_dynamics(robot, pi, q, zero, a, jnp.zeros(3, q.dtype)))(zero)
+    """M(q) (nv, nv) by the composite-rigid-body algorithm: each frame's composite inertia (its subtree's, as 10
+    parameters about its origin), the force I^c S of its joint's unit motion carried up to the root, each joint on
+    the way taking its share."""
+    placements = [_placement(frame, q) for frame in robot.frames]
+    bodies = _body_of_frame(robot)
+    composite = [pi[bodies[i]] if i in bodies else jnp.zeros(10, q.dtype) for i in range(len(robot.frames))]
+    for i in reversed(range(len(robot.frames))):
+        parent = robot.frames[i].parent
+        if parent >= 0:
+            composite[parent] = composite[parent] + _moved(composite[i], *placements[i][:2])
+    rows = [[None] * robot.nv for _ in range(robot.nv)]
+    for i, frame in enumerate(robot.frames):
+        s = placements[i][2]
+        if s is None:
+            continue
+        m, h, inertia = _unpack(composite[i])
+        n, f = _linalg.matmul(inertia, s[0]) + jnp.cross(h, s[1]), m * s[1] + jnp.cross(s[0], h)
+        k = i
+        while k >= 0:
+            up, (rot, pos, sk) = robot.frames[k], placements[k]
+            if sk is not None:
+                rows[up.joint][frame.joint] = rows[frame.joint][up.joint] = _linalg.dot(sk[0], n) + _linalg.dot(
+                    sk[1], f)
+            n, f = _to_parent(rot, pos, n, f)
+            k = up.parent
+    zero = jnp.zeros((), q.dtype)
+    return jnp.stack([jnp.stack([zero if x is None else x for x in row]) for row in rows])
 
 
 def bias_torque(robot: Robot, pi, q, qd):
@@ -127,13 +203,6 @@ def gravity_torque(robot: Robot, pi, q):
 def forward_dynamics(robot: Robot, pi, q, qd, tau):
     """qdd (nv,) = M(q)^-1 (tau - C(q, qd) qd - G(q))."""
     return jnp.linalg.solve(mass_matrix(robot, pi, q), tau - bias_torque(robot, pi, q, qd))
-
-
-def inertial_regressor(robot: Robot, q, qd, qdd):
-    """Y (nv, 10 nbody) with Y @ pi.ravel() = inverse_dynamics(robot, pi, ...): its exact derivative in pi."""
-    shape = (robot.nbody, 10)
-    tau = lambda flat: inverse_dynamics(robot, flat.reshape(shape), q, qd, qdd)
-    return jax.jacfwd(tau)(jnp.zeros(robot.nbody * 10, q.dtype))
 
 
 def poses(robot: Robot, q):
