@@ -85,19 +85,20 @@ def panda():
     model = pin.buildModelFromUrdf(str(path))
     data = model.createData()
     print(f"\n{path.name}: nv {robot.nv}, nbody {robot.nbody}; pin {pin.__version__}; us per state, [compile s]")
+    zero = jnp.zeros(robot.nv, dtype)
+    derivative = {  # the same quantities as derivatives of inverse dynamics, the recursive forms' baseline
+        "mass_matrix": lambda q, qd, qdd: jax.jacfwd(
+            lambda a: jaxleg.robot.inverse_dynamics(robot, pi, q, zero, a, jnp.zeros(3, dtype)))(zero),
+        "inverse_dynamics": lambda q, qd, qdd: jaxleg.robot.lagrangian_torque(robot, pi, q, qd, qdd),
+        "inertial_regressor": lambda q, qd, qdd: jax.jacfwd(
+            lambda flat: jaxleg.robot.inverse_dynamics(robot, flat.reshape(pi.shape), q, qd, qdd))(pi.ravel())}
     ours = {"mass_matrix": (lambda q, qd, qdd: jaxleg.robot.mass_matrix(robot, pi, q), pin.crba),
             "inverse_dynamics": (lambda q, qd, qdd: jaxleg.robot.inverse_dynamics(robot, pi, q, qd, qdd), pin.rnea),
             "inertial_regressor": (lambda q, qd, qdd: jaxleg.robot.inertial_regressor(robot, q, qd, qdd),
                                    pin.computeJointTorqueRegressor)}
+    print("paths: recursive (what the loop uses); jacfwd (M and the regressor as inverse dynamics' derivative in qdd "
+          "and in pi); lagrangian (the torque by the Euler-Lagrange equation)")
     for name, (fn, theirs) in ours.items():
-        cells = []
-        for n in args.sizes:
-            states = jaxleg.robot.random_states(robot, jax.random.key(0), n, dtype)
-            start = time.perf_counter()
-            compiled = jax.jit(jax.vmap(fn)).lower(*states).compile()
-            compile_s = time.perf_counter() - start
-            run = median_time(lambda: jax.block_until_ready(compiled(*states)), repeat=5, number=3 if n > 1 else 50)
-            cells.append(f"{run / n * 1e6:10.3f} [{compile_s:5.2f} s]")
         q, qd, qdd = (np.asarray(x, np.float64) for x in jaxleg.robot.random_states(robot, jax.random.key(1), 1000))
         args_of = ((lambda i: (model, data, q[i])) if theirs is pin.crba
                    else (lambda i: (model, data, q[i], qd[i], qdd[i])))
@@ -106,8 +107,18 @@ def panda():
             for i in range(1000):
                 theirs(*args_of(i))
         pinocchio_us = median_time(loop, repeat=5) / 1000 * 1e6
-        print(f"{name:20s} {'jaxleg':10s} " + " ".join(f"{c:>22s}" for c in cells)
-              + f"   pinocchio {pinocchio_us:8.3f} (python loop, float64)", flush=True)
+        baseline = "lagrangian" if name == "inverse_dynamics" else "jacfwd"
+        for path, f in (("recursive", fn), (baseline, derivative[name])):
+            cells = []
+            for n in args.sizes:
+                states = jaxleg.robot.random_states(robot, jax.random.key(0), n, dtype)
+                start = time.perf_counter()
+                compiled = jax.jit(jax.vmap(f)).lower(*states).compile()
+                compile_s = time.perf_counter() - start
+                run = median_time(lambda: jax.block_until_ready(compiled(*states)), repeat=5, number=3 if n > 1 else 50)
+                cells.append(f"{run / n * 1e6:10.3f} [{compile_s:5.2f} s]")
+            print(f"{name:20s} {path:10s} " + " ".join(f"{c:>22s}" for c in cells)
+                  + f"   pinocchio {pinocchio_us:8.3f} (python loop, float64)", flush=True)
 
 
 print(banner(args.dtype))

@@ -803,16 +803,24 @@ def test_the_panda_dynamics_rows_are_the_stored_run():
     out = (ROOT / "benchmarks" / "results" / "2026-12-22-cpu" / "dynamics_panda.txt").read_text()
     assert "dtype: float64" in out and "nv 9, nbody 9" in out
     text = _benchmarks()
-    cells = {}
-    row = r"^(\w+)\s+jaxleg\s+([\d.]+) \[\s*([\d.]+) s\]\s+([\d.]+) \[\s*([\d.]+) s\]\s+pinocchio\s+([\d.]+)"
+    us, pin = {}, {}
+    row = r"^(\w+)\s+(\w+)\s+([\d.]+) \[\s*([\d.]+) s\]\s+([\d.]+) \[\s*([\d.]+) s\]\s+pinocchio\s+([\d.]+)"
     for m in re.finditer(row, out, re.M):
-        name, one, c1, many, c2, theirs = m.groups()
-        cells[name] = (float(many), float(theirs))
-        assert (f"| {name} | {float(one):.3g} [{float(c1):.2f}] | {float(many):.3g} [{float(c2):.2f}] | "
-                f"{float(theirs):.3g} |") in text, name
-    assert set(cells) == {"mass_matrix", "inverse_dynamics", "inertial_regressor"}
-    ratio = {name: many / theirs for name, (many, theirs) in cells.items()}
-    assert 0.8 <= ratio["inverse_dynamics"] <= 1.25  # "about what Pinocchio's rnea does"
-    assert ratio["mass_matrix"] > 2 and ratio["inertial_regressor"] > 2  # "several times more"
+        name, path, one, c1, many, c2, theirs = m.groups()
+        us[name, path], pin[name] = float(many), float(theirs)
+        assert (f"| {name} | {path} | {float(one):.3g} [{float(c1):.2f}] | {float(many):.3g} [{float(c2):.2f}] | "
+                f"{float(theirs):.3g} |") in text, (name, path)
+    assert set(us) == {("mass_matrix", "recursive"), ("mass_matrix", "jacfwd"), ("inverse_dynamics", "recursive"),
+                       ("inverse_dynamics", "lagrangian"), ("inertial_regressor", "recursive"),
+                       ("inertial_regressor", "jacfwd")}
+    ours = {name: us[name, "recursive"] / pin[name] for name in pin}
+    assert ours["inverse_dynamics"] <= 1.25  # "within 1.25x of Pinocchio's rnea"
+    assert 1.25 <= ours["mass_matrix"] <= 2.75 and 1.25 <= ours["inertial_regressor"] <= 2.75  # "about twice"
+    assert us["inertial_regressor", "jacfwd"] / us["inertial_regressor", "recursive"] > 3  # "several times faster"
+    assert us["mass_matrix", "jacfwd"] > us["mass_matrix", "recursive"]  # "faster than its derivative in qdd"
+    assert 20 <= us["inverse_dynamics", "lagrangian"] / us["inverse_dynamics", "recursive"] < 100  # "tens of times"
     flat = " ".join(text.split())
-    assert "Batched, inverse dynamics costs about what Pinocchio's `rnea` does a call from Python" in flat
+    for claim in ("Batched, inverse dynamics costs within 1.25x of Pinocchio's `rnea` a call from Python",
+                  "the mass matrix and the regressor about twice", "The recursive regressor is several times faster",
+                  "the Lagrangian reference torque costs tens of times the recursive one"):
+        assert claim in flat, claim

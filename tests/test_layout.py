@@ -70,3 +70,11 @@ def test_the_namespace_is_in_layers():
     shared = set(jaxleg.robot.__all__) & set(jaxleg.__all__)
     assert shared == {"bias_torque", "forward_dynamics", "gravity_torque", "inertial_regressor", "inverse_dynamics",
                       "kinetic_energy", "mass_matrix", "potential_energy", "random_states"}
+
+
+def test_the_benchmarks_page_holds_the_current_results_only():
+    """benchmarks/README.md at most 25 KB, the journal in HISTORY.md; no script named after an issue."""
+    bench = PACKAGE.parent / "benchmarks"
+    assert (bench / "README.md").stat().st_size <= 25_000
+    assert (bench / "HISTORY.md").exists()
+    assert not [p.name for p in bench.iterdir() if p.name.startswith("issue")]
