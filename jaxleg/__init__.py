@@ -88,7 +88,10 @@ from jaxleg._plant import PlantEffects as PlantEffects
 from jaxleg._plant import jax_plant as jax_plant
 from jaxleg._plant import integrate_step as integrate_step
 from jaxleg._plant import plant_step as plant_step
+from jaxleg._regressors import BASE_COLUMNS as BASE_COLUMNS
+from jaxleg._regressors import BASE_NAMES as BASE_NAMES
 from jaxleg._regressors import COM_NAMES as COM_NAMES
+from jaxleg._regressors import base_map as base_map
 from jaxleg._regressors import Identifiability as Identifiability
 from jaxleg._regressors import com_basis as com_basis
 from jaxleg._regressors import com_parameters as com_parameters
@@ -118,6 +121,9 @@ from jaxleg._version import __version__ as __version__
 __all__ = [
     "ACCELERATIONS",
     "attach_payload",
+    "BASE_COLUMNS",
+    "base_map",
+    "BASE_NAMES",
     "bias_torque",
     "bias_torque_ne",
     "com_basis",

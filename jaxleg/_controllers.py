@@ -20,7 +20,7 @@ from jaxleg._trajectories import Reference
 from jaxleg._types import ComDistances, Joints, Regressor, Theta
 
 CONTROLLERS = ("ctc", "ctc-paper", "pd-gravity", "slotine-li")
-PARAMETRISATIONS = ("com", "inertial")
+PARAMETRISATIONS = ("com", "inertial", "base")
 
 
 class Gains(NamedTuple):
@@ -41,23 +41,31 @@ class Model(NamedTuple):
     """The controller's model: pi = basis @ theta for the parametrisation in use."""
 
     p_nom: LegParams  # nominal leg: its lengths and gravity are taken as known
-    basis: jax.Array  # (20, n): identity for "inertial", com_basis(p_nom) for "com"
+    basis: jax.Array  # (20, n): identity for "inertial", com_basis(p_nom) for "com", base_selection() for "base"
 
 
 def make_model(params: str, p_nom: LegParams) -> Model:
-    """The model for parametrisation ``params`` ("com": the paper's 5, "inertial": the 20)."""
+    """The model for parametrisation ``params`` ("com": the paper's 5, "inertial": the 20, "base": the 16 base
+    parameters, the combinations of the 20 that joint torques identify, ``jaxleg.BASE_NAMES``)."""
     if params == "com":
         return Model(p_nom, _regressors.com_basis(p_nom))
     if params == "inertial":
         return Model(p_nom, jnp.eye(_inertia.N_INERTIAL, dtype=p_nom.mass.dtype))
+    if params == "base":
+        return Model(p_nom, _regressors.base_selection(p_nom.mass.dtype))
     raise ValueError(f"params = {params!r}; expected one of {PARAMETRISATIONS}")
 
 
 def nominal_theta(params: str, p_nom: LegParams) -> Theta:
-    """theta of the nominal leg: ones (5,) for "com", inertial_parameters(p_nom) (20,) for "inertial"."""
+    """theta of the nominal leg: ones (5,) for "com", inertial_parameters(p_nom) (20,) for "inertial", their base
+    parameters base_map(p_nom) @ inertial_parameters(p_nom) (16,) for "base"."""
     if params == "com":
         return jnp.ones(_regressors.N_COM, p_nom.mass.dtype)
-    return _inertia.inertial_parameters(p_nom)
+    if params == "base":
+        return _linalg.matmul(_regressors.base_map(p_nom), _inertia.inertial_parameters(p_nom))
+    if params == "inertial":
+        return _inertia.inertial_parameters(p_nom)
+    raise ValueError(f"params = {params!r}; expected one of {PARAMETRISATIONS}")
 
 
 def com_distances(params: str, p_nom: LegParams, theta: Theta) -> ComDistances:
@@ -69,13 +77,17 @@ def com_distances(params: str, p_nom: LegParams, theta: Theta) -> ComDistances:
     first moments but no link's mass on its own (link 1 turns about the fixed hip, so m1
     moves no joint, and m2 trades off against link 1's first moment and inertia). A leg whose
     masses differ from the nominal ones therefore keeps a CoM error |Lc (m / m_nom - 1)| even
-    with exact first moments: the Monte Carlo reports that floor beside it. Extra trailing
-    entries of theta (friction columns) are ignored.
+    with exact first moments: the Monte Carlo reports that floor beside it. "base": the identified first
+    moments (upper.mcz + L1 lower.m and lower.mcz), the lower link's nominal mass taken out of the upper one,
+    over the nominal masses. Extra trailing entries of theta (friction columns) are ignored.
     """
     if params == "com":
         return jnp.stack([theta[1], theta[3]]) * p_nom.com[:, 2]
     if params == "inertial":
         return jnp.stack([theta[3], theta[13]]) / p_nom.mass
+    if params == "base":
+        upper, lower = _regressors.BASE_NAMES.index("upper.mcz + L1 lower.m"), _regressors.BASE_NAMES.index("lower.mcz")
+        return jnp.stack([theta[upper] - p_nom.upper_length * p_nom.mass[1], theta[lower]]) / p_nom.mass
     raise ValueError(f"params = {params!r}; expected one of {PARAMETRISATIONS}")
 
 

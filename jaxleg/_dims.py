@@ -17,6 +17,7 @@ class Dims(NamedTuple):
     joints: int  # nv, the length of q
     body_names: tuple  # the moving bodies that carry inertia, in the inertial parameters' order
     com_params: int  # the leg's CoM parametrisation theta' = (Lc1^2, Lc1, Lc2^2, Lc2, 1)
+    base_params: int  # the combinations of the inertial parameters that joint torques identify
 
     @property
     def bodies(self) -> int:
@@ -33,11 +34,11 @@ class Dims(NamedTuple):
         return FRICTION_KINDS * self.joints
 
     def params(self, parametrisation: str) -> int:
-        """The parameters of a parametrisation: "com" or "inertial"."""
-        counts = {"com": self.com_params, "inertial": self.inertial}
+        """The parameters of a parametrisation: "com", "inertial" or "base"."""
+        counts = {"com": self.com_params, "inertial": self.inertial, "base": self.base_params}
         if parametrisation not in counts:
             raise ValueError(f"params = {parametrisation!r}; expected one of {tuple(counts)}")
         return counts[parametrisation]
 
 
-LEG = Dims(joints=4, body_names=("upper", "lower"), com_params=5)
+LEG = Dims(joints=4, body_names=("upper", "lower"), com_params=5, base_params=16)

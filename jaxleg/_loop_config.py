@@ -21,7 +21,7 @@ PLANTS = ("jax", "mjx")
 class LoopConfig(NamedTuple):
     """Static choices of a closed-loop run (hashable: a change recompiles)."""
 
-    params: str = "com"  # "com" (the paper's 5) or "inertial" (the 20)
+    params: str = "com"  # "com" (the paper's 5), "inertial" (the 20) or "base" (the 16 identifiable combinations)
     controller: str = "ctc"  # see jaxleg.CONTROLLERS
     estimator: str = "rls-sqrt"  # see jaxleg.ESTIMATORS
     accel: str = "true"  # "true" plant acceleration, "difference" of velocities, "filtered" regressor

@@ -92,6 +92,35 @@ def com_regressor(p_nom: LegParams, q: Joints, qd: Joints, qdd: Joints) -> ComRe
     return _linalg.matmul(_newton_euler.inertial_regressor_ne(p_nom, q, qd, qdd), com_basis(p_nom))
 
 
+# The leg's base parameters (Gautier and Khalil's regrouping): the 16 combinations of the 20 that joint torques
+# identify, each named after the parameter it keeps, the other four folded in. upper.m moves no joint (link 1
+# turns about the fixed hip); lower.m, lower.mcy and lower.Izz enter only as below (the knee turns about y,
+# L1 = upper_length). Checked against the regrouping computed from the leg's regressor (jaxleg.robot.base_parameters).
+BASE_COLUMNS = (1, 2, 3, 4, 5, 6, 7, 8, 9, 11, 13, 14, 15, 16, 17, 18)  # indices into the 20 inertial parameters
+BASE_NAMES = ("upper.mcx", "upper.mcy + lower.mcy", "upper.mcz + L1 lower.m", "upper.Ixx + L1^2 lower.m + lower.Izz",
+              "upper.Ixy", "upper.Iyy + L1^2 lower.m", "upper.Ixz", "upper.Iyz - L1 lower.mcy", "upper.Izz + lower.Izz",
+              "lower.mcx", "lower.mcz", "lower.Ixx - lower.Izz", "lower.Ixy", "lower.Iyy", "lower.Ixz", "lower.Iyz")
+# (base parameter, folded inertial parameter, coefficient sign, power of L1)
+_FOLDED = ((1, 12, 1, 0), (2, 10, 1, 1), (3, 10, 1, 2), (3, 19, 1, 0), (5, 10, 1, 2), (7, 12, -1, 1), (8, 19, 1, 0),
+           (11, 19, -1, 0))
+
+
+def base_map(p_nom: LegParams) -> jax.Array:
+    """R (16, 20) with theta_b = R @ pi the leg's base parameters (BASE_NAMES, kg m or kg m^2) on p_nom's upper
+    length; R @ base_selection() = identity, and Y[:, BASE_COLUMNS] @ R @ pi = Y @ pi for every state."""
+    length = p_nom.upper_length
+    r = base_selection(length.dtype).T
+    for row, column, sign, power in _FOLDED:
+        r = r.at[row, column].set(sign * length ** power)
+    return r
+
+
+def base_selection(dtype=None) -> jax.Array:
+    """S (20, 16): the model basis of the "base" parametrisation, pi = S theta_b (the folded parameters zero), whose
+    torques are those of every pi with R pi = theta_b."""
+    return jnp.eye(_inertia.N_INERTIAL, dtype=dtype)[:, list(BASE_COLUMNS)]
+
+
 N_FRICTION = 8  # viscous b_j and Coulomb f_j per joint
 
 

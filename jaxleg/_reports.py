@@ -45,7 +45,8 @@ def simulate_summary(log: Log, p_true: LegParams, p_nom: LegParams, params: str,
             "com_distance_error_mm": (1e3 * np.abs(com - np.asarray(p_true.com[:, 2]))).tolist(),
             "tracking_rms": float(np.sqrt(np.mean((log.q - log.q_ref)[-last:] ** 2))),
             "diverged": bool(log.diverged[-1]),
-            "nonphysical_steps_fraction": float(np.mean(~log.physical))}
+            # base parameters fix no single leg's inertials: not judged
+            "nonphysical_steps_fraction": None if params == "base" else float(np.mean(~log.physical))}
 
 
 def _tuned(reference, settings) -> dict:

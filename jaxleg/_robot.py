@@ -96,6 +96,18 @@ class Robot:
         """The robot of a compiled ``mujoco.MjModel`` (ValueError naming what it cannot take)."""
         return _from_mujoco(model, name)
 
+    @classmethod
+    def leg(cls, p=None) -> "Robot":
+        """The paper's leg of ``LegParams`` p (default ``LegParams.default()``) as a robot: its MJCF
+        (``jaxleg.mjx.to_mjcf``) compiled, joints in the order of q, bodies "upper" and "lower", inertials
+        ``inertial_parameters(p)`` as (2, 10)."""
+        import mujoco
+
+        from jaxleg._mjcf import to_mjcf
+        from jaxleg._params import LegParams
+        p = LegParams.default() if p is None else p
+        return cls.from_mujoco(mujoco.MjModel.from_xml_string(to_mjcf(p)), name="leg")
+
 
 def _name(model, kind, index: int) -> str:
     import mujoco

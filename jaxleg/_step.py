@@ -72,7 +72,7 @@ class Log(NamedTuple):
     trace_p: jax.Array  # (K,) trace of the estimator's covariance
     pred_error: jax.Array  # (K,) N m, |tau - Y theta_hat| of step k's regression pair, before its update
     rel_error: jax.Array  # (K,) |theta_hat - theta_true| / |theta_true| on the model's identifiable combinations
-    physical: jax.Array  # (K,) bool, theta_hat is a physical leg (see jaxleg.is_physical)
+    physical: jax.Array  # (K,) bool, basis @ theta_hat is a physical leg (jaxleg.is_physical; not for "base")
     diverged: jax.Array  # (K,) bool, set from the first non-finite or too-fast state on
 
 

@@ -23,7 +23,7 @@ def test_offline_least_squares_recovers_the_identifiable_parameters_exactly(para
     config = CONFIG._replace(params=params)
     log = jaxleg.rollout(config, P_TRUE, P_NOM, REF, jaxleg.LoopSettings.default(p0=1e4), jax.random.key(0))
     fit = jaxleg.identification.least_squares(jaxleg.make_model(params, P_NOM), log.q, log.qd, log.qdd, log.tau)
-    assert int(fit.rank) == {"com": 5, "inertial": 16}[params]  # the identifiability analysis' rank
+    assert int(fit.rank) == {"com": 5, "inertial": 16, "base": 16}[params]  # the identifiability analysis' rank
     assert _rel(fit, log.theta_true[-1]) < 1e-9
     assert np.all(np.asarray(fit.residual_std) < 1e-9)
     # the online estimate on the same data is close but not exact after 2 s; offline is exact

@@ -377,3 +377,21 @@ def test_finish_runs_while_the_folder_is_still_locked(tmp_path):
     assert seen == [((2,), "xla")]
     with _folder.exclusive(tmp_path):  # released once the run returns
         pass
+
+
+def test_base_parameters_are_all_identified_on_legs_of_other_masses(tmp_path):
+    """params="base": every one of the 16 directions is well determined and converges, on legs whose masses and
+    inertias differ from the nominal ones; the identified first moments are the legs' own; whether an estimate
+    is one physical leg is not judged (base parameters fix no single leg's inertials)."""
+    config = _config(legs=4, mass_spread=0.2, inertia_spread=0.2,
+                     loop=jaxleg.LoopConfig(params="base", n_steps=300))
+    settings = jaxleg.LoopSettings.default(p0=1e4)
+    stats, timing = montecarlo.run_monte_carlo(config, P_NOM, REF, settings, tmp_path, progress=False)
+    summary = montecarlo.summarise(stats, config, settings, timing, {}, montecarlo.read_well_determined(tmp_path),
+                                   P_NOM)
+    assert summary["truth"] == "exact" and summary["identifiability"]["well_determined"] == 16
+    assert summary["converged_all_directions"] == summary["legs"] == 4
+    assert float(np.max(stats.final_rel_error)) < 1e-6
+    first_error = np.abs(np.asarray(stats.first_moment) - np.asarray(stats.true_first_moment))
+    assert float(np.max(first_error)) < 1e-6  # kg m
+    assert summary["nonphysical"] is None and "not judged" in montecarlo.format_summary(summary)

@@ -65,8 +65,9 @@ def test_model_regressor_times_theta_is_the_plants_inverse_dynamics(params):
     # the controllers' regressor: Newton-Euler once per basis column, against the Lagrangian's torque
     p_nom = random_leg(3)
     p_true = p_nom.replace(com=p_nom.com.at[:, 2].multiply(jnp.array([1.3, 0.8])))
-    theta = (jaxleg.com_parameters(p_true) / jaxleg.com_parameters(p_nom) if params == "com"
-             else jaxleg.inertial_parameters(p_true))
+    theta = {"com": jaxleg.com_parameters(p_true) / jaxleg.com_parameters(p_nom),
+             "inertial": jaxleg.inertial_parameters(p_true),
+             "base": jaxleg.base_map(p_nom) @ jaxleg.inertial_parameters(p_true)}[params]
     model = jaxleg.make_model(params, p_nom)
     q, qd, qdd = states(7, 20)
     y = jax.vmap(lambda *s: jaxleg.regressor(model, *s))(q, qd, qdd)

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import jaxleg
+from helpers import random_leg
 from jaxleg import robot as rb
 
 ROBOTS = Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share" / "example-robot-data" / "robots"
@@ -45,7 +46,10 @@ def _model(name: str):
             for child in [c for c in parent if c.tag in ("visual", "collision", "mimic")]:
                 parent.remove(child)
         model = mujoco.MjModel.from_xml_string(ET.tostring(root, encoding="unicode"))
-    robot = rb.Robot.from_file(ROBOTS / URDFS[name]) if name in URDFS else rb.Robot.from_mujoco(model, name)
+    if name in URDFS:
+        robot = rb.Robot.from_file(ROBOTS / URDFS[name])
+    else:
+        robot = rb.Robot.leg() if name == "leg" else rb.Robot.from_mujoco(model, name)
     off = mujoco.mjtDisableBit
     model.opt.disableflags |= off.mjDSBL_SPRING | off.mjDSBL_DAMPER | off.mjDSBL_CONSTRAINT
     return robot, model
@@ -111,6 +115,59 @@ def test_dynamics_regressor_rank_and_inertials_are_pinocchio_s(pinocchio, name):
         return int(np.sum(s >= 1e-9 * s[0]))
     base = rb.base_parameters(robot, jax.random.key(0), 50, dtype=jnp.float64)
     assert rank(ours_stack) == rank(theirs_stack) == base.rank < 10 * robot.nbody
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5", "solo12", "leg", "branched"])
+def test_the_regrouped_base_parameters_make_every_torque(name):
+    """Y[:, independent] @ combine(pi) = Y @ pi at states the basis never saw, for the file's pi and for a random
+    one (the identity holds for every pi), and the orthonormal basis spans the same subspace."""
+    robot, _ = _model(name)
+    base = rb.base_parameters(robot, jax.random.key(0), 50, dtype=jnp.float64)
+    assert len(base.independent) == base.rank and len(base.independent) + len(base.dependent) == 10 * robot.nbody
+    assert base.regrouping.shape == (base.rank, 10 * robot.nbody - base.rank)
+    regressor = jax.jit(rb.inertial_regressor, static_argnums=0)
+    other = jax.random.normal(jax.random.key(5), (robot.nbody, 10), jnp.float64)
+    for q, qd, qdd in zip(*_states(robot, 4, seed=7)):
+        y = np.asarray(regressor(robot, q, qd, qdd))
+        for pi in (robot.inertials(jnp.float64), other):
+            kept = y[:, list(base.independent)] @ np.asarray(base.combine(pi))
+            assert _relative(kept, y @ np.asarray(pi).ravel()) <= 1e-9
+        projected = y - (y @ np.asarray(base.basis)) @ np.asarray(base.basis).T  # no torque outside the basis
+        assert np.max(np.abs(projected)) <= 1e-9 * np.max(np.abs(y))
+    assert len(base.names(robot)) == base.rank
+
+
+def test_the_leg_s_base_parameters_are_its_identifiable_combinations():
+    """The leg's 16 regrouped parameters (the 20 less the 4 no torque sees alone), the classical regroupings of a
+    hinge about y (Khalil and Dombre: the knee's y first moment and its Izz fold into the link above) and the
+    identifiable subspace of jaxleg's own analysis (Truth's projector of the "inertial" parametrisation)."""
+    p = jaxleg.LegParams.default()
+    robot = rb.Robot.leg(p)
+    base = rb.base_parameters(robot, jax.random.key(0), 50, dtype=jnp.float64)
+    names = base.names(robot)
+    assert base.rank == 16 and base.dependent == (0, 10, 12, 19)  # upper.m, lower.m, lower.mcy, lower.Izz
+    length = float(p.upper_length)
+    assert f"upper.mcz + {length:.3g} lower.m" in names and f"upper.Iyy + {length ** 2:.3g} lower.m" in names
+    assert "upper.mcy + 1 lower.mcy" in names and "lower.Ixx - 1 lower.Izz" in names
+    truth = jaxleg.make_truth(jaxleg.make_model("inertial", p))
+    basis = np.asarray(base.basis)
+    np.testing.assert_allclose(np.asarray(truth.projector), basis @ basis.T, atol=1e-9)
+
+
+@pytest.mark.parametrize("seed", [3, 8])
+def test_the_leg_s_written_base_parameters_are_the_computed_regrouping(seed):
+    """jaxleg.base_map (the leg's 16, written out) against the regrouping computed from Robot.leg(p)'s regressor
+    on legs of other lengths and masses, and its torques those of any pi."""
+    p = random_leg(seed)
+    base = rb.base_parameters(rb.Robot.leg(p), jax.random.key(0), 50, dtype=jnp.float64)
+    written = np.asarray(jaxleg.base_map(p))
+    assert base.independent == jaxleg.BASE_COLUMNS and len(jaxleg.BASE_NAMES) == base.rank
+    np.testing.assert_allclose(written[:, list(base.dependent)], base.regrouping, atol=1e-9)
+    np.testing.assert_allclose(written[:, list(base.independent)], np.eye(base.rank), atol=0)
+    pi = np.asarray(jax.random.normal(jax.random.key(seed), (20,), jnp.float64))
+    for q, qd, qdd in zip(*_states(rb.Robot.leg(p), 3, seed=seed)):
+        y = np.asarray(jaxleg.inertial_regressor_ne(p, q, qd, qdd))
+        assert _relative(y[:, list(jaxleg.BASE_COLUMNS)] @ (written @ pi), y @ pi) <= 1e-9
 
 
 def test_the_leg_as_a_robot_is_its_hand_written_dynamics():

@@ -59,7 +59,7 @@ def simulate(args) -> dict:
     write_atomic(out / "summary.json", lambda f: f.write(json.dumps(summary, indent=2).encode()))
 
     from jaxleg import plotting
-    names = list(jaxleg.COM_NAMES) if args.params == "com" else None
+    names = {"com": list(jaxleg.COM_NAMES), "base": list(jaxleg.BASE_NAMES)}.get(args.params)
     plotting.save(plotting.summary_figure(log, names), out / "simulate.png")
     if args.animate:
         plotting.animate(log, jax.tree.map(np.asarray, p_true), out / "leg.gif")

@@ -189,10 +189,13 @@ def summary_of_table(table: dict, config: MonteCarloConfig) -> dict:
         "first_moment_error_kg_m": _links(table["first_moment_error"]),
         "com_distance_error_mm": _links(table["com_distance_error_mm"]),
         "com_floor_mm": _links(table["com_floor_mm"]),
-        "com_distance_readout": "estimated first moment over the nominal mass",
+        "com_distance_readout": ("estimated first moment over the nominal mass" if config.loop.params != "base" else
+                                 "identified first moment over the nominal mass, the upper link's less L1 m2,nom"),
         "tracking_rms": _percentiles(table["tracking_rms"], (50, 95)),
-        "nonphysical": {"legs_fraction": float(np.mean(table["nonphysical_fraction"] > 0)),
-                        "steps_fraction": float(np.mean(table["nonphysical_fraction"]))},
+        # base parameters fix no single leg's inertials: whether one physical leg has them is not judged
+        "nonphysical": None if config.loop.params == "base" else {
+            "legs_fraction": float(np.mean(table["nonphysical_fraction"] > 0)),
+            "steps_fraction": float(np.mean(table["nonphysical_fraction"]))},
         "diverged": int(np.sum(table["diverged"])),
         "diverged_fraction": float(np.mean(table["diverged"])),
     }
@@ -236,8 +239,10 @@ def format_summary(summary: dict) -> str:
         *links("  mass floor (m c / m_nom) mm", "com_floor_mm"),
         f"  {'tracking RMS rad':34s} p50 {fmt(summary['tracking_rms']['p50'])}  "
         f"p95 {fmt(summary['tracking_rms']['p95'])}",
-        f"  {'non-physical estimates':34s} in {summary['nonphysical']['legs_fraction']:.3f} of the legs, "
-        f"{summary['nonphysical']['steps_fraction']:.3f} of the steps",
+        f"  {'non-physical estimates':34s} " + (
+            "not judged (base parameters fix no single leg's inertials)" if summary["nonphysical"] is None else
+            f"in {summary['nonphysical']['legs_fraction']:.3f} of the legs, "
+            f"{summary['nonphysical']['steps_fraction']:.3f} of the steps"),
         f"  {'diverged legs':34s} {summary['diverged']} ({summary['diverged_fraction']:.3f})",
     ]
     if "identifiability" in summary:
