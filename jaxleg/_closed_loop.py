@@ -19,6 +19,7 @@ from jaxleg import _measurement, _mjx_plant, _settings_check, _step, _trajectori
 from jaxleg._dims import LEG
 from jaxleg._loop_config import LoopConfig, LoopSettings
 from jaxleg._params import LegParams
+from jaxleg._robot import joints_of
 from jaxleg._step import Log, LoopState, Setup, as_setup
 from jaxleg._types import Key, Theta
 
@@ -46,7 +47,8 @@ def initial_state(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setu
     theta0 = setup.theta_nom if theta_hat0 is None else theta_hat0
     ref0 = reference(jnp.zeros((), dtype))
     q_meas0, qd_meas0 = _measurement.measure(settings.sensor.q_noise, settings.sensor.qd_noise,
-                                             _measurement.noise_source(key, dtype), 0, ref0.q, ref0.qd)
+                                             _measurement.noise_source(key, dtype, ref0.q.shape[-1]), 0, ref0.q,
+                                             ref0.qd)
     filt = _measurement.initial_filter(config.accel, setup.model, _step.friction_velocity(config, settings), q_meas0,
                                        qd_meas0)
     # The prior covers the identifiable combinations only, so forgetting cannot wind P up elsewhere. The
@@ -65,7 +67,8 @@ def _segment(config: LoopConfig, setup: Setup, p_true: LegParams, reference, set
     laws = _step.make_laws(config, setup, reference, settings, mjx_model, unroll)
     leg = _step.plant_leg(config, setup, laws, p_true, settings)
     step = _step.step_function(setup, laws, leg, reference, settings,
-                               _measurement.noise_source(key, setup.theta_nom.dtype))
+                               _measurement.noise_source(key, setup.theta_nom.dtype,
+                                                         joints_of(setup.model.p_nom)))
     return jax.lax.scan(step, state, k0 + jnp.arange(config.n_steps))
 
 

@@ -13,9 +13,10 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxleg import _inertia, _linalg, _newton_euler, _regressors
+from jaxleg import _base, _inertia, _linalg, _newton_euler, _regressors
 from jaxleg._dims import LEG
 from jaxleg._params import LegParams
+from jaxleg._robot import RobotParams
 from jaxleg._trajectories import Reference
 from jaxleg._types import ComDistances, Joints, Regressor, Theta
 
@@ -31,9 +32,9 @@ class Gains(NamedTuple):
     torque_limit: jax.Array  # (4,) N m; inf for none
 
     @classmethod
-    def default(cls, dtype=None) -> "Gains":
-        """kp = 100 1/s^2, kd = 20 1/s: a critically damped 10 rad/s error response, no torque limit."""
-        full = lambda value: jnp.full(LEG.joints, value, dtype)
+    def default(cls, dtype=None, joints: int = LEG.joints) -> "Gains":
+        """kp = 100 1/s^2, kd = 20 1/s: a critically damped 10 rad/s error response, no torque limit; (joints,)."""
+        full = lambda value: jnp.full(joints, value, dtype)
         return cls(full(100.0), full(20.0), full(jnp.inf))
 
 
@@ -46,7 +47,10 @@ class Model(NamedTuple):
 
 def make_model(params: str, p_nom: LegParams) -> Model:
     """The model for parametrisation ``params`` ("com": the paper's 5, "inertial": the 20, "base": the 16 base
-    parameters, the combinations of the 20 that joint torques identify, ``jaxleg.BASE_NAMES``)."""
+    parameters, the combinations of the 20 that joint torques identify, ``jaxleg.BASE_NAMES``). A ``RobotParams``
+    p_nom: "inertial" or "base", the robot's own."""
+    if isinstance(p_nom, RobotParams):
+        return _robot_model(params, p_nom)
     if params == "com":
         return Model(p_nom, _regressors.com_basis(p_nom))
     if params == "inertial":
@@ -56,9 +60,29 @@ def make_model(params: str, p_nom: LegParams) -> Model:
     raise ValueError(f"params = {params!r}; expected one of {PARAMETRISATIONS}")
 
 
+def _robot_params_error(params: str, p: RobotParams) -> ValueError:
+    return ValueError(f"params = {params!r} for the robot {p.robot.name!r}; expected 'inertial' or 'base' (the CoM "
+                      "parametrisation is the paper's leg's)")
+
+
+def _robot_model(params: str, p: RobotParams) -> Model:
+    """A robot's model: "inertial" (its 10 nbody parameters) or "base" (its regrouped base parameters)."""
+    eye = jnp.eye(10 * p.robot.nbody, dtype=p.pi.dtype)
+    if params == "inertial":
+        return Model(p, eye)
+    if params == "base":
+        return Model(p, eye[:, list(_base.loop_base(p.robot, p.pi.dtype).independent)])
+    raise _robot_params_error(params, p)
+
+
 def nominal_theta(params: str, p_nom: LegParams) -> Theta:
     """theta of the nominal leg: ones (5,) for "com", inertial_parameters(p_nom) (20,) for "inertial", their base
     parameters base_map(p_nom) @ inertial_parameters(p_nom) (16,) for "base"."""
+    if isinstance(p_nom, RobotParams):
+        if params not in ("inertial", "base"):
+            raise _robot_params_error(params, p_nom)
+        pi = p_nom.pi
+        return pi.ravel() if params == "inertial" else _base.loop_base(p_nom.robot, pi.dtype).combine(pi)
     if params == "com":
         return jnp.ones(_regressors.N_COM, p_nom.mass.dtype)
     if params == "base":

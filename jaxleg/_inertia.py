@@ -11,6 +11,7 @@ import jax.numpy as jnp
 
 from jaxleg._dims import LEG
 from jaxleg._params import LegParams, replace_unchecked
+from jaxleg._robot import RobotParams
 from jaxleg._types import Inertial
 
 N_INERTIAL = LEG.inertial
@@ -34,7 +35,9 @@ def link_inertial(mass, com, inertia):
 
 
 def inertial_parameters(p: LegParams) -> Inertial:
-    """The 20 inertial parameters of a leg, (20,) in kg, kg m, kg m^2."""
+    """The 20 inertial parameters of a leg, (20,) in kg, kg m, kg m^2; of a ``RobotParams``, its (..., 10 nbody)."""
+    if isinstance(p, RobotParams):
+        return p.pi.reshape(*p.pi.shape[:-2], -1)
     return jnp.concatenate([link_inertial(p.mass[i], p.com[i], p.inertia[i]) for i in range(LEG.bodies)])
 
 
@@ -47,7 +50,10 @@ def unpack_link(pi: jax.Array):
 
 
 def attach_payload(p: LegParams, mass) -> LegParams:
-    """The leg with a point mass (kg) rigidly attached at the tip, merged into the lower link."""
+    """The leg with a point mass (kg) rigidly attached at the tip, merged into the lower link. A ``RobotParams``:
+    the point mass at the last moving body's frame origin."""
+    if isinstance(p, RobotParams):
+        return RobotParams(p.robot, p.pi.at[..., -1, 0].add(mass))
     tip = jnp.zeros(3, p.com.dtype).at[2].set(p.lower_length)
     m2, c2, i2 = p.mass[1], p.com[1], p.inertia[1]
     total = m2 + mass

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 from jaxleg import _controllers, _estimators, _plant, _settings_check
 from jaxleg._controllers import Gains
 from jaxleg._defaults import CONTROL_DT
+from jaxleg._dims import LEG
 from jaxleg._errors import ConfigError
 from jaxleg._groups import flat_fields, replace_grouped
 from jaxleg._measurement import ACCELERATIONS
@@ -104,15 +105,16 @@ class LoopSettings(NamedTuple):
     speed_limit: jax.Array  # () rad/s; a joint faster than this marks the leg diverged
 
     @classmethod
-    def default(cls, dtype=None, **overrides) -> "LoopSettings":
+    def default(cls, dtype=None, joints: int = LEG.joints, **overrides) -> "LoopSettings":
         """No forgetting, r = 1, p0 = 1, no cap, no noise, a = 20 rad/s, no payload, no effects, 50 rad/s.
 
-        overrides as in ``replace``, scalars taken in dtype.
+        Per-joint settings (joints,): 4 for the leg, ``robot.nv`` for another robot. overrides as in
+        ``replace``, scalars taken in dtype.
         """
         f = lambda x: jnp.asarray(x, dtype)
-        settings = cls(Gains.default(dtype), EstimatorSettings(f(1.0), f(1.0), f(1.0), f(jnp.inf)),
+        settings = cls(Gains.default(dtype, joints), EstimatorSettings(f(1.0), f(1.0), f(1.0), f(jnp.inf)),
                        SensorSettings(f(0.0), f(0.0), f(20.0)), ScenarioSettings(f(0.0), f(jnp.inf)),
-                       PlantEffects.none(dtype), f(50.0))
+                       PlantEffects.none(dtype, joints), f(50.0))
         return settings.replace(**{k: v if k in cls._fields and k != "speed_limit" else _number(k, v, dtype)
                                    for k, v in overrides.items()})
 

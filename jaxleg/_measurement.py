@@ -47,16 +47,16 @@ def known_zero(x) -> bool:
     return not isinstance(x, jax.core.Tracer) and not np.any(np.asarray(x))
 
 
-def standard_noise(key: jax.Array, k, dtype) -> tuple[jax.Array, jax.Array]:
-    """The standard normal draws (4,), (4,) of the measurement after control step k - 1, keyed by key and k
-    (so any split of a run into segments, and any driver of the loop, draws the same)."""
+def standard_noise(key: jax.Array, k, dtype, joints: int = LEG.joints) -> tuple[jax.Array, jax.Array]:
+    """The standard normal draws (joints,), (joints,) of the measurement after control step k - 1, keyed by key
+    and k (so any split of a run into segments, and any driver of the loop, draws the same)."""
     kq, kqd = jax.random.split(jax.random.fold_in(key, k))
-    return jax.random.normal(kq, (LEG.joints,), dtype), jax.random.normal(kqd, (LEG.joints,), dtype)
+    return jax.random.normal(kq, (joints,), dtype), jax.random.normal(kqd, (joints,), dtype)
 
 
-def noise_source(key: jax.Array, dtype):
-    """``draw(k) = standard_noise(key, k, dtype)``: one leg's draws, as ``measure`` reads them."""
-    return lambda k: standard_noise(key, k, dtype)
+def noise_source(key: jax.Array, dtype, joints: int = LEG.joints):
+    """``draw(k) = standard_noise(key, k, dtype, joints)``: one leg's draws, as ``measure`` reads them."""
+    return lambda k: standard_noise(key, k, dtype, joints)
 
 
 def measure(q_noise, qd_noise, draw, k, q, qd):
@@ -72,8 +72,8 @@ def friction_columns(friction_velocity, qd, offset: bool = True) -> jax.Array:
     """(4, FRICTION_COLUMNS) [diag(qd), diag(tanh(qd / v)), I] (the offset's I zero where offset is False),
     or (4, 0) where friction_velocity (v, rad/s) is None."""
     if friction_velocity is None:
-        return jnp.zeros((LEG.joints, 0), qd.dtype)
-    eye = jnp.eye(LEG.joints, dtype=qd.dtype)
+        return jnp.zeros((qd.shape[-1], 0), qd.dtype)
+    eye = jnp.eye(qd.shape[-1], dtype=qd.dtype)
     return jnp.concatenate([_regressors.friction_regressor(qd, friction_velocity), eye if offset else 0.0 * eye],
                            axis=1)
 
@@ -102,7 +102,7 @@ def initial_filter(mode: str, model: Model, friction_velocity, q, qd) -> FilterS
     if mode != "filtered":
         return ()
     yp, yn = filter_regressors(model, friction_velocity, q, qd)
-    return FilterState(jnp.zeros(LEG.joints, q.dtype), yp, jnp.zeros_like(yn), yp, yn)
+    return FilterState(jnp.zeros(q.shape[-1], q.dtype), yp, jnp.zeros_like(yn), yp, yn)
 
 
 def _pair_true(model, friction_velocity, lowpass, dt, filt, before, after, qdd_true, tau):

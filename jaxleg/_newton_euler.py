@@ -28,9 +28,10 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxleg import _dynamics, _inertia, _linalg
+from jaxleg import _dynamics, _inertia, _linalg, _tree
 from jaxleg._dims import BODY_PARAMS, LEG
 from jaxleg._params import LegParams
+from jaxleg._robot import RobotParams
 from jaxleg._types import Inertial, InertialRegressor, Joints, MassMatrix
 
 
@@ -211,7 +212,10 @@ def _mass_matrix(fr: _Frames, links) -> jax.Array:
 
 def inverse_dynamics_pi(p: LegParams, pi: Inertial, q: Joints, qd: Joints,
                         qdd: Joints) -> jax.Array:
-    """tau (4,) N m of the leg whose 20 inertial parameters are pi; p gives lengths and gravity."""
+    """tau (4,) N m of the leg whose 20 inertial parameters are pi; p gives lengths and gravity. A
+    ``RobotParams`` p: its tree's (nv,), pi (10 nbody,) (here and below: the leg's functions on any robot)."""
+    if isinstance(p, RobotParams):
+        return _tree.inverse_dynamics(p.robot, _tree.as_bodies(p.robot, pi), q, qd, qdd)
     return _rnea(_frames(p, q), _links(pi), qd, qdd)
 
 
@@ -226,6 +230,8 @@ def torque_columns(p: LegParams, pis: jax.Array, q: Joints, qd: Joints, qdd: Joi
     tau is linear in pi, so with pis = B this is the regressor of theta in pi = B theta.
     Only what depends on pi (the wrenches) is batched over the k columns; the frames are not.
     """
+    if isinstance(p, RobotParams):
+        return _linalg.matmul(_tree.inertial_regressor(p.robot, q, qd, qdd), pis)
     return jax.vmap(lambda pi: inverse_dynamics_pi(p, pi, q, qd, qdd), in_axes=1, out_axes=1)(pis)
 
 
@@ -236,11 +242,15 @@ def inertial_regressor_ne(p: LegParams, q: Joints, qd: Joints, qdd: Joints) -> I
 
 def bias_torque_ne(p: LegParams, q: Joints, qd: Joints) -> Joints:
     """Fast ``bias_torque``: C(q, qd) qd + G(q), (4,) N m."""
+    if isinstance(p, RobotParams):
+        return _tree.bias_torque(p.robot, p.pi, q, qd)
     return _rnea(_frames(p, q), _links(_inertia.inertial_parameters(p)), qd, (0,) * 4)
 
 
 def mass_matrix_pi(p: LegParams, pi: Inertial, q: Joints) -> jax.Array:
     """M(q) (4, 4) kg m^2 of the leg whose inertial parameters are pi."""
+    if isinstance(p, RobotParams):
+        return _tree.mass_matrix(p.robot, _tree.as_bodies(p.robot, pi), q)
     return _mass_matrix(_frames(p, q), _links(pi))
 
 
@@ -255,11 +265,14 @@ def forward_dynamics_ne(p: LegParams, q: Joints, qd: Joints, tau: Joints,
 
     ``armature`` (4,) kg m^2, if given, is added to M's diagonal (rotor inertia).
     """
-    fr, links = _frames(p, q), _links(_inertia.inertial_parameters(p))
-    m = _mass_matrix(fr, links)
+    if isinstance(p, RobotParams):
+        m, bias = _tree.mass_matrix(p.robot, p.pi, q), _tree.bias_torque(p.robot, p.pi, q, qd)
+    else:
+        fr, links = _frames(p, q), _links(_inertia.inertial_parameters(p))
+        m, bias = _mass_matrix(fr, links), _rnea(fr, links, qd, (0,) * 4)
     if armature is not None:
         m = m + jnp.diag(armature)
-    qdd, pivot = _linalg.cholesky_solve(m, tau - _rnea(fr, links, qd, (0,) * 4))
+    qdd, pivot = _linalg.cholesky_solve(m, tau - bias)
     return jnp.where(pivot > _dynamics.singular_pivot_threshold(m), qdd, jnp.nan)
 
 

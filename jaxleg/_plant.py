@@ -32,11 +32,11 @@ class PlantEffects(NamedTuple):
     sensor_bias: jax.Array  # (4,) N m, offset of the measured torque
 
     @classmethod
-    def none(cls, dtype=None, **overrides) -> "PlantEffects":
-        """All effects off (friction_velocity 0.01 rad/s); overrides are scalars or (4,) values."""
+    def none(cls, dtype=None, joints: int = LEG.joints, **overrides) -> "PlantEffects":
+        """All effects off (friction_velocity 0.01 rad/s); overrides are scalars or (joints,) values."""
         values = dict(damping=0.0, friction=0.0, armature=0.0, sensor_bias=0.0)
         values.update(overrides)
-        per_joint = lambda v: jnp.broadcast_to(jnp.asarray(v, dtype), (LEG.joints,))
+        per_joint = lambda v: jnp.broadcast_to(jnp.asarray(v, dtype), (joints,))
         vec = {k: per_joint(v) for k, v in values.items() if k != "friction_velocity"}
         return cls(friction_velocity=jnp.asarray(values.get("friction_velocity", 0.01), dtype), **vec)
 

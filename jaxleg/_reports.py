@@ -39,10 +39,12 @@ def simulate_summary(log: Log, p_true: LegParams, p_nom: LegParams, params: str,
     n = _controllers.nominal_theta(params, p_nom).shape[0]  # the friction columns' coefficients follow
     last = min(len(log.t), int(round(TRACKING_WINDOW_S / control_dt)))
     theta_hat, theta_true = log.theta_hat[-1, :n], log.theta_true[-1, :n]
-    com = np.asarray(_controllers.com_distances(params, p_nom, log.theta_hat[-1]))
+    robot = getattr(p_nom, "robot", None)  # a robot's bodies have no CoM distance along a link
+    com = None if robot else np.asarray(_controllers.com_distances(params, p_nom, log.theta_hat[-1]))
     return {"final_rel_error": float(np.linalg.norm(theta_hat - theta_true) / np.linalg.norm(theta_true)),
             "final_rel_error_identifiable": float(log.rel_error[-1]),
-            "com_distance_error_mm": (1e3 * np.abs(com - np.asarray(p_true.com[:, 2]))).tolist(),
+            "com_distance_error_mm": None if robot else (1e3 * np.abs(com - np.asarray(p_true.com[:, 2]))).tolist(),
+            **({"robot": robot.name, "joint_names": list(robot.joint_names)} if robot else {}),
             "tracking_rms": float(np.sqrt(np.mean((log.q - log.q_ref)[-last:] ** 2))),
             "diverged": bool(log.diverged[-1]),
             # base parameters fix no single leg's inertials: not judged

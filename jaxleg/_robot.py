@@ -20,6 +20,7 @@ import dataclasses
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -71,6 +72,11 @@ class Robot:
     def inertials(self, dtype=None) -> jnp.ndarray:
         """The file's inertial parameters, (nbody, 10) in kg, kg m, kg m^2 (Pinocchio's order)."""
         return jnp.asarray(np.array(self.inertials_, np.float64), dtype)
+
+    def params(self, dtype=None, pi=None) -> "RobotParams":
+        """The robot with inertials pi (nbody, 10) (default the file's) as the loop takes a plant or a model:
+        what ``LegParams`` is to the leg."""
+        return RobotParams(self, self.inertials(dtype) if pi is None else jnp.asarray(pi, dtype))
 
     @classmethod
     def from_file(cls, path) -> "Robot":
@@ -202,3 +208,37 @@ def _placement(model, b: int, owner: dict, frames: list, body_frame: dict):
         rot, pos = r.reshape(3, 3) @ rot, r.reshape(3, 3) @ pos + model.body_pos[b]
         b = int(model.body_parentid[b])
     return rot, pos
+
+
+def joints_of(p) -> int:
+    """nv of a ``RobotParams``' robot, else the leg's 4 joints."""
+    from jaxleg._dims import LEG
+    return p.robot.nv if isinstance(p, RobotParams) else LEG.joints
+
+
+@jax.tree_util.register_pytree_node_class
+class RobotParams:
+    """A robot's inertial parameters on its static structure: ``pi`` (..., nbody, 10) kg, kg m, kg m^2 (leading
+    axes: a batch of robots) is the pytree's one leaf, ``robot`` its static part."""
+
+    def __init__(self, robot: Robot, pi):
+        self.robot, self.pi = robot, pi
+
+    def tree_flatten(self):
+        return (self.pi,), self.robot
+
+    @classmethod
+    def tree_unflatten(cls, robot, leaves):
+        return cls(robot, *leaves)
+
+    @property
+    def mass(self):
+        """(..., nbody) kg."""
+        return self.pi[..., 0]
+
+    @property
+    def batch_shape(self) -> tuple:
+        return tuple(jnp.shape(self.pi)[:-2])
+
+    def __repr__(self) -> str:
+        return f"RobotParams({self.robot.name!r}, pi of shape {jnp.shape(self.pi)})"

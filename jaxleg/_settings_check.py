@@ -8,7 +8,7 @@ import numpy as np
 from jaxleg._dims import LEG
 from jaxleg._errors import ConfigError
 
-JOINTS = (LEG.joints,)  # the trailing shape of a per-joint setting
+JOINTS = ("joints",)  # the trailing shape of a per-joint setting: the gains' joint count (the leg's 4, a robot's nv)
 
 # field -> (trailing shape, lowest value, lowest excluded, infinity allowed, highest value, unit)
 _RULES = {
@@ -46,7 +46,7 @@ def check_settings(settings):
     leaves = jax.tree_util.tree_leaves_with_path(settings)
     if any(isinstance(x, jax.core.Tracer) for _, x in leaves):
         return settings
-    dtypes = set()
+    dtypes, joints = set(), np.shape(settings.gains.kp)[-1:] or (LEG.joints,)
     for path, leaf in leaves:
         name = jax.tree_util.keystr(path, simple=True, separator=".")
         field = f"LoopSettings.{name}"
@@ -58,6 +58,7 @@ def check_settings(settings):
             raise ConfigError(field, f"of dtype {value.dtype}, beside {min(dtypes - {value.dtype})}; expected every "
                               "setting in one dtype (build them with LoopSettings.default(dtype, ...))")
         shape, lowest, excluded, infinite, highest, unit = _RULES[name]
+        shape = joints if shape == JOINTS else shape
         if value.shape[value.ndim - len(shape):] != shape or value.ndim < len(shape):
             raise ConfigError(field, f"of shape {value.shape}; expected {shape} (with any leading batch axes)")
         bad = np.isnan(value) | (value < lowest) | (value > highest)

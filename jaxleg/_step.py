@@ -22,6 +22,7 @@ from jaxleg._controllers import Model
 from jaxleg._loop_config import LoopConfig, LoopSettings
 from jaxleg._measurement import FRICTION_COLUMNS, FilterState
 from jaxleg._params import LegParams
+from jaxleg._robot import RobotParams
 from jaxleg._truth import Truth
 
 
@@ -38,7 +39,10 @@ class Setup(NamedTuple):
 
 
 def make_setup(config: LoopConfig, p_nom: LegParams) -> Setup:
-    """The ``Setup`` of config's parametrisation (and friction columns) on the nominal leg p_nom."""
+    """The ``Setup`` of config's parametrisation (and friction columns) on the nominal leg p_nom (or robot)."""
+    if isinstance(p_nom, RobotParams) and config.estimator == "rls-physical":
+        raise ValueError(f"estimator = 'rls-physical' for the robot {p_nom.robot.name!r}; expected another estimator "
+                         "(the physically consistent one is the leg's: two bodies)")
     model = _controllers.make_model(config.params, p_nom)
     extra = jnp.zeros(FRICTION_COLUMNS if config.friction_columns else 0, p_nom.mass.dtype)
     return Setup(model, _truth.make_truth(model), jnp.concatenate([_controllers.nominal_theta(config.params, p_nom),

@@ -15,7 +15,6 @@ Shapes: q, qd, qdd, tau (nv,) in rad or m, rad/s or m/s, N m or N; pi (nbody, 10
 
 from __future__ import annotations
 
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -101,6 +100,11 @@ def _to_parent(rot, pos, n, f):
     trailing axes of n and f, if any, ride along: (3,) or (3, k))."""
     fp = _linalg.matmul(rot, f)
     return _linalg.matmul(rot, n) + jnp.cross(pos, fp, axis=0), fp
+
+
+def as_bodies(robot: Robot, pi):
+    """pi (10 nbody,) or (nbody, 10) as (nbody, 10)."""
+    return pi.reshape(robot.nbody, 10)
 
 
 def _gravity(robot: Robot, gravity, dtype):
@@ -256,51 +260,6 @@ def lagrangian_regressor(robot: Robot, q, qd, qdd):
     return jax.jacfwd(tau)(jnp.zeros(robot.nbody * 10, q.dtype))
 
 
-INERTIAL_FIELDS = ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")  # a body's (10,) in order
-
-
-class BaseParameters(NamedTuple):
-    """The combinations of a robot's inertial parameters that joint torques identify (``base_parameters``).
-
-    Two descriptions of one subspace: an orthonormal basis, and the regrouped base parameters of Gautier and
-    Khalil, theta_b = pi[independent] + regrouping @ pi[dependent], each named after its independent parameter,
-    the rest folded into it. Torques are Y[:, independent] @ theta_b for every state and every pi.
-    """
-
-    rank: int  # how many: the stacked regressor's numerical rank
-    basis: jax.Array  # (10 nbody, rank) orthonormal: the identifiable combinations are basis.T @ pi.ravel()
-    singular_values: jax.Array  # (10 nbody,) of the stacked regressor, largest first
-    tol: float  # a singular value counts where it is at least tol times the largest
-    independent: tuple  # (rank,) indices into pi.ravel(): the regressor columns kept, ascending
-    dependent: tuple  # (10 nbody - rank,) the others, each a combination of the independent columns
-    regrouping: np.ndarray  # (rank, 10 nbody - rank) float64: Y[:, dependent] = Y[:, independent] @ regrouping
-
-    def combine(self, pi):
-        """theta_b (..., rank), in kg, kg m or kg m^2 as its named parameter, of pi (..., nbody, 10)."""
-        flat = pi.reshape(*pi.shape[:-2], -1)
-        own = flat[..., np.asarray(self.independent, int)]
-        if not self.dependent:
-            return own
-        folded = jnp.asarray(self.regrouping, flat.dtype)
-        return own + jnp.einsum("ij,...j->...i", folded, flat[..., np.asarray(self.dependent, int)],
-                                precision=jax.lax.Precision.HIGHEST)
-
-    def names(self, robot: Robot, *, digits: int = 3) -> tuple:
-        """Each base parameter as "body.field + k body.field ...", the coefficients to ``digits`` figures;
-        terms below 1e-9 of the largest coefficient are left out (rounding)."""
-        label = lambda i: f"{robot.body_names[i // 10]}.{INERTIAL_FIELDS[i % 10]}"
-        scale = max(1.0, float(np.max(np.abs(self.regrouping), initial=0.0)))
-        out = []
-        for row, i in enumerate(self.independent):
-            terms = [label(i)]
-            for col, j in enumerate(self.dependent):
-                k = float(self.regrouping[row, col])
-                if abs(k) > 1e-9 * scale:
-                    terms.append(f"{'-' if k < 0 else '+'} {abs(k):.{digits}g} {label(j)}")
-            out.append(" ".join(terms))
-        return tuple(out)
-
-
 def random_states(robot: Robot, key, n: int, dtype=None):
     """n states (q, qd, qdd), each (n, nv): q uniform within each joint's range (+-pi rad, or +-1 m, where a joint
     is unlimited), qd and qdd standard normal (rad/s, rad/s^2 or m/s, m/s^2)."""
@@ -310,38 +269,3 @@ def random_states(robot: Robot, key, n: int, dtype=None):
     upper = jnp.asarray([hi if np.isfinite(hi) else w for (_, hi), w in zip(robot.joint_ranges, wide)], dtype)
     q = jax.random.uniform(kq, (n, robot.nv), lower.dtype, lower, upper)
     return q, jax.random.normal(kqd, q.shape, q.dtype), jax.random.normal(kqdd, q.shape, q.dtype)
-
-
-def base_parameters(robot: Robot, key, states: int = 50, tol: float = 1e-9, dtype=None) -> BaseParameters:
-    """The rank and an orthonormal basis of the identifiable combinations of robot's parameters: the stacked
-    regressor (states x nv, 10 nbody) over ``random_states``, its singular values at least tol x the largest.
-
-    tol 1e-9 suits float64 (the unidentifiable directions' values are rounding, 1e-15 of the largest); in
-    float32 a tol near 1e-4 does. A combination that no state excites is not identifiable by any measurement.
-    """
-    q, qd, qdd = random_states(robot, key, states, dtype)
-    stacked = jax.vmap(lambda *x: inertial_regressor(robot, *x))(q, qd, qdd).reshape(-1, robot.nbody * 10)
-    _, s, vt = jnp.linalg.svd(stacked, full_matrices=False)
-    rank = int(jnp.sum(s >= tol * s[0]))
-    independent, dependent, regrouping = regroup(np.asarray(stacked, np.float64), rank)
-    return BaseParameters(rank, vt[:rank].T, s, tol, independent, dependent, regrouping)
-
-
-def regroup(stacked: np.ndarray, rank: int) -> tuple:
-    """(independent, dependent, regrouping) of a stacked regressor (rows, n) of numerical rank ``rank``: a column
-    is independent when it is not a combination of the columns before it (pi's order: bodies from the root, m
-    first, so a child's parameters fold into its parent's, as in Gautier and Khalil's regrouping), and the
-    regrouping holds the least-squares coefficients (rank, n - rank) with which the independent columns make the
-    others. Host float64; where the triangular factor's diagonal does not find ``rank`` columns (a badly scaled
-    regressor), QR with column pivoting chooses them."""
-    import scipy.linalg
-    diagonal = np.abs(np.diag(np.linalg.qr(stacked, mode="r")))
-    chosen = np.flatnonzero(diagonal > 1e-9 * np.linalg.norm(stacked, 2))
-    if chosen.size != rank:
-        chosen = scipy.linalg.qr(stacked, mode="economic", pivoting=True)[2][:rank]
-    independent = tuple(sorted(int(i) for i in chosen))
-    dependent = tuple(i for i in range(stacked.shape[1]) if i not in independent)
-    kept = stacked[:, list(independent)]
-    regrouping = np.linalg.lstsq(kept, stacked[:, list(dependent)], rcond=None)[0] if dependent else np.zeros(
-        (rank, 0))
-    return independent, dependent, regrouping

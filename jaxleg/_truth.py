@@ -18,9 +18,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import _inertia, _linalg, _newton_euler, _regressors
+from jaxleg import _base, _inertia, _linalg, _newton_euler, _regressors
 from jaxleg._controllers import Model
 from jaxleg._params import LegParams
+from jaxleg._robot import RobotParams
 from jaxleg._types import Projector, Scalar, Theta
 
 N_FIT_STATES = 32  # random states whose stacked regressor defines identifiability and fitted truths
@@ -48,9 +49,12 @@ class Truth(NamedTuple):
 
 def make_truth(model: Model) -> Truth:
     """The projector and the fit of ``model`` (its nominal leg's lengths and gravity, its basis)."""
-    q, qd, qdd = (jnp.asarray(x, model.p_nom.mass.dtype) for x in _fit_states())
-    y = jax.vmap(_newton_euler.inertial_regressor_ne, (None, 0, 0, 0))(model.p_nom, q, qd, qdd)
-    y = y.reshape(-1, _inertia.N_INERTIAL)
+    p = model.p_nom
+    states = _base.fit_states(p.robot, N_FIT_STATES, _FIT_SEED) if isinstance(p, RobotParams) else _fit_states()
+    q, qd, qdd = (jnp.asarray(x, p.mass.dtype) for x in states)
+    columns = jnp.eye(model.basis.shape[0], dtype=q.dtype)
+    y = jax.vmap(_newton_euler.torque_columns, (None, None, 0, 0, 0))(p, columns, q, qd, qdd)
+    y = y.reshape(-1, columns.shape[0])
     ym = _linalg.matmul(y, model.basis)
     u, s, vt = jnp.linalg.svd(ym, full_matrices=False)
     keep = s > max(ym.shape) * jnp.finfo(ym.dtype).eps * s[0] * 10.0

@@ -54,27 +54,35 @@ def draw_leg(p, q, ax=None):
     return ax
 
 
-def plot_torque(log, ax=None):
-    """The computed torque per joint over time (the paper's figure 3)."""
+def _joint_names(log, joint_names=None) -> tuple:
+    """The joints' labels: joint_names if given, the leg's for a log of 4 joints, else q1, q2, ..."""
+    width = np.asarray(log.q).shape[-1]
+    if joint_names is not None:
+        return tuple(joint_names)
+    return JOINT_NAMES if width == len(JOINT_NAMES) else tuple(f"q{j + 1}" for j in range(width))
+
+
+def plot_torque(log, ax=None, joint_names=None):
+    """The computed torque per joint over time (the paper's figure 3); joint_names: a robot's (the leg's)."""
     plt = _plt()
     ax = ax or plt.figure(figsize=(8, 3)).gca()
     t, tau = np.asarray(log.t), np.asarray(log.tau)
-    for j, name in enumerate(JOINT_NAMES):
+    for j, name in enumerate(_joint_names(log, joint_names)):
         ax.step(t, tau[:, j], where="post", label=name)
     ax.set(xlabel="t (s)", ylabel="torque (N m)", title="Computed torque (zero-order hold)")
     ax.legend(ncol=4, fontsize="small")
     return ax
 
 
-def plot_tracking(log, ax=None):
-    """Joint trajectories against the reference (the paper's figure 4)."""
+def plot_tracking(log, ax=None, joint_names=None):
+    """Joint trajectories against the reference (the paper's figure 4); joint_names: a robot's (the leg's)."""
     plt = _plt()
     ax = ax or plt.figure(figsize=(8, 3)).gca()
     t, q, q_ref = np.asarray(log.t), np.asarray(log.q), np.asarray(log.q_ref)
-    for j, name in enumerate(JOINT_NAMES):
+    for j, name in enumerate(_joint_names(log, joint_names)):
         line, = ax.plot(t, q[:, j], label=name)
         ax.plot(t, q_ref[:, j], "--", color=line.get_color(), lw=1)
-    ax.set(xlabel="t (s)", ylabel="q (rad)", title="Joint angles (solid) and reference (dashed)")
+    ax.set(xlabel="t (s)", ylabel="q (rad or m)", title="Joint positions (solid) and reference (dashed)")
     ax.legend(ncol=4, fontsize="small")
     return ax
 
@@ -95,12 +103,13 @@ def plot_estimation_error(log, ax=None, names=None):
     return ax
 
 
-def summary_figure(log, names=None):
-    """Torque, tracking and estimation error stacked in one figure."""
+def summary_figure(log, names=None, joint_names=None):
+    """Torque, tracking and estimation error stacked in one figure (names: the parameters', joint_names: the
+    joints', default the leg's)."""
     plt = _plt()
     fig, axes = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
-    plot_torque(log, axes[0])
-    plot_tracking(log, axes[1])
+    plot_torque(log, axes[0], joint_names)
+    plot_tracking(log, axes[1], joint_names)
     plot_estimation_error(log, axes[2], names)
     fig.tight_layout()
     return fig

@@ -4,9 +4,11 @@ one instance (``Robot.from_mujoco`` of ``jaxleg.mjx.to_mjcf(p)``), equal to its 
 
 from jaxleg._robot import Frame as Frame
 from jaxleg._robot import Robot as Robot
-from jaxleg._tree import BaseParameters as BaseParameters
-from jaxleg._tree import base_parameters as base_parameters
+from jaxleg._robot import RobotParams as RobotParams
+from jaxleg._base import BaseParameters as BaseParameters
+from jaxleg._base import base_parameters as base_parameters
 from jaxleg._tree import bias_torque as bias_torque
+from jaxleg._robot_inputs import default_excitation as default_excitation
 from jaxleg._tree import forward_dynamics as forward_dynamics
 from jaxleg._tree import gravity_torque as gravity_torque
 from jaxleg._tree import inertial_regressor as inertial_regressor
@@ -18,11 +20,13 @@ from jaxleg._tree import mass_matrix as mass_matrix
 from jaxleg._tree import poses as poses
 from jaxleg._tree import potential_energy as potential_energy
 from jaxleg._tree import random_states as random_states
+from jaxleg._robot_inputs import scaled_inertials as scaled_inertials
 
 __all__ = [
     "BaseParameters",
     "base_parameters",
     "bias_torque",
+    "default_excitation",
     "forward_dynamics",
     "Frame",
     "gravity_torque",
@@ -35,4 +39,6 @@ __all__ = [
     "poses",
     "potential_energy",
     "random_states",
+    "RobotParams",
+    "scaled_inertials",
 ]

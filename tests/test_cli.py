@@ -11,6 +11,7 @@ import pytest
 
 from jaxleg import cli, _defaults
 from helpers import documentation
+from test_robot import BRANCHED, ROBOTS, URDFS
 
 
 @pytest.mark.parametrize("command, argv, option", [
@@ -60,6 +61,11 @@ from helpers import documentation
     (["--estimator", "rls-physical"], "--estimator"),  # needs --params inertial
     (["--p0", "0"], "--p0"),
     (["--max-trace", "-1"], "--max-trace"),
+    (["--robot", "/nonexistent/arm.urdf"], "--robot"),
+    (["--robot", str(ROBOTS / URDFS["ur5"]), "--plant", "mjx"], "--plant"),
+    (["--robot", str(ROBOTS / URDFS["ur5"]), "--trajectory", "quintic"], "--trajectory"),
+    (["--robot", str(ROBOTS / URDFS["ur5"]), "--params", "com"], "--params"),
+    (["--robot", str(ROBOTS / URDFS["ur5"]), "--estimator", "rls-physical", "--params", "inertial"], "--estimator"),
 ]] + [("tune", ["--estimator", "composite"], "--estimator"), ("tune", ["--p0", "-1"], "--p0")])
 def test_bad_options_exit_nonzero_with_one_line_naming_the_option(command, argv, option, capsys):
     with pytest.raises(SystemExit) as exit_info:
@@ -88,6 +94,25 @@ def test_simulate_writes_log_and_summary(tmp_path):
     assert log["q"].dtype == np.float32
     assert log["physical"].all() and not log["diverged"].any()  # the consistent estimator, in float32
     np.testing.assert_allclose(log["t"][1] - log["t"][0], 0.01, rtol=1e-5)
+    assert (out / "simulate.png").stat().st_size > 10_000
+
+
+def test_simulate_runs_a_robot_from_its_file(tmp_path):
+    """simulate --robot: an MJCF of five joints (a slide and a branch among them), its base parameters by default,
+    its joints' names in the summary and the figure; no CoM distances (a robot's bodies have no link axis)."""
+    (tmp_path / "branched.xml").write_text(BRANCHED)
+    out = tmp_path / "run"
+    done = subprocess.run([sys.executable, "-m", "jaxleg", "simulate", "--robot", str(tmp_path / "branched.xml"),
+                           "--duration", "2.0", "--out", str(out)], capture_output=True, text=True, timeout=600,
+                          env={"JAXLEG_CACHE_DIR": os.environ["JAXLEG_CACHE_DIR"], "PATH": "/usr/bin:/bin"})
+    assert done.returncode == 0, done.stderr
+    assert "branched (5 joints, 3 bodies)" in done.stdout and "CoM distance" not in done.stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["robot"] == "branched" and summary["joint_names"] == ["a1", "a2", "a3", "b", "c"]
+    assert summary["config"]["params"] == "base" and summary["com_distance_error_mm"] is None
+    assert summary["final_rel_error_identifiable"] < 1e-3 and not summary["diverged"]
+    log = np.load(out / "log.npz")
+    assert log["q"].shape == (200, 5) and log["theta_hat"].shape[1] < 30  # the base parameters, fewer than 30
     assert (out / "simulate.png").stat().st_size > 10_000
 
 

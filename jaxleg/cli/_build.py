@@ -16,10 +16,10 @@ def loop_config(jaxleg, args, n_steps: int):
         fail(args.command, OPTIONS.get(getattr(error, "field", None), "--estimator"), str(error))
 
 
-def loop_settings(jaxleg, args, dtype, **extra):
-    effects = jaxleg.PlantEffects.none(dtype, damping=args.damping, friction=args.friction,
+def loop_settings(jaxleg, args, dtype, joints: int = 4, **extra):
+    effects = jaxleg.PlantEffects.none(dtype, joints, damping=args.damping, friction=args.friction,
                                        armature=args.armature, sensor_bias=args.sensor_bias)
-    return jaxleg.LoopSettings.default(dtype, p0=p0(jaxleg, args), max_trace=args.max_trace,
+    return jaxleg.LoopSettings.default(dtype, joints, p0=p0(jaxleg, args), max_trace=args.max_trace,
                                        forgetting=getattr(args, "forgetting", 1.0), noise_weight=args.noise_weight,
                                        q_noise=args.q_noise, qd_noise=args.qd_noise, effects=effects, **extra)
 
@@ -33,6 +33,27 @@ def true_leg(jaxleg, p_nom, args):
     return p_nom.replace(com=p_nom.com.at[:, 2].multiply(1.0 + args.com_error),
                          mass=p_nom.mass * (1.0 + args.mass_spread),
                          inertia=p_nom.inertia * (1.0 + args.inertia_spread))
+
+
+def robot_run(jaxleg, args, dtype):
+    """simulate --robot's (p_nom, p_true, reference): the file's inertials for the model; the plant's with every
+    first moment off by --com-error (each CoM moved), masses by --mass-spread and rotational inertias about the
+    CoM by --inertia-spread; the robot's default excitation. Refusals as one-line option errors."""
+    try:
+        robot = jaxleg.Robot.from_file(args.robot)
+    except ValueError as error:
+        fail(args.command, "--robot", str(error))
+    if args.estimator == "rls-physical":
+        fail(args.command, "--estimator", "'rls-physical' with --robot; expected another estimator (the physically "
+                                          "consistent one is the leg's: two bodies)")
+    if args.plant != "jax" or args.trajectory != "multisine" or args.animate:
+        option = "--plant" if args.plant != "jax" else "--trajectory" if args.trajectory != "multisine" else "--animate"
+        fail(args.command, option, f"{getattr(args, option[2:])!r} with --robot; expected the jax plant, the "
+                                   "multisine and no animation (the MJX plant, the quintic and the animation are "
+                                   "the leg's for now)")
+    pi = jaxleg.robot.scaled_inertials(robot.inertials(dtype), mass=1.0 + args.mass_spread,
+                                       com=1.0 + args.com_error, inertia=1.0 + args.inertia_spread)
+    return robot.params(dtype), robot.params(dtype, pi), jaxleg.robot.default_excitation(robot, dtype=dtype)
 
 
 def make_reference(jaxleg, name, duration, dtype):

@@ -159,6 +159,10 @@ def parser() -> argparse.ArgumentParser:
 
     sim = commands.add_parser("simulate", description=COMMANDS["simulate"])
     g = loop_options(sim, 10.0, "runs/simulate", "ideal")
+    g["experiment"].add_argument("--robot", type=Path, default=None, metavar="PATH",
+                                 help="a robot from an MJCF (.xml) or URDF (.urdf) file instead of the paper's leg "
+                                      "(its base parameters by default; the jax plant, the multisine about the "
+                                      "middle of each joint's range)")
     g["experiment"].add_argument("--com-error", type=number("--com-error", float, -0.9, 2.0), default=0.2,
                                  metavar="F", help="the true leg's CoM distances are off by this fraction")
     spread_options(g["experiment"], "the true leg's masses (inertias) are off by this fraction")
@@ -254,6 +258,8 @@ def resolve(args) -> None:
             args.hold_compensation = "on" if chosen.hold_compensation else "off"
         if args.scenario is None:
             args.scenario = chosen.scenario
+    if getattr(args, "robot", None) is not None and args.params is None:
+        args.params = "base"  # a robot's own: the CoM parametrisation is the leg's
     for name, value in LOOP_DEFAULTS.items():
         if hasattr(args, name) and getattr(args, name) is None:
             setattr(args, name, value)

@@ -9,8 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from jaxleg._io import write_atomic
-from jaxleg.cli._build import loop_config, loop_settings, make_reference, true_leg
-from jaxleg.cli._options import describe, print_deviations, resolve, steps
+from jaxleg._robot import joints_of
+from jaxleg.cli._build import loop_config, loop_settings, make_reference, robot_run, true_leg
+from jaxleg.cli._options import describe, fail, print_deviations, resolve, steps
 from jaxleg.cli._runtime import check_memory, check_out, setup_jax
 
 
@@ -25,12 +26,18 @@ def simulate(args) -> dict:
 
     dtype = jnp.dtype(args.dtype)
     config = loop_config(jaxleg, args, n_steps)
-    p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
-    n_params = jaxleg.nominal_theta(args.params, p_nom).shape[0]
-    check_memory("simulate", "--duration", n_steps * (40 + 4 * n_params) * dtype.itemsize)
-    p_true = true_leg(jaxleg, p_nom, args)
-    ref = make_reference(jaxleg, args.trajectory, args.duration, dtype)
-    settings = loop_settings(jaxleg, args, dtype, payload_mass=args.payload,
+    if args.robot is None:
+        p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
+        p_true, ref = true_leg(jaxleg, p_nom, args), make_reference(jaxleg, args.trajectory, args.duration, dtype)
+    else:
+        p_nom, p_true, ref = robot_run(jaxleg, args, dtype)
+    joints = joints_of(p_nom)
+    try:
+        n_params = jaxleg.nominal_theta(args.params, p_nom).shape[0]
+    except ValueError as error:
+        fail("simulate", "--params", str(error))
+    check_memory("simulate", "--duration", n_steps * (10 * joints + joints * n_params) * dtype.itemsize)
+    settings = loop_settings(jaxleg, args, dtype, joints, payload_mass=args.payload,
                              payload_time=args.payload_time if args.payload > 0 else np.inf)
     key = jax.random.key(args.seed)
     mjx_model = jaxleg.mjx_base_model(p_nom, config) if args.plant == "mjx" else None
@@ -60,20 +67,24 @@ def simulate(args) -> dict:
 
     from jaxleg import plotting
     names = {"com": list(jaxleg.COM_NAMES), "base": list(jaxleg.BASE_NAMES)}.get(args.params)
-    plotting.save(plotting.summary_figure(log, names), out / "simulate.png")
+    robot = getattr(p_nom, "robot", None)
+    plotting.save(plotting.summary_figure(log, None if robot else names, robot.joint_names if robot else None),
+                  out / "simulate.png")
     if args.animate:
         plotting.animate(log, jax.tree.map(np.asarray, p_true), out / "leg.gif")
 
     com_error_mm = summary["com_distance_error_mm"]
-    print(f"jaxleg simulate: {args.controller} + {args.estimator} ({args.params}, {args.plant} plant"
+    what = "" if robot is None else f"{robot.name} ({robot.nv} joints, {robot.nbody} bodies), "
+    print(f"jaxleg simulate: {what}{args.controller} + {args.estimator} ({args.params}, {args.plant} plant"
           f"{', friction columns' if args.friction_columns else ''}), {args.trajectory}, {args.duration:g} s, "
           f"CoM error {args.com_error:+.0%}, {args.dtype} on {summary['device']}")
     print(f"  {describe(args)}")
     print_deviations(args)
     print(f"  final relative parameter error {summary['final_rel_error']:.3e} "
           f"(identifiable {summary['final_rel_error_identifiable']:.3e})")
-    print(f"  CoM distance error             {com_error_mm[0]:.3g} mm (upper), {com_error_mm[1]:.3g} mm (lower)")
-    print(f"  tracking RMS over the last 2 s  {summary['tracking_rms']:.3e} rad"
+    if com_error_mm is not None:
+        print(f"  CoM distance error             {com_error_mm[0]:.3g} mm (upper), {com_error_mm[1]:.3g} mm (lower)")
+    print(f"  tracking RMS over the last 2 s  {summary['tracking_rms']:.3e} {'rad' if robot is None else 'rad or m'}"
           f"{'  DIVERGED' if summary['diverged'] else ''}")
     print(f"  compile {compile_s:.2f} s, run {run_s:.3f} s, {summary['plant_steps_per_s']:.3g} plant steps/s")
     print(f"  wrote {out}/log.npz, summary.json, simulate.png{', leg.gif' if args.animate else ''}")

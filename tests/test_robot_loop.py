@@ -1,0 +1,124 @@
+"""The adaptive loop on any robot (``Robot.params``): its plant against MuJoCo C's RK4, computed torque with RLS
+identifying its base parameters, the excitation within its joint limits, refusals."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+import jaxleg
+from test_robot import _model, _states
+
+
+def _mujoco_steps(model, q, qd, tau, steps: int):
+    model.opt.integrator, model.opt.timestep = mujoco.mjtIntegrator.mjINT_RK4, 1e-3
+    data = mujoco.MjData(model)
+    data.qpos[:], data.qvel[:], data.qfrc_applied[:] = q, qd, tau
+    for _ in range(steps):
+        mujoco.mj_step(model, data)
+    return data.qpos.copy(), data.qvel.copy()
+
+
+@pytest.mark.parametrize("name", ["branched", "ur5"])
+def test_the_robot_plant_is_mujoco_c_s_rk4(name):
+    """One 10 ms control period of 1 ms RK4 steps under a held torque, with and without joint damping and
+    armature (MuJoCo's dof_damping and dof_armature, passive damping on)."""
+    robot, model = _model(name)
+    p = robot.params(jnp.float64)
+    (q,), (qd,), (tau,) = _states(robot, 1, seed=4)
+    for damping, armature in ((0.0, 0.0), (0.3, 0.02)):
+        model.dof_damping[:], model.dof_armature[:] = damping, armature
+        model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_DAMPER)
+        q_mj, qd_mj = _mujoco_steps(model, q, qd, tau, 10)
+        effects = jaxleg.PlantEffects.none(jnp.float64, robot.nv, damping=damping, armature=armature)
+        (q1, qd1), _ = jaxleg.jax_plant(p, 1e-3, 10, effects=effects).step((jnp.asarray(q), jnp.asarray(qd)),
+                                                                            jnp.asarray(tau))
+        assert np.max(np.abs(np.asarray(q1) - q_mj)) <= 1e-12
+        assert np.max(np.abs(np.asarray(qd1) - qd_mj)) <= 1e-12 * max(1.0, np.max(np.abs(qd_mj)))
+
+
+def _perturbed(robot, dtype=jnp.float64):
+    """The robot's plant with each body's mass 20 % up and its first moment 10 % up (still physical)."""
+    pi = robot.inertials(dtype)
+    return robot.params(dtype, pi.at[:, 0].multiply(1.2).at[:, 1:4].multiply(1.1))
+
+
+def _run(name: str, params: str, n_steps: int, dtype=jnp.float64):
+    robot, _ = _model(name)
+    config = jaxleg.LoopConfig(params=params, n_steps=n_steps).validate()
+    settings = jaxleg.LoopSettings.default(dtype, joints=robot.nv, p0=1e4)
+    reference = jaxleg.robot.default_excitation(robot, dtype=dtype)
+    return robot, jaxleg.rollout(config, _perturbed(robot, dtype), robot.params(dtype), reference, settings,
+                                 jax.random.key(0))
+
+
+@pytest.mark.parametrize("params", ["base", "inertial"])
+def test_computed_torque_with_rls_identifies_a_robot_and_tracks(params):
+    """On a tree with a slide and a branch (5 joints, 3 bodies, 30 inertial parameters): every base parameter
+    or the 30's identifiable combinations, from over 5 % off to below 1e-5 within 4 s, tracking to a few mrad
+    under the 100 Hz hold."""
+    robot, log = _run("branched", params, 400)
+    width = {"base": jaxleg.robot.base_parameters(robot, jax.random.key(0), dtype=jnp.float64).rank,
+             "inertial": 10 * robot.nbody}[params]
+    assert log.theta_hat.shape == (400, width) and log.q.shape == (400, robot.nv)
+    assert float(log.rel_error[0]) > 0.05 and float(log.rel_error[-1]) <= 1e-5
+    assert not bool(log.diverged[-1])
+    assert float(np.sqrt(np.mean((np.asarray(log.q) - np.asarray(log.q_ref))[-100:] ** 2))) < 5e-3
+
+
+def test_base_parameters_of_the_loop_are_the_plant_s_regrouped():
+    """The loop's truth for "base" is the plant's combine(pi): the least-squares fit over the fixed states is
+    exact, as every torque is one of the base parameters."""
+    robot, log = _run("branched", "base", 2)
+    base = jaxleg.robot.base_parameters(robot, jax.random.key(0), dtype=jnp.float64)
+    np.testing.assert_allclose(log.theta_true[0], base.combine(_perturbed(robot).pi), rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.slow  # 50 s to compile: a 6-joint arm
+def test_computed_torque_with_rls_identifies_the_ur5():
+    robot, log = _run("ur5", "base", 500)
+    assert float(log.rel_error[0]) > 0.05 and float(log.rel_error[-1]) <= 1e-6 and not bool(log.diverged[-1])
+
+
+def test_float32_runs_the_robot_loop():
+    _, log = _run("branched", "base", 200, jnp.float32)
+    assert log.theta_hat.dtype == jnp.float32 and not bool(log.diverged[-1])
+    assert float(log.rel_error[-1]) < 1e-3
+
+
+@pytest.mark.parametrize("name", ["panda", "branched"])
+def test_the_default_excitation_moves_every_joint_within_its_limits(name):
+    robot, _ = _model(name)
+    ref = jaxleg.robot.default_excitation(robot, dtype=jnp.float64)
+    q = np.asarray(jax.vmap(lambda t: ref(t).q)(jnp.linspace(0.0, 2.0, 401)))
+    lower, upper = np.asarray(ref.lower), np.asarray(ref.upper)
+    assert np.all(q >= lower) and np.all(q <= upper)
+    hinge = np.array(robot.joint_types) == "hinge"
+    reach = np.minimum(0.25 * (upper - lower), np.where(hinge, 0.5, 0.1))  # half the half range, 0.5 rad, 0.1 m
+    assert np.all(np.abs(q - np.asarray(ref.center)) <= reach * (1 + 1e-12))
+    assert np.all(np.ptp(q, axis=0) > 0.5 * reach)  # every joint moves
+    for j, (lo, hi) in enumerate(robot.joint_ranges):
+        if np.isfinite(lo):
+            assert (lower[j], upper[j]) == (lo, hi)
+
+
+def test_a_robot_refuses_the_leg_s_com_parametrisation_and_physical_estimator():
+    robot, _ = _model("branched")
+    with pytest.raises(ValueError, match="params = 'com' for the robot 'branched'"):
+        jaxleg.make_model("com", robot.params(jnp.float64))
+    config = jaxleg.LoopConfig(params="inertial", estimator="rls-physical")
+    with pytest.raises(ValueError, match="estimator = 'rls-physical' for the robot 'branched'"):
+        jaxleg.make_setup(config, robot.params(jnp.float64))
+
+
+def test_scaled_inertials_are_the_leg_s_with_scaled_mass_com_and_inertia():
+    """Against the leg's own construction: inertial_parameters of a LegParams whose masses, CoMs and inertias
+    about the CoM are scaled; and they stay physical."""
+    from helpers import random_leg
+    p = random_leg(5)
+    pi = jaxleg.inertial_parameters(p).reshape(2, 10)
+    scaled = jaxleg.robot.scaled_inertials(pi, mass=1.3, com=0.8, inertia=1.1)
+    expected = jaxleg.inertial_parameters(p.replace(mass=p.mass * 1.3, com=p.com * 0.8, inertia=p.inertia * 1.1))
+    np.testing.assert_allclose(scaled.ravel(), expected, rtol=1e-12, atol=1e-15)
+    assert bool(jaxleg.is_physical(scaled.ravel()))
