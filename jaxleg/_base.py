@@ -49,7 +49,7 @@ class BaseParameters(NamedTuple):
 
     def names(self, robot: Robot, *, digits: int = 3) -> tuple:
         """Each base parameter as "body.field + k body.field ...", the coefficients to ``digits`` figures;
-        terms below 1e-9 of the largest coefficient are left out (rounding)."""
+        terms below tol times the largest coefficient (1e-9 in float64) are left out as rounding."""
         label = lambda i: f"{robot.body_names[i // 10]}.{INERTIAL_FIELDS[i % 10]}"
         scale = max(1.0, float(np.max(np.abs(self.regrouping), initial=0.0)))
         out = []
@@ -57,7 +57,7 @@ class BaseParameters(NamedTuple):
             terms = [label(i)]
             for col, j in enumerate(self.dependent):
                 k = float(self.regrouping[row, col])
-                if abs(k) > 1e-9 * scale:
+                if abs(k) > self.tol * scale:
                     terms.append(f"{'-' if k < 0 else '+'} {abs(k):.{digits}g} {label(j)}")
             out.append(" ".join(terms))
         return tuple(out)
@@ -74,7 +74,7 @@ def base_parameters(robot: Robot, key, states: int = 50, tol: float = 1e-9, dtyp
     stacked = jax.vmap(lambda *x: inertial_regressor(robot, *x))(q, qd, qdd).reshape(-1, robot.nbody * 10)
     _, s, vt = jnp.linalg.svd(stacked, full_matrices=False)
     rank = int(jnp.sum(s >= tol * s[0]))
-    independent, dependent, regrouping = regroup(np.asarray(stacked, np.float64), rank)
+    independent, dependent, regrouping = regroup(np.asarray(stacked, np.float64), rank, tol)
     return BaseParameters(rank, vt[:rank].T, s, tol, independent, dependent, regrouping)
 
 
@@ -100,7 +100,7 @@ def fit_states(robot: Robot, n: int, seed: int) -> tuple:
         return tuple(np.asarray(x) for x in random_states(robot, jax.random.key(seed), _enough(robot, n)))
 
 
-def regroup(stacked: np.ndarray, rank: int) -> tuple:
+def regroup(stacked: np.ndarray, rank: int, tol: float = 1e-9) -> tuple:
     """(independent, dependent, regrouping) of a stacked regressor (rows, n) of numerical rank ``rank``: a column
     is independent when it is not a combination of the columns before it (pi's order: bodies from the root, m
     first, so a child's parameters fold into its parent's, as in Gautier and Khalil's regrouping), and the
@@ -109,7 +109,7 @@ def regroup(stacked: np.ndarray, rank: int) -> tuple:
     regressor), QR with column pivoting chooses them."""
     import scipy.linalg
     diagonal = np.abs(np.diag(np.linalg.qr(stacked, mode="r")))
-    chosen = np.flatnonzero(diagonal > 1e-9 * np.linalg.norm(stacked, 2))
+    chosen = np.flatnonzero(diagonal > tol * np.linalg.norm(stacked, 2))
     if chosen.size != rank:
         chosen = scipy.linalg.qr(stacked, mode="economic", pivoting=True)[2][:rank]
     independent = tuple(sorted(int(i) for i in chosen))

@@ -16,10 +16,9 @@ import jax
 import jax.numpy as jnp
 
 from jaxleg import _measurement, _mjx_plant, _settings_check, _step, _trajectories
-from jaxleg._dims import LEG
 from jaxleg._loop_config import LoopConfig, LoopSettings
 from jaxleg._params import LegParams
-from jaxleg._robot import joints_of
+from jaxleg._robot import RobotParams, joints_of
 from jaxleg._step import Log, LoopState, Setup, as_setup
 from jaxleg._types import Key, Theta
 
@@ -86,11 +85,11 @@ def check_dtypes(p_true: LegParams, p_nom, reference, settings: LoopSettings) ->
 def check_inputs(p_nom: LegParams, reference, settings: LoopSettings) -> None:
     """Where a run of many legs starts (``run_monte_carlo``, ``tune``): one nominal leg, a reference its builder
     would accept, one concrete setting of each field, all in p_nom's dtype (ValueError naming the argument)."""
-    if p_nom.mass.shape != (LEG.bodies,):
+    if p_nom.mass.ndim != 1:
         raise ValueError(f"p_nom is a batch of legs (mass of shape {p_nom.mass.shape}); expected one nominal leg "
                          "(the run perturbs it)")
     check_dtypes(p_nom, p_nom, reference, settings)
-    _trajectories.check_reference(reference)
+    _trajectories.check_reference(reference, p_nom.robot.nv if isinstance(p_nom, RobotParams) else None)
     _settings_check.check_settings(settings)
     single = jax.tree.leaves(LoopSettings.default(p_nom.mass.dtype))
     if any(jnp.ndim(x) > jnp.ndim(y) for x, y in zip(jax.tree.leaves(settings), single)):

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import _controllers, _inertia, _measurement, _trajectories, _truth
+from jaxleg import _base, _controllers, _inertia, _measurement, _regressors, _trajectories, _truth
 from jaxleg._types import Scalar, Theta
 
 DEFAULT_CUTOFF = 0.01  # a direction is well determined when its singular value is >= 1 % of the largest
@@ -104,15 +104,25 @@ def describe(params: str, p_nom, direction: np.ndarray, *, top: int = 3) -> str:
     Parameters that enter no torque (the upper link's mass: link 1 turns about the fixed hip) are left
     out. The last clause is |P d pi| / |d pi|, P the projector on the identifiable inertial
     combinations: near 0, the direction is nearly one that no motion identifies (m2 against link 1's
-    first moment and inertia, which the torques see only as m1 c1z + m2 L1 and I1 + m2 L1^2).
+    first moment and inertia, which the torques see only as m1 c1z + m2 L1 and I1 + m2 L1^2). A direction of
+    base parameters is named in them (``BASE_NAMES``, a robot's ``BaseParameters.names``): each is seen.
     """
+    robot = getattr(p_nom, "robot", None)
+    if params == "base":
+        names = _base.loop_base(robot, p_nom.pi.dtype).names(robot) if robot else _regressors.BASE_NAMES
+        d = np.asarray(direction, np.float64) * np.sign(direction[np.argmax(np.abs(direction))])
+        short = lambda name: f"base[{name.split(' ')[0]}]"  # the base parameter named after the one it keeps
+        terms = [f"{short(names[i])} {d[i]:+.3g}" for i in np.argsort(-np.abs(d))[:top]
+                 if abs(d[i]) >= 0.01 * abs(d).max()]
+        return ", ".join(terms) + " (base parameters, each of which some torque identifies)"
     model = _controllers.make_model(params, p_nom)
     inertial = _truth.make_truth(_controllers.make_model("inertial", p_nom))
     moves = np.linalg.norm(np.asarray(inertial.stacked, np.float64), axis=0) > 0
     change = np.where(moves, np.asarray(model.basis, np.float64) @ direction, 0.0)
     change = change * np.sign(change[np.argmax(np.abs(change))])
     seen = np.linalg.norm(np.asarray(inertial.projector, np.float64) @ change) / np.linalg.norm(change)
-    unit = lambda name: {"m": "kg", "mcx": "kg m", "mcy": "kg m", "mcz": "kg m"}.get(name.split(".")[1], "kg m^2")
-    names = _inertia.INERTIAL_NAMES
+    unit = lambda name: {"m": "kg", "mcx": "kg m", "mcy": "kg m", "mcz": "kg m"}.get(name.rsplit(".", 1)[1], "kg m^2")
+    names = (tuple(f"{body}.{field}" for body in robot.body_names for field in _base.INERTIAL_FIELDS) if robot
+             else _inertia.INERTIAL_NAMES)
     terms = [f"{names[i]} {change[i]:+.3g} {unit(names[i])}" for i in np.argsort(-np.abs(change))[:top]]
     return ", ".join(terms) + f"; {seen:.2g} of it moves a combination any torque identifies"

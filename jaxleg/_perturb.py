@@ -6,6 +6,8 @@ import jax
 import jax.numpy as jnp
 
 from jaxleg._params import LegParams, replace_unchecked
+from jaxleg._robot import RobotParams
+from jaxleg._robot_inputs import scaled_inertials
 from jaxleg._types import Key
 
 DISTRIBUTIONS = ("uniform", "normal")
@@ -32,6 +34,10 @@ def perturb(key: Key, p_nom: LegParams, n: int, *, com_spread=0.2, mass_spread=0
     independently per leg and link (in float32, whatever p_nom's dtype: a float32 and
     a float64 population of the same key are the same legs); every factor is kept
     >= 0.05, so every leg is physical. Lengths and gravity are the nominal ones.
+
+    A robot's ``RobotParams``: per body, its CoM (from its frame's origin) scaled by 1 + com_spread u, its mass by
+    1 + mass_spread u and its rotational inertia about the CoM by 1 + inertia_spread u (``scaled_inertials``),
+    so every body stays physical.
     """
     if p_nom.batch_shape:
         raise ValueError(f"p_nom must be a single leg; got batch shape {p_nom.batch_shape}")
@@ -45,9 +51,13 @@ def perturb(key: Key, p_nom: LegParams, n: int, *, com_spread=0.2, mass_spread=0
             raise ValueError(f"{name} = {value!r}; expected a fraction >= 0")
     dtype = p_nom.mass.dtype
     k_com, k_mass, k_inertia = jax.random.split(key, 3)
-    com_f = _factors(k_com, (n, 2), com_spread, distribution, dtype)
-    mass_f = _factors(k_mass, (n, 2), mass_spread, distribution, dtype)
-    inertia_f = _factors(k_inertia, (n, 2), inertia_spread, distribution, dtype)
+    shape = (n, p_nom.mass.shape[-1])  # legs, bodies
+    com_f = _factors(k_com, shape, com_spread, distribution, dtype)
+    mass_f = _factors(k_mass, shape, mass_spread, distribution, dtype)
+    inertia_f = _factors(k_inertia, shape, inertia_spread, distribution, dtype)
+    if isinstance(p_nom, RobotParams):
+        pi = jnp.broadcast_to(p_nom.pi, (n,) + p_nom.pi.shape)
+        return RobotParams(p_nom.robot, scaled_inertials(pi, mass_f, com_f, inertia_f))
     batch = jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), p_nom)
     return replace_unchecked(
         batch,

@@ -73,6 +73,12 @@ class Robot:
         """The file's inertial parameters, (nbody, 10) in kg, kg m, kg m^2 (Pinocchio's order)."""
         return jnp.asarray(np.array(self.inertials_, np.float64), dtype)
 
+    def digest(self) -> str:
+        """A short hash of the structure (frames, joints, ranges, bodies, gravity): two robots share it only if
+        they are the same tree."""
+        import hashlib
+        return hashlib.sha256(repr(self).encode()).hexdigest()[:16]
+
     def params(self, dtype=None, pi=None) -> "RobotParams":
         """The robot with inertials pi (nbody, 10) (default the file's) as the loop takes a plant or a model:
         what ``LegParams`` is to the leg."""

@@ -10,7 +10,8 @@ from jaxleg._robot import Robot
 
 def scaled_inertials(pi, mass=1.0, com=1.0, inertia=1.0):
     """pi (..., nbody, 10) with each body's mass times ``mass``, its centre of mass (from the frame's origin) times
-    ``com`` and its rotational inertia about the centre of mass times ``inertia``: a physical body stays one."""
+    ``com`` and its rotational inertia about the centre of mass times ``inertia``: a physical body stays one. The
+    factors are numbers or arrays broadcasting to (..., nbody)."""
     m, first = pi[..., 0], pi[..., 1:4]
     c = first / m[..., None]
     eye = jnp.eye(3, dtype=pi.dtype)
@@ -18,8 +19,8 @@ def scaled_inertials(pi, mass=1.0, com=1.0, inertia=1.0):
                                                          - c_[..., :, None] * c_[..., None, :])
     xx, xy, yy, xz, yz, zz = (pi[..., k] for k in range(4, 10))
     i_o = jnp.stack([jnp.stack([xx, xy, xz], -1), jnp.stack([xy, yy, yz], -1), jnp.stack([xz, yz, zz], -1)], -2)
-    m_new, c_new = m * mass, c * com
-    i_new = (i_o - shift(m, c)) * inertia + shift(m_new, c_new)
+    m_new, c_new = m * mass, c * jnp.asarray(com, pi.dtype)[..., None]
+    i_new = (i_o - shift(m, c)) * jnp.asarray(inertia, pi.dtype)[..., None, None] + shift(m_new, c_new)
     entries = [i_new[..., i, j] for i, j in ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))]
     return jnp.concatenate([m_new[..., None], m_new[..., None] * c_new, jnp.stack(entries, -1)], -1)
 

@@ -43,6 +43,9 @@ def make_setup(config: LoopConfig, p_nom: LegParams) -> Setup:
     if isinstance(p_nom, RobotParams) and config.estimator == "rls-physical":
         raise ValueError(f"estimator = 'rls-physical' for the robot {p_nom.robot.name!r}; expected another estimator "
                          "(the physically consistent one is the leg's: two bodies)")
+    if isinstance(p_nom, RobotParams) and config.plant != "jax":
+        raise ValueError(f"plant = {config.plant!r} for the robot {p_nom.robot.name!r}; expected 'jax' (the MJX "
+                         "plant is the leg's for now)")
     model = _controllers.make_model(config.params, p_nom)
     extra = jnp.zeros(FRICTION_COLUMNS if config.friction_columns else 0, p_nom.mass.dtype)
     return Setup(model, _truth.make_truth(model), jnp.concatenate([_controllers.nominal_theta(config.params, p_nom),

@@ -164,9 +164,10 @@ def default_multisine(base_frequency: float = 0.5, harmonics: int = 3, amplitude
                      dtype=dtype)
 
 
-def check_reference(reference) -> None:
+def check_reference(reference, robot_joints: int | None = None) -> None:
     """Where a run starts: a concrete ``Quintic`` or ``MultiSine`` as its builder would have checked it
-    (ValueError naming the field); any other reference pytree passes as it is."""
+    (ValueError naming the field); any other reference pytree passes as it is. For a robot of robot_joints joints
+    (not the leg): a ``MultiSine`` of that many joints, finite, its centre strictly within its limits."""
     builders = {Quintic: lambda r: quintic(r.waypoints, r.times),
                 MultiSine: lambda r: multisine(r.center, r.sin_coef, r.cos_coef, float(r.base_frequency), r.lower,
                                                r.upper)}
@@ -178,4 +179,13 @@ def check_reference(reference) -> None:
     if type(reference) is MultiSine and np.asarray(reference.base_frequency).shape != ():
         raise ValueError(f"MultiSine.base_frequency has shape {np.asarray(reference.base_frequency).shape}; "
                          "expected () (one reference per run)")
-    builders[type(reference)](reference)
+    if robot_joints is None:
+        builders[type(reference)](reference)
+        return
+    center, lower, upper = (np.asarray(x) for x in (reference.center, reference.lower, reference.upper))
+    finite = all(np.all(np.isfinite(np.asarray(x))) for x in leaves)
+    shapes = center.shape == (robot_joints,) and np.shape(reference.sin_coef)[0] == robot_joints
+    if type(reference) is not MultiSine or not shapes or not finite or not np.all((lower < center) & (center < upper)):
+        raise ValueError(f"reference: a {type(reference).__name__} of center {center.tolist()}; expected a MultiSine "
+                         f"of {robot_joints} joints, finite, its center strictly within its limits (see "
+                         "jaxleg.robot.default_excitation)")

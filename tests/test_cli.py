@@ -116,6 +116,26 @@ def test_simulate_runs_a_robot_from_its_file(tmp_path):
     assert (out / "simulate.png").stat().st_size > 10_000
 
 
+@pytest.mark.slow  # 70 s, its compile; the library's run (test_robot_loop.py) and simulate --robot check the parts
+def test_montecarlo_runs_perturbed_robots_from_a_file(tmp_path):
+    """montecarlo --robot: four perturbed copies of an MJCF tree, the vmapped loop (the kernels are the leg's), the
+    robot pinned in config.json, no per-link lines."""
+    (tmp_path / "branched.xml").write_text(BRANCHED)
+    out = tmp_path / "run"
+    done = subprocess.run([sys.executable, "-m", "jaxleg", "montecarlo", "--robot", str(tmp_path / "branched.xml"),
+                           "--legs", "4", "--duration", "1.0", "--hold", "0.5", "--scenario", "ideal", "--out",
+                           str(out)], capture_output=True, text=True, timeout=600,
+                          env={"JAXLEG_CACHE_DIR": os.environ["JAXLEG_CACHE_DIR"], "PATH": "/usr/bin:/bin"})
+    assert done.returncode == 0, done.stderr
+    assert "4 branched robots (5 joints)" in done.stdout and "the Pallas kernels run the paper's leg only" in done.stdout
+    assert "first-moment error" not in done.stdout and "CoM distance error" not in done.stdout
+    assert json.loads((out / "config.json").read_text())["robot"]["name"] == "branched"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["legs"] == 4 and summary["diverged"] == 0
+    legs = np.load(out / "legs.npz")
+    assert legs["theta_hat"].shape[0] == 4 and legs["theta_hat"].shape[1] < 30  # base parameters
+
+
 def test_monte_carlo_default_chunk_fills_every_cpu_device_and_a_gpu_without_much_padding():
     from jaxleg._defaults import CPU_BLOCK, GPU_CHUNK, PALLAS_BLOCK
     auto_chunk = _defaults.auto_chunk

@@ -110,6 +110,8 @@ def test_a_robot_refuses_the_leg_s_com_parametrisation_and_physical_estimator():
     config = jaxleg.LoopConfig(params="inertial", estimator="rls-physical")
     with pytest.raises(ValueError, match="estimator = 'rls-physical' for the robot 'branched'"):
         jaxleg.make_setup(config, robot.params(jnp.float64))
+    with pytest.raises(ValueError, match="plant = 'mjx' for the robot 'branched'"):
+        jaxleg.make_setup(jaxleg.LoopConfig(params="base", plant="mjx"), robot.params(jnp.float64))
 
 
 def test_scaled_inertials_are_the_leg_s_with_scaled_mass_com_and_inertia():
@@ -122,3 +124,62 @@ def test_scaled_inertials_are_the_leg_s_with_scaled_mass_com_and_inertia():
     expected = jaxleg.inertial_parameters(p.replace(mass=p.mass * 1.3, com=p.com * 0.8, inertia=p.inertia * 1.1))
     np.testing.assert_allclose(scaled.ravel(), expected, rtol=1e-12, atol=1e-15)
     assert bool(jaxleg.is_physical(scaled.ravel()))
+
+
+def test_the_leg_built_as_a_robot_runs_the_loop_of_the_leg():
+    """The paper's leg as Robot.leg(p) through the generic tree: the same closed loop as the leg's own fast path
+    (the inertial parametrisation, computed torque with RLS), step for step, to rounding."""
+    p_nom = jaxleg.LegParams.default()
+    p_true = p_nom.replace(com=p_nom.com.at[:, 2].multiply(1.2))
+    robot = jaxleg.Robot.leg(p_nom)
+    as_robot = lambda p: robot.params(jnp.float64, jaxleg.inertial_parameters(p).reshape(2, 10))
+    config = jaxleg.LoopConfig(params="inertial", n_steps=100).validate()
+    settings = jaxleg.LoopSettings.default(jnp.float64, p0=1e4)
+    reference = jaxleg.default_multisine(dtype=jnp.float64)
+    leg = jaxleg.rollout(config, p_true, p_nom, reference, settings, jax.random.key(0))
+    tree = jaxleg.rollout(config, as_robot(p_true), as_robot(p_nom), reference, settings, jax.random.key(0))
+    np.testing.assert_allclose(tree.q, leg.q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(tree.theta_hat, leg.theta_hat, rtol=0, atol=1e-6 * float(np.max(np.abs(leg.theta_hat))))
+    np.testing.assert_allclose(tree.rel_error, leg.rel_error, rtol=1e-5, atol=1e-12)
+
+
+def test_perturbed_robots_are_physical_within_their_spreads_and_the_same_in_both_dtypes():
+    robot, _ = _model("panda")
+    nominal = robot.params(jnp.float64)
+    draw = lambda dtype: jaxleg.perturb(jax.random.key(3), robot.params(dtype), 32, com_spread=0.2, mass_spread=0.3,
+                                        inertia_spread=0.4)
+    legs = draw(jnp.float64)
+    assert legs.batch_shape == (32,) and legs.robot == robot
+    assert all(bool(jaxleg.is_physical(pi.ravel())) for pi in legs.pi)
+    ratio = np.asarray(legs.pi[..., 0] / nominal.pi[:, 0])
+    assert 0.7 <= ratio.min() and ratio.max() <= 1.3 and np.ptp(ratio) > 0.3  # each body's mass within +-30 %
+    nominal_com = np.asarray(nominal.pi[:, 1:4] / nominal.pi[:, :1])
+    offset = np.abs(nominal_com) > 1e-9  # the CoM's components off the frame's origin
+    com = (np.asarray(legs.pi[..., 1:4] / legs.pi[..., :1])[:, offset] / nominal_com[offset])
+    assert 0.8 - 1e-9 <= com.min() and com.max() <= 1.2 + 1e-9  # each CoM scaled within +-20 %
+    np.testing.assert_allclose(draw(jnp.float32).pi, legs.pi, rtol=1e-5, atol=1e-7)
+
+
+def test_a_monte_carlo_of_perturbed_robots_and_its_folder_names_the_robot(tmp_path):
+    """Four branched trees, masses, CoMs and inertias +-20 %, ideal sensing: every leg converges on every
+    direction; the folder pins the robot's structure, and refuses another robot's run."""
+    from jaxleg import montecarlo
+    robot, _ = _model("branched")
+    loop = jaxleg.LoopConfig(params="base", n_steps=200)
+    config = montecarlo.MonteCarloConfig.make(loop, legs=4, spread=0.2, tol=0.05, chunk=2, seed=3, hold=50,
+                                              mass_spread=0.2, inertia_spread=0.2)
+    settings = jaxleg.LoopSettings.default(jnp.float64, joints=robot.nv, p0=1e4)
+    reference = jaxleg.robot.default_excitation(robot, dtype=jnp.float64)
+    stats, timing = montecarlo.run_monte_carlo(config, robot.params(jnp.float64), reference, settings, tmp_path,
+                                               progress=False)
+    summary = montecarlo.summarise(stats, config, settings, timing, {}, montecarlo.read_well_determined(tmp_path),
+                                   robot.params(jnp.float64))
+    assert summary["legs"] == 4 and summary["converged_all_directions"] == 4 and summary["diverged"] == 0
+    assert summary["first_moment_error_kg_m"] == {} and summary["com_distance_readout"] is None
+    assert "first-moment error" not in montecarlo.format_summary(summary)
+    pinned = __import__("json").loads((tmp_path / "config.json").read_text())
+    assert pinned["robot"] == {"name": "branched", "digest": robot.digest()}
+    other = robot.__class__(**{**robot.__dict__, "gravity": (0.0, 0.0, -9.7)})  # the same tree, other gravity
+    assert other.digest() != robot.digest()
+    with pytest.raises(montecarlo.FolderError, match="robot.digest"):
+        montecarlo.run_monte_carlo(config, other.params(jnp.float64), reference, settings, tmp_path, progress=False)

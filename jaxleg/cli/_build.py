@@ -35,10 +35,8 @@ def true_leg(jaxleg, p_nom, args):
                          inertia=p_nom.inertia * (1.0 + args.inertia_spread))
 
 
-def robot_run(jaxleg, args, dtype):
-    """simulate --robot's (p_nom, p_true, reference): the file's inertials for the model; the plant's with every
-    first moment off by --com-error (each CoM moved), masses by --mass-spread and rotational inertias about the
-    CoM by --inertia-spread; the robot's default excitation. Refusals as one-line option errors."""
+def load_robot(jaxleg, args):
+    """--robot's ``Robot``, and the options it cannot take yet refused as one-line option errors."""
     try:
         robot = jaxleg.Robot.from_file(args.robot)
     except ValueError as error:
@@ -46,11 +44,20 @@ def robot_run(jaxleg, args, dtype):
     if args.estimator == "rls-physical":
         fail(args.command, "--estimator", "'rls-physical' with --robot; expected another estimator (the physically "
                                           "consistent one is the leg's: two bodies)")
-    if args.plant != "jax" or args.trajectory != "multisine" or args.animate:
+    animate = getattr(args, "animate", False)
+    if args.plant != "jax" or args.trajectory != "multisine" or animate:
         option = "--plant" if args.plant != "jax" else "--trajectory" if args.trajectory != "multisine" else "--animate"
         fail(args.command, option, f"{getattr(args, option[2:])!r} with --robot; expected the jax plant, the "
                                    "multisine and no animation (the MJX plant, the quintic and the animation are "
                                    "the leg's for now)")
+    return robot
+
+
+def robot_run(jaxleg, args, dtype):
+    """simulate --robot's (p_nom, p_true, reference): the file's inertials for the model; the plant's with every
+    body's CoM off by --com-error, its mass by --mass-spread and its rotational inertia about the CoM by
+    --inertia-spread; the robot's default excitation."""
+    robot = load_robot(jaxleg, args)
     pi = jaxleg.robot.scaled_inertials(robot.inertials(dtype), mass=1.0 + args.mass_spread,
                                        com=1.0 + args.com_error, inertia=1.0 + args.inertia_spread)
     return robot.params(dtype), robot.params(dtype, pi), jaxleg.robot.default_excitation(robot, dtype=dtype)

@@ -10,7 +10,9 @@ import time
 from jaxleg._defaults import auto_chunk
 from jaxleg._io import write_atomic
 from jaxleg._reports import versions
-from jaxleg.cli._build import loop_settings, make_reference, monte_carlo_config, pick_kernel, with_refusals
+from jaxleg._robot import joints_of
+from jaxleg.cli._build import (load_robot, loop_settings, make_reference, monte_carlo_config, pick_kernel,
+                               with_refusals)
 from jaxleg.cli._options import describe, print_deviations, resolve, steps
 from jaxleg.cli._runtime import (check_out, device_layout, end_together, process_options, say, setup_jax,
                                  start_processes)
@@ -41,12 +43,16 @@ def run_montecarlo(args, jax, n_steps: int, ending) -> dict:
     from jaxleg import montecarlo
 
     dtype = jnp.dtype(args.dtype)
-    p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
+    if args.robot is None:
+        p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
+        ref = make_reference(jaxleg, args.trajectory, args.duration, dtype)
+    else:  # the robot's bodies perturbed as --spread (each CoM), --mass-spread and --inertia-spread say
+        robot = load_robot(jaxleg, args)
+        p_nom, ref = robot.params(dtype), jaxleg.robot.default_excitation(robot, dtype=dtype)
     chunk = args.chunk or auto_chunk(args.legs, jax.default_backend(), jax.device_count())
     config = monte_carlo_config(jaxleg, args, args.legs, chunk, args.tol, n_steps, args.seed)
     with_refusals("montecarlo", config.validate)
-    settings = loop_settings(jaxleg, args, dtype)
-    ref = make_reference(jaxleg, args.trajectory, args.duration, dtype)
+    settings = loop_settings(jaxleg, args, dtype, joints_of(p_nom))
     config = pick_kernel("montecarlo", config, p_nom, ref, settings)
     layout = device_layout(jax, config)
     processes = f" in {layout['processes']} processes" if layout["processes"] > 1 else ""
@@ -83,7 +89,8 @@ def run_montecarlo(args, jax, n_steps: int, ending) -> dict:
         return summary_of(stats, timing)
     summary = written["summary"]
     rate = summary["plant_steps_per_s"]
-    print(f"jaxleg montecarlo: {args.legs} legs, CoM spread +-{args.spread:.0%}, {args.duration:g} s, "
+    what = "legs" if args.robot is None else f"{p_nom.robot.name} robots ({p_nom.robot.nv} joints)"
+    print(f"jaxleg montecarlo: {args.legs} {what}, CoM spread +-{args.spread:.0%}, {args.duration:g} s, "
           f"{args.controller} + {args.estimator} ({args.params}, {args.trajectory}, {args.plant} plant"
           f"{', friction columns' if args.friction_columns else ''}), {args.dtype} on {', '.join(summary['devices'])}")
     print(f"  {describe(args)}")

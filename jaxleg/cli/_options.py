@@ -125,6 +125,12 @@ def parser() -> argparse.ArgumentParser:
         g["effects"].add_argument("--armature", type=number("--armature", float, 0.0, closed=(True, False)),
                                   default=0.0, metavar="X", help="kg m^2 (default 0)")
 
+    def robot_option(g):
+        g.add_argument("--robot", type=Path, default=None, metavar="PATH",
+                       help="a robot from an MJCF (.xml) or URDF (.urdf) file instead of the paper's leg (its base "
+                            "parameters by default; the jax plant, the multisine about the middle of each joint's "
+                            "range)")
+
     def spread_options(g, what):
         for flag in ("--mass-spread", "--inertia-spread"):
             g.add_argument(flag, type=number(flag, float, 0.0, 0.95, closed=(True, False)), default=None,
@@ -159,10 +165,7 @@ def parser() -> argparse.ArgumentParser:
 
     sim = commands.add_parser("simulate", description=COMMANDS["simulate"])
     g = loop_options(sim, 10.0, "runs/simulate", "ideal")
-    g["experiment"].add_argument("--robot", type=Path, default=None, metavar="PATH",
-                                 help="a robot from an MJCF (.xml) or URDF (.urdf) file instead of the paper's leg "
-                                      "(its base parameters by default; the jax plant, the multisine about the "
-                                      "middle of each joint's range)")
+    robot_option(g["experiment"])
     g["experiment"].add_argument("--com-error", type=number("--com-error", float, -0.9, 2.0), default=0.2,
                                  metavar="F", help="the true leg's CoM distances are off by this fraction")
     spread_options(g["experiment"], "the true leg's masses (inertias) are off by this fraction")
@@ -180,6 +183,7 @@ def parser() -> argparse.ArgumentParser:
                                  default=0.2, metavar="F", help="CoM distances drawn uniformly within +-F of the "
                                                                 "nominal leg's")
     spread_options(g["experiment"], "masses (inertia tensors) drawn within +-F of the nominal leg's")
+    robot_option(g["experiment"])
     g["experiment"].add_argument("--tol", type=number("--tol", float, 0.0, 1.0), default=0.05, metavar="F",
                                  help="relative error on the well-determined directions under which a leg counts "
                                       "as converged")

@@ -22,9 +22,11 @@ from jaxleg.montecarlo._summary import leg_table
 def pinned(config: MonteCarloConfig, p_nom: LegParams, reference, settings: LoopSettings) -> dict:
     """What DIR/config.json holds: everything that defines the result, exact (floats as float64 values)."""
     found = versions(("mujoco-mjx",) if config.loop.plant == "mjx" else ())
+    robot = getattr(p_nom, "robot", None)  # a robot's structure: a resume on another tree is refused, naming it
     return {**config.to_json(), "dtype": np.dtype(p_nom.mass.dtype).name, "settings": settings_json(settings),
             "p_nom": as_json(p_nom), "reference": {"type": type(reference).__name__, **as_json(reference)},
-            "platform": jax.devices()[0].platform, "versions": found}
+            "platform": jax.devices()[0].platform, "versions": found,
+            **({"robot": {"name": robot.name, "digest": robot.digest()}} if robot else {})}
 
 
 IDENTIFIABILITY = "identifiability.npz"  # a finished run's WellDetermined, beside legs.npz

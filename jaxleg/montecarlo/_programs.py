@@ -120,6 +120,8 @@ def kernel_choice(config: MonteCarloConfig, p_nom: LegParams, reference, setting
     JAX; otherwise ("xla", the first reason it does not apply). A configuration
     naming its kernel gets that one and "".
     """
+    if hasattr(p_nom, "robot"):
+        return "xla", f"the robot {p_nom.robot.name!r}: the Pallas kernels run the paper's leg only"
     if config.execution.kernel != "auto":
         return config.execution.kernel, ""
     platform = jax.default_backend()

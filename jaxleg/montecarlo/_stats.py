@@ -109,6 +109,9 @@ def readout(params: str, p_nom: LegParams) -> Readout:
     """
     model = _controllers.make_model(params, p_nom)
     n = model.basis.shape[1]
+    if hasattr(p_nom, "robot"):  # a robot's bodies have no link axis: no first moments or CoM distances read off
+        none = jnp.zeros(0, p_nom.pi.dtype)
+        return Readout(lambda theta: (none, none), lambda p: (none, none, p.mass, none))
 
     def estimate(theta):
         pi = _linalg.matmul(model.basis, theta[:n])

@@ -142,9 +142,10 @@ def identifiability_summary(well: _identifiable.WellDetermined, params: str, p_n
 
 
 def _links(x: np.ndarray) -> dict:
-    """{upper, lower}: p50 with its 95 % interval, p95 and max of a (legs, 2) per-link column, over all legs."""
+    """{upper, lower}: p50 with its 95 % interval, p95 and max of a (legs, 2) per-link column, over all legs; {} for
+    a robot's (legs, 0)."""
     return {link: {**_percentiles(x[:, i], (50, 95)), "max": _percentiles(x[:, i], (100,))["p100"],
-                   "p50_ci95": quantile_interval(x[:, i])} for i, link in enumerate(LEG.body_names)}
+                   "p50_ci95": quantile_interval(x[:, i])} for i, link in enumerate(LEG.body_names[:x.shape[1]])}
 
 
 def _errors(x: np.ndarray) -> dict:
@@ -189,7 +190,8 @@ def summary_of_table(table: dict, config: MonteCarloConfig) -> dict:
         "first_moment_error_kg_m": _links(table["first_moment_error"]),
         "com_distance_error_mm": _links(table["com_distance_error_mm"]),
         "com_floor_mm": _links(table["com_floor_mm"]),
-        "com_distance_readout": ("estimated first moment over the nominal mass" if config.loop.params != "base" else
+        "com_distance_readout": (None if not table["com_distance_error_mm"].shape[1] else
+                                 "estimated first moment over the nominal mass" if config.loop.params != "base" else
                                  "identified first moment over the nominal mass, the upper link's less L1 m2,nom"),
         "tracking_rms": _percentiles(table["tracking_rms"], (50, 95)),
         # base parameters fix no single leg's inertials: whether one physical leg has them is not judged
@@ -221,7 +223,7 @@ def format_summary(summary: dict) -> str:
     pm, fa = summary["final_rel_error_period_mean"], summary["final_rel_error_all_directions"]
     links = lambda name, key: [
         f"  {name + ', ' + link:34s} p50 {fmt(summary[key][link]['p50'])} {ci(summary[key][link]['p50_ci95'])}  "
-        f"p95 {fmt(summary[key][link]['p95'])}  max {fmt(summary[key][link]['max'])}" for link in LEG.body_names]
+        f"p95 {fmt(summary[key][link]['p95'])}  max {fmt(summary[key][link]['max'])}" for link in summary[key]]
     lines = [
         f"  {'converged fraction':34s} {share('converged')} (tol {summary['tol']:g} on the well-determined "
         f"directions, held for the last {summary['hold_s']:g} s)",
