@@ -53,25 +53,17 @@ def _run(name: str, params: str, n_steps: int, dtype=jnp.float64):
                                  jax.random.key(0))
 
 
-@pytest.mark.parametrize("params", ["base", "inertial"])
-def test_computed_torque_with_rls_identifies_a_robot_and_tracks(params):
-    """On a tree with a slide and a branch (5 joints, 3 bodies, 30 inertial parameters): every base parameter
-    or the 30's identifiable combinations, from over 5 % off to below 1e-5 within 4 s, tracking to a few mrad
-    under the 100 Hz hold."""
-    robot, log = _run("branched", params, 400)
-    width = {"base": jaxleg.robot.base_parameters(robot, jax.random.key(0), dtype=jnp.float64).rank,
-             "inertial": 10 * robot.nbody}[params]
-    assert log.theta_hat.shape == (400, width) and log.q.shape == (400, robot.nv)
+def test_computed_torque_with_rls_identifies_a_robot_and_tracks():
+    """On a tree with a slide and a branch (5 joints, 3 bodies, 30 inertial parameters): every base parameter,
+    from over 5 % off to below 1e-5 within 4 s, tracking to a few mrad under the 100 Hz hold. The loop's truth
+    is the plant's combine(pi): the least-squares fit over the fixed states is exact, as every torque is one of
+    the base parameters. (The inertial parametrisation on a robot: the leg built as one, below.)"""
+    robot, log = _run("branched", "base", 400)
+    base = jaxleg.robot.base_parameters(robot, jax.random.key(0), dtype=jnp.float64)
+    assert log.theta_hat.shape == (400, base.rank) and log.q.shape == (400, robot.nv)
     assert float(log.rel_error[0]) > 0.05 and float(log.rel_error[-1]) <= 1e-5
     assert not bool(log.diverged[-1])
     assert float(np.sqrt(np.mean((np.asarray(log.q) - np.asarray(log.q_ref))[-100:] ** 2))) < 5e-3
-
-
-def test_base_parameters_of_the_loop_are_the_plant_s_regrouped():
-    """The loop's truth for "base" is the plant's combine(pi): the least-squares fit over the fixed states is
-    exact, as every torque is one of the base parameters."""
-    robot, log = _run("branched", "base", 2)
-    base = jaxleg.robot.base_parameters(robot, jax.random.key(0), dtype=jnp.float64)
     np.testing.assert_allclose(log.theta_true[0], base.combine(_perturbed(robot).pi), rtol=1e-9, atol=1e-12)
 
 
