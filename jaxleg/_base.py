@@ -14,11 +14,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxleg._dims import INERTIAL_FIELDS
 from jaxleg._robot import Robot
 from jaxleg._tree import inertial_regressor, random_states
-
-
-INERTIAL_FIELDS = ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")  # a body's (10,) in order
 
 
 class BaseParameters(NamedTuple):

@@ -8,6 +8,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 BODY_PARAMS = 10  # inertial parameters of one body: m, m c (3), the inertia about its frame's origin (6)
+INERTIAL_FIELDS = ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")  # their names, in order
 FRICTION_KINDS = 3  # friction columns of one joint: viscous, Coulomb, offset
 
 

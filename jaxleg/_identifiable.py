@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxleg import _base, _controllers, _inertia, _measurement, _regressors, _trajectories, _truth
+from jaxleg._dims import INERTIAL_FIELDS
 from jaxleg._types import Scalar, Theta
 
 DEFAULT_CUTOFF = 0.01  # a direction is well determined when its singular value is >= 1 % of the largest
@@ -122,7 +123,7 @@ def describe(params: str, p_nom, direction: np.ndarray, *, top: int = 3) -> str:
     change = change * np.sign(change[np.argmax(np.abs(change))])
     seen = np.linalg.norm(np.asarray(inertial.projector, np.float64) @ change) / np.linalg.norm(change)
     unit = lambda name: {"m": "kg", "mcx": "kg m", "mcy": "kg m", "mcz": "kg m"}.get(name.rsplit(".", 1)[1], "kg m^2")
-    names = (tuple(f"{body}.{field}" for body in robot.body_names for field in _base.INERTIAL_FIELDS) if robot
+    names = (tuple(f"{body}.{field}" for body in robot.body_names for field in INERTIAL_FIELDS) if robot
              else _inertia.INERTIAL_NAMES)
     terms = [f"{names[i]} {change[i]:+.3g} {unit(names[i])}" for i in np.argsort(-np.abs(change))[:top]]
     return ", ".join(terms) + f"; {seen:.2g} of it moves a combination any torque identifies"

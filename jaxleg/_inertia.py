@@ -9,7 +9,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from jaxleg._dims import LEG
+from jaxleg._dims import INERTIAL_FIELDS, LEG
 from jaxleg._params import LegParams, replace_unchecked
 from jaxleg._robot import RobotParams
 from jaxleg._types import Inertial
@@ -18,7 +18,7 @@ N_INERTIAL = LEG.inertial
 INERTIAL_NAMES = tuple(
     f"{link}.{name}"
     for link in LEG.body_names
-    for name in ("m", "mcx", "mcy", "mcz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz"))
+    for name in INERTIAL_FIELDS)
 _TRIU = ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))
 
 

@@ -24,6 +24,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxleg._dims import LEG
+
 
 JOINT_TYPES = {2: "slide", 3: "hinge"}  # mujoco.mjtJoint: the joint types a Robot takes
 _REFUSED = {0: "free", 1: "ball"}
@@ -179,7 +181,7 @@ def _from_mujoco(model, name: str) -> Robot:
         if not joints:
             if parent in owner:  # welded to a moving body: its inertia joins that body's
                 target = owner[parent]
-                placement = _placement(model, b, owner, frames, body_frame)
+                placement = _placement(model, b, body_frame)
                 inertials[target] = inertials[target] + moved_inertial(_body_inertial(model, b), *placement)
                 owner[b] = target
             continue  # welded to the world: it does not move
@@ -204,7 +206,7 @@ def _from_mujoco(model, name: str) -> Robot:
                  tuple(tuple(float(x) for x in row) for row in inertials))
 
 
-def _placement(model, b: int, owner: dict, frames: list, body_frame: dict):
+def _placement(model, b: int, body_frame: dict):
     """The welded body b's frame in the frame of the moving body it joins: (rot (3, 3), pos (3,))."""
     import mujoco
     rot, pos = np.eye(3), np.zeros(3)
@@ -218,7 +220,6 @@ def _placement(model, b: int, owner: dict, frames: list, body_frame: dict):
 
 def joints_of(p) -> int:
     """nv of a ``RobotParams``' robot, else the leg's 4 joints."""
-    from jaxleg._dims import LEG
     return p.robot.nv if isinstance(p, RobotParams) else LEG.joints
 
 

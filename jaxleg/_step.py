@@ -19,6 +19,7 @@ import jax.numpy as jnp
 from jaxleg import (_controllers, _estimators, _inertia, _linalg, _measurement, _mjx_plant, _physical, _plant,
                     _truth)
 from jaxleg._controllers import Model
+from jaxleg._errors import ConfigError
 from jaxleg._loop_config import LoopConfig, LoopSettings
 from jaxleg._measurement import FRICTION_COLUMNS, FilterState
 from jaxleg._params import LegParams
@@ -38,14 +39,23 @@ class Setup(NamedTuple):
     theta_nom: jax.Array  # (n [+ FRICTION_COLUMNS],) the nominal leg's estimate, friction coefficients 0
 
 
+def check_robot(config: LoopConfig, p_nom) -> None:
+    """What a robot's loop cannot take yet, refused by field (ConfigError): the physically consistent estimator
+    (sized for the leg's two bodies) and the MJX plant. A leg passes."""
+    if not isinstance(p_nom, RobotParams):
+        return
+    name = p_nom.robot.name
+    if config.estimator == "rls-physical":
+        raise ConfigError("LoopConfig.estimator", f"'rls-physical' for the robot {name!r}; expected another "
+                          "estimator (the physically consistent one is the leg's: two bodies)")
+    if config.plant != "jax":
+        raise ConfigError("LoopConfig.plant", f"{config.plant!r} for the robot {name!r}; expected 'jax' (the MJX "
+                          "plant is the leg's for now)")
+
+
 def make_setup(config: LoopConfig, p_nom: LegParams) -> Setup:
     """The ``Setup`` of config's parametrisation (and friction columns) on the nominal leg p_nom (or robot)."""
-    if isinstance(p_nom, RobotParams) and config.estimator == "rls-physical":
-        raise ValueError(f"estimator = 'rls-physical' for the robot {p_nom.robot.name!r}; expected another estimator "
-                         "(the physically consistent one is the leg's: two bodies)")
-    if isinstance(p_nom, RobotParams) and config.plant != "jax":
-        raise ValueError(f"plant = {config.plant!r} for the robot {p_nom.robot.name!r}; expected 'jax' (the MJX "
-                         "plant is the leg's for now)")
+    check_robot(config, p_nom)
     model = _controllers.make_model(config.params, p_nom)
     extra = jnp.zeros(FRICTION_COLUMNS if config.friction_columns else 0, p_nom.mass.dtype)
     return Setup(model, _truth.make_truth(model), jnp.concatenate([_controllers.nominal_theta(config.params, p_nom),

@@ -145,6 +145,16 @@ def multisine(center, sin_coef, cos_coef, base_frequency, lower=DEFAULT_LOWER, u
                      as_array(lower), as_array(upper))
 
 
+def multisine_pattern(joints: int, harmonics: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The fixed coefficient pattern (sin, cos), each (joints, H), and each joint's amplitude sum (joints, 1):
+    each joint a different mix of the H harmonics (no randomness)."""
+    if harmonics < 1:
+        raise ValueError(f"harmonics = {harmonics}; expected >= 1")
+    h, j = np.arange(1, harmonics + 1), np.arange(joints)[:, None]
+    sin_coef, cos_coef = np.cos(1.3 * j + 0.7 * h) / h, np.sin(0.9 * j + 1.1 * h) / h
+    return sin_coef, cos_coef, np.sum(np.hypot(sin_coef, cos_coef), axis=1, keepdims=True)
+
+
 def default_multisine(base_frequency: float = 0.5, harmonics: int = 3, amplitude: float = 0.5,
                       dtype=None) -> MultiSine:
     """A fixed persistently exciting multi-sine: each joint a different mix of H harmonics.
@@ -152,13 +162,7 @@ def default_multisine(base_frequency: float = 0.5, harmonics: int = 3, amplitude
     The coefficients follow a fixed pattern (no randomness), each joint's
     amplitudes summing to about ``amplitude`` rad before the limit scaling.
     """
-    if harmonics < 1:
-        raise ValueError(f"harmonics = {harmonics}; expected >= 1")
-    h = np.arange(1, harmonics + 1)
-    j = np.arange(LEG.joints)[:, None]
-    sin_coef = np.cos(1.3 * j + 0.7 * h) / h
-    cos_coef = np.sin(0.9 * j + 1.1 * h) / h
-    norm = np.sum(np.hypot(sin_coef, cos_coef), axis=1, keepdims=True)
+    sin_coef, cos_coef, norm = multisine_pattern(LEG.joints, harmonics)
     center = np.array([0.0, 0.0, 0.0, 0.95])
     return multisine(center, amplitude * sin_coef / norm, amplitude * cos_coef / norm, base_frequency,
                      dtype=dtype)

@@ -62,6 +62,22 @@ def _unpack(pi_body):
     return m, h, inertia
 
 
+def _pack(m, h, inertia):
+    """(10,) of a body's mass (), first moment (3,) and inertia (3, 3), ``_unpack``'s inverse."""
+    upper = [inertia[i, j] for i, j in ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))]
+    return jnp.concatenate([m[None], h, jnp.stack(upper)])
+
+
+def scaled_body(pi_body, mass, com, inertia):
+    """One body's (10,) with its mass times ``mass``, its CoM (from the frame's origin) times ``com`` and its
+    rotational inertia about the CoM times ``inertia`` (scalar factors)."""
+    m, h, i_o = _unpack(pi_body)
+    c = h / m
+    shift = lambda m_, c_: m_ * (_linalg.dot(c_, c_) * jnp.eye(3, dtype=pi_body.dtype) - jnp.outer(c_, c_))
+    m_new, c_new = m * mass, c * com
+    return _pack(m_new, m_new * c_new, (i_o - shift(m, c)) * inertia + shift(m_new, c_new))
+
+
 def _body_of_frame(robot: Robot) -> dict:
     return {frame: b for b, frame in enumerate(robot.body_frames)}
 
@@ -158,9 +174,7 @@ def _moved(pi_body, rot, pos):
     shift = m * (_linalg.dot(pos, pos) * eye - jnp.outer(pos, pos))
     i_new = (_linalg.matmul(rot, _linalg.matmul(inertia, rot.T)) + shift + 2.0 * _linalg.dot(pos, h_rot) * eye
              - jnp.outer(pos, h_rot) - jnp.outer(h_rot, pos))
-    h_new = m * pos + h_rot
-    return jnp.concatenate([m[None], h_new, jnp.stack([i_new[0, 0], i_new[0, 1], i_new[1, 1], i_new[0, 2],
-                                                       i_new[1, 2], i_new[2, 2]])])
+    return _pack(m, m * pos + h_rot, i_new)
 
 
 def mass_matrix(robot: Robot, pi, q):
@@ -260,12 +274,18 @@ def lagrangian_regressor(robot: Robot, q, qd, qdd):
     return jax.jacfwd(tau)(jnp.zeros(robot.nbody * 10, q.dtype))
 
 
+def finite_ranges(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
+    """Each joint's (lower, upper), (nv,) each: its range, +-pi rad or +-1 m where a hinge or slide is unlimited."""
+    wide = np.array([np.pi if kind == "hinge" else 1.0 for kind in robot.joint_types])
+    ranges = np.array(robot.joint_ranges, float).reshape(robot.nv, 2)
+    return np.where(np.isfinite(ranges[:, 0]), ranges[:, 0], -wide), np.where(np.isfinite(ranges[:, 1]),
+                                                                              ranges[:, 1], wide)
+
+
 def random_states(robot: Robot, key, n: int, dtype=None):
-    """n states (q, qd, qdd), each (n, nv): q uniform within each joint's range (+-pi rad, or +-1 m, where a joint
-    is unlimited), qd and qdd standard normal (rad/s, rad/s^2 or m/s, m/s^2)."""
+    """n states (q, qd, qdd), each (n, nv): q uniform within each joint's range (``finite_ranges``), qd and qdd
+    standard normal (rad/s, rad/s^2 or m/s, m/s^2)."""
     kq, kqd, kqdd = jax.random.split(key, 3)
-    wide = [np.pi if kind == "hinge" else 1.0 for kind in robot.joint_types]
-    lower = jnp.asarray([lo if np.isfinite(lo) else -w for (lo, _), w in zip(robot.joint_ranges, wide)], dtype)
-    upper = jnp.asarray([hi if np.isfinite(hi) else w for (_, hi), w in zip(robot.joint_ranges, wide)], dtype)
+    lower, upper = (jnp.asarray(x, dtype) for x in finite_ranges(robot))
     q = jax.random.uniform(kq, (n, robot.nv), lower.dtype, lower, upper)
     return q, jax.random.normal(kqd, q.shape, q.dtype), jax.random.normal(kqdd, q.shape, q.dtype)

@@ -41,15 +41,16 @@ def load_robot(jaxleg, args):
         robot = jaxleg.Robot.from_file(args.robot)
     except ValueError as error:
         fail(args.command, "--robot", str(error))
-    if args.estimator == "rls-physical":
-        fail(args.command, "--estimator", "'rls-physical' with --robot; expected another estimator (the physically "
-                                          "consistent one is the leg's: two bodies)")
-    animate = getattr(args, "animate", False)
-    if args.plant != "jax" or args.trajectory != "multisine" or animate:
-        option = "--plant" if args.plant != "jax" else "--trajectory" if args.trajectory != "multisine" else "--animate"
-        fail(args.command, option, f"{getattr(args, option[2:])!r} with --robot; expected the jax plant, the "
-                                   "multisine and no animation (the MJX plant, the quintic and the animation are "
-                                   "the leg's for now)")
+    from jaxleg._step import check_robot
+    try:
+        check_robot(loop_config(jaxleg, args, 1), robot.params())
+    except ValueError as error:
+        fail(args.command, OPTIONS[error.field], str(error))
+    for option, leg_only in (("--trajectory", args.trajectory != "multisine"),
+                             ("--animate", getattr(args, "animate", False))):
+        if leg_only:
+            fail(args.command, option, f"{getattr(args, option[2:])!r} with --robot; expected the multisine and no "
+                                       "animation (the quintic and the animation are the leg's for now)")
     return robot
 
 
