@@ -9,15 +9,23 @@ from jaxleg._params import LegParams
 JOINT_NAMES = ("hip_z", "hip_y", "hip_x", "knee")
 
 
-def _vec(values) -> str:
+def vec(values) -> str:
+    """Numbers as MJCF writes them: space-separated, each exact (repr)."""
     return " ".join(repr(float(v)) for v in np.ravel(values))
+
+
+def check_plant_rate(timestep: float, integrator: str) -> None:
+    if not timestep > 0:
+        raise ValueError(f"timestep = {timestep!r}; expected a positive number of seconds")
+    if integrator not in ("Euler", "RK4", "implicit", "implicitfast"):
+        raise ValueError(f"integrator = {integrator!r}; expected Euler, RK4, implicit or implicitfast")
 
 
 def _inertial(p: LegParams, link: int) -> str:
     i = np.asarray(p.inertia[link], dtype=np.float64)
     full = [i[0, 0], i[1, 1], i[2, 2], i[0, 1], i[0, 2], i[1, 2]]
-    return (f'<inertial pos="{_vec(p.com[link])}" mass="{float(p.mass[link])!r}" '
-            f'fullinertia="{_vec(full)}"/>')
+    return (f'<inertial pos="{vec(p.com[link])}" mass="{float(p.mass[link])!r}" '
+            f'fullinertia="{vec(full)}"/>')
 
 
 def to_mjcf(p: LegParams, timestep: float = 0.001, integrator: str = "RK4") -> str:
@@ -33,15 +41,12 @@ def to_mjcf(p: LegParams, timestep: float = 0.001, integrator: str = "RK4") -> s
     """
     if p.batch_shape:
         raise ValueError(f"to_mjcf takes a single leg; got LegParams with batch shape {p.batch_shape}")
-    if not timestep > 0:
-        raise ValueError(f"timestep = {timestep!r}; expected a positive number of seconds")
-    if integrator not in ("Euler", "RK4", "implicit", "implicitfast"):
-        raise ValueError(f"integrator = {integrator!r}; expected Euler, RK4, implicit or implicitfast")
+    check_plant_rate(timestep, integrator)
     upper, lower = float(p.upper_length), float(p.lower_length)
     motors = "\n    ".join(f'<motor name="{j}" joint="{j}" gear="1"/>' for j in JOINT_NAMES)
     return f"""<mujoco model="jaxleg">
   <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>
-  <option timestep="{timestep!r}" integrator="{integrator}" gravity="{_vec(p.gravity)}">
+  <option timestep="{timestep!r}" integrator="{integrator}" gravity="{vec(p.gravity)}">
     <flag contact="disable" eulerdamp="disable"/>
   </option>
   <worldbody>

@@ -16,10 +16,11 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from jaxleg import _mjcf, _newton_euler
+from jaxleg import _linalg, _mjcf, _newton_euler, _robot_mjcf, _tree
 from jaxleg._dims import LEG
 from jaxleg._params import LegParams
 from jaxleg._plant import Plant, PlantEffects
+from jaxleg._robot import RobotParams
 
 MJX_INTEGRATORS = {"rk4": "RK4", "euler": "Euler"}
 MJX_IMPLS = ("jax", "warp")
@@ -46,16 +47,24 @@ def principal_inertia(inertia: jax.Array):
     return moments, _quat_from_matrix(axes)
 
 
-def base_model(p: LegParams, plant_dt: float, integrator: str = "rk4", impl: str = "jax"):
-    """The MJX model of leg p (concrete, single), stepped at plant_dt s by MJX's ``impl``; a template for leg_model."""
+def base_model(p: LegParams | RobotParams, plant_dt: float, integrator: str = "rk4", impl: str = "jax"):
+    """The MJX model of leg p (concrete, single) or of p's robot (``robot_mjcf``), stepped at plant_dt s by MJX's
+    ``impl`` (a robot's: "jax"); a template for leg_model."""
     import mujoco
     from mujoco import mjx
     if integrator not in MJX_INTEGRATORS:
         raise ValueError(f"integrator = {integrator!r}; expected one of {tuple(MJX_INTEGRATORS)}")
     if impl not in MJX_IMPLS:
         raise ValueError(f"impl = {impl!r}; expected one of {MJX_IMPLS}")
-    mj = mujoco.MjModel.from_xml_string(_mjcf.to_mjcf(p, timestep=plant_dt, integrator=MJX_INTEGRATORS[integrator]))
-    return mjx.put_model(mj, impl=impl)
+    rate = dict(timestep=plant_dt, integrator=MJX_INTEGRATORS[integrator])
+    if isinstance(p, RobotParams):
+        if impl != "jax":  # make_data builds Warp data from the leg's MJCF
+            raise ValueError(f"impl = {impl!r} for the robot {p.robot.name!r}; expected 'jax' (MJX's Warp "
+                             "implementation runs the paper's leg only)")
+        xml = _robot_mjcf.robot_mjcf(p.robot, p.pi, **rate)
+    else:
+        xml = _mjcf.to_mjcf(p, **rate)
+    return mjx.put_model(mujoco.MjModel.from_xml_string(xml), impl=impl)
 
 
 def make_data(model):
@@ -73,22 +82,54 @@ def make_data(model):
     return mjx.make_data(mujoco.MjModel.from_xml_string(xml), impl=model.impl)
 
 
-def leg_model(base, p: LegParams, effects: PlantEffects | None = None):
-    """``base`` with the inertials, upper length, gravity and derived constants of leg p (traceable, vmappable).
+def _with_effects(base, m0, effects: PlantEffects | None):
+    """base with effects' joint damping and armature, and the mass matrix m0 at qpos0 with that armature."""
+    if effects is None:
+        return base, m0
+    dtype = base.body_mass.dtype
+    return (base.replace(dof_damping=effects.damping.astype(dtype), dof_armature=effects.armature.astype(dtype)),
+            m0 + jnp.diag(effects.armature.astype(dtype)))
+
+
+def robot_model(base, p: RobotParams, effects: PlantEffects | None = None):
+    """``base`` (``base_model`` of p's robot) with robot p's inertials and derived constants (traceable,
+    vmappable): bodies 1..nbody are the robot's, as ``robot_mjcf`` numbers them; qpos0 is zero."""
+    robot, dtype = p.robot, base.body_mass.dtype
+    mass, first, inertia = jax.vmap(_tree._unpack)(p.pi.astype(dtype))
+    com = first / mass[:, None]
+    shift = jax.vmap(lambda m, c: m * (_linalg.dot(c, c) * jnp.eye(3, dtype=dtype) - jnp.outer(c, c)))(mass, com)
+    moments, quats = jax.vmap(principal_inertia)(inertia - shift)
+    below = jnp.asarray(_tree.descendants(robot), dtype)  # (nbody, nbody): body j in body i's subtree
+    base, m0 = _with_effects(base, _tree.mass_matrix(robot, p.pi.astype(dtype), jnp.zeros(robot.nv, dtype)), effects)
+    bodies = slice(1, robot.nbody + 1)
+    return base.replace(
+        body_mass=base.body_mass.at[bodies].set(mass),
+        body_ipos=base.body_ipos.at[bodies].set(com),
+        body_inertia=base.body_inertia.at[bodies].set(moments),
+        body_iquat=base.body_iquat.at[bodies].set(quats),
+        body_subtreemass=base.body_subtreemass.at[0].set(mass.sum()).at[bodies].set(_linalg.matmul(below, mass)),
+        dof_invweight0=jnp.diagonal(jnp.linalg.inv(m0)),
+        dof_M0=jnp.diagonal(m0),
+    )
+
+
+def leg_model(base, p: LegParams | RobotParams, effects: PlantEffects | None = None):
+    """``base`` with the inertials, upper length, gravity and derived constants of leg p (traceable, vmappable);
+    a robot's p: ``robot_model``.
 
     ``effects``, if given, sets the joints' damping and armature (its friction is
     applied per step by ``plant_steps``). Left as in ``base``: the lower link's length
     lives only in cosmetic geoms and the tip site, and ``body_invweight0`` only scales
     contact constraints, which this model has none of.
     """
+    if isinstance(p, RobotParams):
+        return robot_model(base, p, effects)
     dtype = base.body_mass.dtype
     moments, quats = jax.vmap(principal_inertia)(p.inertia.astype(dtype))
     mass = p.mass.astype(dtype)
     q0 = jnp.zeros(LEG.joints, dtype)
-    m0 = _newton_euler.mass_matrix_ne(jax.tree.map(lambda x: x.astype(dtype), p), q0)
-    if effects is not None:
-        m0 = m0 + jnp.diag(effects.armature.astype(dtype))
-        base = base.replace(dof_damping=effects.damping.astype(dtype), dof_armature=effects.armature.astype(dtype))
+    base, m0 = _with_effects(base, _newton_euler.mass_matrix_ne(jax.tree.map(lambda x: x.astype(dtype), p), q0),
+                             effects)
     return base.replace(
         body_pos=base.body_pos.at[2, 2].set(p.upper_length.astype(dtype)),
         body_mass=base.body_mass.at[1:3].set(mass),

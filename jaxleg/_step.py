@@ -41,16 +41,13 @@ class Setup(NamedTuple):
 
 def check_robot(config: LoopConfig, p_nom) -> None:
     """What a robot's loop cannot take yet, refused by field (ConfigError): the physically consistent estimator
-    (sized for the leg's two bodies) and the MJX plant. A leg passes."""
+    (sized for the leg's two bodies). A leg passes."""
     if not isinstance(p_nom, RobotParams):
         return
     name = p_nom.robot.name
     if config.estimator == "rls-physical":
         raise ConfigError("LoopConfig.estimator", f"'rls-physical' for the robot {name!r}; expected another "
                           "estimator (the physically consistent one is the leg's: two bodies)")
-    if config.plant != "jax":
-        raise ConfigError("LoopConfig.plant", f"{config.plant!r} for the robot {name!r}; expected 'jax' (the MJX "
-                          "plant is the leg's for now)")
 
 
 def make_setup(config: LoopConfig, p_nom: LegParams) -> Setup:

@@ -282,6 +282,16 @@ def finite_ranges(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
                                                                               ranges[:, 1], wide)
 
 
+def descendants(robot: Robot) -> np.ndarray:
+    """(nbody, nbody) of 0/1: entry (i, j) is 1 where body j is body i or below it."""
+    below = np.eye(robot.nbody)
+    for j in range(robot.nbody):
+        i = robot.body_parents[j]
+        while i >= 0:
+            below[i, j], i = 1.0, robot.body_parents[i]
+    return below
+
+
 def random_states(robot: Robot, key, n: int, dtype=None):
     """n states (q, qd, qdd), each (n, nv): q uniform within each joint's range (``finite_ranges``), qd and qdd
     standard normal (rad/s, rad/s^2 or m/s, m/s^2)."""

@@ -21,6 +21,7 @@ from jaxleg._tree import poses as poses
 from jaxleg._tree import potential_energy as potential_energy
 from jaxleg._tree import random_states as random_states
 from jaxleg._robot_inputs import scaled_inertials as scaled_inertials
+from jaxleg._robot_mjcf import robot_mjcf as robot_mjcf
 
 __all__ = [
     "BaseParameters",
@@ -39,6 +40,7 @@ __all__ = [
     "poses",
     "potential_energy",
     "random_states",
+    "robot_mjcf",
     "RobotParams",
     "scaled_inertials",
 ]

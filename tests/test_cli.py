@@ -62,7 +62,6 @@ from test_robot import BRANCHED, ROBOTS, URDFS
     (["--p0", "0"], "--p0"),
     (["--max-trace", "-1"], "--max-trace"),
     (["--robot", "/nonexistent/arm.urdf"], "--robot"),
-    (["--robot", str(ROBOTS / URDFS["ur5"]), "--plant", "mjx"], "--plant"),
     (["--robot", str(ROBOTS / URDFS["ur5"]), "--trajectory", "quintic"], "--trajectory"),
     (["--robot", str(ROBOTS / URDFS["ur5"]), "--params", "com"], "--params"),
     (["--robot", str(ROBOTS / URDFS["ur5"]), "--estimator", "rls-physical", "--params", "inertial"], "--estimator"),

@@ -1,6 +1,7 @@
 """leg_map (one-leg functions evaluated element by element over legs) against jax.vmap of the same function."""
 
 import os
+import re
 import subprocess
 import sys
 
@@ -444,6 +445,48 @@ def test_auto_kernel_is_pallas_only_where_it_applies_and_says_why(monkeypatch):
         "xla", "loop.plant = 'mjx': the kernels evaluate jaxleg's own plant")
     assert jaxleg.montecarlo.kernel_choice(auto.replace(block=96, chunk=192), p32, ref, settings) == (
         "xla", "96 legs per device: the kernels need a multiple of 128 or a power of 2")
+
+
+def test_a_robot_s_step_over_the_kernels_budget_runs_vmapped_and_says_why(monkeypatch):
+    """The budget is checked on the traced step, before anything compiles: a robot's control step of more
+    operations on leg vectors runs on the vmapped loop, its count in the reason."""
+    from test_robot import _model
+    robot, _ = _model("branched")
+    p32, ref = robot.params(jnp.float32), jaxleg.robot.default_excitation(robot, dtype=jnp.float32)
+    settings = jaxleg.LoopSettings.default(jnp.float32, joints=robot.nv, q_noise=1e-4)
+    auto = _mc_config(legs=256, chunk=256, loop=jaxleg.LoopConfig(params="base"))
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    monkeypatch.setattr(_kernel, "KERNEL_BUDGET", 1000)
+    kernel, reason = montecarlo.kernel_choice(auto, p32, ref, settings, devices=1)
+    assert kernel == "xla" and re.fullmatch(r"the robot 'branched''s control step is (\d+) operations on leg vectors, "
+                                            r"over the kernels' budget of 1000: .*the vmapped loop runs it", reason)
+    assert int(re.search(r"is (\d+) operations", reason).group(1)) > 1000
+    monkeypatch.setattr(_kernel, "KERNEL_BUDGET", 10**6)
+    assert montecarlo.kernel_choice(auto, p32, ref, settings, devices=1) == ("pallas", "")
+    with pytest.raises(_kernel.OverBudget, match="operations on leg vectors, over the kernels' budget of 3"):
+        _kernel.leg_map(lambda x: jnp.sin(x) * x + 1.0, jnp.ones((4, 2)), block=4, interpret=True, budget=3)
+
+
+@pytest.mark.slow  # 80 s: the UR5's step op by op (34 699 operations; XLA's CPU compiler cannot take it whole)
+def test_a_robot_s_kernel_program_op_by_op_equals_the_vmapped_segment():
+    """The element-by-element program of the UR5's control step (base parameters, noise, the difference
+    acceleration) against the vmapped loop, 2 steps, 2 arms, float64."""
+    from test_robot import _model
+    robot, _ = _model("ur5")
+    config = jaxleg.LoopConfig(params="base", n_steps=2).validate()
+    settings = jaxleg.LoopSettings.default(jnp.float64, joints=robot.nv, p0=1e4, q_noise=1e-4, qd_noise=1e-3)
+    p_nom, ref = robot.params(jnp.float64), jaxleg.robot.default_excitation(robot, dtype=jnp.float64)
+    arms, keys = jaxleg.perturb(jax.random.key(1), p_nom, 2), jax.random.split(jax.random.key(2), 2)
+    state = jax.vmap(lambda p, key: jaxleg.initial_state(config, p, p_nom, ref, settings, key))(arms, keys)
+    want_state, want = jax.vmap(lambda p, key, st: jaxleg.rollout_segment(config, p, p_nom, ref, settings, key, st, 0)
+                                )(arms, keys, state)
+    setup = jaxleg.make_setup(config, p_nom)
+    with jax.disable_jit(True):
+        got_state, got = jaxleg.kernels.rollout_legs(config, arms, setup, ref, settings, state, 0, keys=keys, block=2,
+                                                     backend="xla")
+    _assert_trees_close(got_state, want_state, rtol=1e-9, atol=1e-12)
+    for field in ("q", "theta_hat", "rel_error", "diverged"):
+        np.testing.assert_allclose(getattr(got, field), getattr(want, field), rtol=1e-9, atol=1e-12, err_msg=field)
 
 
 def test_tested_jax_range_is_inclusive_and_ordered_by_release(monkeypatch):

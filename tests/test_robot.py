@@ -79,6 +79,29 @@ def test_mass_matrix_and_torque_are_mujoco_c_s(name):
         assert _relative(mass_of(robot, pi, q), full) <= 1e-9
 
 
+@pytest.mark.parametrize("name", ["panda", "solo12", "branched"])
+def test_the_exported_mjcf_is_the_file_s_robot(name):
+    """``robot_mjcf`` compiled by MuJoCo: the file's M and tau (MuJoCo C both), bodies and dofs in the robot's
+    order; another robot's inertials as asked."""
+    robot, model = _model(name)
+    mine = mujoco.MjModel.from_xml_string(rb.robot_mjcf(robot))
+    names = [mujoco.mj_id2name(mine, mujoco.mjtObj.mjOBJ_BODY, b) for b in range(1, mine.nbody)]
+    assert names == list(robot.body_names)
+    order = [int(model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)]) for j in robot.joint_names]
+    for q, qd, qdd in zip(*_states(robot, 3, seed=1)):
+        sides = []
+        for m, index in ((model, order), (mine, list(range(robot.nv)))):
+            data, full = mujoco.MjData(m), np.zeros((m.nv, m.nv))
+            data.qpos[index], data.qvel[index], data.qacc[index] = q, qd, qdd
+            mujoco.mj_inverse(m, data)
+            mujoco.mj_fullM(m, data, full) if not hasattr(data, "qM") else mujoco.mj_fullM(m, full, data.qM)
+            sides.append((data.qfrc_inverse[index], full[np.ix_(index, index)]))
+        assert _relative(sides[1][0], sides[0][0]) <= 1e-9 and _relative(sides[1][1], sides[0][1]) <= 1e-9
+    pi = np.asarray(robot.inertials(jnp.float64)) * np.linspace(0.5, 1.5, robot.nbody)[:, None]
+    again = rb.Robot.from_mujoco(mujoco.MjModel.from_xml_string(rb.robot_mjcf(robot, pi)))
+    assert _relative(again.inertials(jnp.float64), pi) <= 1e-12
+
+
 @pytest.fixture(scope="module")
 def pinocchio():
     return pytest.importorskip("pinocchio")

@@ -95,15 +95,15 @@ def test_the_default_excitation_moves_every_joint_within_its_limits(name):
             assert (lower[j], upper[j]) == (lo, hi)
 
 
-def test_a_robot_refuses_the_leg_s_com_parametrisation_and_physical_estimator():
+def test_a_robot_refuses_the_leg_s_com_parametrisation_physical_estimator_and_mjx_warp():
     robot, _ = _model("branched")
     with pytest.raises(ValueError, match="params = 'com' for the robot 'branched'"):
         jaxleg.make_model("com", robot.params(jnp.float64))
     config = jaxleg.LoopConfig(params="inertial", estimator="rls-physical")
     with pytest.raises(ValueError, match="estimator = 'rls-physical' for the robot 'branched'"):
         jaxleg.make_setup(config, robot.params(jnp.float64))
-    with pytest.raises(ValueError, match="plant = 'mjx' for the robot 'branched'"):
-        jaxleg.make_setup(jaxleg.LoopConfig(params="base", plant="mjx"), robot.params(jnp.float64))
+    with pytest.raises(ValueError, match="impl = 'warp' for the robot 'branched'"):
+        jaxleg.mjx_base_model(robot.params(jnp.float64), jaxleg.LoopConfig(params="base", plant="mjx"), impl="warp")
 
 
 def test_scaled_inertials_are_the_leg_s_with_scaled_mass_com_and_inertia():
@@ -133,6 +133,42 @@ def test_the_leg_built_as_a_robot_runs_the_loop_of_the_leg():
     np.testing.assert_allclose(tree.q, leg.q, rtol=0, atol=1e-9)
     np.testing.assert_allclose(tree.theta_hat, leg.theta_hat, rtol=0, atol=1e-6 * float(np.max(np.abs(leg.theta_hat))))
     np.testing.assert_allclose(tree.rel_error, leg.rel_error, rtol=1e-5, atol=1e-12)
+
+
+def test_the_mjx_plant_of_a_robot_is_its_dynamics_and_mujoco_s_constants():
+    """Per-arm MJX models of perturbed branched trees: MJX's forward acceleration is the robot's forward dynamics,
+    the derived constants are those MuJoCo's compiler gives the exported arm; the closed loop on the MJX plant
+    follows the JAX plant's, with damping and armature and a payload grasped mid-run."""
+    from mujoco import mjx
+    robot, _ = _model("branched")
+    arms = jaxleg.perturb(jax.random.key(5), robot.params(jnp.float64), 4, com_spread=0.2, mass_spread=0.3,
+                          inertia_spread=0.3)
+    config = jaxleg.LoopConfig(params="base", n_steps=60, plant="mjx")
+    base = jaxleg.mjx_base_model(robot.params(jnp.float64), config)
+    effects = jaxleg.PlantEffects.none(jnp.float64, robot.nv, damping=0.2, armature=0.03)
+    models = jax.vmap(jaxleg.mjx.leg_model, (None, 0, None))(base, arms, effects)
+    (q, qd, tau) = _states(robot, 4, seed=6)
+    data = mjx.make_data(base)
+    qacc = jax.vmap(lambda m, q, qd, t: mjx.forward(m, data.replace(qpos=q, qvel=qd, ctrl=t)).qacc)(models, q, qd, tau)
+    want = jax.vmap(lambda p, q, qd, t: jnp.linalg.solve(
+        jaxleg.robot.mass_matrix(robot, p.pi, q) + jnp.diag(effects.armature),
+        t - effects.damping * qd - jaxleg.robot.bias_torque(robot, p.pi, q, qd)))(arms, q, qd, tau)
+    np.testing.assert_allclose(qacc, want, rtol=1e-9, atol=1e-9)
+    compiled = mujoco.MjModel.from_xml_string(jaxleg.robot.robot_mjcf(robot, arms.pi[1]))
+    compiled.dof_damping[:], compiled.dof_armature[:] = effects.damping, effects.armature
+    mujoco.mj_setConst(compiled, mujoco.MjData(compiled))
+    for field in ("body_mass", "body_ipos", "body_subtreemass", "dof_M0", "dof_invweight0"):
+        np.testing.assert_allclose(getattr(models, field)[1], getattr(compiled, field), rtol=1e-10, atol=1e-14,
+                                   err_msg=field)
+    settings = jaxleg.LoopSettings.default(jnp.float64, joints=robot.nv, p0=1e4, effects=effects, payload_mass=0.4,
+                                           payload_time=0.3)
+    reference, key = jaxleg.robot.default_excitation(robot, dtype=jnp.float64), jax.random.key(0)
+    p_nom, arm = robot.params(jnp.float64), jax.tree.map(lambda x: x[0], arms)
+    on_jax = jaxleg.rollout(config._replace(plant="jax"), arm, p_nom, reference, settings, key)
+    on_mjx = jaxleg.rollout(config, arm, p_nom, reference, settings, key, mjx_model=base)
+    np.testing.assert_allclose(on_mjx.q, on_jax.q, atol=1e-9)
+    np.testing.assert_allclose(on_mjx.theta_hat, on_jax.theta_hat, rtol=1e-7, atol=1e-9)
+    assert not np.allclose(on_jax.theta_true[0], on_jax.theta_true[-1])  # the grasp changed the plant
 
 
 def test_perturbed_robots_are_physical_within_their_spreads_and_the_same_in_both_dtypes():

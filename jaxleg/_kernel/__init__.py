@@ -40,10 +40,11 @@ from typing import Callable
 
 from jaxleg._kernel import _compat
 from jaxleg._kernel._compat import TESTED_JAX, jax_tested
-from jaxleg._kernel._leg_map import BACKENDS, KERNEL_OPS, leg_map
+from jaxleg._kernel._leg_map import BACKENDS, KERNEL_BUDGET, KERNEL_OPS, OverBudget, leg_map
 from jaxleg._kernel._loop import rollout_legs
 
-__all__ = ["BACKENDS", "KERNEL_OPS", "TESTED_JAX", "fallback_reason", "jax_tested", "leg_map", "rollout_legs"]
+__all__ = ["BACKENDS", "KERNEL_BUDGET", "KERNEL_OPS", "OverBudget", "TESTED_JAX", "fallback_reason", "jax_tested",
+           "leg_map", "rollout_legs"]
 
 
 def fallback_reason(trace: Callable[[], object]) -> str | None:

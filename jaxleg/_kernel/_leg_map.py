@@ -14,6 +14,14 @@ from jaxleg._kernel._pallas import pallas_program, storage
 
 BACKENDS = ("pallas", "xla")
 KERNEL_OPS = 1000  # leg_map's default max_ops
+# The longest program the kernels are asked to compile: the largest measured, the leg's rls-physical control
+# step (19 856 operations on leg vectors), took Triton 33 s on an H100 (jax 0.11.2, 2026-12-22); compile time
+# grows with the length, so a robot's step of several times that runs vmapped instead.
+KERNEL_BUDGET = 20_000
+
+
+class OverBudget(Exception):
+    """A program longer than ``row_map``'s budget; its message says how long, in one line."""
 
 
 def rows_of(tree) -> list:
@@ -44,7 +52,7 @@ def one_leg(tree):
 
 def row_map(fn: Callable, *shapes, backend: str = "pallas", block: int = 128, interpret: bool = False,
             compiler_params=None, max_ops: int = KERNEL_OPS,
-            in_place: dict | None = None) -> tuple[Callable, object]:
+            in_place: dict | None = None, budget: int | None = None) -> tuple[Callable, object]:
     """``leg_map`` on rows: (run, out_shapes), run(rows) taking and returning ``rows_of``'s (legs,) rows.
 
     shapes are one leg's arguments as pytrees of ShapeDtypeStructs; out_shapes is one
@@ -84,9 +92,12 @@ def row_map(fn: Callable, *shapes, backend: str = "pallas", block: int = 128, in
             raise ValueError(f"in_place = {{{n}: {m}, ...}}; expected output rows (of {len(out_types)}) "
                              f"mapped to input rows (of {len(in_types)}) of the same dtype")
     flat = None
-    if backend == "pallas":  # one 1-D operand a row: every load and store is a contiguous run of block legs
+    if backend == "pallas" or budget is not None:  # one 1-D operand a row: each load a contiguous run of legs
         flat = jax.make_jaxpr(lambda *rows: program(block, rows.__getitem__))(
             *[jax.ShapeDtypeStruct((block,), t) for t in in_types])
+        if budget is not None and len(flat.jaxpr.eqns) > budget:
+            raise OverBudget(f"{len(flat.jaxpr.eqns)} operations on leg vectors, over the kernels' budget of "
+                             f"{budget}")
 
     def run(rows: list) -> list:
         legs = rows[0].shape[0]
@@ -103,7 +114,7 @@ def row_map(fn: Callable, *shapes, backend: str = "pallas", block: int = 128, in
 
 
 def leg_map(fn: Callable, *args, backend: str = "pallas", block: int = 128, interpret: bool = False,
-            compiler_params=None, max_ops: int = KERNEL_OPS):
+            compiler_params=None, max_ops: int = KERNEL_OPS, budget: int | None = None):
     """``jax.vmap(fn)(*args)`` evaluated element by element over the legs (the leading axis of every leaf).
 
     Args:
@@ -118,6 +129,7 @@ def leg_map(fn: Callable, *args, backend: str = "pallas", block: int = 128, inte
         program runs as a chain of kernels that pass the values live across
         each cut through memory: Triton's compile time grows faster than the
         kernel's length, and the traffic is small next to the arithmetic.
+      budget: most operations on leg vectors in all (``OverBudget`` beyond), or None.
 
     Returns the pytree fn returns, with the legs leading.
     """
@@ -127,5 +139,5 @@ def leg_map(fn: Callable, *args, backend: str = "pallas", block: int = 128, inte
         raise ValueError(f"args: every leaf must lead with the legs axis ({legs}); got "
                          f"{sorted({x.shape for x in leaves})}")
     run, out_shape = row_map(fn, *one_leg(args), backend=backend, block=block, interpret=interpret,
-                             compiler_params=compiler_params, max_ops=max_ops)
+                             compiler_params=compiler_params, max_ops=max_ops, budget=budget)
     return tree_of(run(rows_of(args)), out_shape, (legs,))

@@ -16,7 +16,8 @@ from jaxleg._types import Keys
 
 def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup, reference, settings: LoopSettings,
                  state: LoopState, k0, *, keys: Keys | None = None, block: int = 128, interpret: bool = False,
-                 max_ops: int = KERNEL_OPS, backend: str = "pallas") -> tuple[LoopState, Log]:
+                 max_ops: int = KERNEL_OPS, backend: str = "pallas", budget: int | None = None
+                 ) -> tuple[LoopState, Log]:
     """``rollout_segment`` for a batch of legs, each control step a few Pallas kernels (``jaxleg.kernels.leg_map``).
 
     The loop carries the state in the kernels' layout, a (legs,) row per element
@@ -33,7 +34,8 @@ def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup
     all legs at once, from the same keys as ``rollout``'s: the same draws.
     ``interpret`` runs the kernel in Pallas' interpreter (CPU tests); ``max_ops``
     is ``leg_map``'s longest kernel (operations on leg vectors); ``backend="xla"``
-    runs the same element-by-element program without Pallas (``leg_map``'s).
+    runs the same element-by-element program without Pallas (``leg_map``'s). With a budget, a control step
+    of more operations on leg vectors raises ``OverBudget`` before anything is compiled (``KERNEL_BUDGET``).
     """
     if config.plant != "jax":
         raise ValueError(f"config.plant = {config.plant!r}; expected 'jax' for rollout_legs")
@@ -59,13 +61,14 @@ def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup
         return st, row._replace(t=(), qd=(), qdd=(), tau=(), trace_p=(), pred_error=())
 
     legs = p_true.mass.shape[0]
-    noise = lambda k: jax.vmap(lambda key: standard_noise(key, k + 1, dtype))(keys)
+    joints = reference(jnp.zeros((), dtype)).q.shape[-1]
+    noise = lambda k: jax.vmap(lambda key: standard_noise(key, k + 1, dtype, joints))(keys)
     z_shape = one_leg(jax.eval_shape(noise, 0)) if noisy else ()  # () is never read
     fixed, state_rows = rows_of(per_leg), rows_of(state)
     carry = {n: 1 + len(fixed) + n for n in range(len(state_rows))}  # the new state over the old
     run, (state_shape, row_shape) = row_map(one, jax.ShapeDtypeStruct((), jnp.int32), one_leg(per_leg),
                                             one_leg(state), z_shape, block=block, interpret=interpret,
-                                            max_ops=max_ops, backend=backend, in_place=carry)
+                                            max_ops=max_ops, backend=backend, in_place=carry, budget=budget)
 
     def step(rows, k):  # the state stays in the kernels' layout, a (legs,) row per element, from step to step
         out = run([jnp.full((legs,), k, jnp.int32)] + fixed + rows + (rows_of(noise(k)) if noisy else []))

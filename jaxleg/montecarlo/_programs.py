@@ -116,12 +116,11 @@ def kernel_choice(config: MonteCarloConfig, p_nom: LegParams, reference, setting
     """The kernel a ``kernel="auto"`` configuration runs on ``devices`` (default all), and why.
 
     ("pallas", "") on a GPU for a float32 run of the JAX plant whose block (see
-    ``MonteCarloConfig.block_on``) suits the kernels and whose kernels trace on this
-    JAX; otherwise ("xla", the first reason it does not apply). A configuration
-    naming its kernel gets that one and "".
+    ``MonteCarloConfig.block_on``) suits the kernels, whose kernels trace on this
+    JAX and, for a robot, whose control step is within the kernels' budget
+    (``_kernel.KERNEL_BUDGET``; the leg's are all within it); otherwise ("xla", the
+    first reason it does not apply). A configuration naming its kernel gets that one and "".
     """
-    if hasattr(p_nom, "robot"):
-        return "xla", f"the robot {p_nom.robot.name!r}: the Pallas kernels run the paper's leg only"
     if config.execution.kernel != "auto":
         return config.execution.kernel, ""
     platform = jax.default_backend()
@@ -134,21 +133,39 @@ def kernel_choice(config: MonteCarloConfig, p_nom: LegParams, reference, setting
         return "xla", f"{p_nom.mass.dtype}: the kernels are measured in float32 only"
     if not pallas_fits(block):
         return "xla", f"{block} legs per device: the kernels need a multiple of {PALLAS_BLOCK} or a power of 2"
-    reason = _kernel_failure(config, p_nom, reference, settings)
+    reason = _kernel_failure(config, p_nom, reference, settings) or _over_budget(config, p_nom, reference, settings)
     return ("xla", reason) if reason else ("pallas", "")
 
 
-def _kernel_failure(config: MonteCarloConfig, p_nom: LegParams, reference, settings: LoopSettings) -> str | None:
-    """Why the kernels cannot trace on this (untested) JAX, or None (``_kernel.fallback_reason``)."""
+def _one_step_trace(config: MonteCarloConfig, p_nom: LegParams, reference, settings: LoopSettings,
+                    budget: int | None = None):
+    """The kernels' loop of one leg and one control step, as a function to trace (``jax.eval_shape``)."""
     loop = config.loop._replace(n_steps=1)
 
-    def trace():  # one leg, one control step: what the kernels need of this JAX
+    def trace():
         leg = _perturb.perturb(jax.random.key(config.population.seed), p_nom, 1)
         state = jax.vmap(lambda p: _closed_loop.initial_state(loop, p, p_nom, reference, settings,
                                                               jax.random.key(0)))(leg)
         return _kernel.rollout_legs(loop, leg, p_nom, reference, settings, state, 0, keys=jax.random.split(
-            jax.random.key(0), 1), block=1, interpret=True)
-    return _kernel.fallback_reason(lambda: jax.eval_shape(trace))
+            jax.random.key(0), 1), block=1, interpret=True, budget=budget)
+    return trace
+
+
+def _kernel_failure(config: MonteCarloConfig, p_nom: LegParams, reference, settings: LoopSettings) -> str | None:
+    """Why the kernels cannot trace on this (untested) JAX, or None (``_kernel.fallback_reason``)."""
+    return _kernel.fallback_reason(lambda: jax.eval_shape(_one_step_trace(config, p_nom, reference, settings)))
+
+
+def _over_budget(config: MonteCarloConfig, p_nom, reference, settings: LoopSettings) -> str | None:
+    """Why a robot's control step is too long for the kernels (``_kernel.KERNEL_BUDGET``), or None."""
+    if not hasattr(p_nom, "robot"):
+        return None
+    try:
+        jax.eval_shape(_one_step_trace(config, p_nom, reference, settings, _kernel.KERNEL_BUDGET))
+    except _kernel.OverBudget as error:
+        return (f"the robot {p_nom.robot.name!r}'s control step is {error}: Triton would compile it for minutes, "
+                "the vmapped loop runs it")
+    return None
 
 
 def kernel_or_fallback(config: MonteCarloConfig, p_nom: LegParams, reference, settings: LoopSettings

@@ -1,0 +1,21 @@
+# The robots of example-robot-data on one GPU (issue 42), from the repository root with OUT set, float32, 2 s,
+# the realistic scenario, the Monte Carlo on its defaults (the kernel choice is printed: a robot's control step
+# over the kernels' budget runs vmapped), then the Panda on the MJX plant:
+#   bash benchmarks/gpu_robots.sh        the URDFs in ROBOTS (default .gpurobots: panda.urdf, ur5_robot.urdf,
+#                                        copied from example-robot-data, which the device machine lacks)
+# One log, robots.log, and each run's summary.json come back under OUT.
+set -o pipefail
+export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1 JAXLEG_CACHE_DIR=/tmp/jaxcache
+ROBOTS=${ROBOTS:-.gpurobots}
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee -a $OUT/robots.log
+python -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__version__, jax.devices())" \
+  | tee -a $OUT/robots.log
+mc() {  # name, legs, time limit s, montecarlo options
+  name=$1 legs=$2 limit=$3; shift 3
+  timeout $limit python -m jaxleg montecarlo --legs $legs --duration 2 --dtype float32 --out /tmp/mc_$name "$@" 2>&1 \
+    | grep -v "it/s\]" | tee -a $OUT/robots.log
+  cp /tmp/mc_$name/summary.json $OUT/${name}_summary.json
+}
+mc panda 65536 200 --robot $ROBOTS/panda.urdf
+mc ur5 65536 170 --robot $ROBOTS/ur5_robot.urdf
+mc panda_mjx 16384 200 --robot $ROBOTS/panda.urdf --plant mjx
