@@ -28,6 +28,7 @@ nav:
       - 03 Differentiable tuning: notebooks/03_differentiable_tuning.ipynb
       - 04 Adaptive laws: notebooks/04_adaptive_laws.ipynb
       - 05 Convergence statistics: notebooks/05_convergence_statistics.ipynb
+      - 06 Any robot: notebooks/06_any_robot.ipynb
   - API reference: api.md
   - Changelog: changelog.md
 plugins:
