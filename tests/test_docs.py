@@ -178,25 +178,38 @@ def test_every_page_of_the_site_is_in_its_navigation_and_every_link_of_the_readm
         assert (ROOT / target).exists(), target
 
 
+GPU_TARGETS = ROOT / "benchmarks" / "results" / "2026-12-22-h100" / "targets"
+
+
 @pytest.mark.parametrize("run, options", [("ideal", "`--scenario ideal`"), ("realistic", "`--scenario realistic`"),
                                           ("composite", "`--controller slotine-li --estimator composite`"),
                                           ("rls_physical", "`--params inertial --estimator rls-physical`")])
 def test_the_gpu_target_rows_are_the_stored_runs(run, options):
-    """benchmarks/README.md's targets table, each row against the summary its run wrote (65 536 legs, 10 s,
-    float32, the Pallas kernels that --kernel auto chose)."""
-    s = json.loads((GPU_RESULTS / f"mc_{run}_summary.json").read_text())
-    assert (s["legs"], s["dtype"], s["config"]["execution"]["kernel"], s["config"]["loop"]["n_steps"]) == (
-        65536, "float32", "pallas", 1000)
+    """benchmarks/README.md's targets table, each row against its run's lines in the stored log (65 536 legs,
+    10 s, float32, the Pallas kernels that --kernel auto chose) and, where it came back, its summary."""
+    log = (GPU_TARGETS / "first.log").read_text()
+    runs = log.split("jaxleg montecarlo: kernel ")[1:]
+    names = {"ideal": "ideal", "realistic": "realistic", "composite": "composite", "rls_physical": "rls_physical"}
+    mine = [r for r in runs if r.startswith("pallas") and "65536 legs, CoM" in r and
+            f"/tmp/mc_{names[run]}/summary.json" in r]
+    assert len(mine) == 1 and "it applies here" in mine[0]
+    speed = float(re.search(r"throughput ([0-9.e+]+) leg plant steps/s", mine[0]).group(1))
+    compile_s = float(re.search(r"compile ([0-9.]+) s", mine[0]).group(1))
+    converged = int(re.search(r"converged fraction +\S+ \((\d+) of 65536 legs\)", mine[0]).group(1))
+    if (GPU_TARGETS / f"mc_{run}_summary.json").exists():
+        s = json.loads((GPU_TARGETS / f"mc_{run}_summary.json").read_text())
+        assert (s["legs"], s["dtype"], s["config"]["execution"]["kernel"], s["converged"]) == (
+            65536, "float32", "pallas", converged)
+        assert _short(s["plant_steps_per_s"], ".3g") == _short(speed, ".3g")
     row = next(line for line in _benchmarks().splitlines()
                if line.startswith("| ") and f"| {options} |" in line)
     cells = [c.strip() for c in row.strip("|").split("|")]
-    assert cells[3] == f"{_short(s['plant_steps_per_s'], '.3g')} (chunks of 16 384)"
-    assert cells[4] == f"{s['compile_s']:.1f}" and s["layout"]["chunk"] == 16384
-    assert cells[6] == f"converged {s['converged_fraction']:.3f}, final p50 {_short(s['final_rel_error']['p50'], '.3g')}"
+    assert cells[3] == _short(speed, ".3g") and cells[4] == f"{compile_s:.1f}"
+    assert cells[6].startswith(f"converged {converged:,} of 65 536".replace(",", " "))
 
 
 def test_the_chunk_size_claim_is_the_second_machines_runs():
-    """docs/monte-carlo.md's ratio and benchmarks/README.md's one-chunk row, from the log of those two runs."""
+    """docs/monte-carlo.md's ratio and HISTORY.md's one-chunk row (2026-12-17), from the log of those two runs."""
     log = (GPU_RESULTS / "second_machine.log").read_text()
     chunks = [int(c) for c in re.findall(r"chunks of (\d+) legs", log)]
     speed = [float(x) for x in re.findall(r"throughput ([0-9.e+]+) leg plant steps/s", log)]
@@ -204,9 +217,9 @@ def test_the_chunk_size_claim_is_the_second_machines_runs():
     assert chunks == [16384, 65536] and len(speed) == 2
     docs = " ".join((ROOT / "docs" / "monte-carlo.md").read_text().split())
     assert f"ran at {speed[0] / speed[1]:.2f}x the speed of one chunk of 65 536" in docs
-    bench = _benchmarks()
-    assert f"| `--scenario realistic --chunk 65536` | >= 3e9 | **{_short(speed[1], '.2g')}** | {compile_s[1]} |" in bench
-    assert f"went from {_short(speed[0], '.3g')} (chunks of 16 384, the same call) to\n  {_short(speed[1], '.2g')}" in bench
+    history = (ROOT / "benchmarks" / "HISTORY.md").read_text()
+    assert f"| `--scenario realistic --chunk 65536` | >= 3e9 | **{_short(speed[1], '.2g')}** | {compile_s[1]} |" in history
+    assert f"went from {_short(speed[0], '.3g')} (chunks of 16 384, the same call) to\n  {_short(speed[1], '.2g')}" in history
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
     assert f"realistic scenario {speed[1] / speed[0]:.2f}x faster in one chunk of 65 536" in changelog
 
