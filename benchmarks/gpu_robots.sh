@@ -1,9 +1,13 @@
 # The robots of example-robot-data on one GPU (issue 42), from the repository root with OUT set, float32, 2 s,
 # the realistic scenario, the Monte Carlo on its defaults (the kernel choice is printed: a robot's control step
 # over the kernels' budget runs vmapped), then the Panda on the MJX plant:
-#   bash benchmarks/gpu_robots.sh        the URDFs in ROBOTS (default .gpurobots: panda.urdf, ur5_robot.urdf,
-#                                        copied from example-robot-data, which the device machine lacks)
-# One log, robots.log, and each run's summary.json come back under OUT.
+#   bash benchmarks/gpu_robots.sh            the URDFs in ROBOTS (default .gpurobots: panda.urdf, ur5_robot.urdf,
+#                                            copied from example-robot-data, which the device machine lacks)
+#   bash benchmarks/gpu_robots.sh panda      16 384 Panda arms, 2 s: the Pallas kernels (--kernel pallas, past the
+#                                            budget) against the vmapped loop leg by leg (kernel_agreement.py),
+#                                            then the MJX plant on the same arms
+#   bash benchmarks/gpu_robots.sh ur5        the same agreement on 16 384 UR5 arms
+# One log, robots.log, and each run's summary.json (agreement.json) come back under OUT.
 set -o pipefail
 export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1 JAXLEG_CACHE_DIR=/tmp/jaxcache
 ROBOTS=${ROBOTS:-.gpurobots}
@@ -16,6 +20,21 @@ mc() {  # name, legs, time limit s, montecarlo options
     | grep -v "it/s\]" | tee -a $OUT/robots.log
   cp /tmp/mc_$name/summary.json $OUT/${name}_summary.json
 }
-mc panda 65536 200 --robot $ROBOTS/panda.urdf
-mc ur5 65536 170 --robot $ROBOTS/ur5_robot.urdf
-mc panda_mjx 16384 200 --robot $ROBOTS/panda.urdf --plant mjx
+agree() {  # name, time limit s, montecarlo options
+  name=$1 limit=$2; shift 2
+  timeout $limit python benchmarks/kernel_agreement.py --out /tmp/agree_$name -- --legs 16384 --duration 2 \
+    --dtype float32 "$@" 2>&1 | grep -v "it/s\]" | tee -a $OUT/robots.log
+  cp /tmp/agree_$name/agreement.json $OUT/agree_${name}.json
+}
+case "${1:-defaults}" in
+defaults)
+  mc panda 65536 200 --robot $ROBOTS/panda.urdf
+  mc ur5 65536 170 --robot $ROBOTS/ur5_robot.urdf
+  mc panda_mjx 16384 200 --robot $ROBOTS/panda.urdf --plant mjx ;;
+panda)
+  agree panda 420 --robot $ROBOTS/panda.urdf
+  mc panda_mjx 16384 170 --robot $ROBOTS/panda.urdf --plant mjx ;;
+ur5)
+  agree ur5 500 --robot $ROBOTS/ur5_robot.urdf ;;
+*) echo "usage: bash benchmarks/gpu_robots.sh [defaults|panda|ur5]" >&2; exit 2 ;;
+esac

@@ -12,6 +12,13 @@ from pathlib import Path
 
 from jaxleg.cli._options import fail
 
+# With a size, JAX takes a file lock on the cache folder for every read and write (and evicts the least recently
+# used entries past it). Without one it writes an entry in place, unlocked, and another process sharing the
+# folder (the test workers, a notebook's kernel, a run's subprocesses) can read it half-written: twice here the
+# reader crashed, a segmentation fault in compilation_cache.get_executable_and_time.
+CACHE_MAX_BYTES = 8 * 2**30
+
+
 def cpu_split() -> tuple[int | None, str]:
     """How many JAX devices the CPU is split into (None: JAX's choice), and why, before JAX starts.
 
@@ -42,6 +49,7 @@ def setup_jax(dtype: str, split_cpu: bool = False):
     cache = Path(os.environ.get("JAXLEG_CACHE_DIR", Path.home() / ".cache" / "jaxleg" / "jax"))
     jax.config.update("jax_compilation_cache_dir", str(cache))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    jax.config.update("jax_compilation_cache_max_size", CACHE_MAX_BYTES)
     return jax
 
 
