@@ -3,6 +3,10 @@
 All functions take one leg and one state (``jax.vmap`` them for batches), are
 pure and dtype-agnostic, and leave the calculus to ``jax.grad``/``jax.jvp``.
 Units: q rad, qd rad/s, qdd rad/s^2, tau N m, energies J.
+
+Each also takes a robot's ``RobotParams`` (``robot.params(dtype, pi)``) for p, q of its nv joints: the
+energies are then its tree's (``jaxleg.robot.kinetic_energy``, ``potential_energy``) and everything else
+follows from them by the same calculus, the Lagrangian reference of ``jaxleg.robot``'s recursive forms.
 """
 
 from __future__ import annotations
@@ -12,8 +16,9 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 
-from jaxleg import _kinematics, _linalg
+from jaxleg import _kinematics, _linalg, _tree
 from jaxleg._params import LegParams
+from jaxleg._robot import RobotParams
 from jaxleg._types import Joints, MassMatrix, Scalar
 
 Lagrangian = Callable[[jax.Array, jax.Array], jax.Array]
@@ -25,6 +30,8 @@ _PIVOT_RTOL_EPS = 1e4
 
 def kinetic_energy(p: LegParams, q: Joints, qd: Joints) -> Scalar:
     """K = sum over links of 1/2 m v_c.v_c + 1/2 w.I_c w, J."""
+    if isinstance(p, RobotParams):
+        return _tree.kinetic_energy(p.robot, p.pi, q, qd)
     com = lambda q: _kinematics.forward_kinematics(p, q).com
     v_com = jax.jvp(com, (q,), (qd,))[1]
     omega = _kinematics.link_velocities(p, q, qd)[3]
@@ -34,6 +41,8 @@ def kinetic_energy(p: LegParams, q: Joints, qd: Joints) -> Scalar:
 
 def potential_energy(p: LegParams, q: Joints) -> Scalar:
     """P = -sum over links of m g.r_c, J."""
+    if isinstance(p, RobotParams):
+        return _tree.potential_energy(p.robot, p.pi, q)
     com = _kinematics.forward_kinematics(p, q).com
     return -jnp.sum(p.mass * _linalg.matmul(com, p.gravity))
 

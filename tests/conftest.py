@@ -9,7 +9,7 @@ import pytest
 
 jax.config.update("jax_enable_x64", os.environ.get("JAXLEG_X64", "1") == "1")
 
-from jaxleg.cli._runtime import CACHE_MAX_BYTES  # noqa: E402 (after x64: jaxleg is imported with it on)
+from jaxleg.cli._runtime import CACHE_MAX_BYTES, use_compilation_cache  # noqa: E402 (after x64: jaxleg with it)
 
 # One persistent compilation cache for the test workers, the notebooks' kernels and the command-line
 # subprocesses: the CLI's own (JAXLEG_CACHE_DIR, default ~/.cache/jaxleg/jax), so a program compiled by
@@ -19,10 +19,8 @@ CACHE = Path(os.environ.setdefault("JAXLEG_CACHE_DIR", str(Path.home() / ".cache
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(CACHE))  # what a notebook's kernel starts with
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(CACHE_MAX_BYTES))  # locked reads and writes
-jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
-jax.config.update("jax_persistent_cache_min_compile_time_secs",
-                  float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
-jax.config.update("jax_compilation_cache_max_size", int(os.environ["JAX_COMPILATION_CACHE_MAX_SIZE"]))
+use_compilation_cache(jax, Path(os.environ["JAX_COMPILATION_CACHE_DIR"]),
+                      float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
 
 # The same examples on every run (CI's result is the clone's, not the draw's); HYPOTHESIS_PROFILE=explore
 # draws new ones and keeps the failures found in .hypothesis/.

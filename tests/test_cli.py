@@ -266,3 +266,20 @@ def test_a_failed_write_is_one_line_and_the_files_left_are_whole(fault, tmp_path
         with np.load(npz) as data:
             assert all(data[k].size >= 0 for k in data.files)
     assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_the_compilation_cache_is_locked_and_takes_a_folder_written_unlocked(tmp_path):
+    """use_compilation_cache: JAX's cache with a size (its reads and writes under a file lock), and an entry
+    of an unlocked cache given the access-time file JAX's eviction reads (without it every write fails)."""
+    from types import SimpleNamespace
+
+    from jaxleg.cli._runtime import CACHE_MAX_BYTES, use_compilation_cache
+    (tmp_path / "jit_f-0a1b-cache").write_bytes(b"old")
+    (tmp_path / "jit_g-2c3d-cache").write_bytes(b"new")
+    (tmp_path / "jit_g-2c3d-atime").write_bytes(b"\x01" * 8)
+    seen = {}
+    use_compilation_cache(SimpleNamespace(config=SimpleNamespace(update=seen.__setitem__)), tmp_path, 2.0)
+    assert seen == {"jax_compilation_cache_dir": str(tmp_path), "jax_persistent_cache_min_compile_time_secs": 2.0,
+                    "jax_compilation_cache_max_size": CACHE_MAX_BYTES} and CACHE_MAX_BYTES > 0
+    assert len((tmp_path / "jit_f-0a1b-atime").read_bytes()) == 8
+    assert (tmp_path / "jit_g-2c3d-atime").read_bytes() == b"\x01" * 8  # left as it was

@@ -218,8 +218,10 @@ def test_the_chunk_size_claim_is_the_second_machines_runs():
     docs = " ".join((ROOT / "docs" / "monte-carlo.md").read_text().split())
     assert f"ran at {speed[0] / speed[1]:.2f}x the speed of one chunk of 65 536" in docs
     history = (ROOT / "benchmarks" / "HISTORY.md").read_text()
-    assert f"| `--scenario realistic --chunk 65536` | >= 3e9 | **{_short(speed[1], '.2g')}** | {compile_s[1]} |" in history
-    assert f"went from {_short(speed[0], '.3g')} (chunks of 16 384, the same call) to\n  {_short(speed[1], '.2g')}" in history
+    one_chunk = f"| `--scenario realistic --chunk 65536` | >= 3e9 | **{_short(speed[1], '.2g')}** | {compile_s[1]} |"
+    assert one_chunk in history
+    assert (f"went from {_short(speed[0], '.3g')} (chunks of 16 384, the same call) to\n"
+            f"  {_short(speed[1], '.2g')}") in history
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
     assert f"realistic scenario {speed[1] / speed[0]:.2f}x faster in one chunk of 65 536" in changelog
 

@@ -281,3 +281,19 @@ def test_the_robot_is_static_structure():
     assert (robot.nv, robot.nbody, robot.joint_types) == (5, 3, ("hinge", "hinge", "hinge", "slide", "hinge"))
     assert robot.body_parents == (-1, 0, 0) and robot.joint_ranges[0] == (-np.inf, np.inf)
     assert robot.joint_ranges[2] == (-1.0, 1.0)
+
+
+@pytest.mark.parametrize("name", ["panda", "branched"])
+def test_the_top_level_dynamics_take_a_robot(name):
+    """jaxleg.mass_matrix, inverse_dynamics, forward_dynamics and coriolis_matrix of a ``RobotParams``: its tree's
+    Lagrangian, equal to the recursive forms; dM/dt - 2C skew-symmetric."""
+    robot, _ = _model(name)
+    p, pi = robot.params(jnp.float64), robot.inertials(jnp.float64)
+    (q, qd, qdd), = zip(*_states(robot, 1, seed=9))
+    assert _relative(jaxleg.mass_matrix(p, q), rb.mass_matrix(robot, pi, q)) <= 1e-9
+    tau = rb.inverse_dynamics(robot, pi, q, qd, qdd)
+    assert _relative(jaxleg.inverse_dynamics(p, q, qd, qdd), tau) <= 1e-9
+    assert _relative(jaxleg.forward_dynamics(p, q, qd, tau), qdd) <= 1e-9
+    m_dot = jax.jvp(lambda q: jaxleg.mass_matrix(p, q), (jnp.asarray(q),), (jnp.asarray(qd),))[1]
+    skew = np.asarray(m_dot - 2 * jaxleg.coriolis_matrix(p, q, qd))
+    assert np.max(np.abs(skew + skew.T)) <= 1e-9 * np.max(np.abs(m_dot))

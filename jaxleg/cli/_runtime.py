@@ -19,6 +19,21 @@ from jaxleg.cli._options import fail
 CACHE_MAX_BYTES = 8 * 2**30
 
 
+def use_compilation_cache(jax, folder: Path, min_compile_s: float = 0.5) -> None:
+    """JAX's persistent compilation cache in folder, locked (``CACHE_MAX_BYTES``), for programs that took at
+    least min_compile_s to compile. An entry written unlocked before has no access-time file, which JAX's
+    eviction reads for every entry (a missing one fails every write): it is given one, stamped now."""
+    import time
+    folder.mkdir(parents=True, exist_ok=True)
+    for entry in folder.glob("*-cache"):  # JAX's names: KEY-cache, KEY-atime (jax._src.lru_cache)
+        stamp = entry.with_name(entry.name[:-len("cache")] + "atime")
+        if not stamp.exists():
+            stamp.write_bytes(time.time_ns().to_bytes(8, "little"))
+    jax.config.update("jax_compilation_cache_dir", str(folder))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", min_compile_s)
+    jax.config.update("jax_compilation_cache_max_size", CACHE_MAX_BYTES)
+
+
 def cpu_split() -> tuple[int | None, str]:
     """How many JAX devices the CPU is split into (None: JAX's choice), and why, before JAX starts.
 
@@ -46,10 +61,7 @@ def setup_jax(dtype: str, split_cpu: bool = False):
                 jax.config.update("jax_num_cpu_devices", devices)
             except RuntimeError:  # JAX already started in this process (main() called from Python): keep its devices
                 pass
-    cache = Path(os.environ.get("JAXLEG_CACHE_DIR", Path.home() / ".cache" / "jaxleg" / "jax"))
-    jax.config.update("jax_compilation_cache_dir", str(cache))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-    jax.config.update("jax_compilation_cache_max_size", CACHE_MAX_BYTES)
+    use_compilation_cache(jax, Path(os.environ.get("JAXLEG_CACHE_DIR", Path.home() / ".cache" / "jaxleg" / "jax")))
     return jax
 
 
