@@ -467,12 +467,13 @@ def test_a_robot_s_step_over_the_kernels_budget_runs_vmapped_and_says_why(monkey
         _kernel.leg_map(lambda x: jnp.sin(x) * x + 1.0, jnp.ones((4, 2)), block=4, interpret=True, budget=3)
 
 
-@pytest.mark.slow  # 80 s: the UR5's step op by op (34 699 operations; XLA's CPU compiler cannot take it whole)
-def test_a_robot_s_kernel_program_op_by_op_equals_the_vmapped_segment():
-    """The element-by-element program of the UR5's control step (base parameters, noise, the difference
-    acceleration) against the vmapped loop, 2 steps, 2 arms, float64."""
+@pytest.mark.slow  # minutes: the robot's kernels compiled one by one (ur5 55 of them, panda more)
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_a_robot_s_kernels_in_the_interpreter_equal_the_vmapped_segment(name):
+    """The Pallas kernels of a robot's control step (base parameters, noise, the difference acceleration) in
+    Pallas' interpreter against the vmapped loop, 2 steps, 2 arms, float64."""
     from test_robot import _model
-    robot, _ = _model("ur5")
+    robot, _ = _model(name)
     config = jaxleg.LoopConfig(params="base", n_steps=2).validate()
     settings = jaxleg.LoopSettings.default(jnp.float64, joints=robot.nv, p0=1e4, q_noise=1e-4, qd_noise=1e-3)
     p_nom, ref = robot.params(jnp.float64), jaxleg.robot.default_excitation(robot, dtype=jnp.float64)
@@ -481,12 +482,12 @@ def test_a_robot_s_kernel_program_op_by_op_equals_the_vmapped_segment():
     want_state, want = jax.vmap(lambda p, key, st: jaxleg.rollout_segment(config, p, p_nom, ref, settings, key, st, 0)
                                 )(arms, keys, state)
     setup = jaxleg.make_setup(config, p_nom)
-    with jax.disable_jit(True):
-        got_state, got = jaxleg.kernels.rollout_legs(config, arms, setup, ref, settings, state, 0, keys=keys, block=2,
-                                                     backend="xla")
+    got_state, got = jaxleg.kernels.rollout_legs(config, arms, setup, ref, settings, state, 0, keys=keys, block=2,
+                                                 interpret=True)
     _assert_trees_close(got_state, want_state, rtol=1e-9, atol=1e-12)
     for field in ("q", "theta_hat", "rel_error", "diverged"):
         np.testing.assert_allclose(getattr(got, field), getattr(want, field), rtol=1e-9, atol=1e-12, err_msg=field)
+    assert np.abs(np.asarray(want.theta_hat[:, -1] - want.theta_hat[:, 0])).max() > 0  # the estimate moved
 
 
 def test_tested_jax_range_is_inclusive_and_ordered_by_release(monkeypatch):

@@ -99,6 +99,8 @@ def row_map(fn: Callable, *shapes, backend: str = "pallas", block: int = 128, in
             raise OverBudget(f"{len(flat.jaxpr.eqns)} operations on leg vectors, over the kernels' budget of "
                              f"{budget}")
 
+    programs = {}  # legs -> pallas_program's run
+
     def run(rows: list) -> list:
         legs = rows[0].shape[0]
         if len(rows) != len(in_types) or any(r.shape != (legs,) for r in rows):
@@ -108,7 +110,9 @@ def row_map(fn: Callable, *shapes, backend: str = "pallas", block: int = 128, in
             return program(legs, rows.__getitem__)
         if legs % block:
             raise ValueError(f"legs = {legs}; expected a multiple of block = {block} for backend 'pallas'")
-        return pallas_program(flat, list(rows), block, interpret, compiler_params, max_ops, in_place)
+        if legs not in programs:  # built once per batch size: a loop's steps reuse its kernels
+            programs[legs] = pallas_program(flat, legs, block, interpret, compiler_params, max_ops, in_place)
+        return programs[legs](list(rows))
 
     return run, out_shape
 

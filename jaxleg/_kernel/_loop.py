@@ -32,10 +32,12 @@ def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup
     ``Setup``, as in ``rollout``. Only the "jax" plant; the Monte Carlo's
     ``--kernel pallas``. The noise is drawn outside the kernels, each step's for
     all legs at once, from the same keys as ``rollout``'s: the same draws.
-    ``interpret`` runs the kernel in Pallas' interpreter (CPU tests); ``max_ops``
-    is ``leg_map``'s longest kernel (operations on leg vectors); ``backend="xla"``
-    runs the same element-by-element program without Pallas (``leg_map``'s). With a budget, a control step
-    of more operations on leg vectors raises ``OverBudget`` before anything is compiled (``KERNEL_BUDGET``).
+    ``interpret`` runs the kernel in Pallas' interpreter (CPU tests; called outside
+    jit, step by step, each kernel compiled once on its own, so that a robot's long
+    step compiles at all); ``max_ops`` is ``leg_map``'s longest kernel (operations
+    on leg vectors); ``backend="xla"`` runs the same element-by-element program
+    without Pallas (``leg_map``'s). With a budget, a control step of more operations
+    on leg vectors raises ``OverBudget`` before anything is compiled (``KERNEL_BUDGET``).
     """
     if config.plant != "jax":
         raise ValueError(f"config.plant = {config.plant!r}; expected 'jax' for rollout_legs")
@@ -73,6 +75,15 @@ def rollout_legs(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setup
     def step(rows, k):  # the state stays in the kernels' layout, a (legs,) row per element, from step to step
         out = run([jnp.full((legs,), k, jnp.int32)] + fixed + rows + (rows_of(noise(k)) if noisy else []))
         return out[:len(rows)], out[len(rows):]
-    state_rows, log_rows = jax.lax.scan(step, state_rows, k0 + jnp.arange(config.n_steps))
+    steps = k0 + jnp.arange(config.n_steps)
+    if interpret and not any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((state, k0, p_true, keys))):
+        # called outside jit in the interpreter (CPU tests): step by step, each kernel compiled once on its own
+        logs = []
+        for k in steps:
+            state_rows, row = step(state_rows, k)
+            logs.append(row)
+        log_rows = [jnp.stack(column) for column in zip(*logs)]
+    else:
+        state_rows, log_rows = jax.lax.scan(step, state_rows, steps)
     rows = tree_of(log_rows, row_shape, (config.n_steps, legs))
     return tree_of(state_rows, state_shape, (legs,)), jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), rows)

@@ -17,9 +17,10 @@ def storage(dtype) -> np.dtype:
     return np.dtype(np.int32) if np.dtype(dtype) == np.bool_ else np.dtype(dtype)
 
 
-def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_params, max_ops: int,
-                   in_place: dict | None = None) -> list:
-    """Run flat (a jaxpr over (block,) leg vectors) on (legs,) arrays as a chain of Pallas kernels.
+def pallas_program(flat, legs: int, block: int, interpret: bool, compiler_params, max_ops: int,
+                   in_place: dict | None = None):
+    """flat (a jaxpr over (block,) leg vectors) as a chain of Pallas kernels for legs legs: run(in_arrays), the
+    program on (legs,) arrays, returning its outputs. Built once and run many times (a loop's steps).
 
     A kernel per run of equations (``_partition.cuts``). The values that cross a cut
     are rows of (rows, legs) arrays in memory between kernels, one array a kernel and
@@ -31,6 +32,9 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
     write it over input m's array where that kernel is input m's last reader and
     loads it before storing output n (``_overwritable``): inside a loop XLA then
     need not copy the new value into the carry's buffer. The results are the same.
+
+    In Pallas' interpreter (CPU tests) each kernel is a compiled program of its own: called outside jit, a
+    robot's long chain compiles kernel by kernel, not as one program XLA's CPU compiler cannot take.
     """
     from jax.experimental import pallas as pl
     from jax.experimental.pallas import triton as pltriton
@@ -38,7 +42,7 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
         remember_no_tt_module()
         if compiler_params is None:  # Triton by name: JAX's default GPU lowering may be Mosaic GPU
             compiler_params = pltriton.CompilerParams()
-    jaxpr, legs = dead_code_removed(flat.jaxpr), in_arrays[0].shape[0]
+    jaxpr = dead_code_removed(flat.jaxpr)
     if any(np.ndim(c) for c in flat.consts):
         raise NotImplementedError("leg_map: the kernel's program captured an array constant")
     consts = dict(zip(jaxpr.constvars, [np.asarray(c) for c in flat.consts]))
@@ -65,9 +69,10 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
         v, u = jaxpr.outvars[n], jaxpr.invars[m]
         if not isinstance(v, Literal) and v not in jaxpr.invars and u not in overwrites.values():
             overwrites.setdefault(v, u)
-    arrays = dict(zip(jaxpr.invars, in_arrays))  # a value in a (legs,) array of its own
+    own = set(jaxpr.invars)  # a value in a (legs,) array of its own
     stacked = {}  # a value that crosses a cut: (its stack's key, its row); a stack is one kernel's of one dtype
-    stacks = {}  # key -> (rows, legs) array
+    stack_rows = {}  # key -> rows
+    kernels = []  # (call, call compiled alone, its own inputs, its stacks' keys, its own outputs, its new stacks)
     row_spec = pl.BlockSpec((block,), lambda i: (i,))
     stack_spec = lambda rows: pl.BlockSpec((rows, block), lambda i: (0, i))  # every row, block legs
     for n, ((lo, hi), after) in enumerate(zip(runs, needed_after)):
@@ -76,8 +81,8 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
         ins = list(dict.fromkeys(v for eqn in eqns for v in eqn.invars
                                  if not isinstance(v, Literal) and v not in made and v not in const))
         outs = [v for eqn in eqns for v in eqn.outvars if v in after]
-        own_ins = [v for v in ins if v in arrays]
-        stack_ins = list(dict.fromkeys(stacked[v][0] for v in ins if v not in arrays))
+        own_ins = [v for v in ins if v in own]
+        stack_ins = list(dict.fromkeys(stacked[v][0] for v in ins if v not in own))
         own_outs = [v for v in outs if v in loop_outs]
         new_stacks = {}
         for v in outs:
@@ -92,20 +97,30 @@ def pallas_program(flat, in_arrays: list, block: int, interpret: bool, compiler_
         at = {key: i for i, key in enumerate(refs)}
         place = {v: (at[stacked[v][0]], stacked[v][1]) if v in stacked else (at[v], None) for v in ins + outs}
         kernel = _kernel_body(eqns, ins, outs, place, const, lambda outs: as_fun([], [], outs)())
-        results = pl.pallas_call(
+        call = pl.pallas_call(
             kernel, grid=(legs // block,),
-            in_specs=[row_spec] * len(own_ins) + [stack_spec(stacks[key].shape[0]) for key in stack_ins],
+            in_specs=[row_spec] * len(own_ins) + [stack_spec(stack_rows[key]) for key in stack_ins],
             out_specs=[row_spec] * len(own_outs) + [stack_spec(len(vs)) for vs in new_stacks.values()],
             out_shape=[jax.ShapeDtypeStruct((legs,), storage(v.aval.dtype)) for v in own_outs]
             + [jax.ShapeDtypeStruct((len(vs), legs), dtype) for (_, dtype), vs in new_stacks.items()],
             input_output_aliases=aliases, name=f"leg_map_{n}", interpret=interpret,
             compiler_params=compiler_params,
-        )(*[arrays[v] for v in own_ins], *[stacks[key] for key in stack_ins])
-        arrays.update(zip(own_outs, results))
-        stacks.update(zip(new_stacks, results[len(own_outs):]))
+        )
+        kernels.append((call, jax.jit(call) if interpret else call, own_ins, stack_ins, own_outs, list(new_stacks)))
+        own.update(own_outs)
+        stack_rows.update((key, len(vs)) for key, vs in new_stacks.items())
     constant_outs = [v for v in jaxpr.outvars if not isinstance(v, Literal) and v in const]
-    arrays.update(zip(constant_outs, [jnp.tile(x, legs // block) for x in as_fun([], [], constant_outs)()]))
-    return [jnp.full((legs,), v.val) if isinstance(v, Literal) else arrays[v] for v in jaxpr.outvars]
+
+    def run(in_arrays: list) -> list:
+        arrays, stacks = dict(zip(jaxpr.invars, in_arrays)), {}
+        traced = any(isinstance(x, jax.core.Tracer) for x in in_arrays)  # inside jit: the kernels inline
+        for call, alone, own_ins, stack_ins, own_outs, new_stacks in kernels:
+            results = (call if traced else alone)(*[arrays[v] for v in own_ins], *[stacks[key] for key in stack_ins])
+            arrays.update(zip(own_outs, results))
+            stacks.update(zip(new_stacks, results[len(own_outs):]))
+        arrays.update(zip(constant_outs, [jnp.tile(x, legs // block) for x in as_fun([], [], constant_outs)()]))
+        return [jnp.full((legs,), v.val) if isinstance(v, Literal) else arrays[v] for v in jaxpr.outvars]
+    return run
 
 
 def _used_after(parts: list, outs) -> list[set]:
