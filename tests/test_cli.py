@@ -126,7 +126,7 @@ def test_montecarlo_runs_perturbed_robots_from_a_file(tmp_path):
                            str(out)], capture_output=True, text=True, timeout=600,
                           env={"JAXLEG_CACHE_DIR": os.environ["JAXLEG_CACHE_DIR"], "PATH": "/usr/bin:/bin"})
     assert done.returncode == 0, done.stderr
-    assert "4 branched robots (5 joints)" in done.stdout and "the Pallas kernels run the paper's leg only" in done.stdout
+    assert "4 branched robots (5 joints)" in done.stdout and "the Pallas kernels run on GPUs, this is cpu" in done.stdout
     assert "first-moment error" not in done.stdout and "CoM distance error" not in done.stdout
     assert json.loads((out / "config.json").read_text())["robot"]["name"] == "branched"
     summary = json.loads((out / "summary.json").read_text())

@@ -137,14 +137,12 @@ def test_the_leg_built_as_a_robot_runs_the_loop_of_the_leg():
 
 def test_the_mjx_plant_of_a_robot_is_its_dynamics_and_mujoco_s_constants():
     """Per-arm MJX models of perturbed branched trees: MJX's forward acceleration is the robot's forward dynamics,
-    the derived constants are those MuJoCo's compiler gives the exported arm; the closed loop on the MJX plant
-    follows the JAX plant's, with damping and armature and a payload grasped mid-run."""
+    the derived constants are those MuJoCo's compiler gives the exported arm (the closed loop: below)."""
     from mujoco import mjx
     robot, _ = _model("branched")
     arms = jaxleg.perturb(jax.random.key(5), robot.params(jnp.float64), 4, com_spread=0.2, mass_spread=0.3,
                           inertia_spread=0.3)
-    config = jaxleg.LoopConfig(params="base", n_steps=60, plant="mjx")
-    base = jaxleg.mjx_base_model(robot.params(jnp.float64), config)
+    base = jaxleg.mjx_base_model(robot.params(jnp.float64), jaxleg.LoopConfig(params="base", plant="mjx"))
     effects = jaxleg.PlantEffects.none(jnp.float64, robot.nv, damping=0.2, armature=0.03)
     models = jax.vmap(jaxleg.mjx.leg_model, (None, 0, None))(base, arms, effects)
     (q, qd, tau) = _states(robot, 4, seed=6)
@@ -160,6 +158,17 @@ def test_the_mjx_plant_of_a_robot_is_its_dynamics_and_mujoco_s_constants():
     for field in ("body_mass", "body_ipos", "body_subtreemass", "dof_M0", "dof_invweight0"):
         np.testing.assert_allclose(getattr(models, field)[1], getattr(compiled, field), rtol=1e-10, atol=1e-14,
                                    err_msg=field)
+
+
+@pytest.mark.slow  # two closed loops compiled (a minute); the leg's MJX closed loop is in the fast suite
+def test_the_closed_loop_of_a_robot_on_the_mjx_plant_follows_the_jax_plant():
+    """With damping and armature and a payload grasped mid-run (MJX switches models)."""
+    robot, _ = _model("branched")
+    arms = jaxleg.perturb(jax.random.key(5), robot.params(jnp.float64), 4, com_spread=0.2, mass_spread=0.3,
+                          inertia_spread=0.3)
+    config = jaxleg.LoopConfig(params="base", n_steps=60, plant="mjx")
+    base = jaxleg.mjx_base_model(robot.params(jnp.float64), config)
+    effects = jaxleg.PlantEffects.none(jnp.float64, robot.nv, damping=0.2, armature=0.03)
     settings = jaxleg.LoopSettings.default(jnp.float64, joints=robot.nv, p0=1e4, effects=effects, payload_mass=0.4,
                                            payload_time=0.3)
     reference, key = jaxleg.robot.default_excitation(robot, dtype=jnp.float64), jax.random.key(0)

@@ -103,3 +103,20 @@ def test_a_held_out_folder_that_is_a_link_is_refused_and_its_target_untouched(tm
         jaxleg.tuning.evaluate_heldout(config, P_NOM, variants, out)
     assert (target / "result.txt").read_text() == "keep me\n" and sorted(p.name for p in target.iterdir()) == [
         "result.txt"]
+
+
+@pytest.mark.slow  # 330 s on this CPU: the gradient through a 5-joint tree's loop compiled; the leg's is above
+def test_tune_command_takes_a_robot_from_its_file(tmp_path, capsys):
+    """tune --robot: a branched MJCF tree's default excitation and gains tuned on its base parameters, the gradient
+    checked, the held-out table without the leg's quintic."""
+    from test_robot import BRANCHED
+    (tmp_path / "branched.xml").write_text(BRANCHED)
+    out = tmp_path / "tune"
+    cli.main(["tune", "--robot", str(tmp_path / "branched.xml"), "--legs", "2", "--iters", "2", "--duration", "0.3",
+              "--heldout", "4", "--eval-duration", "0.5", "--hold", "0.2", "--scenario", "ideal", "--out", str(out)])
+    assert "2 training branched robots (5 joints)" in capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["config"]["params"] == "base" and summary["grad_check_rel_error"] <= 1e-4
+    assert summary["loss_final"] <= summary["loss_initial"]
+    assert set(summary["heldout"]) == {"before", "after", "information"}
+    assert np.asarray(summary["tuned"]["sin_coef"]).shape[0] == 5  # one row of coefficients a joint

@@ -46,7 +46,7 @@ def load_robot(jaxleg, args):
         check_robot(loop_config(jaxleg, args, 1), robot.params())
     except ValueError as error:
         fail(args.command, OPTIONS[error.field], str(error))
-    for option, leg_only in (("--trajectory", args.trajectory != "multisine"),
+    for option, leg_only in (("--trajectory", getattr(args, "trajectory", "multisine") != "multisine"),
                              ("--animate", getattr(args, "animate", False))):
         if leg_only:
             fail(args.command, option, f"{getattr(args, option[2:])!r} with --robot; expected the multisine and no "

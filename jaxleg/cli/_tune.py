@@ -7,7 +7,9 @@ import time
 from pathlib import Path
 
 from jaxleg._io import write_atomic
-from jaxleg.cli._build import loop_config, loop_settings, monte_carlo_config, pick_kernel, with_refusals
+from jaxleg._robot import joints_of
+from jaxleg.cli._build import (load_robot, loop_config, loop_settings, monte_carlo_config, pick_kernel,
+                               with_refusals)
 from jaxleg.cli._options import describe, resolve, steps
 from jaxleg.cli._runtime import check_out, setup_jax
 def tune(args) -> dict:
@@ -21,15 +23,20 @@ def tune(args) -> dict:
     import jaxleg
 
     dtype = jnp.dtype(args.dtype)
-    p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
-    ref0 = jaxleg.default_multisine(dtype=dtype)
-    settings0 = loop_settings(jaxleg, args, dtype)
+    if args.robot is None:
+        p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
+        ref0 = jaxleg.default_multisine(dtype=dtype)
+    else:  # the robot's default excitation tuned; its base parameters unless --params inertial
+        robot = load_robot(jaxleg, args)
+        p_nom, ref0 = robot.params(dtype), jaxleg.robot.default_excitation(robot, dtype=dtype)
+    settings0 = loop_settings(jaxleg, args, dtype, joints_of(p_nom))
     eval_loop = loop_config(jaxleg, args, eval_steps)
     config = jaxleg.tuning.TuneConfig(loop=eval_loop._replace(n_steps=train_steps))
     legs, keys = jaxleg.tuning.training_legs(p_nom, args.legs, args.spread, args.seed, mass_spread=args.mass_spread,
                                     inertia_spread=args.inertia_spread)
     start = time.perf_counter()
-    print(f"jaxleg tune: {args.controller} + {args.estimator} ({args.params}), {args.legs} training legs, "
+    what = "legs" if args.robot is None else f"{p_nom.robot.name} robots ({p_nom.robot.nv} joints)"
+    print(f"jaxleg tune: {args.controller} + {args.estimator} ({args.params}), {args.legs} training {what}, "
           f"{args.duration:g} s episodes, {args.iters} Adam steps, "
           f"{args.dtype} on {jax.devices()[0].device_kind}")
     print(f"  {describe(args)}")
@@ -45,6 +52,8 @@ def tune(args) -> dict:
         "quintic": (jaxleg.default_quintic(args.eval_duration, dtype=dtype), settings0),
         "information": (info.reference, settings0),
     }
+    if args.robot is not None:  # the quintic is the leg's
+        del variants["quintic"]
     mc = monte_carlo_config(jaxleg, args, args.heldout, args.heldout, args.tol, eval_steps, args.seed + 1)
     mc = pick_kernel("tune", mc, p_nom, ref0, settings0)
     heldout, stats_of = with_refusals("tune", jaxleg.tuning.evaluate_heldout, mc, p_nom, variants, args.out)
