@@ -95,10 +95,8 @@ def robot_model(base, p: RobotParams, effects: PlantEffects | None = None):
     """``base`` (``base_model`` of p's robot) with robot p's inertials and derived constants (traceable,
     vmappable): bodies 1..nbody are the robot's, as ``robot_mjcf`` numbers them; qpos0 is zero."""
     robot, dtype = p.robot, base.body_mass.dtype
-    mass, first, inertia = jax.vmap(_tree._unpack)(p.pi.astype(dtype))
-    com = first / mass[:, None]
-    shift = jax.vmap(lambda m, c: m * (_linalg.dot(c, c) * jnp.eye(3, dtype=dtype) - jnp.outer(c, c)))(mass, com)
-    moments, quats = jax.vmap(principal_inertia)(inertia - shift)
+    mass, com, i_com = jax.vmap(_tree.about_com)(p.pi.astype(dtype))
+    moments, quats = jax.vmap(principal_inertia)(i_com)
     below = jnp.asarray(_tree.descendants(robot), dtype)  # (nbody, nbody): body j in body i's subtree
     base, m0 = _with_effects(base, _tree.mass_matrix(robot, p.pi.astype(dtype), jnp.zeros(robot.nv, dtype)), effects)
     bodies = slice(1, robot.nbody + 1)

@@ -157,12 +157,18 @@ def inertial_about(mass: float, com: np.ndarray, i_com: np.ndarray) -> np.ndarra
     return np.array([mass, *(mass * com), i_o[0, 0], i_o[0, 1], i_o[1, 1], i_o[0, 2], i_o[1, 2], i_o[2, 2]])
 
 
+def about_com(pi: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """``inertial_about``'s inverse: a body's (10,) as its mass kg, CoM (3,) m and inertia about the CoM (3, 3)
+    kg m^2 (a massless body's CoM at the origin)."""
+    mass, first = float(pi[0]), np.asarray(pi[1:4], float)
+    com = first / mass if mass > 0 else np.zeros(3)
+    i_o = np.array([[pi[4], pi[5], pi[7]], [pi[5], pi[6], pi[8]], [pi[7], pi[8], pi[9]]], float)
+    return mass, com, i_o - mass * (com @ com * np.eye(3) - np.outer(com, com))
+
+
 def moved_inertial(pi: np.ndarray, rot: np.ndarray, pos: np.ndarray) -> np.ndarray:
     """A body's (10,) parameters taken about another frame, in which its frame has axes rot and origin pos."""
-    mass, first = pi[0], pi[1:4]
-    com = first / mass if mass > 0 else np.zeros(3)
-    i_o = np.array([[pi[4], pi[5], pi[7]], [pi[5], pi[6], pi[8]], [pi[7], pi[8], pi[9]]])
-    i_com = i_o - mass * (com @ com * np.eye(3) - np.outer(com, com))
+    mass, com, i_com = about_com(pi)
     return inertial_about(mass, pos + rot @ com, rot @ i_com @ rot.T)
 
 

@@ -5,7 +5,10 @@ from __future__ import annotations
 import numpy as np
 
 from jaxleg._mjcf import check_plant_rate, vec as _vec
-from jaxleg._robot import Robot
+from jaxleg._robot import Robot, about_com
+
+
+_IDENTITY = tuple(np.eye(3).ravel())  # a Frame's rot with no rotation
 
 
 def _quat(rot: tuple) -> str:
@@ -17,9 +20,7 @@ def _quat(rot: tuple) -> str:
 
 def _inertial(pi_body: np.ndarray) -> str:
     """The body's <inertial>: its (10,) about the frame's origin, taken to the CoM."""
-    mass, com = float(pi_body[0]), pi_body[1:4] / pi_body[0]
-    xx, xy, yy, xz, yz, zz = pi_body[4:10]
-    i_com = np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]]) - mass * (com @ com * np.eye(3) - np.outer(com, com))
+    mass, com, i_com = about_com(pi_body)
     full = [i_com[0, 0], i_com[1, 1], i_com[2, 2], i_com[0, 1], i_com[0, 2], i_com[1, 2]]
     return f'<inertial pos="{_vec(com)}" mass="{mass!r}" fullinertia="{_vec(full)}"/>'
 
@@ -35,8 +36,7 @@ def _chains(robot: Robot) -> list[list[int]]:
             f = robot.frames[f].parent
         chain.reverse()
         later = [robot.frames[f] for f in chain[1:]]
-        if any(fr.pos != (0.0, 0.0, 0.0) or not np.allclose(fr.rot, np.eye(3).ravel(), atol=0, rtol=0)
-               or fr.joint < 0 for fr in later):
+        if any(fr.pos != (0.0, 0.0, 0.0) or fr.rot != _IDENTITY or fr.joint < 0 for fr in later):
             raise ValueError(f"robot {robot.name!r}, body {robot.body_names[b]!r}: a placement between two of its "
                              "joints; expected the joints of one MuJoCo body (as Robot.from_mujoco builds them)")
         chains.append(chain)

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxleg import _linalg
+from jaxleg._inertia import parallel_axis
 from jaxleg._robot import Robot
 
 
@@ -68,14 +69,19 @@ def _pack(m, h, inertia):
     return jnp.concatenate([m[None], h, jnp.stack(upper)])
 
 
+def about_com(pi_body):
+    """One body's (10,) as its mass (), CoM (3,) m and inertia about the CoM (3, 3) kg m^2."""
+    m, h, i_o = _unpack(pi_body)
+    c = h / m
+    return m, c, i_o - parallel_axis(m, c)
+
+
 def scaled_body(pi_body, mass, com, inertia):
     """One body's (10,) with its mass times ``mass``, its CoM (from the frame's origin) times ``com`` and its
     rotational inertia about the CoM times ``inertia`` (scalar factors)."""
-    m, h, i_o = _unpack(pi_body)
-    c = h / m
-    shift = lambda m_, c_: m_ * (_linalg.dot(c_, c_) * jnp.eye(3, dtype=pi_body.dtype) - jnp.outer(c_, c_))
+    m, c, i_com = about_com(pi_body)
     m_new, c_new = m * mass, c * com
-    return _pack(m_new, m_new * c_new, (i_o - shift(m, c)) * inertia + shift(m_new, c_new))
+    return _pack(m_new, m_new * c_new, i_com * inertia + parallel_axis(m_new, c_new))
 
 
 def _body_of_frame(robot: Robot) -> dict:
@@ -171,9 +177,8 @@ def _moved(pi_body, rot, pos):
     m, h, inertia = _unpack(pi_body)
     h_rot = _linalg.matmul(rot, h)
     eye = jnp.eye(3, dtype=pi_body.dtype)
-    shift = m * (_linalg.dot(pos, pos) * eye - jnp.outer(pos, pos))
-    i_new = (_linalg.matmul(rot, _linalg.matmul(inertia, rot.T)) + shift + 2.0 * _linalg.dot(pos, h_rot) * eye
-             - jnp.outer(pos, h_rot) - jnp.outer(h_rot, pos))
+    i_new = (_linalg.matmul(rot, _linalg.matmul(inertia, rot.T)) + parallel_axis(m, pos)
+             + 2.0 * _linalg.dot(pos, h_rot) * eye - jnp.outer(pos, h_rot) - jnp.outer(h_rot, pos))
     return _pack(m, m * pos + h_rot, i_new)
 
 

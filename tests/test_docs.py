@@ -189,9 +189,7 @@ def test_the_gpu_target_rows_are_the_stored_runs(run, options):
     10 s, float32, the Pallas kernels that --kernel auto chose) and, where it came back, its summary."""
     log = (GPU_TARGETS / "first.log").read_text()
     runs = log.split("jaxleg montecarlo: kernel ")[1:]
-    names = {"ideal": "ideal", "realistic": "realistic", "composite": "composite", "rls_physical": "rls_physical"}
-    mine = [r for r in runs if r.startswith("pallas") and "65536 legs, CoM" in r and
-            f"/tmp/mc_{names[run]}/summary.json" in r]
+    mine = [r for r in runs if r.startswith("pallas") and "65536 legs, CoM" in r and f"/tmp/mc_{run}/summary.json" in r]
     assert len(mine) == 1 and "it applies here" in mine[0]
     speed = float(re.search(r"throughput ([0-9.e+]+) leg plant steps/s", mine[0]).group(1))
     compile_s = float(re.search(r"compile ([0-9.]+) s", mine[0]).group(1))
@@ -206,6 +204,43 @@ def test_the_gpu_target_rows_are_the_stored_runs(run, options):
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert cells[3] == _short(speed, ".3g") and cells[4] == f"{compile_s:.1f}"
     assert cells[6].startswith(f"converged {converged:,} of 65 536".replace(",", " "))
+
+
+def test_the_robot_rows_are_the_stored_runs():
+    """benchmarks/README.md's robot figures (GPU rows, the same-arms H100 paragraph, the CPU ratio row) against
+    the summaries, logs and laptop.json the runs wrote."""
+    text, results = _benchmarks(), ROOT / "benchmarks" / "results"
+    flat, spaced = " ".join(text.split()), lambda n: f"{int(n):,}".replace(",", " ")
+    for name, robot, plant, joints in (("panda", "Panda", "JAX, vmapped", 9), ("panda_mjx", "Panda", "MJX", 9),
+                                       ("ur5", "UR5", "JAX, vmapped", 6)):
+        s = json.loads((results / "2026-12-22-h200" / f"{name}_summary.json").read_text())
+        assert s["dtype"] == "float32" and s["scenario"] == "realistic" and s["devices"] == ["gpu:NVIDIA H200"]
+        diverged = spaced(s["diverged"]) + (f" ({s['diverged'] / s['legs']:.3f})" if s["diverged"] else "")
+        row = next(line for line in text.splitlines() if line.startswith(f"| {robot}") and f"| {plant} |" in line)
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert cells[2:] == [spaced(s["legs"]), _short(s["plant_steps_per_s"], ".3g"),
+                             f"{s['compile_s']:.1f}", diverged], cells
+        if plant != "MJX":
+            assert f"({joints} joints, {len(s['identifiability']['singular_values'])} base parameters)" in cells[0]
+        if s["diverged"]:
+            assert 0.15 < s["diverged"] / s["legs"] < 0.2  # "nearly a fifth"
+    h200 = (results / "2026-12-22-h200" / "robots.log").read_text()
+    for robot, n in re.findall(r"the robot '(\w+)''s control step is (\d+) operations", h200):
+        assert f"the {'Panda' if robot == 'panda' else 'UR5'}'s {spaced(n)}" in flat
+    h100 = (results / "2026-12-22-h100" / "panda" / "robots.log").read_text()
+    speed = [float(x) for x in re.findall(r"throughput ([0-9.e+]+) leg plant steps/s", h100)]
+    compile_s = re.findall(r"compile ([0-9.]+) s, run ([0-9.]+) s", h100)
+    diverged = re.findall(r"diverged legs +(\d+)", h100)
+    assert len(speed) == 2 and "16384 panda robots" in h100 and "kernel pallas" in h100  # vmapped, then MJX
+    assert (f"vmapped {_short(speed[0], '.3g')} leg plant steps/s (compile {compile_s[0][0]} s), MJX "
+            f"{_short(speed[1], '.3g')} (compile {compile_s[1][0]} s), {spaced(diverged[0])} and "
+            f"{spaced(diverged[1])} diverged") in flat
+    assert f"compiled in {compile_s[0][0]} s and run in {compile_s[0][1]} s" in flat
+    assert f"the vmapped loop is {speed[0] / speed[1]:.2f}x MJX" in flat
+    laptop = json.loads((results / "2026-12-22-cpu" / "laptop_panda.json").read_text())
+    assert laptop["robot"] == "panda.urdf" and laptop["legs"] == 1024 and laptop["duration_s"] == 2.0
+    assert (f"{laptop['ratio']:.2f}x: {_short(laptop['montecarlo_steps_per_s'], '.3g')} against "
+            f"{_short(laptop['rollout_steps_per_s'], '.3g')}") in text
 
 
 def test_the_chunk_size_claim_is_the_second_machines_runs():
