@@ -1,5 +1,6 @@
 """Tests run in float64 (JAX's x64 switched on here, never by the library)."""
 
+import gc
 import os
 from pathlib import Path
 
@@ -46,3 +47,20 @@ def pytest_collection_modifyitems(items):
         file = item.nodeid.split("::")[0]
         item.add_marker(pytest.mark.xdist_group(item.nodeid if "test_notebooks" in file else file))
     items.sort(key=_notebook_rank)
+
+
+MAPS = Path("/proc/self/maps")  # Linux: one line per memory region of this process
+MAX_MAPS = 25_000  # about a dozen robot loops' executables; the kernel refuses past vm.max_map_count (65 530)
+
+
+@pytest.fixture(autouse=True)
+def _bounded_memory_maps():
+    """The worker's compiled programs freed once they hold more than MAX_MAPS memory regions. XLA's CPU JIT maps
+    regions for every executable (about 2 000 for a robot's closed loop, 6 for a small eager op), and a worker
+    that kept them all passed the kernel's vm.max_map_count: mmap failed and LLVM aborted the worker ("Unable to
+    allocate section memory"; "Fatal Python error: Aborted" in whichever test compiled next, in CI and here). The
+    persistent cache serves again what took long to compile."""
+    yield
+    if MAPS.exists() and sum(1 for _ in MAPS.open()) > MAX_MAPS:
+        jax.clear_caches()
+        gc.collect()

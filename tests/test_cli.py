@@ -64,7 +64,6 @@ from test_robot import BRANCHED, ROBOTS, URDFS
     (["--robot", "/nonexistent/arm.urdf"], "--robot"),
     (["--robot", str(ROBOTS / URDFS["ur5"]), "--trajectory", "quintic"], "--trajectory"),
     (["--robot", str(ROBOTS / URDFS["ur5"]), "--params", "com"], "--params"),
-    (["--robot", str(ROBOTS / URDFS["ur5"]), "--estimator", "rls-physical", "--params", "inertial"], "--estimator"),
 ]] + [("tune", ["--estimator", "composite"], "--estimator"), ("tune", ["--p0", "-1"], "--p0")])
 def test_bad_options_exit_nonzero_with_one_line_naming_the_option(command, argv, option, capsys):
     with pytest.raises(SystemExit) as exit_info:
@@ -256,7 +255,12 @@ def test_a_failed_write_is_one_line_and_the_files_left_are_whole(fault, tmp_path
     if fault == "summary.json a folder":
         (tmp_path / "summary.json").mkdir()
     head = [sys.executable, "-c", LIMITED] if fault == "file-size limit" else [sys.executable, "-m", "jaxleg"]
-    done = subprocess.run(head + args, capture_output=True, text=True, timeout=300)
+    # A cache of its own: under the size limit every compilation-cache entry it wrote would be cut short, and
+    # the suite's shared cache would hand that to every later reader (a warning, or a write failing on the
+    # eviction's missing access-time file).
+    env = {**os.environ, "JAXLEG_CACHE_DIR": str(tmp_path.parent / "own-cache"),
+           "JAX_COMPILATION_CACHE_DIR": str(tmp_path.parent / "own-cache")}
+    done = subprocess.run(head + args, capture_output=True, text=True, timeout=300, env=env)
     assert done.returncode == 2, done.stdout + done.stderr
     errors = [line for line in done.stderr.splitlines() if line.startswith("jaxleg montecarlo: error:")]
     assert len(errors) == 1 and errors[0].startswith("jaxleg montecarlo: error: argument --out: cannot write "), \

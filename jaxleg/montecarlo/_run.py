@@ -174,13 +174,12 @@ def run_monte_carlo(config: MonteCarloConfig, p_nom: LegParams, reference, setti
         done = folder.done(plan.layout, work.state.num_leaves)
         compiled = Executables(work.cache_key, folder.timing)
         layout = plan.layout
-        bar = tqdm(total=layout.n_chunks * len(layout.times), initial=sum(done.values()), desc="Monte Carlo pieces",
-                   disable=not (progress and folder.lead))
-        for i in range(layout.n_chunks):
-            if done.get(i, 0) < len(layout.times):
-                run_chunk(plan, work, folder, compiled, i, done.get(i, 0),
-                          lambda j: (bar.update(), after_write and after_write(i, j)))
-        bar.close()
+        with tqdm(total=layout.n_chunks * len(layout.times), initial=sum(done.values()), desc="Monte Carlo pieces",
+                  disable=not (progress and folder.lead)) as bar:  # closed on an error too: it ends its line
+            for i in range(layout.n_chunks):
+                if done.get(i, 0) < len(layout.times):
+                    run_chunk(plan, work, folder, compiled, i, done.get(i, 0),
+                              lambda j: (bar.update(), after_write and after_write(i, j)))
         report = dict(folder.timing, kernel=plan.config.execution.kernel, block=plan.config.execution.block)
         stats = folder.finish(layout.n_chunks, work.well, finish, report)
     return stats, report
