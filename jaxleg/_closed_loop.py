@@ -57,7 +57,7 @@ def initial_state(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setu
     n, extra = setup.truth.projector.shape[0], theta0.shape[0] - setup.truth.projector.shape[0]
     prior = jnp.zeros((n + extra, n + extra), dtype).at[:n, :n].set(setup.truth.projector)
     friction_scale = jnp.sqrt(FRICTION_PRIOR / settings.estimator.p0) * jnp.eye(extra, dtype=dtype)
-    est0 = _step.make_estimator(config, settings).init(theta0, prior.at[n:, n:].set(friction_scale))
+    est0 = _step.make_estimator(config, setup, settings).init(theta0, prior.at[n:, n:].set(friction_scale))
     return LoopState(ref0.q, ref0.qd, q_meas0, qd_meas0, est0, filt, jnp.zeros((), bool))
 
 

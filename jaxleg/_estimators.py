@@ -20,7 +20,7 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxleg import _inertia, _linalg, _physical, _square_root
+from jaxleg import _linalg, _physical, _square_root
 from jaxleg._dims import BODY_PARAMS, LEG
 
 RLS_ESTIMATORS = ("rls", "rls-sqrt")  # least squares on regression pairs (y, tau)
@@ -231,29 +231,29 @@ def rls_sqrt(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
     return Estimator(_init(p0, SqrtRLSState, square_root=True), update, _sqrt_covariance, _sqrt_trace)
 
 
-def _floor_log_diagonal(phi: jax.Array) -> jax.Array:
-    """phi (20 + k,) with each link's log-diagonal kept at most -0.25 log(eps) below its largest.
+def _floor_log_diagonal(phi: jax.Array, inertial: int = LEG.inertial) -> jax.Array:
+    """phi (inertial + k,) with each body's log-diagonal kept at most -0.25 log(eps) below its largest.
 
     A direction the torques barely see lets noise walk its log-diagonal towards -inf
     (exp's gradient vanishes there, so nothing pulls it back); below eps of the
-    largest, J = U U^T is singular to rounding and the leg no longer tests physical.
+    largest, J = U U^T is singular to rounding and the body no longer tests physical.
     The floor keeps U's diagonal within eps^(1/4) of its largest (1.2e-4 in float64,
     1.9e-2 in float32), so J's diagonal pivots stay within sqrt(eps), far above rounding.
     """
     floor = 0.25 * jnp.log(jnp.finfo(phi.dtype).eps)
     parts = []
-    for i in range(LEG.bodies):
-        start = BODY_PARAMS * i
-        diagonal = phi[start:start + 4]  # the log-Cholesky diagonal of body i
+    for start in range(0, inertial, BODY_PARAMS):
+        diagonal = phi[start:start + 4]  # the log-Cholesky diagonal of the body
         parts += [jnp.maximum(diagonal, jnp.max(diagonal) + floor), phi[start + 4:start + BODY_PARAMS]]
-    return jnp.concatenate(parts + [phi[_inertia.N_INERTIAL:]])
+    return jnp.concatenate(parts + [phi[inertial:]])
 
 
-def rls_physical(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
-    """RLS in log-Cholesky coordinates (an extended Kalman filter): every estimate is a physical leg.
+def rls_physical(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf, inertial: int = LEG.inertial) -> Estimator:
+    """RLS in log-Cholesky coordinates (an extended Kalman filter): every estimate is a physical leg (or robot).
 
-    theta, the 20 inertial parameters (``params="inertial"``), is estimated as
-    theta = from_log_cholesky(phi), each link's pseudo-inertia J = U U^T with U
+    theta, the inertial parameters (``params="inertial"``: the leg's 20, a robot's
+    ``inertial`` = 10 nbody), is estimated as
+    theta = from_log_cholesky(phi), each body's pseudo-inertia J = U U^T with U
     upper triangular and exp'd diagonal, so every phi is a rigid body with
     positive density. The torque Y theta(phi) is linearised at the current
     phi, H = Y d theta / d phi, and the square-root RLS step (``rls_sqrt``)
@@ -266,11 +266,11 @@ def rls_physical(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estima
     truth slowly rather than exactly; forgetting < 1 lets them go.
     P is phi's covariance: p0 is in log-Cholesky units (about 1: a change of
     one e-fold in a principal direction), not in theta's. Entries of theta past
-    the 20 (friction columns) are linear coordinates of their own. ``init`` ignores
+    the inertial ones (friction columns) are linear coordinates of their own. ``init`` ignores
     ``shape``, since directions the torques cannot see are harmless here:
     they stay physical whatever they do.
     """
-    n = _inertia.N_INERTIAL  # entries past the 20 inertial parameters (friction columns) are estimated as they are
+    n = inertial  # entries past the inertial parameters (friction columns) are estimated as they are
 
     def to_theta(phi):
         return jnp.concatenate([_physical.from_log_cholesky(phi[:n]), phi[n:]])
@@ -291,7 +291,7 @@ def rls_physical(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estima
                               tau - _linalg.matmul(y, theta) + _linalg.matmul(h, phi), forgetting, noise, max_trace)
         step = linear.theta_hat - phi
         phi = phi + step * jnp.minimum(1.0, MAX_LOG_STEP / jnp.maximum(jnp.max(jnp.abs(step[:n])), 1e-30))
-        phi = _floor_log_diagonal(phi)
+        phi = _floor_log_diagonal(phi, n)
         return PhysicalRLSState(to_theta(phi), linear.sqrt_cov, linear.count, phi)
 
     return Estimator(init, update, _sqrt_covariance, _sqrt_trace)

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import _controllers, _inertia, _linalg, _physical, _plant, _xla
+from jaxleg import _controllers, _linalg, _physical, _plant, _xla
 from jaxleg._regressors import friction_regressor
 from jaxleg._loop_config import LoopConfig
 from jaxleg._controllers import Model
@@ -32,7 +32,8 @@ class Fit(NamedTuple):
 
 
 def stacked_regressor(model: Model, q, qd, qdd, friction_velocity=None) -> jax.Array:
-    """Y (K, 4, n [+ 8]) of the model at K samples (each (K, 4)), friction columns appended if a velocity is given."""
+    """Y (K, 4, n [+ 8]) of the model at K samples (each (K, 4)), friction columns appended if a velocity is
+    given; a robot's (K, nv, n [+ 2 nv])."""
     y = jax.vmap(lambda q, qd, qdd: _controllers.regressor(model, q, qd, qdd))(q, qd, qdd)
     if friction_velocity is None:
         return y
@@ -61,7 +62,7 @@ def least_squares(model: Model, q, qd, qdd, tau, *, friction_velocity=None, weig
     """
     n = model.basis.shape[1]
     y = stacked_regressor(model, q, qd, qdd, friction_velocity)
-    weights = jnp.ones(4, y.dtype)
+    weights = jnp.ones(tau.shape[-1], y.dtype)  # per joint
     x, _, rank = _svd_solve(*_weighted(y, tau, weights))
     if weighted:
         std = jnp.sqrt(jnp.mean((tau - _linalg.einsum("kmp,p->km", y, x)) ** 2, axis=0))
@@ -139,9 +140,9 @@ def trajectory_fit(config: LoopConfig, model: Model, q, qd, tau, *, theta0=None,
     if learning_rate is not None and not learning_rate > 0:
         raise ValueError(f"learning_rate = {learning_rate!r}; expected > 0 or None")
     n = model.basis.shape[1]
-    if physical and n != _inertia.N_INERTIAL:
-        raise ValueError(f"physical = True with {n} parameters; expected the 20 inertial parameters "
-                         "(params='inertial')")
+    if physical and n != model.basis.shape[0]:
+        raise ValueError(f"physical = True with {n} parameters; expected the {model.basis.shape[0]} inertial "
+                         "parameters (params='inertial')")
     starts = jnp.arange(0, q.shape[0] - window, window)
     take = lambda x, length: jax.vmap(lambda s: jax.lax.dynamic_slice_in_dim(x, s, length))(starts)
     qw, qdw, tauw = take(q, window + 1), take(qd, window + 1), take(tau, window)

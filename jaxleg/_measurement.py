@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import _controllers, _inertia, _linalg, _newton_euler, _regressors
+from jaxleg import _controllers, _linalg, _newton_euler, _regressors
 from jaxleg._controllers import Model
 from jaxleg._dims import LEG
 
@@ -89,7 +89,7 @@ def filter_regressors(model: Model, friction_velocity, q, qd) -> tuple[jax.Array
     Friction and offset need no acceleration: their columns join Y_n (and zeros Y_p).
     """
     p = model.p_nom
-    zero = jnp.zeros(_inertia.N_INERTIAL, q.dtype)
+    zero = jnp.zeros(model.basis.shape[0], q.dtype)  # pi: 20 on the leg, 10 nbody on a robot
     yp = jax.jacfwd(lambda pi: _newton_euler.momentum_pi(p, pi, q, qd))(zero)
     yn = jax.jacfwd(lambda pi: _newton_euler.momentum_free_torque_pi(p, pi, q, qd))(zero)
     yp, yn = _linalg.matmul(yp, model.basis), _linalg.matmul(yn, model.basis)

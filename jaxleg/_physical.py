@@ -25,6 +25,7 @@ import jax.numpy as jnp
 from jaxleg import _inertia, _linalg
 from jaxleg._dims import BODY_PARAMS, LEG
 from jaxleg._params import LegParams, replace_unchecked
+from jaxleg._robot import RobotParams
 from jaxleg._types import Flag, Inertial, LinkInertial, PseudoInertia
 
 N_LOG_CHOLESKY = LEG.inertial  # BODY_PARAMS per link: 4 log-diagonal and 6 off-diagonal entries of U
@@ -158,10 +159,13 @@ def to_log_cholesky(pi: Inertial) -> Inertial:
 
 
 def params_from_inertial(p: LegParams, pi: Inertial) -> LegParams:
-    """The leg with p's lengths and gravity and the inertial parameters pi (20,), unchecked (traceable).
+    """The leg with p's lengths and gravity and the inertial parameters pi (20,), unchecked (traceable); a
+    ``RobotParams`` p: its robot with pi (10 nbody,).
 
     Per link: mass m, CoM c = h / m, inertia about the CoM I_o - m (c.c 1 - c c^T).
     """
+    if isinstance(p, RobotParams):
+        return RobotParams(p.robot, jnp.reshape(pi, p.pi.shape))
     masses, coms, inertias = [], [], []
     for i in range(LEG.bodies):
         mass, first, i_origin = _inertia.unpack_link(pi[BODY_PARAMS * i:BODY_PARAMS * (i + 1)])

@@ -21,9 +21,10 @@ from jaxleg import (_controllers, _estimators, _inertia, _linalg, _measurement, 
 from jaxleg._controllers import Model
 from jaxleg._errors import ConfigError
 from jaxleg._loop_config import LoopConfig, LoopSettings
-from jaxleg._measurement import FRICTION_COLUMNS, FilterState
+from jaxleg._dims import FRICTION_KINDS
+from jaxleg._measurement import FilterState
 from jaxleg._params import LegParams
-from jaxleg._robot import RobotParams
+from jaxleg._robot import RobotParams, joints_of
 from jaxleg._truth import Truth
 
 
@@ -36,25 +37,27 @@ class Setup(NamedTuple):
 
     model: Model  # the nominal leg (lengths and gravity taken as known) and the basis pi = basis theta
     truth: Truth  # the identifiable projector and the least-squares fit of a leg
-    theta_nom: jax.Array  # (n [+ FRICTION_COLUMNS],) the nominal leg's estimate, friction coefficients 0
+    theta_nom: jax.Array  # (n [+ 3 nv],) the nominal leg's estimate, friction coefficients 0
 
 
 def check_robot(config: LoopConfig, p_nom) -> None:
-    """What a robot's loop cannot take yet, refused by field (ConfigError): the physically consistent estimator
-    (sized for the leg's two bodies). A leg passes."""
-    if not isinstance(p_nom, RobotParams):
-        return
-    name = p_nom.robot.name
-    if config.estimator == "rls-physical":
-        raise ConfigError("LoopConfig.estimator", f"'rls-physical' for the robot {name!r}; expected another "
-                          "estimator (the physically consistent one is the leg's: two bodies)")
+    """What a robot's loop cannot take, refused by field (ConfigError): the leg's CoM parametrisation. A leg
+    passes."""
+    if isinstance(p_nom, RobotParams) and config.params == "com":
+        raise ConfigError("LoopConfig.params", f"'com' for the robot {p_nom.robot.name!r}; expected 'inertial' or "
+                          "'base' (the CoM parametrisation is the paper's leg's)")
+
+
+def friction_width(config: LoopConfig, p_nom) -> int:
+    """The friction columns config estimates on p_nom's joints: FRICTION_KINDS per joint (12 on the leg), or 0."""
+    return FRICTION_KINDS * joints_of(p_nom) if config.friction_columns else 0
 
 
 def make_setup(config: LoopConfig, p_nom: LegParams) -> Setup:
     """The ``Setup`` of config's parametrisation (and friction columns) on the nominal leg p_nom (or robot)."""
     check_robot(config, p_nom)
     model = _controllers.make_model(config.params, p_nom)
-    extra = jnp.zeros(FRICTION_COLUMNS if config.friction_columns else 0, p_nom.mass.dtype)
+    extra = jnp.zeros(friction_width(config, p_nom), p_nom.mass.dtype)
     return Setup(model, _truth.make_truth(model), jnp.concatenate([_controllers.nominal_theta(config.params, p_nom),
                                                                      extra]))
 
@@ -64,7 +67,7 @@ def as_setup(config: LoopConfig, nominal: LegParams | Setup) -> Setup:
     if not isinstance(nominal, Setup):
         return make_setup(config, nominal)
     n = _controllers.nominal_theta(config.params, nominal.model.p_nom).shape[0]
-    width = n + (FRICTION_COLUMNS if config.friction_columns else 0)
+    width = n + friction_width(config, nominal.model.p_nom)
     if nominal.model.basis.shape[-1] != n or nominal.theta_nom.shape[-1] != width:
         raise ValueError(f"setup: theta_nom of {nominal.theta_nom.shape[-1]} parameters and a basis of "
                          f"{nominal.model.basis.shape[-1]}; expected {width} and {n} for params = {config.params!r}, "
@@ -81,8 +84,8 @@ class Log(NamedTuple):
     qdd: jax.Array  # (K, 4) rad/s^2, the plant's true acceleration at t[k]
     q_ref: jax.Array  # (K, 4) rad
     tau: jax.Array  # (K, 4) N m, held over [t[k], t[k+1])
-    theta_hat: jax.Array  # (K, n [+ FRICTION_COLUMNS]) the estimate tau[k] was computed with
-    theta_true: jax.Array  # (K, n [+ FRICTION_COLUMNS]) the plant's parameters in the same parametrisation
+    theta_hat: jax.Array  # (K, n [+ 3 nv]) the estimate tau[k] was computed with
+    theta_true: jax.Array  # (K, n [+ 3 nv]) the plant's parameters in the same parametrisation
     trace_p: jax.Array  # (K,) trace of the estimator's covariance
     pred_error: jax.Array  # (K,) N m, |tau - Y theta_hat| of step k's regression pair, before its update
     rel_error: jax.Array  # (K,) |theta_hat - theta_true| / |theta_true| on the model's identifiable combinations
@@ -142,11 +145,12 @@ class Laws(NamedTuple):
     decay: jax.Array  # () exp(-a dt), the "filtered" mode's per-period decay
 
 
-def make_estimator(config: LoopConfig, settings: LoopSettings) -> _estimators.Estimator:
-    """config.estimator with the settings' hyperparameters."""
+def make_estimator(config: LoopConfig, setup: Setup, settings: LoopSettings) -> _estimators.Estimator:
+    """config.estimator with the settings' hyperparameters, sized for setup's model ("rls-physical": its bodies)."""
     est = settings.estimator
+    sizes = {"inertial": setup.model.basis.shape[0]} if config.estimator == "rls-physical" else {}
     return _estimators.make_estimator(config.estimator, forgetting=est.forgetting, noise=est.noise_weight, p0=est.p0,
-                                      max_trace=est.max_trace)
+                                      max_trace=est.max_trace, **sizes)
 
 
 def friction_velocity(config: LoopConfig, settings: LoopSettings):
@@ -159,7 +163,7 @@ def make_laws(config: LoopConfig, setup: Setup, reference, settings: LoopSetting
     """The step's ``Laws`` for config on setup's model, the reference and the settings (mjx_model: as ``rollout``)."""
     dt = jnp.asarray(config.control_dt, setup.theta_nom.dtype)
     controller = _controllers.loop_controller(config.controller, setup.model, reference, config.hold_compensation)
-    return Laws(controller, make_estimator(config, settings), _measurement.pair_function(config.accel),
+    return Laws(controller, make_estimator(config, setup, settings), _measurement.pair_function(config.accel),
                 plant_kind(config, mjx_model, unroll), friction_velocity(config, settings), dt,
                 jnp.exp(-settings.sensor.filter_bandwidth * dt))
 
@@ -167,7 +171,7 @@ def make_laws(config: LoopConfig, setup: Setup, reference, settings: LoopSetting
 class PlantLeg(NamedTuple):
     """What a run derives from the plant's leg: its parameters and plants before and after the grasp."""
 
-    theta_before: jax.Array  # (n [+ FRICTION_COLUMNS],) the plant's parameters before the grasp ...
+    theta_before: jax.Array  # (n [+ 3 nv],) the plant's parameters before the grasp ...
     theta_after: jax.Array  # ... and after it
     scale_before: jax.Array  # () |P theta_before[:n]|, the relative error's denominator before the grasp ...
     scale_after: jax.Array  # ... and after it

@@ -95,15 +95,79 @@ def test_the_default_excitation_moves_every_joint_within_its_limits(name):
             assert (lower[j], upper[j]) == (lo, hi)
 
 
-def test_a_robot_refuses_the_leg_s_com_parametrisation_physical_estimator_and_mjx_warp():
+def test_a_robot_refuses_the_leg_s_com_parametrisation_and_mjx_warp():
     robot, _ = _model("branched")
     with pytest.raises(ValueError, match="params = 'com' for the robot 'branched'"):
         jaxleg.make_model("com", robot.params(jnp.float64))
-    config = jaxleg.LoopConfig(params="inertial", estimator="rls-physical")
-    with pytest.raises(ValueError, match="estimator = 'rls-physical' for the robot 'branched'"):
-        jaxleg.make_setup(config, robot.params(jnp.float64))
+    with pytest.raises(ValueError, match="LoopConfig.params = 'com' for the robot 'branched'"):
+        jaxleg.make_setup(jaxleg.LoopConfig(params="com"), robot.params(jnp.float64))
     with pytest.raises(ValueError, match="impl = 'warp' for the robot 'branched'"):
         jaxleg.mjx_base_model(robot.params(jnp.float64), jaxleg.LoopConfig(params="base", plant="mjx"), impl="warp")
+
+
+# Every controller with an estimator it takes (computed torque with RLS: above), and the adaptation gain p0.
+_LAWS = {"paper": ("ctc-paper", "rls", "base", 1e6), "pd": ("pd-gravity", "gradient", "base", 1.0),
+         "slotine-li": ("slotine-li", "slotine-li", "base", 0.02),
+         "composite": ("slotine-li", "composite", "base", 1.0), "physical": ("ctc", "rls-physical", "inertial", 1.0)}
+
+
+def _law_run(controller, estimator, params, p0, n_steps=300):
+    robot, _ = _model("branched")
+    config = jaxleg.LoopConfig(params=params, controller=controller, estimator=estimator, n_steps=n_steps).validate()
+    settings = jaxleg.LoopSettings.default(jnp.float64, joints=robot.nv, p0=p0)
+    log = jaxleg.rollout(config, _perturbed(robot), robot.params(jnp.float64),
+                         jaxleg.robot.default_excitation(robot, dtype=jnp.float64), settings, jax.random.key(0))
+    tracking = float(np.max(np.abs(np.asarray(log.q - log.q_ref)[-100:])))  # rad or m, over the last second
+    return log, np.asarray(log.rel_error), tracking
+
+
+@pytest.mark.parametrize("law", list(_LAWS))
+def test_every_controller_and_estimator_runs_a_robot(law):
+    """On the branched tree, its plant's masses 20 % and first moments 10 % off, ideal sensing, 3 s. Computed
+    torque with the physically consistent estimator and Slotine-Li with the composite law track to a few cm or
+    centiradians and at least halve the identifiable error, every physically consistent estimate a physical
+    robot; PD + gravity with the gradient law tracks loosely (no feed-forward) and learns slowly; Slotine-Li's
+    own law learns slowly too. The two tracking laws' gains are not the leg's: at the leg's defaults (0.5, and a
+    1e6 prior for the composite law) they diverge here. The paper's form diverges, as on the leg (it has no
+    feedback: docs, closed loop). Divergence is flagged per arm."""
+    controller, estimator, params, p0 = _LAWS[law]
+    log, error, tracking = _law_run(controller, estimator, params, p0)
+    diverged = bool(log.diverged[-1])
+    if law == "paper":
+        assert diverged and np.all(np.isfinite(np.asarray(log.theta_hat)))
+        return
+    assert not diverged
+    if law in ("physical", "composite"):
+        assert error[-1] <= 0.5 * error[0] and tracking < 0.05, (error[0], error[-1], tracking)
+    else:
+        assert error[-1] < error[0] and tracking < (0.05 if law == "slotine-li" else 1.0), (error[-1], tracking)
+    if law == "physical":
+        assert bool(np.all(jax.vmap(jaxleg.is_physical)(log.theta_hat)))
+    if law in ("slotine-li", "composite"):  # the same program at the leg's default gain
+        assert bool(_law_run(controller, estimator, params, jaxleg.DEFAULT_P0[estimator])[0].diverged[-1])
+
+
+def test_friction_columns_and_the_filtered_regressor_identify_a_robot_s_joint_friction():
+    """The plant's per-joint viscous damping, Coulomb friction and torque-sensor bias, estimated in friction
+    columns from the filtered regressor (no acceleration measured), 6 s: every joint's Coulomb friction and each
+    hinge's damping within 3 % of the plant's; the slide's damping (it moves at a few cm/s) and the offsets (under
+    small swings about the range's middle nearly a constant gravity torque) are still on their way, each nearer
+    the plant's than the nominal 0, the base parameters' error below a quarter of the start's."""
+    robot, _ = _model("branched")
+    nv, hinge = robot.nv, np.array(robot.joint_types) == "hinge"
+    effects = jaxleg.PlantEffects.none(jnp.float64, nv, damping=0.3, friction=0.2, sensor_bias=0.1)
+    config = jaxleg.LoopConfig(params="base", accel="filtered", friction_columns=True, n_steps=600).validate()
+    settings = jaxleg.LoopSettings.default(jnp.float64, joints=nv, p0=1e4, effects=effects)
+    log = jaxleg.rollout(config, _perturbed(robot), robot.params(jnp.float64),
+                         jaxleg.robot.default_excitation(robot, dtype=jnp.float64), settings, jax.random.key(0))
+    n = log.theta_hat.shape[-1] - 3 * nv
+    truth = np.repeat([0.3, 0.2, 0.1], nv)
+    np.testing.assert_allclose(log.theta_true[-1, n:], truth, rtol=1e-12)
+    damping, coulomb, offset = np.asarray(log.theta_hat[-1, n:]).reshape(3, nv)
+    np.testing.assert_allclose(coulomb, 0.2, rtol=0.03)
+    np.testing.assert_allclose(damping[hinge], 0.3, rtol=0.03)
+    assert np.all(np.abs(damping[~hinge] - 0.3) < 0.3) and np.all(np.abs(offset - 0.1) < 0.1)
+    assert float(log.rel_error[-1]) < 0.25 * float(log.rel_error[0])
 
 
 def test_scaled_inertials_are_the_leg_s_with_scaled_mass_com_and_inertia():
