@@ -50,7 +50,7 @@ def pytest_collection_modifyitems(items):
 
 
 MAPS = Path("/proc/self/maps")  # Linux: one line per memory region of this process
-MAX_MAPS = 25_000  # about a dozen robot loops' executables; the kernel refuses past vm.max_map_count (65 530)
+MAX_MAPS = 40_000  # some 20 robot loops' executables; the kernel refuses past vm.max_map_count (65 530)
 
 
 @pytest.fixture(autouse=True)

@@ -138,7 +138,8 @@ sys.exit(cli.main(sys.argv[1:]))
 """
 
 
-@pytest.mark.parametrize("signal, who", [("SIGINT", 1), ("SIGTERM", 0)])
+@pytest.mark.parametrize("signal, who", [pytest.param("SIGINT", 1, marks=pytest.mark.slow),  # 60 s each
+                                         ("SIGTERM", 0)])
 def test_a_signal_to_one_process_stops_every_process_and_the_folder_resumes(cache, tmp_path, signal, who):
     import signal as signals
     script = SIGNALLED.format(who=who, signal=signal)

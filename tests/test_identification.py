@@ -30,7 +30,7 @@ def test_offline_least_squares_recovers_the_identifiable_parameters_exactly(para
     assert _rel(fit, log.theta_true[-1]) < float(log.rel_error[-1])
 
 
-@pytest.mark.parametrize("plant", jaxleg.PLANTS)
+@pytest.mark.parametrize("plant", [pytest.param(p, marks=pytest.mark.slow) if p == "mjx" else p for p in jaxleg.PLANTS])
 def test_friction_is_identified_on_a_plant_with_friction(plant):
     config = CONFIG._replace(plant=plant, n_steps=150)
     base = jaxleg.mjx_base_model(P_NOM, config) if plant == "mjx" else None

@@ -283,7 +283,7 @@ def test_the_robot_is_static_structure():
     assert robot.joint_ranges[2] == (-1.0, 1.0)
 
 
-@pytest.mark.parametrize("name", ["panda", "branched"])
+@pytest.mark.parametrize("name", [pytest.param("panda", marks=pytest.mark.slow), "branched"])  # the Panda: 60 s
 def test_the_top_level_dynamics_take_a_robot(name):
     """jaxleg.mass_matrix, inverse_dynamics, forward_dynamics and coriolis_matrix of a ``RobotParams``: its tree's
     Lagrangian, equal to the recursive forms; dM/dt - 2C skew-symmetric."""

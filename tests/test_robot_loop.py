@@ -121,7 +121,8 @@ def _law_run(controller, estimator, params, p0, n_steps=300):
     return log, np.asarray(log.rel_error), tracking
 
 
-@pytest.mark.parametrize("law", list(_LAWS))
+@pytest.mark.parametrize("law", [law if law in ("composite", "physical") else pytest.param(law, marks=pytest.mark.slow)
+                                 for law in _LAWS])  # 20 to 40 s each; the slow ones run with -m slow
 def test_every_controller_and_estimator_runs_a_robot(law):
     """On the branched tree, its plant's masses 20 % and first moments 10 % off, ideal sensing, 3 s. Computed
     torque with the physically consistent estimator and Slotine-Li with the composite law track to a few cm or
@@ -150,9 +151,9 @@ def test_every_controller_and_estimator_runs_a_robot(law):
 def test_friction_columns_and_the_filtered_regressor_identify_a_robot_s_joint_friction():
     """The plant's per-joint viscous damping, Coulomb friction and torque-sensor bias, estimated in friction
     columns from the filtered regressor (no acceleration measured), 6 s: every joint's Coulomb friction and each
-    hinge's damping within 3 % of the plant's; the slide's damping (it moves at a few cm/s) and the offsets (under
-    small swings about the range's middle nearly a constant gravity torque) are still on their way, each nearer
-    the plant's than the nominal 0, the base parameters' error below a quarter of the start's."""
+    hinge's damping within 3 % of the plant's; the slide's damping (it moves at a few cm/s) and the offsets are
+    still further off, though each nearer the plant's than the nominal 0; the base parameters' error below a
+    quarter of the start's."""
     robot, _ = _model("branched")
     nv, hinge = robot.nv, np.array(robot.joint_types) == "hinge"
     effects = jaxleg.PlantEffects.none(jnp.float64, nv, damping=0.3, friction=0.2, sensor_bias=0.1)
@@ -167,6 +168,7 @@ def test_friction_columns_and_the_filtered_regressor_identify_a_robot_s_joint_fr
     np.testing.assert_allclose(coulomb, 0.2, rtol=0.03)
     np.testing.assert_allclose(damping[hinge], 0.3, rtol=0.03)
     assert np.all(np.abs(damping[~hinge] - 0.3) < 0.3) and np.all(np.abs(offset - 0.1) < 0.1)
+    assert np.all(np.abs(damping[~hinge] - 0.3) > 0.03 * 0.3) and np.max(np.abs(offset - 0.1)) > 0.03 * 0.1
     assert float(log.rel_error[-1]) < 0.25 * float(log.rel_error[0])
 
 
