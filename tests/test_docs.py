@@ -874,3 +874,10 @@ def test_the_panda_dynamics_rows_are_the_stored_run():
                   "the mass matrix and the regressor about twice", "The recursive regressor is several times faster",
                   "the Lagrangian reference torque costs tens of times the recursive one"):
         assert claim in flat, claim
+
+
+def test_the_memory_map_bound_the_docs_name_is_the_suite_s():
+    import conftest
+    text = " ".join((ROOT / "docs" / "dynamics.md").read_text().split())
+    assert f"once a worker holds {conftest.MAX_MAPS:,} maps".replace(",", " ") in text
+    assert "40 000 memory maps" in (ROOT / "CHANGELOG.md").read_text() and conftest.MAX_MAPS == 40_000
