@@ -273,8 +273,9 @@ def test_a_failed_write_is_one_line_and_the_files_left_are_whole(fault, tmp_path
 
 
 def test_the_compilation_cache_is_locked_and_takes_a_folder_written_unlocked(tmp_path):
-    """use_compilation_cache: JAX's cache with a size (its reads and writes under a file lock), and an entry
-    of an unlocked cache given the access-time file JAX's eviction reads (without it every write fails)."""
+    """use_compilation_cache: JAX's cache with a size (its reads and writes under a file lock); an entry
+    without the access-time file JAX's eviction reads (written unlocked, or cut short) removed, a whole one
+    kept as it was."""
     from types import SimpleNamespace
 
     from jaxleg.cli._runtime import CACHE_MAX_BYTES, use_compilation_cache
@@ -285,5 +286,6 @@ def test_the_compilation_cache_is_locked_and_takes_a_folder_written_unlocked(tmp
     use_compilation_cache(SimpleNamespace(config=SimpleNamespace(update=seen.__setitem__)), tmp_path, 2.0)
     assert seen == {"jax_compilation_cache_dir": str(tmp_path), "jax_persistent_cache_min_compile_time_secs": 2.0,
                     "jax_compilation_cache_max_size": CACHE_MAX_BYTES} and CACHE_MAX_BYTES > 0
-    assert len((tmp_path / "jit_f-0a1b-atime").read_bytes()) == 8
-    assert (tmp_path / "jit_g-2c3d-atime").read_bytes() == b"\x01" * 8  # left as it was
+    assert not (tmp_path / "jit_f-0a1b-cache").exists() and not (tmp_path / "jit_f-0a1b-atime").exists()
+    assert (tmp_path / "jit_g-2c3d-cache").read_bytes() == b"new"  # left as it was
+    assert (tmp_path / "jit_g-2c3d-atime").read_bytes() == b"\x01" * 8

@@ -21,14 +21,20 @@ CACHE_MAX_BYTES = 8 * 2**30
 
 def use_compilation_cache(jax, folder: Path, min_compile_s: float = 0.5) -> None:
     """JAX's persistent compilation cache in folder, locked (``CACHE_MAX_BYTES``), for programs that took at
-    least min_compile_s to compile. An entry written unlocked before has no access-time file, which JAX's
-    eviction reads for every entry (a missing one fails every write): it is given one, stamped now."""
-    import time
+    least min_compile_s to compile.
+
+    An entry without its access-time file was written unlocked (by jaxleg before 2026-12-22) or cut short by a
+    failed write (a full disk, a file-size limit: JAX writes the entry, then its access-time file). JAX never
+    replaces an existing entry, a cut one only warns on every read, and its eviction reads every entry's
+    access-time file (a missing one fails every later write): such entries are removed, under JAX's own lock,
+    and their programs compile again.
+    """
+    import filelock
     folder.mkdir(parents=True, exist_ok=True)
-    for entry in folder.glob("*-cache"):  # JAX's names: KEY-cache, KEY-atime (jax._src.lru_cache)
-        stamp = entry.with_name(entry.name[:-len("cache")] + "atime")
-        if not stamp.exists():
-            stamp.write_bytes(time.time_ns().to_bytes(8, "little"))
+    with filelock.FileLock(folder / ".lockfile", timeout=60):  # the lock jax._src.lru_cache holds to write
+        for entry in folder.glob("*-cache"):  # JAX's names: KEY-cache, KEY-atime
+            if not entry.with_name(entry.name[:-len("cache")] + "atime").exists():
+                entry.unlink(missing_ok=True)
     jax.config.update("jax_compilation_cache_dir", str(folder))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", min_compile_s)
     jax.config.update("jax_compilation_cache_max_size", CACHE_MAX_BYTES)
