@@ -878,6 +878,6 @@ def test_the_panda_dynamics_rows_are_the_stored_run():
 
 def test_the_memory_map_bound_the_docs_name_is_the_suite_s():
     import conftest
-    text = " ".join((ROOT / "docs" / "dynamics.md").read_text().split())
-    assert f"once a worker holds {conftest.MAX_MAPS:,} maps".replace(",", " ") in text
-    assert "40 000 memory maps" in (ROOT / "CHANGELOG.md").read_text() and conftest.MAX_MAPS == 40_000
+    bound = f"{conftest.MAX_MAPS:,}".replace(",", " ")
+    assert f"once a worker holds {bound} maps" in " ".join((ROOT / "docs" / "dynamics.md").read_text().split())
+    assert f"once they hold {bound} memory maps" in " ".join((ROOT / "CHANGELOG.md").read_text().split())

@@ -78,15 +78,10 @@ def test_offline_least_squares_identifies_a_robot_and_its_joint_friction():
     """The branched test tree (5 joints, a slide among them), its plant's masses and first moments off and with
     per-joint damping and Coulomb friction: its base parameters and each joint's friction, exactly."""
     import jax.numpy as jnp
-    from test_robot import _model
-    from test_robot_loop import _perturbed
-    robot, _ = _model("branched")
-    effects = jaxleg.PlantEffects.none(jnp.float64, robot.nv, damping=[0.3, 0.5, 0.2, 0.4, 0.1],
+    from test_robot_loop import _run
+    effects = jaxleg.PlantEffects.none(jnp.float64, 5, damping=[0.3, 0.5, 0.2, 0.4, 0.1],
                                        friction=[0.8, 0.5, 0.6, 0.3, 0.2], friction_velocity=0.05)
-    config = jaxleg.LoopConfig(params="base", n_steps=150)
-    settings = jaxleg.LoopSettings.default(jnp.float64, joints=robot.nv, p0=1e4, effects=effects)
-    log = jaxleg.rollout(config, _perturbed(robot), robot.params(jnp.float64),
-                         jaxleg.robot.default_excitation(robot, dtype=jnp.float64), settings, jax.random.key(0))
+    robot, log = _run("branched", "base", 150, effects=effects)
     model = jaxleg.make_model("base", robot.params(jnp.float64))
     fit = jaxleg.identification.least_squares(model, log.q, log.qd, log.qdd, log.tau, friction_velocity=0.05)
     assert int(fit.rank) == model.basis.shape[1] + 2 * robot.nv  # every base parameter and friction coefficient
@@ -97,13 +92,9 @@ def test_offline_least_squares_identifies_a_robot_and_its_joint_friction():
 @pytest.mark.slow  # 90 s: the gradient through a 5-joint tree's simulation
 def test_trajectory_fit_on_a_robot_keeps_every_iterate_physical_and_reduces_the_loss():
     import jax.numpy as jnp
-    from test_robot import _model
-    from test_robot_loop import _perturbed
-    robot, _ = _model("branched")
+    from test_robot_loop import _run
+    robot, log = _run("branched", "inertial", 30, p0=1.0, estimator="rls-physical")
     config = jaxleg.LoopConfig(params="inertial", estimator="rls-physical", n_steps=30).validate()
-    settings = jaxleg.LoopSettings.default(jnp.float64, joints=robot.nv, p0=1.0)
-    log = jaxleg.rollout(config, _perturbed(robot), robot.params(jnp.float64),
-                         jaxleg.robot.default_excitation(robot, dtype=jnp.float64), settings, jax.random.key(0))
     model = jaxleg.make_model("inertial", robot.params(jnp.float64))
     fit = jaxleg.identification.trajectory_fit(config, model, log.q, log.qd, log.tau, iters=20, physical=True,
                                                progress=False)

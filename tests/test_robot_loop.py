@@ -44,10 +44,13 @@ def _perturbed(robot, dtype=jnp.float64):
     return robot.params(dtype, pi.at[:, 0].multiply(1.2).at[:, 1:4].multiply(1.1))
 
 
-def _run(name: str, params: str, n_steps: int, dtype=jnp.float64):
+def _run(name: str, params: str, n_steps: int, dtype=jnp.float64, *, p0=1e4, effects=None, **config):
+    """(robot, the log of its closed loop): the perturbed plant, the file's model, the default excitation, ideal
+    sensing; config: other LoopConfig fields, effects: the plant's (PlantEffects of the robot's joints)."""
     robot, _ = _model(name)
-    config = jaxleg.LoopConfig(params=params, n_steps=n_steps).validate()
-    settings = jaxleg.LoopSettings.default(dtype, joints=robot.nv, p0=1e4)
+    config = jaxleg.LoopConfig(params=params, n_steps=n_steps, **config).validate()
+    settings = jaxleg.LoopSettings.default(dtype, joints=robot.nv, p0=p0,
+                                           **({} if effects is None else {"effects": effects}))
     reference = jaxleg.robot.default_excitation(robot, dtype=dtype)
     return robot, jaxleg.rollout(config, _perturbed(robot, dtype), robot.params(dtype), reference, settings,
                                  jax.random.key(0))
@@ -112,11 +115,7 @@ _LAWS = {"paper": ("ctc-paper", "rls", "base", 1e6), "pd": ("pd-gravity", "gradi
 
 
 def _law_run(controller, estimator, params, p0, n_steps=300):
-    robot, _ = _model("branched")
-    config = jaxleg.LoopConfig(params=params, controller=controller, estimator=estimator, n_steps=n_steps).validate()
-    settings = jaxleg.LoopSettings.default(jnp.float64, joints=robot.nv, p0=p0)
-    log = jaxleg.rollout(config, _perturbed(robot), robot.params(jnp.float64),
-                         jaxleg.robot.default_excitation(robot, dtype=jnp.float64), settings, jax.random.key(0))
+    _, log = _run("branched", params, n_steps, p0=p0, controller=controller, estimator=estimator)
     tracking = float(np.max(np.abs(np.asarray(log.q - log.q_ref)[-100:])))  # rad or m, over the last second
     return log, np.asarray(log.rel_error), tracking
 
@@ -157,10 +156,7 @@ def test_friction_columns_and_the_filtered_regressor_identify_a_robot_s_joint_fr
     robot, _ = _model("branched")
     nv, hinge = robot.nv, np.array(robot.joint_types) == "hinge"
     effects = jaxleg.PlantEffects.none(jnp.float64, nv, damping=0.3, friction=0.2, sensor_bias=0.1)
-    config = jaxleg.LoopConfig(params="base", accel="filtered", friction_columns=True, n_steps=600).validate()
-    settings = jaxleg.LoopSettings.default(jnp.float64, joints=nv, p0=1e4, effects=effects)
-    log = jaxleg.rollout(config, _perturbed(robot), robot.params(jnp.float64),
-                         jaxleg.robot.default_excitation(robot, dtype=jnp.float64), settings, jax.random.key(0))
+    _, log = _run("branched", "base", 600, effects=effects, accel="filtered", friction_columns=True)
     n = log.theta_hat.shape[-1] - 3 * nv
     truth = np.repeat([0.3, 0.2, 0.1], nv)
     np.testing.assert_allclose(log.theta_true[-1, n:], truth, rtol=1e-12)
