@@ -109,4 +109,9 @@ def forward_dynamics(p: LegParams, q: Joints, qd: Joints, tau: Joints) -> Joints
 
 def singular_pivot_threshold(m: jax.Array) -> jax.Array:
     """Cholesky pivots of M (L_ii^2) at or below this mean M is singular to working precision."""
-    return _PIVOT_RTOL_EPS * jnp.finfo(m.dtype).eps * jnp.max(jnp.diagonal(m))
+    return pivot_floor(jnp.max(jnp.diagonal(m)))
+
+
+def pivot_floor(largest_diagonal: jax.Array) -> jax.Array:
+    """``singular_pivot_threshold`` from M's largest diagonal entry."""
+    return _PIVOT_RTOL_EPS * jnp.finfo(largest_diagonal.dtype).eps * largest_diagonal

@@ -31,15 +31,19 @@ def einsum(subscripts: str, *operands):
     return jnp.einsum(subscripts, *operands, precision=HIGHEST)
 
 
-def cholesky_solve(m: jax.Array, b: jax.Array):
+def cholesky_solve(m, b: jax.Array, stage=None):
     """Solve m x = b for a small symmetric positive definite (n, n) m by a Cholesky written out.
 
-    b is (n,) or (n, k). Scalar arithmetic only (no LAPACK call, no matrix
-    product): it fuses under vmap on any backend and runs in the Pallas kernels.
-    Returns (x, the smallest pivot: L_jj^2, m_jj less the squares before it);
-    a matrix that is not positive definite gives NaN.
+    m is an (n, n) array or n rows of n scalars; b is (n,) or (n, k). Scalar arithmetic only (no LAPACK call, no
+    matrix product): it fuses under vmap on any backend and runs in the Pallas kernels. ``stage``, if given, is
+    applied to each column of the factor and each step of the substitutions (``_scalar.materialize``: computed
+    once on a CPU). Returns (x, the smallest pivot: L_jj^2, m_jj less the squares before it); a matrix that is not
+    positive definite gives NaN.
     """
-    n = m.shape[-1]
+    rows = isinstance(m, (list, tuple))
+    n = len(m) if rows else m.shape[-1]
+    entry = (lambda i, j: m[i][j]) if rows else (lambda i, j: m[i, j])
+    stage = stage or (lambda x: x)
     low, inv, pivots = [[None] * n for _ in range(n)], [None] * n, [None] * n  # inv[j] = 1 / L_jj
 
     def minus(x, terms):
@@ -47,17 +51,21 @@ def cholesky_solve(m: jax.Array, b: jax.Array):
             x = x - t
         return x
     for j in range(n):
-        pivots[j] = minus(m[j, j], (low[j][k] ** 2 for k in range(j)))
+        pivots[j] = minus(entry(j, j), (low[j][k] ** 2 for k in range(j)))
         low[j][j] = jnp.sqrt(pivots[j])
         inv[j] = 1 / low[j][j]
         for i in range(j + 1, n):
-            low[i][j] = minus(m[i, j], (low[i][k] * low[j][k] for k in range(j))) * inv[j]
+            low[i][j] = minus(entry(i, j), (low[i][k] * low[j][k] for k in range(j))) * inv[j]
+        column = stage([inv[j]] + [low[i][j] for i in range(j + 1, n)])
+        inv[j] = column[0]
+        for i in range(j + 1, n):
+            low[i][j] = column[i - j]
     y = [None] * n
     for i in range(n):
-        y[i] = minus(b[i], (low[i][k] * y[k] for k in range(i))) * inv[i]
+        y[i] = stage(minus(b[i], (low[i][k] * y[k] for k in range(i))) * inv[i])
     x = [None] * n
     for i in reversed(range(n)):
-        x[i] = minus(y[i], (low[k][i] * x[k] for k in range(i + 1, n))) * inv[i]
+        x[i] = stage(minus(y[i], (low[k][i] * x[k] for k in range(i + 1, n))) * inv[i])
     pivot = pivots[0]
     for d in pivots[1:]:
         pivot = jnp.minimum(pivot, d)

@@ -23,6 +23,7 @@ about the hip; the rest is the knee's column.
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
@@ -32,58 +33,9 @@ from jaxleg import _dynamics, _inertia, _linalg, _tree
 from jaxleg._dims import BODY_PARAMS, LEG
 from jaxleg._params import LegParams
 from jaxleg._robot import RobotParams
+from jaxleg._scalar import add as _add, add_all as _sum, cross as _cross, dot as _dot, mul as _mul, scale as _scale
+from jaxleg._scalar import materialize, sin_cos as _sin_cos, sub as _sub, sym_apply as _sym_apply
 from jaxleg._types import Inertial, InertialRegressor, Joints, MassMatrix
-
-
-# A component may be the Python number 0 or 1: a structural zero or one (the hip's axes in
-# link 1's frame, the bias torque's zero acceleration), which costs no operation.
-def _is_number(x) -> bool:
-    return isinstance(x, (int, float))
-
-
-def _mul(a, b):
-    if _is_number(a) and not _is_number(b):
-        a, b = b, a
-    if _is_number(b) and b in (0, 1):
-        return 0 if b == 0 else a
-    return a * b
-
-
-def _sum(*terms):
-    terms = [t for t in terms if not (_is_number(t) and t == 0)]
-    total = terms[0] if terms else 0
-    for t in terms[1:]:
-        total = total + t
-    return total
-
-
-def _sub(a, b):
-    if _is_number(b) and b == 0:
-        return a
-    return -b if _is_number(a) and a == 0 else a - b
-
-
-def _add(*vs):
-    return tuple(_sum(*c) for c in zip(*vs))
-
-
-def _scale(v, s):
-    return tuple(_mul(c, s) for c in v)
-
-
-def _dot(a, b):
-    return _sum(_mul(a[0], b[0]), _mul(a[1], b[1]), _mul(a[2], b[2]))
-
-
-def _cross(a, b):
-    return (_sub(_mul(a[1], b[2]), _mul(a[2], b[1])), _sub(_mul(a[2], b[0]), _mul(a[0], b[2])),
-            _sub(_mul(a[0], b[1]), _mul(a[1], b[0])))
-
-
-def _sym_apply(s, v):
-    """S v for a symmetric 3 x 3 S given as (xx, xy, yy, xz, yz, zz)."""
-    xx, xy, yy, xz, yz, zz = s
-    return (_dot((xx, xy, xz), v), _dot((xy, yy, yz), v), _dot((xz, yz, zz), v))
 
 
 class _Link(NamedTuple):
@@ -120,18 +72,6 @@ class _Frames(NamedTuple):
     knee: _Knee
     offset: tuple  # the knee's position, link 1's frame, m
     gravity: tuple  # gravity in link 1's frame, m/s^2
-
-
-def _sin_cos(q: Joints):
-    """(sin q, cos q), computed once.
-
-    On CPU, XLA would fuse (and so recompute) the sines and cosines into each of the
-    dozens of kernels that read them, unvectorised: forward dynamics ran 3.9x slower.
-    The optimisation barrier keeps them one vectorised kernel there; GPUs fuse freely.
-    """
-    def once(q):
-        return jax.lax.optimization_barrier((jnp.sin(q), jnp.cos(q)))
-    return jax.lax.platform_dependent(q, cpu=once, default=lambda q: (jnp.sin(q), jnp.cos(q)))
 
 
 def _frames(p: LegParams, q: Joints) -> _Frames:
@@ -266,10 +206,14 @@ def forward_dynamics_ne(p: LegParams, q: Joints, qd: Joints, tau: Joints,
     ``armature`` (4,) kg m^2, if given, is added to M's diagonal (rotor inertia).
     """
     if isinstance(p, RobotParams):
-        m, bias = _tree.mass_matrix(p.robot, p.pi, q), _tree.bias_torque(p.robot, p.pi, q, qd)
-    else:
-        fr, links = _frames(p, q), _links(_inertia.inertial_parameters(p))
-        m, bias = _mass_matrix(fr, links), _rnea(fr, links, qd, (0,) * 4)
+        rows, bias = _tree.mass_and_bias(p.robot, p.pi, q, qd)
+        if armature is not None:
+            rows = [[_sum(x, armature[i]) if i == j else x for j, x in enumerate(row)] for i, row in enumerate(rows)]
+        qdd, pivot = _linalg.cholesky_solve(rows, tau - bias, stage=materialize)
+        largest = functools.reduce(jnp.maximum, [rows[i][i] for i in range(len(rows))])
+        return jnp.where(pivot > _dynamics.pivot_floor(largest), qdd, jnp.nan)
+    fr, links = _frames(p, q), _links(_inertia.inertial_parameters(p))
+    m, bias = _mass_matrix(fr, links), _rnea(fr, links, qd, (0,) * 4)
     if armature is not None:
         m = m + jnp.diag(armature)
     qdd, pivot = _linalg.cholesky_solve(m, tau - bias)

@@ -1,13 +1,14 @@
 """Rigid-body dynamics of any ``Robot`` as pure JAX functions of its static structure and arrays.
 
 The fast path is the recursive Newton-Euler algorithm over the tree in each frame's own coordinates,
-spatial vectors as pairs of 3-vectors (angular, linear), a Python loop over the static frames: no
-scatter and no traced gather, so the Pallas interpreter takes it. The mass matrix is the
-composite-rigid-body algorithm, and the regressor is recursive too: each body's force regressor
-carried up its path to the root. The reference is the Lagrangian: kinetic and potential energy
-from the frames' poses and velocities, the torque by the Euler-Lagrange equation through ``jax``
-derivatives, and from it the regressor by ``jax.jacfwd``, the product card's construction (tested
-equal to the fast one).
+spatial vectors as pairs of 3-vectors (angular, linear), a Python loop over the static frames, written in
+scalars (``_scalar``: the frames' constant axes and offsets are Python numbers, so a quarter turn's zeros and
+ones cost nothing): no scatter and no traced gather, so the Pallas interpreter takes it, and under ``vmap``
+every operation is elementwise over the robots. The mass matrix is the composite-rigid-body algorithm, and the
+regressor takes each joint's motion subspace down to the bodies below it, dotted with each body's force at a
+unit parameter. The reference is the Lagrangian: kinetic and potential energy from the frames' poses and
+velocities, the torque by the Euler-Lagrange equation through ``jax`` derivatives, and from it the regressor by
+``jax.jacfwd``, the product card's construction (tested equal to the fast one).
 
 Shapes: q, qd, qdd, tau (nv,) in rad or m, rad/s or m/s, N m or N; pi (nbody, 10) as
 ``Robot.inertials``; the regressor (nv, 10 nbody) with regressor @ pi.ravel() = tau.
@@ -21,39 +22,59 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxleg import _linalg
+from jaxleg import _scalar as sc
 from jaxleg._inertia import parallel_axis
 from jaxleg._robot import Robot
 
 
-def _rodrigues(axis, angle):
-    """The rotation (3, 3) by angle rad about the unit axis (3,)."""
-    a = jnp.asarray(axis, angle.dtype)
-    k = jnp.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]], angle.dtype)
-    return jnp.eye(3, dtype=angle.dtype) + jnp.sin(angle) * k + (1.0 - jnp.cos(angle)) * _linalg.matmul(k, k)
+def _constants(values) -> tuple:
+    return tuple(sc.snap(x) for x in values)
 
 
-def _placement(frame, q):
-    """The frame in its parent's: (axes (3, 3), origin (3,)), and its joint's motion subspace (angular, linear)
-    in the frame, or None."""
-    dtype = q.dtype
-    rot = jnp.asarray(frame.rot, dtype).reshape(3, 3)
-    pos = jnp.asarray(frame.pos, dtype)
+def _turn(axis, sin, cos):
+    """The rotation by an angle (its sin and cos) about a constant unit axis (3,): cos 1 + sin [a]x + (1 - cos) a a^T,
+    three rows; exact zeros and ones where the axis is a coordinate axis."""
+    k = ((0, -axis[2], axis[1]), (axis[2], 0, -axis[0]), (-axis[1], axis[0], 0))
+    versine = 1 - cos
+    rows = []
+    for i in range(3):
+        row = []
+        for j in range(3):
+            aa = sc.snap(axis[i] * axis[j])
+            if i == j and aa == 1:
+                row.append(1)
+            else:
+                row.append(sc.add_all(cos if i == j else 0, sc.mul(sin, sc.snap(k[i][j])), sc.mul(versine, aa)))
+        rows.append(tuple(row))
+    return tuple(rows)
+
+
+def _placement(frame, q, sin, cos):
+    """The frame in its parent's: (axes (3, 3) as rows, origin (3,)), and its joint's motion subspace (angular,
+    linear) in the frame, or None; tuples of scalars, Python numbers where constant."""
+    rot = tuple(_constants(frame.rot[3 * i:3 * i + 3]) for i in range(3))
+    pos = _constants(frame.pos)
     if frame.joint < 0:
         return rot, pos, None
-    axis, anchor = jnp.asarray(frame.axis, dtype), jnp.asarray(frame.anchor, dtype)
+    axis, anchor, j = _constants(frame.axis), _constants(frame.anchor), frame.joint
     if frame.kind == "hinge":
-        turn = _rodrigues(axis, q[frame.joint])
-        shift = anchor - _linalg.matmul(turn, anchor)
-        subspace = (axis, jnp.cross(anchor, axis))
+        turn = _turn(axis, sin[j], cos[j])
+        shift = tuple(sc.sub(a, b) for a, b in zip(anchor, sc.apply(turn, anchor)))
+        subspace = (axis, sc.cross(anchor, axis))
     else:
-        turn, shift = jnp.eye(3, dtype=dtype), axis * q[frame.joint]
-        subspace = (jnp.zeros(3, dtype), axis)
-    return _linalg.matmul(rot, turn), pos + _linalg.matmul(rot, shift), subspace
+        turn, shift = ((1, 0, 0), (0, 1, 0), (0, 0, 1)), sc.scale(axis, q[j])
+        subspace = ((0, 0, 0), axis)
+    return sc.matmul(rot, turn), sc.add(pos, sc.apply(rot, shift)), subspace
+
+
+def _placements(robot: Robot, q):
+    sin, cos = sc.sin_cos(q)
+    return sc.materialize([_placement(frame, q, sin, cos) for frame in robot.frames])
 
 
 def _motion_in(rot, pos, w, v):
     """A spatial motion (w, v) at the parent's origin in its axes, at the frame's origin in its axes."""
-    return _linalg.matmul(rot.T, w), _linalg.matmul(rot.T, v + jnp.cross(w, pos))
+    return sc.apply_t(rot, w), sc.apply_t(rot, sc.add(v, sc.cross(w, pos)))
 
 
 def _unpack(pi_body):
@@ -88,40 +109,41 @@ def _body_of_frame(robot: Robot) -> dict:
     return {frame: b for b, frame in enumerate(robot.body_frames)}
 
 
-def _forward_pass(robot: Robot, q, qd, qdd, gravity):
-    """Each frame's placement in its parent (axes, origin, motion subspace or None) and its spatial velocity and
-    acceleration (angular, linear) in its own axes, the base accelerating at -gravity (3,)."""
-    zero = jnp.zeros(3, q.dtype)
-    placements, motion = [], []
-    for frame in robot.frames:
-        rot, pos, s = _placement(frame, q)
-        (wp, vp), (ap_w, ap_v) = ((zero, zero), (zero, -gravity)) if frame.parent < 0 else motion[frame.parent]
+def _forward_pass(robot: Robot, placements, qd, qdd, gravity):
+    """Each frame's spatial velocity and acceleration (angular, linear) in its own axes, the base accelerating at
+    -gravity (3,); qdd may be Python zeros (the bias torque)."""
+    motion = []
+    for frame, (rot, pos, s) in zip(robot.frames, placements):
+        if frame.parent < 0:
+            (wp, vp), (ap_w, ap_v) = ((0, 0, 0), (0, 0, 0)), ((0, 0, 0), sc.scale(gravity, -1))
+        else:
+            (wp, vp), (ap_w, ap_v) = motion[frame.parent]
         w, v = _motion_in(rot, pos, wp, vp)
         aw, av = _motion_in(rot, pos, ap_w, ap_v)
         if s is not None:
             j = frame.joint
-            sw, sv = s[0] * qd[j], s[1] * qd[j]
-            aw, av = aw + s[0] * qdd[j] + jnp.cross(w, sw), av + s[1] * qdd[j] + jnp.cross(w, sv) + jnp.cross(v, sw)
-            w, v = w + sw, v + sv
-        placements.append((rot, pos, s))
-        motion.append(((w, v), (aw, av)))
-    return placements, motion
+            sw, sv = sc.scale(s[0], qd[j]), sc.scale(s[1], qd[j])
+            aw = sc.add(aw, sc.scale(s[0], qdd[j]), sc.cross(w, sw))
+            av = sc.add(av, sc.scale(s[1], qdd[j]), sc.cross(w, sv), sc.cross(v, sw))
+            w, v = sc.add(w, sw), sc.add(v, sv)
+        motion.append(sc.materialize(((w, v), (aw, av))))
+    return motion
 
 
 def _body_force(pi_body, velocity, acceleration):
-    """The spatial force (moment, force) I a + v x* I v of one body, (3,), (3,), at its frame's origin."""
+    """The spatial force (moment, force) I a + v x* I v of one body, (3,), (3,), at its frame's origin; pi_body its
+    10 parameters as scalars (Python numbers for the regressor's unit columns)."""
     (w, v), (aw, av) = velocity, acceleration
-    m, h, inertia = _unpack(pi_body)
-    n, f = _linalg.matmul(inertia, w) + jnp.cross(h, v), m * v + jnp.cross(w, h)
-    na, fa = _linalg.matmul(inertia, aw) + jnp.cross(h, av), m * av + jnp.cross(aw, h)
-    return na + jnp.cross(w, n) + jnp.cross(v, f), fa + jnp.cross(w, f)
+    m, h, inertia = pi_body[0], pi_body[1:4], pi_body[4:10]
+    n, f = sc.add(sc.sym_apply(inertia, w), sc.cross(h, v)), sc.add(sc.scale(v, m), sc.cross(w, h))
+    na, fa = sc.add(sc.sym_apply(inertia, aw), sc.cross(h, av)), sc.add(sc.scale(av, m), sc.cross(aw, h))
+    return sc.add(na, sc.cross(w, n), sc.cross(v, f)), sc.add(fa, sc.cross(w, f))
 
 
 def _to_parent(rot, pos, n, f):
-    """A spatial force (n, f) at a frame's origin in its axes, at its parent's origin in the parent's axes (the
-    trailing axes of n and f, if any, ride along: (3,) or (3, k))."""
-    fp = _linalg.matmul(rot, f)
-    return _linalg.matmul(rot, n) + jnp.cross(pos, fp, axis=0), fp
+    """A spatial force (n, f) at a frame's origin in its axes, at its parent's origin in the parent's axes."""
+    fp = sc.apply(rot, f)
+    return sc.add(sc.apply(rot, n), sc.cross(pos, fp)), fp
 
 
 def as_bodies(robot: Robot, pi):
@@ -129,116 +151,157 @@ def as_bodies(robot: Robot, pi):
     return pi.reshape(robot.nbody, 10)
 
 
-def _gravity(robot: Robot, gravity, dtype):
-    return jnp.asarray(robot.gravity if gravity is None else gravity, dtype)
+def _gravity(robot: Robot, gravity) -> tuple:
+    return _constants(robot.gravity) if gravity is None else tuple(gravity[i] for i in range(3))
+
+
+def _body_rows(pi) -> list[tuple]:
+    return [tuple(pi[b, k] for k in range(10)) for b in range(pi.shape[0])]
+
+
+def _stack(values, dtype):
+    return jnp.stack([sc.as_array(x, dtype) for x in values])
+
+
+def _rnea(robot: Robot, placements, pi, qd, qdd, gravity) -> list:
+    """tau as nv scalars."""
+    motion = _forward_pass(robot, placements, qd, qdd, gravity)
+    bodies, rows = _body_of_frame(robot), _body_rows(pi)
+    forces = [_body_force(rows[bodies[i]], *motion[i]) if i in bodies else ((0, 0, 0), (0, 0, 0))
+              for i in range(len(robot.frames))]
+    tau = [0] * robot.nv
+    for i in reversed(range(len(robot.frames))):
+        frame, (rot, pos, s), (n, f) = robot.frames[i], placements[i], forces[i]
+        if s is not None:
+            tau[frame.joint] = sc.add_all(sc.dot(s[0], n), sc.dot(s[1], f))
+        if frame.parent >= 0:
+            n_parent, f_parent = _to_parent(rot, pos, n, f)
+            n_up, f_up = forces[frame.parent]
+            forces[frame.parent] = sc.materialize((sc.add(n_up, n_parent), sc.add(f_up, f_parent)))
+    return tau
 
 
 def inverse_dynamics(robot: Robot, pi, q, qd, qdd, gravity=None):
     """tau (nv,) of the tree with inertial parameters pi (nbody, 10) at q, qd, qdd; gravity (3,) m/s^2 in the
     world frame, default the robot's (zeros: no gravity)."""
-    placements, motion = _forward_pass(robot, q, qd, qdd, _gravity(robot, gravity, q.dtype))
-    bodies, zero = _body_of_frame(robot), jnp.zeros(3, q.dtype)
-    forces = [list(_body_force(pi[bodies[i]], *motion[i])) if i in bodies else [zero, zero]
-              for i in range(len(robot.frames))]
-    tau = [None] * robot.nv
-    for i in reversed(range(len(robot.frames))):
-        frame, (rot, pos, s), (n, f) = robot.frames[i], placements[i], forces[i]
+    placements = _placements(robot, q)
+    return _stack(_rnea(robot, placements, pi, qd, qdd, _gravity(robot, gravity)), q.dtype)
+
+
+def _subspaces(robot: Robot, placements) -> list[dict]:
+    """For each frame, the motion subspace of each joint on its path to the root, in the frame's axes:
+    {joint: (angular (3,), linear (3,))}."""
+    below = []
+    for frame, (rot, pos, s) in zip(robot.frames, placements):
+        inherited = {} if frame.parent < 0 else below[frame.parent]
+        here = {j: _motion_in(rot, pos, *sj) for j, sj in inherited.items()}
         if s is not None:
-            tau[frame.joint] = _linalg.dot(s[0], n) + _linalg.dot(s[1], f)
-        if frame.parent >= 0:
-            n_parent, f_parent = _to_parent(rot, pos, n, f)
-            forces[frame.parent][0] = forces[frame.parent][0] + n_parent
-            forces[frame.parent][1] = forces[frame.parent][1] + f_parent
-    return jnp.stack(tau)
+            here[frame.joint] = s
+        below.append(here)
+    return below
 
 
 def inertial_regressor(robot: Robot, q, qd, qdd, gravity=None):
-    """Y (nv, 10 nbody) with Y @ pi.ravel() = inverse_dynamics(robot, pi, ...), recursively: each body's force
-    regressor (6, 10) (the force is linear in its parameters) carried up its path to the root, each joint on the
-    way taking its motion subspace's share; zeros where a joint is not on a body's path."""
-    placements, motion = _forward_pass(robot, q, qd, qdd, _gravity(robot, gravity, q.dtype))
-    zero = jnp.zeros(10, q.dtype)
-    blocks = [[zero] * robot.nbody for _ in range(robot.nv)]
-    for b, i in enumerate(robot.body_frames):
-        n, f = jax.jacfwd(lambda x: _body_force(x, *motion[i]))(zero)  # (3, 10) each
-        while i >= 0:
-            frame, (rot, pos, s) = robot.frames[i], placements[i]
-            if s is not None:
-                blocks[frame.joint][b] = _linalg.matmul(s[0], n) + _linalg.matmul(s[1], f)
-            n, f = _to_parent(rot, pos, n, f)
-            i = frame.parent
-    return jnp.stack([jnp.concatenate(row) for row in blocks])
+    """Y (nv, 10 nbody) with Y @ pi.ravel() = inverse_dynamics(robot, pi, ...): a joint's row takes from each body
+    below it its motion subspace, in the body's axes, dotted with the body's force regressor (6, 10) (each column
+    the force at a unit parameter); zeros where a joint is not on a body's path."""
+    placements = _placements(robot, q)
+    motion = _forward_pass(robot, placements, qd, qdd, _gravity(robot, gravity))
+    units = [tuple(1 if k == c else 0 for k in range(10)) for c in range(10)]
+    rows = [[0] * (10 * robot.nbody) for _ in range(robot.nv)]
+    for b, (i, subspaces) in enumerate((i, _subspaces(robot, placements)[i]) for i in robot.body_frames):
+        columns = [_body_force(unit, *motion[i]) for unit in units]
+        for j, (sw, sv) in subspaces.items():
+            for c, (n, f) in enumerate(columns):
+                rows[j][10 * b + c] = sc.add_all(sc.dot(sw, n), sc.dot(sv, f))
+    return jnp.stack([_stack(row, q.dtype) for row in rows])
 
 
-def _moved(pi_body, rot, pos):
-    """A body's (10,) parameters about the parent's origin in its axes, from those about its frame's origin: the
-    frame has axes rot and origin pos in the parent. I' = R I R^T + m (|p|^2 1 - p p^T) + 2 (p.h') 1 - p h'^T - h' p^T
-    with h' = R h, the first moment about the parent's origin then m p + h'."""
-    m, h, inertia = _unpack(pi_body)
-    h_rot = _linalg.matmul(rot, h)
-    eye = jnp.eye(3, dtype=pi_body.dtype)
-    i_new = (_linalg.matmul(rot, _linalg.matmul(inertia, rot.T)) + parallel_axis(m, pos)
-             + 2.0 * _linalg.dot(pos, h_rot) * eye - jnp.outer(pos, h_rot) - jnp.outer(h_rot, pos))
-    return _pack(m, m * pos + h_rot, i_new)
+def _moved(body, rot, pos):
+    """A body's 10 parameters (scalars) about the parent's origin in its axes, from those about its frame's origin:
+    the frame has axes rot and origin pos in the parent. I' = R I R^T + m (|p|^2 1 - p p^T) + 2 (p.h') 1
+    - p h'^T - h' p^T with h' = R h, the first moment about the parent's origin then m p + h'."""
+    m, h, inertia = body[0], body[1:4], body[4:10]
+    h_rot = sc.apply(rot, h)
+    r_i = tuple(sc.sym_apply(inertia, row) for row in rot)  # rows of R I (I symmetric)
+    ph, pp = sc.dot(pos, h_rot), sc.dot(pos, pos)
+    upper = []
+    for r, c in ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2)):
+        shifted = sc.sub(sc.mul(m, sc.sub(pp if r == c else 0, sc.mul(pos[r], pos[c]))),
+                         sc.add_all(sc.mul(pos[r], h_rot[c]), sc.mul(h_rot[r], pos[c])))
+        upper.append(sc.add_all(sc.dot(r_i[r], rot[c]), shifted, sc.mul(2, ph) if r == c else 0))
+    return (m, *sc.add(sc.scale(pos, m), h_rot), *upper)
 
 
-def mass_matrix(robot: Robot, pi, q):
-    """M(q) (nv, nv) by the composite-rigid-body algorithm: each frame's composite inertia (its subtree's, as 10
-    parameters about its origin), the force I^c S of its joint's unit motion carried up to the root, each joint on
-    the way taking its share."""
-    placements = [_placement(frame, q) for frame in robot.frames]
-    bodies = _body_of_frame(robot)
-    composite = [pi[bodies[i]] if i in bodies else jnp.zeros(10, q.dtype) for i in range(len(robot.frames))]
+def _crba(robot: Robot, placements, pi) -> list[list]:
+    """M as nv rows of nv scalars, by the composite-rigid-body algorithm: each frame's composite inertia (its
+    subtree's, as 10 parameters about its origin), the force I^c S of its joint's unit motion carried up to the
+    root, each joint on the way taking its share."""
+    bodies, rows_pi = _body_of_frame(robot), _body_rows(pi)
+    composite = [rows_pi[bodies[i]] if i in bodies else (0,) * 10 for i in range(len(robot.frames))]
     for i in reversed(range(len(robot.frames))):
         parent = robot.frames[i].parent
         if parent >= 0:
-            composite[parent] = composite[parent] + _moved(composite[i], *placements[i][:2])
-    rows = [[None] * robot.nv for _ in range(robot.nv)]
+            composite[parent] = sc.materialize(sc.add(composite[parent], _moved(composite[i], *placements[i][:2])))
+    rows = [[0] * robot.nv for _ in range(robot.nv)]
     for i, frame in enumerate(robot.frames):
         s = placements[i][2]
         if s is None:
             continue
-        m, h, inertia = _unpack(composite[i])
-        n, f = _linalg.matmul(inertia, s[0]) + jnp.cross(h, s[1]), m * s[1] + jnp.cross(s[0], h)
+        m, h, inertia = composite[i][0], composite[i][1:4], composite[i][4:10]
+        n = sc.add(sc.sym_apply(inertia, s[0]), sc.cross(h, s[1]))
+        f = sc.add(sc.scale(s[1], m), sc.cross(s[0], h))
         k = i
         while k >= 0:
             up, (rot, pos, sk) = robot.frames[k], placements[k]
             if sk is not None:
-                rows[up.joint][frame.joint] = rows[frame.joint][up.joint] = _linalg.dot(sk[0], n) + _linalg.dot(
-                    sk[1], f)
-            n, f = _to_parent(rot, pos, n, f)
+                rows[up.joint][frame.joint] = rows[frame.joint][up.joint] = sc.add_all(sc.dot(sk[0], n),
+                                                                                         sc.dot(sk[1], f))
+            n, f = sc.materialize(_to_parent(rot, pos, n, f))
             k = up.parent
-    zero = jnp.zeros((), q.dtype)
-    return jnp.stack([jnp.stack([zero if x is None else x for x in row]) for row in rows])
+    return rows
+
+
+def mass_matrix(robot: Robot, pi, q):
+    """M(q) (nv, nv) by the composite-rigid-body algorithm (``_crba``)."""
+    return jnp.stack([_stack(row, q.dtype) for row in _crba(robot, _placements(robot, q), pi)])
 
 
 def bias_torque(robot: Robot, pi, q, qd):
     """C(q, qd) qd + G(q), (nv,): inverse dynamics at qdd = 0."""
-    return inverse_dynamics(robot, pi, q, qd, jnp.zeros_like(q))
+    return inverse_dynamics(robot, pi, q, qd, (0,) * robot.nv)
 
 
 def gravity_torque(robot: Robot, pi, q):
     """G(q), (nv,)."""
-    zero = jnp.zeros_like(q)
-    return inverse_dynamics(robot, pi, q, zero, zero)
+    return inverse_dynamics(robot, pi, q, (0,) * robot.nv, (0,) * robot.nv)
+
+
+def mass_and_bias(robot: Robot, pi, q, qd):
+    """(M(q) as nv rows of nv scalars, C(q, qd) qd + G(q) (nv,)), the frames placed once."""
+    placements = _placements(robot, q)
+    zeros = (0,) * robot.nv
+    return _crba(robot, placements, pi), _stack(_rnea(robot, placements, pi, qd, zeros, _gravity(robot, None)),
+                                                q.dtype)
 
 
 def forward_dynamics(robot: Robot, pi, q, qd, tau):
     """qdd (nv,) = M(q)^-1 (tau - C(q, qd) qd - G(q))."""
-    return jnp.linalg.solve(mass_matrix(robot, pi, q), tau - bias_torque(robot, pi, q, qd))
+    m, bias = mass_and_bias(robot, pi, q, qd)
+    return jnp.linalg.solve(jnp.stack([_stack(row, q.dtype) for row in m]), tau - bias)
 
 
 def poses(robot: Robot, q):
     """Each frame's axes (nframes, 3, 3) and origin (nframes, 3) in the world frame."""
     rots, origins = [], []
-    for frame in robot.frames:
-        rot, pos, _ = _placement(frame, q)
+    for frame, (rot, pos, _) in zip(robot.frames, _placements(robot, q)):
         if frame.parent >= 0:
-            rot, pos = _linalg.matmul(rots[frame.parent], rot), origins[frame.parent] + _linalg.matmul(
-                rots[frame.parent], pos)
+            rot, pos = sc.matmul(rots[frame.parent], rot), sc.add(origins[frame.parent],
+                                                                 sc.apply(rots[frame.parent], pos))
         rots.append(rot)
         origins.append(pos)
-    return jnp.stack(rots), jnp.stack(origins)
+    return (jnp.stack([jnp.stack([_stack(row, q.dtype) for row in rot]) for rot in rots]),
+            jnp.stack([_stack(o, q.dtype) for o in origins]))
 
 
 def kinetic_energy(robot: Robot, pi, q, qd):

@@ -11,6 +11,7 @@ import numpy as np
 
 from jaxleg._kernel._interpreter import Evaluator, const_array
 from jaxleg._kernel._pallas import pallas_program, storage
+from jaxleg._scalar import kernel_trace
 
 BACKENDS = ("pallas", "xla")
 KERNEL_OPS = 1000  # leg_map's default max_ops
@@ -66,8 +67,9 @@ def row_map(fn: Callable, *shapes, backend: str = "pallas", block: int = 128, in
     if isinstance(max_ops, bool) or not isinstance(max_ops, int) or max_ops < 1:
         raise ValueError(f"max_ops = {max_ops!r}; expected a positive integer")
     leaves, treedef = jax.tree.flatten(shapes)
-    closed, out_shape = jax.make_jaxpr(lambda *flat: fn(*jax.tree.unflatten(treedef, flat)),
-                                       return_shape=True)(*leaves)
+    with kernel_trace():
+        closed, out_shape = jax.make_jaxpr(lambda *flat: fn(*jax.tree.unflatten(treedef, flat)),
+                                           return_shape=True)(*leaves)
     out_leaves = jax.tree.leaves(out_shape)
     consts = [const_array(c) for c in closed.consts]
 
