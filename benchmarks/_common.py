@@ -54,11 +54,13 @@ def median_time(fn, repeat=5, number=1) -> float:
 
 def plant_step_flops(p_nom, config, settings, reference) -> dict:
     """Arithmetic operations (``OP_WEIGHTS``, a dot product as 2 a multiply-add) of one leg's RK4 plant step
-    and of one control period's controller + RLS (the paper's strategy), in p_nom's dtype, from their jaxprs."""
+    and of one control period's controller + RLS (the paper's strategy), in p_nom's dtype, from their jaxprs as
+    the kernels trace them."""
     import jax.numpy as jnp
     import numpy as np
 
     import jaxleg
+    from jaxleg._scalar import kernel_trace
     arith = {"add", "sub", "mul", "neg", "max", "min", "abs", "select_n", "dot_general"}
 
     def count(jaxpr):
@@ -82,13 +84,14 @@ def plant_step_flops(p_nom, config, settings, reference) -> dict:
         return total
     dtype = p_nom.mass.dtype
     q = jnp.zeros(4, dtype)
-    step = jax.make_jaxpr(lambda q, qd, t: jaxleg.plant_step(p_nom, q, qd, t, config.plant_dt))(q, q, q)
-    model = jaxleg.make_model("com", p_nom)
-    est = jaxleg.rls_sqrt().init(jnp.ones(5, dtype))
+    with kernel_trace():  # the program a GPU's kernels run (a CPU's square root is Potter's)
+        step = jax.make_jaxpr(lambda q, qd, t: jaxleg.plant_step(p_nom, q, qd, t, config.plant_dt))(q, q, q)
+        model = jaxleg.make_model("com", p_nom)
+        est = jaxleg.rls_sqrt().init(jnp.ones(5, dtype))
 
-    def control(est, q, qd, qdd):
-        tau = jaxleg.ctc().torque(model, est.theta_hat, settings.gains, q, qd, reference, 0.1, 0.01)
-        return jaxleg.rls_sqrt().update(est, jaxleg.Measurement(jaxleg.regressor(model, q, qd, qdd), tau))
-    ctrl = jax.make_jaxpr(control)(est, q, q, q)
-    plant, period = count(step.jaxpr), count(ctrl.jaxpr)
+        def control(est, q, qd, qdd):
+            tau = jaxleg.ctc().torque(model, est.theta_hat, settings.gains, q, qd, reference, 0.1, 0.01)
+            return jaxleg.rls_sqrt().update(est, jaxleg.Measurement(jaxleg.regressor(model, q, qd, qdd), tau))
+        ctrl = jax.make_jaxpr(control)(est, q, q, q)
+        plant, period = count(step.jaxpr), count(ctrl.jaxpr)
     return {"plant_step": plant, "control_period": period, "per_plant_step": plant + period / config.substeps}

@@ -20,7 +20,7 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from jaxleg import _linalg, _physical, _square_root
+from jaxleg import _linalg, _physical, _scalar, _square_root
 from jaxleg._dims import BODY_PARAMS, LEG
 
 RLS_ESTIMATORS = ("rls", "rls-sqrt")  # least squares on regression pairs (y, tau)
@@ -56,7 +56,7 @@ class SqrtRLSState(NamedTuple):
     """State of "rls-sqrt" and "composite"."""
 
     theta_hat: jax.Array  # (n,)
-    sqrt_cov: jax.Array  # (n, n) an upper triangular square root S of the covariance, P = S S^T
+    sqrt_cov: jax.Array  # (n, n) a square root S of the covariance, P = S S^T (upper triangular on a GPU)
     count: jax.Array  # () int32
 
 
@@ -131,24 +131,41 @@ def _init(p0, state_type, square_root: bool = False):
     return init
 
 
-def _sqrt_update(state: SqrtRLSState, y, tau, forgetting, noise, max_trace) -> SqrtRLSState:
-    """Carlson's triangular square-root update with the pair (y (m, n), tau (m,)), one torque after another.
+def _sqrt_update(state: SqrtRLSState, y, tau, forgetting, noise, max_trace, form: str = "") -> SqrtRLSState:
+    """The square-root update with the pair (y (m, n), tau (m,)), one torque after another.
 
-    state.sqrt_cov is upper triangular and stays so: only its upper entries are read, and the new
-    one's lower entries are zeros, so a compiled kernel carries n (n + 1) / 2 values, not n^2.
+    ``form`` "columns": Carlson's, on the upper triangular root as its columns, so a compiled kernel carries
+    n (n + 1) / 2 values, not n^2 (only the upper entries are read; the new root's lower ones are zeros).
+    "whole": Potter's on the whole root, a rank-one update a torque (n steps on growing columns, each a kernel of
+    its own on a CPU, were the largest cost of a robot's loop there).
+    "" (default): "whole" on a CPU, "columns" elsewhere. Both give the same P to rounding.
     """
-    n = y.shape[1]
     unforget = jax.lax.rsqrt(jnp.asarray(forgetting, y.dtype))
     r = jnp.asarray(noise, y.dtype)
     inverse_sqrt_r = jax.lax.rsqrt(r)
-    columns = [state.sqrt_cov[:j + 1, j] * unforget for j in range(n)]  # S's column j, rows 0..j
-    theta = state.theta_hat
-    for y_i, tau_i in zip(y, tau):
-        columns, gain, inverse_root = _square_root.carlson_columns(columns, y_i, r, inverse_sqrt_r)
-        theta = theta + gain * ((tau_i - jnp.sum(y_i * theta)) * inverse_root**2)
-    cap = jnp.sqrt(_cap(sum(jnp.sum(column**2) for column in columns), max_trace))
-    s = jnp.stack([jnp.concatenate([column * cap, jnp.zeros((n - 1 - j,), y.dtype)])
-                   for j, column in enumerate(columns)], axis=1)
+
+    def by_columns(root, theta, y, tau):
+        n = y.shape[1]
+        columns = [root[:j + 1, j] * unforget for j in range(n)]  # S's column j, rows 0..j
+        for y_i, tau_i in zip(y, tau):
+            columns, gain, inverse_root = _square_root.carlson_columns(columns, y_i, r, inverse_sqrt_r)
+            theta = theta + gain * ((tau_i - jnp.sum(y_i * theta)) * inverse_root**2)
+        cap = jnp.sqrt(_cap(sum(jnp.sum(column**2) for column in columns), max_trace))
+        return jnp.stack([jnp.concatenate([column * cap, jnp.zeros((n - 1 - j,), y.dtype)])
+                          for j, column in enumerate(columns)], axis=1), theta
+
+    def whole(root, theta, y, tau):
+        root = root * unforget
+        for y_i, tau_i in zip(y, tau):
+            root, gain, inverse_root = _square_root.potter(root, y_i, r)
+            theta = theta + gain * ((tau_i - jnp.sum(y_i * theta)) * inverse_root**2)
+        return root * jnp.sqrt(_cap(jnp.sum(root**2), max_trace)), theta
+
+    args = (state.sqrt_cov, state.theta_hat, y, tau)  # the kernels (the default) read its upper entries only
+    if form:
+        s, theta = {"columns": by_columns, "whole": whole}[form](*args)
+    else:
+        s, theta = _scalar.cpu_or_default(whole, by_columns, *args)
     return SqrtRLSState(theta, s, state.count + 1)
 
 
@@ -199,12 +216,13 @@ def rls(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
 
 
 def rls_sqrt(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
-    """Square-root RLS (Carlson's triangular form): numerically robust in float32.
+    """Square-root RLS: numerically robust in float32.
 
-    Keeps an upper triangular square root S with P = S S^T and takes the m torques
-    of one update one after another, which equals the multi-output update because
-    their noise is independent (r I). Per torque i, with regressor row y_i,
-    f = S^T y_i and alpha_0 = r, column j of S (j = 1..n) becomes
+    Keeps a square root S with P = S S^T and takes the m torques of one update one
+    after another, which equals the multi-output update because their noise is
+    independent (r I). On a GPU (and in the Pallas kernels) S is upper triangular,
+    Carlson's form: per torque i, with regressor row y_i, f = S^T y_i and
+    alpha_0 = r, column j of S (j = 1..n) becomes
 
     .. math::
         \\alpha_j = \\alpha_{j-1} + f_j^2,\\quad
@@ -212,16 +230,15 @@ def rls_sqrt(forgetting=1.0, noise=1.0, p0=1.0, max_trace=jnp.inf) -> Estimator:
         \\bigl(S_{:j} - f_j k_{j-1} / \\alpha_{j-1}\\bigr),\\quad
         k_j = k_{j-1} + f_j S_{:j}
 
-    (k_0 = 0, S_{:j} the old column), and the gain is K = k_n / alpha_n = P y_i / (y_i^T P y_i + r);
-    S is divided by sqrt(lambda) first for the forgetting. Why this form:
+    (k_0 = 0, S_{:j} the old column), and the gain is K = k_n / alpha_n = P y_i / (y_i^T P y_i + r).
+    On a CPU S is Potter's full root, S <- S - K f^T / (1 + sqrt(r / alpha_n)): n^2 entries instead of
+    n (n + 1) / 2, but a rank-one update instead of n steps, what XLA compiles well there (``_sqrt_update``).
+    S is divided by sqrt(lambda) first for the forgetting. Why a root:
     P = S S^T is symmetric positive semi-definite by construction, whatever the
     rounding, and S carries half of P's dynamic range (cond(S) = sqrt(cond(P))),
     while the covariance form's P - K Y P subtraction can lose definiteness in
-    float32. S stays triangular, so a step touches n (n + 1) / 2 entries, not the
-    n^2 of Potter's full root (S - K f^T / (1 + sqrt(r / alpha_n))). The update is
-    all products, sums and square roots (no LAPACK call), so it fuses into the
-    loop's kernels on CPU and GPU alike, and it has no matrix product whose
-    float32 precision a GPU's TF32 default could lower. Same arguments as ``rls``;
+    float32. The update is all products, sums and square roots (no LAPACK call),
+    and its products are asked for at full precision (not a GPU's TF32). Same arguments as ``rls``;
     ``init`` brings a given shape to a triangular root once, by a QR factorisation.
     """
     def update(state, measurement):

@@ -6,6 +6,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from jaxleg import _linalg
+
 
 def upper_root(shape: jax.Array) -> jax.Array:
     """Upper triangular U (n, n) with U U^T = shape shape^T, shape (n, n) of any rank.
@@ -41,3 +43,18 @@ def carlson_columns(columns, y_i, r, inverse_sqrt_r):
             k = k + f * column
         alpha, inverse = alpha_next, inverse_next
     return new, k, inverse
+
+
+def potter(root, y_i, r):
+    """One scalar measurement's update of a square root S (n, n) of any shape, P = S S^T (Potter 1963):
+    f = S^T y_i, alpha = r + f.f, S <- S - (S f) f^T / (alpha + sqrt(r alpha)), so S S^T becomes
+    P - P y_i y_i^T P / alpha. No recursion over the columns: two reductions and a rank-one update of the whole
+    root (S does not stay triangular), what XLA compiles well on a CPU. Returns (the new root, P y_i,
+    1 / sqrt(alpha))."""
+    f = _linalg.matmul(y_i, root)  # S^T y_i
+    alpha = r + jnp.sum(f * f)
+    k = _linalg.matmul(root, f)  # S f = P y_i
+    inverse = jax.lax.rsqrt(alpha)
+    gamma = inverse / (jnp.sqrt(alpha) + jnp.sqrt(r))  # 1 / (alpha + sqrt(r alpha))
+    return root - (gamma * k)[:, None] * f, k, inverse
+

@@ -49,8 +49,26 @@ def test_rls_with_a_rank_deficient_prior_equals_least_squares_in_its_range(name)
     b = np.einsum("kij,ki->j", yv, tau - np.einsum("kij,j->ki", y, theta0)) / r
     np.testing.assert_allclose(state.theta_hat, theta0 + v @ np.linalg.solve(a, b), rtol=1e-9)
     np.testing.assert_allclose(est.covariance(state), v @ np.linalg.inv(a) @ v.T, rtol=1e-7, atol=1e-12)
-    if name == "rls-sqrt":  # Carlson's root stays upper triangular: its kernels carry only that triangle
-        np.testing.assert_array_equal(np.tril(state.sqrt_cov, -1), 0.0)
+
+
+@pytest.mark.parametrize("form", ["columns", "whole"])
+def test_both_square_root_forms_equal_regularised_least_squares(form):
+    """Carlson's columns (a GPU's, the kernels') and Potter's whole root (a CPU's) give the oracle's theta and P;
+    Carlson's root stays upper triangular (its kernels carry only that triangle), Potter's does not."""
+    from jaxleg._estimators import SqrtRLSState, _sqrt_update
+    y, tau, _ = _leg_regressors(40, 5)
+    p0, r, lam, theta0 = 3.0, 0.5, 0.95, jnp.full(5, 0.9)
+    state = jaxleg.rls_sqrt(p0=p0).init(theta0)
+    assert isinstance(state, SqrtRLSState)
+    state = jax.lax.scan(lambda s, yt: (_sqrt_update(s, *yt, lam, r, jnp.inf, form), None), state, (y, tau))[0]
+    # oracle: argmin lam^k |theta - theta0|^2 / p0 + sum_i lam^(k - 1 - i) |tau_i - Y_i theta|^2 / r
+    k, w = len(y), lam ** np.arange(len(y) - 1, -1, -1.0)
+    a = lam**k * np.eye(5) / p0 + np.einsum("k,kij,kil->jl", w, y, y) / r
+    b = lam**k * np.asarray(theta0) / p0 + np.einsum("k,kij,ki->j", w, y, tau) / r
+    np.testing.assert_allclose(state.theta_hat, np.linalg.solve(a, b), rtol=1e-9)
+    np.testing.assert_allclose(state.sqrt_cov @ state.sqrt_cov.T, np.linalg.inv(a), rtol=1e-8, atol=1e-14)
+    lower = np.max(np.abs(np.tril(state.sqrt_cov, -1)))
+    assert lower == 0.0 if form == "columns" else lower > 1e-3 * np.max(np.abs(state.sqrt_cov))
 
 
 def test_plain_rls_turns_nan_where_its_innovation_matrix_is_indefinite():

@@ -21,6 +21,15 @@ def _assert_trees_close(a, b, rtol, atol=0.0):
         np.testing.assert_allclose(np.asarray(x, float), np.asarray(y, float), rtol=rtol, atol=atol)
 
 
+def _with_covariances(state):
+    """A loop state with each square root S of a covariance (legs, n, n) replaced by P = S S^T: a CPU's vmapped loop
+    keeps Potter's full root, the kernels Carlson's triangular one, of the same P."""
+    def covariance(x):
+        return x._replace(sqrt_cov=jnp.einsum("...ij,...kj->...ik", x.sqrt_cov, x.sqrt_cov)) if hasattr(
+            x, "sqrt_cov") else x
+    return jax.tree.map(covariance, state, is_leaf=lambda x: hasattr(x, "sqrt_cov"))
+
+
 def _mixed(m, v, k):
     """Products, reductions, a gather, a cond, transposes and a scan with xs and ys: what the leg's code uses."""
     w = m @ v + jnp.sum(m * m.T, axis=0) + jnp.diagonal(m)
@@ -369,7 +378,7 @@ def _assert_kernels_equal_the_vmapped_segment(loop: dict, fields: dict, n_steps:
     with jax.disable_jit(eager):
         got_state, got = jaxleg.kernels.rollout_legs(config, legs, setup, ref, settings, state, 0, keys=keys, block=2,
                                              interpret=True, backend=backend)
-    _assert_trees_close(got_state, want_state, rtol=1e-9, atol=1e-12)
+    _assert_trees_close(_with_covariances(got_state), _with_covariances(want_state), rtol=1e-9, atol=1e-12)
     for field in ("q", "q_ref", "theta_hat", "rel_error", "physical", "diverged"):
         np.testing.assert_allclose(getattr(got, field), getattr(want, field), rtol=1e-9, atol=1e-12, err_msg=field)
     assert not np.any(want.diverged) and np.abs(np.asarray(want.theta_hat[:, -1] - want.theta_hat[:, 0])).min() > 0
@@ -484,7 +493,7 @@ def test_a_robot_s_kernels_in_the_interpreter_equal_the_vmapped_segment(name):
     setup = jaxleg.make_setup(config, p_nom)
     got_state, got = jaxleg.kernels.rollout_legs(config, arms, setup, ref, settings, state, 0, keys=keys, block=2,
                                                  interpret=True)
-    _assert_trees_close(got_state, want_state, rtol=1e-9, atol=1e-12)
+    _assert_trees_close(_with_covariances(got_state), _with_covariances(want_state), rtol=1e-9, atol=1e-12)
     for field in ("q", "theta_hat", "rel_error", "diverged"):
         np.testing.assert_allclose(getattr(got, field), getattr(want, field), rtol=1e-9, atol=1e-12, err_msg=field)
     assert np.abs(np.asarray(want.theta_hat[:, -1] - want.theta_hat[:, 0])).max() > 0  # the estimate moved
