@@ -3,6 +3,7 @@
 # over the kernels' budget runs vmapped), then the Panda on the MJX plant:
 #   bash benchmarks/gpu_robots.sh            the URDFs in ROBOTS (default .gpurobots: panda.urdf, ur5_robot.urdf,
 #                                            copied from example-robot-data, which the device machine lacks)
+#   bash benchmarks/gpu_robots.sh jax        the first two of those (the JAX plant only)
 #   bash benchmarks/gpu_robots.sh panda      16 384 Panda arms, 2 s: the Pallas kernels (--kernel pallas, past the
 #                                            budget) against the vmapped loop leg by leg (kernel_agreement.py),
 #                                            then the MJX plant on the same arms
@@ -31,10 +32,13 @@ defaults)
   mc panda 65536 200 --robot $ROBOTS/panda.urdf
   mc ur5 65536 170 --robot $ROBOTS/ur5_robot.urdf
   mc panda_mjx 16384 200 --robot $ROBOTS/panda.urdf --plant mjx ;;
+jax)
+  mc panda 65536 240 --robot $ROBOTS/panda.urdf
+  mc ur5 65536 200 --robot $ROBOTS/ur5_robot.urdf ;;
 panda)
   agree panda 420 --robot $ROBOTS/panda.urdf
   mc panda_mjx 16384 170 --robot $ROBOTS/panda.urdf --plant mjx ;;
 ur5)
   agree ur5 500 --robot $ROBOTS/ur5_robot.urdf ;;
-*) echo "usage: bash benchmarks/gpu_robots.sh [defaults|panda|ur5]" >&2; exit 2 ;;
+*) echo "usage: bash benchmarks/gpu_robots.sh [defaults|jax|panda|ur5]" >&2; exit 2 ;;
 esac

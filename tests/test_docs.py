@@ -237,10 +237,12 @@ def test_the_robot_rows_are_the_stored_runs():
             f"{spaced(diverged[1])} diverged") in flat
     assert f"compiled in {compile_s[0][0]} s and run in {compile_s[0][1]} s" in flat
     assert f"the vmapped loop is {speed[0] / speed[1]:.2f}x MJX" in flat
-    laptop = json.loads((results / "2026-12-22-cpu" / "laptop_panda.json").read_text())
-    assert laptop["robot"] == "panda.urdf" and laptop["legs"] == 1024 and laptop["duration_s"] == 2.0
-    assert (f"{laptop['ratio']:.2f}x: {_short(laptop['montecarlo_steps_per_s'], '.3g')} against "
-            f"{_short(laptop['rollout_steps_per_s'], '.3g')}") in text
+    for name, form in (("laptop_panda", "{ratio}: {ours} against {theirs}"),
+                       ("laptop_panda_before", "the same session: {ratio}, {ours} against {theirs}")):
+        laptop = json.loads((results / "2026-12-23-cpu" / f"{name}.json").read_text())
+        assert laptop["robot"] == "panda.urdf" and laptop["legs"] == 1024 and laptop["duration_s"] == 2.0
+        assert form.format(ratio=f"{laptop['ratio']:.2f}x", ours=_short(laptop["montecarlo_steps_per_s"], ".3g"),
+                           theirs=_short(laptop["rollout_steps_per_s"], ".3g")) in text, name
 
 
 def test_the_chunk_size_claim_is_the_second_machines_runs():
@@ -848,31 +850,45 @@ def test_the_command_line_page_s_scenario_table_is_the_scenarios():
             assert f"| {s.damping:g} N m s/rad, {s.friction:g} N m, {s.sensor_bias:g} N m |" in row
 
 
-def test_the_panda_dynamics_rows_are_the_stored_run():
-    """benchmarks/README.md's Panda table from dynamics.py --robot panda's stored output, and its reading."""
-    out = (ROOT / "benchmarks" / "results" / "2026-12-22-cpu" / "dynamics_panda.txt").read_text()
+def _panda_dynamics(day: str) -> tuple[dict, dict, dict]:
+    """dynamics.py --robot panda's stored output of that day: ({(name, path): batched us}, {name: Pinocchio's us},
+    {(name, path): the row's raw fields})."""
+    out = (ROOT / "benchmarks" / "results" / day / "dynamics_panda.txt").read_text()
     assert "dtype: float64" in out and "nv 9, nbody 9" in out
-    text = _benchmarks()
-    us, pin = {}, {}
+    us, pin, rows = {}, {}, {}
     row = r"^(\w+)\s+(\w+)\s+([\d.]+) \[\s*([\d.]+) s\]\s+([\d.]+) \[\s*([\d.]+) s\]\s+pinocchio\s+([\d.]+)"
     for m in re.finditer(row, out, re.M):
-        name, path, one, c1, many, c2, theirs = m.groups()
-        us[name, path], pin[name] = float(many), float(theirs)
+        name, path, *fields = m.groups()
+        us[name, path], pin[name], rows[name, path] = float(fields[2]), float(fields[4]), fields
+    return us, pin, rows
+
+
+def test_the_panda_dynamics_rows_are_the_stored_run():
+    """benchmarks/README.md's Panda table from dynamics.py --robot panda's stored output, and its reading."""
+    us, pin, rows = _panda_dynamics("2026-12-23-cpu")
+    text = _benchmarks()
+    for (name, path), (one, c1, many, c2, theirs) in rows.items():
         assert (f"| {name} | {path} | {float(one):.3g} [{float(c1):.2f}] | {float(many):.3g} [{float(c2):.2f}] | "
                 f"{float(theirs):.3g} |") in text, (name, path)
     assert set(us) == {("mass_matrix", "recursive"), ("mass_matrix", "jacfwd"), ("inverse_dynamics", "recursive"),
                        ("inverse_dynamics", "lagrangian"), ("inertial_regressor", "recursive"),
                        ("inertial_regressor", "jacfwd")}
     ours = {name: us[name, "recursive"] / pin[name] for name in pin}
-    assert ours["inverse_dynamics"] <= 1.25  # "within 1.25x of Pinocchio's rnea"
-    assert 1.25 <= ours["mass_matrix"] <= 2.75 and 1.25 <= ours["inertial_regressor"] <= 2.75  # "about twice"
+    assert all(0.25 <= r <= 0.42 for r in ours.values()), ours  # "less than Pinocchio's ... about a third"
+    before, pin_before, _ = _panda_dynamics("2026-12-22-cpu")
+    rises = [pin[name] / pin_before[name] for name in pin]
+    assert 1.5 <= min(rises) and max(rises) <= 2.15  # "1.5 to 2.1x those of the day before's run"
     assert us["inertial_regressor", "jacfwd"] / us["inertial_regressor", "recursive"] > 3  # "several times faster"
     assert us["mass_matrix", "jacfwd"] > us["mass_matrix", "recursive"]  # "faster than its derivative in qdd"
-    assert 20 <= us["inverse_dynamics", "lagrangian"] / us["inverse_dynamics", "recursive"] < 100  # "tens of times"
+    assert 100 <= us["inverse_dynamics", "lagrangian"] / us["inverse_dynamics", "recursive"] < 1000  # "hundreds"
     flat = " ".join(text.split())
-    for claim in ("Batched, inverse dynamics costs within 1.25x of Pinocchio's `rnea` a call from Python",
-                  "the mass matrix and the regressor about twice", "The recursive regressor is several times faster",
-                  "the Lagrangian reference torque costs tens of times the recursive one"):
+    names = ("mass_matrix", "inverse_dynamics", "inertial_regressor")
+    listed = lambda xs: f"{xs[0]:.3g}, {xs[1]:.3g} and {xs[2]:.3g}"
+    for claim in ("Batched, each of the three costs less than Pinocchio's a call from Python",
+                  f"the day before's run, {listed([pin_before[n] for n in names])} us",
+                  "The recursive regressor is several times faster",
+                  "the Lagrangian reference torque costs hundreds of times the recursive one",
+                  f"the batched recursive forms took {listed([before[n, 'recursive'] for n in names])} us"):
         assert claim in flat, claim
 
 
@@ -881,3 +897,93 @@ def test_the_memory_map_bound_the_docs_name_is_the_suite_s():
     bound = f"{conftest.MAX_MAPS:,}".replace(",", " ")
     assert f"once a worker holds {bound} maps" in " ".join((ROOT / "docs" / "dynamics.md").read_text().split())
     assert f"once they hold {bound} memory maps" in " ".join((ROOT / "CHANGELOG.md").read_text().split())
+
+
+def test_the_h100_before_and_after_rows_are_the_stored_pair():
+    """benchmarks/README.md's before/after table of the scalar dynamics on one H100, from that call's log."""
+    log = (ROOT / "benchmarks" / "results" / "2026-12-23-h100" / "pair.log").read_text()
+    assert "NVIDIA H100 80GB HBM3" in log
+    runs = {}
+    for robot, code, body in re.findall(r"== (\w+) (old|new) code from \S+\n(.*?)(?=\n==|\Z)", log, re.S):
+        speed, compile_s = re.search(r"throughput ([0-9.e+]+) leg plant steps/s, compile ([0-9.]+) s", body).groups()
+        converged = int(re.search(r"converged fraction .*?\((\d+) of 65536 legs\)", body).group(1))
+        runs[robot, code] = float(speed), compile_s, converged, int(re.search(r"diverged legs +(\d+)", body).group(1))
+    assert set(runs) == {(r, c) for r in ("panda", "ur5_robot") for c in ("old", "new")}
+    flat, spaced = " ".join(_benchmarks().split()), lambda n: f"{int(n):,}".replace(",", " ")
+    for robot, name in (("panda", "Panda"), ("ur5_robot", "UR5")):
+        (s0, c0, _, _), (s1, c1, _, _) = runs[robot, "old"], runs[robot, "new"]
+        assert (f"| {name} | {_short(s0, '.3g')} ({c0}) | {_short(s1, '.3g')} ({c1}) | {s1 / s0:.2f}x |"
+                in _benchmarks()), name
+    (_, c0, conv0, div0), (_, c1, conv1, div1) = runs["panda", "old"], runs["panda", "new"]
+    assert (f"the Panda's converged {conv0} and {conv1} of 65 536 arms, diverged {spaced(div0)} and "
+            f"{spaced(div1)}") in flat
+    assert runs["ur5_robot", "old"][2:] == runs["ur5_robot", "new"][2:] == (0, 0)  # "the UR5's none and none"
+    assert 1.15 <= float(c1) / float(c0) <= 1.35  # "a quarter longer to compile"
+    ratio = lambda robot: runs[robot, "new"][0] / runs[robot, "old"][0]
+    assert (f"On one H100 the Panda's loop ran {ratio('panda'):.2f}x and the UR5's {ratio('ur5_robot'):.2f}x faster"
+            in " ".join((ROOT / "CHANGELOG.md").read_text().split()))
+
+
+def _robot_parts(name: str) -> dict:
+    """robot_parts.py's stored output: {part: us per arm}, and the mass matrix's two ways as (us, compiled,
+    traced)."""
+    out = (ROOT / "benchmarks" / "results" / "2026-12-23-cpu" / f"{name}.txt").read_text()
+    assert "panda: nv 9, nbody 9, 51 base parameters, 1024 arms vmapped" in out and "dtype: float32" in out
+    parts = {m[0].strip(): float(m[1]) for m in re.findall(r"^([\w ,()-]+?)\s+([\d.]+) us per arm$", out, re.M)}
+    ways = {m[0]: (float(m[1]), int(m[2]), int(m[3])) for m in re.findall(
+        r"^mass matrix, (once|fusion alone)\s+([\d.]+) us per arm, (\d+) multiplies and adds compiled for the (\d+)",
+        out, re.M)}
+    return {"parts": parts, "ways": ways}
+
+
+def test_the_robot_loop_section_is_the_stored_runs():
+    """benchmarks/README.md's "A robot's loop on this CPU": the laptop pairs, the parts table and its reading."""
+    results = ROOT / "benchmarks" / "results" / "2026-12-23-cpu"
+    laptop = {name: json.loads((results / f"{name}.json").read_text()) for name in (
+        "laptop_panda", "laptop_panda_before", "laptop_leg", "laptop_leg_before")}
+    text = _benchmarks()
+    flat = " ".join(text.split())
+    cell = lambda run: (f"{_short(run['montecarlo_steps_per_s'], '.3g')} against "
+                        f"{_short(run['rollout_steps_per_s'], '.3g')}: {run['ratio']:.2f}x")
+    for row, name in (("Panda (9 joints, 51 base parameters)", "laptop_panda"), ("the paper's leg", "laptop_leg")):
+        assert f"| {row} | {cell(laptop[name + '_before'])} | {cell(laptop[name])} |" in text, row
+    speed = lambda name: laptop[name]["montecarlo_steps_per_s"]
+    assert f"The Panda's loop runs {speed('laptop_panda') / speed('laptop_panda_before'):.1f}x faster" in flat
+    assert 0.9 < speed("laptop_leg") / speed("laptop_leg_before") < 1.1  # "the leg's is unchanged"
+    rollouts = [laptop[n]["rollout_steps_per_s"] for n in ("laptop_leg", "laptop_leg_before")]
+    assert f"legs, {max(rollouts) / min(rollouts):.1f}x apart in its two runs" in flat
+    after, before = _robot_parts("robot_parts"), _robot_parts("robot_parts_before")
+    rows = {"RK4 plant step": "RK4 plant step", "forward dynamics": "forward dynamics",
+            "regressor (base parameters)": "regressor (base)", "model torque": "model torque"}
+    for row, part in rows.items():
+        assert (f"| {row} | " in text and f"| {before['parts'][part]:.3g} | {after['parts'][part]:.3g} |"
+                in text), row
+    columns, whole = after["parts"]["rls-sqrt update, columns"], after["parts"]["rls-sqrt update, whole"]
+    assert f"| 1 a control step | | {columns:.3g} |" in text and f"| 1 a control step | | {whole:.3g} |" in text
+    assert not any(p.startswith("rls-sqrt") for p in before["parts"])  # "before: the only form" (no form argument)
+    (us1, c1, t1), (us0, c0, t0) = after["ways"]["once"], after["ways"]["fusion alone"]
+    assert t1 == t0
+    spaced = lambda n: f"{n:,}".replace(",", " ")
+    assert (f"compiles {spaced(c0)} multiplies and adds for the {spaced(t0)} its trace has ({c0 / t0:.2f}x) and "
+            f"takes {us0:.3g} us an arm, against {spaced(c1)} ({c1 / t1:.2f}x) and {us1:.3g} us") in flat
+    assert f"costs {columns / whole:.1f}x Potter's" in flat
+    rollout = laptop["laptop_panda"]["rollout_steps_per_s"]
+    core = 2 / rollout * 1e6  # us of core time a step on 2 threads
+    assert (f"at {_short(rollout, '.3g')} steps/s on 2 threads `mujoco.rollout` spends {core:.1f} us of core time a "
+            f"step, so 3x leaves the loop {core / 3:.1f} us a plant step") in flat
+    plant = after["parts"]["RK4 plant step"]
+    assert f"its plant step alone takes {plant:.3g} and its square-root update {whole / 10:.3g}" in flat
+    changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
+    assert (f"A robot's loop on a CPU is {speed('laptop_panda') / speed('laptop_panda_before'):.1f}x faster "
+            f"(`montecarlo --robot panda.urdf`, 1 024 arms, 2 s, float32: {laptop['laptop_panda']['ratio']:.2f}x "
+            f"`mujoco.rollout` on the same arms, {laptop['laptop_panda_before']['ratio']:.2f}x before") in changelog
+    assert f"the Panda's mass matrix compiled to {c0 / t0:.1f} times the operations it has" in changelog
+
+
+def test_the_leg_s_laptop_row_is_the_stored_run():
+    """benchmarks/README.md's targets row of the command's defaults on the leg, from that run's laptop.json."""
+    run = json.loads((ROOT / "benchmarks" / "results" / "2026-12-23-cpu" / "laptop_leg.json").read_text())
+    assert run["legs"] == 1024 and run["duration_s"] == 2.0 and run["dtype"] == "float32" and run["robot"] is None
+    row = next(line for line in (ROOT / "benchmarks" / "README.md").read_text().splitlines()
+               if line.startswith("| the same on the command's defaults"))
+    assert f"| {run['ratio']:.2f}x (`laptop.py`, 2026-12-23" in row and row.endswith("| met |") and run["ratio"] >= 3
