@@ -119,7 +119,7 @@ def _computed_once(*values) -> list:
 def materialize(tree):
     """tree with each array leaf computed once, where XLA on a CPU would recompute it in every kernel that reads
     it: it fuses an elementwise producer into each of its consumers, so a tree's recursion, written out, is
-    recomputed from its inputs for every output (5x the Panda's operations; ``optimization_barrier`` does not stop
+    recomputed from its inputs for every output (6x the Panda's mass matrix; ``optimization_barrier`` does not stop
     it there). A sum with a stacked zero is a reduction, which XLA keeps as a kernel of its own: the same values.
     Other platforms pass them through."""
     leaves, treedef = jax.tree.flatten(tree)
