@@ -1,5 +1,5 @@
-"""Triangular square roots of a covariance, P = S S^T with S upper triangular: built from any factor, and updated
-by one scalar measurement without forming P (Carlson 1973)."""
+"""Square roots of a covariance, P = S S^T: the upper triangular one built from any factor and updated by one
+scalar measurement without forming P (Carlson 1973), and Potter's update of a root of any shape (1963)."""
 
 from __future__ import annotations
 

@@ -209,9 +209,10 @@ def inertial_regressor(robot: Robot, q, qd, qdd, gravity=None):
     motion = _forward_pass(robot, placements, qd, qdd, _gravity(robot, gravity))
     units = [tuple(1 if k == c else 0 for k in range(10)) for c in range(10)]
     rows = [[0] * (10 * robot.nbody) for _ in range(robot.nv)]
-    for b, (i, subspaces) in enumerate((i, _subspaces(robot, placements)[i]) for i in robot.body_frames):
+    below = _subspaces(robot, placements)
+    for b, i in enumerate(robot.body_frames):
         columns = [_body_force(unit, *motion[i]) for unit in units]
-        for j, (sw, sv) in subspaces.items():
+        for j, (sw, sv) in below[i].items():
             for c, (n, f) in enumerate(columns):
                 rows[j][10 * b + c] = sc.add_all(sc.dot(sw, n), sc.dot(sv, f))
     return jnp.stack([_stack(row, q.dtype) for row in rows])
