@@ -130,11 +130,16 @@ def _forward_pass(robot: Robot, placements, qd, qdd, gravity):
     return motion
 
 
+def _parts(body):
+    """A body's 10 parameters (scalars) as mass, first moment (3) and inertia (6, ``sc.sym_apply``'s order)."""
+    return body[0], body[1:4], body[4:10]
+
+
 def _body_force(pi_body, velocity, acceleration):
     """The spatial force (moment, force) I a + v x* I v of one body, (3,), (3,), at its frame's origin; pi_body its
     10 parameters as scalars (Python numbers for the regressor's unit columns)."""
     (w, v), (aw, av) = velocity, acceleration
-    m, h, inertia = pi_body[0], pi_body[1:4], pi_body[4:10]
+    m, h, inertia = _parts(pi_body)
     n, f = sc.add(sc.sym_apply(inertia, w), sc.cross(h, v)), sc.add(sc.scale(v, m), sc.cross(w, h))
     na, fa = sc.add(sc.sym_apply(inertia, aw), sc.cross(h, av)), sc.add(sc.scale(av, m), sc.cross(aw, h))
     return sc.add(na, sc.cross(w, n), sc.cross(v, f)), sc.add(fa, sc.cross(w, f))
@@ -161,6 +166,11 @@ def _body_rows(pi) -> list[tuple]:
 
 def _stack(values, dtype):
     return jnp.stack([sc.as_array(x, dtype) for x in values])
+
+
+def _stack_rows(rows, dtype):
+    """Rows of scalars as an array (len(rows), len(rows[0]))."""
+    return jnp.stack([_stack(row, dtype) for row in rows])
 
 
 def _rnea(robot: Robot, placements, pi, qd, qdd, gravity) -> list:
@@ -215,14 +225,14 @@ def inertial_regressor(robot: Robot, q, qd, qdd, gravity=None):
         for j, (sw, sv) in below[i].items():
             for c, (n, f) in enumerate(columns):
                 rows[j][10 * b + c] = sc.add_all(sc.dot(sw, n), sc.dot(sv, f))
-    return jnp.stack([_stack(row, q.dtype) for row in rows])
+    return _stack_rows(rows, q.dtype)
 
 
 def _moved(body, rot, pos):
     """A body's 10 parameters (scalars) about the parent's origin in its axes, from those about its frame's origin:
     the frame has axes rot and origin pos in the parent. I' = R I R^T + m (|p|^2 1 - p p^T) + 2 (p.h') 1
     - p h'^T - h' p^T with h' = R h, the first moment about the parent's origin then m p + h'."""
-    m, h, inertia = body[0], body[1:4], body[4:10]
+    m, h, inertia = _parts(body)
     h_rot = sc.apply(rot, h)
     r_i = tuple(sc.sym_apply(inertia, row) for row in rot)  # rows of R I (I symmetric)
     ph, pp = sc.dot(pos, h_rot), sc.dot(pos, pos)
@@ -249,7 +259,7 @@ def _crba(robot: Robot, placements, pi) -> list[list]:
         s = placements[i][2]
         if s is None:
             continue
-        m, h, inertia = composite[i][0], composite[i][1:4], composite[i][4:10]
+        m, h, inertia = _parts(composite[i])
         n = sc.add(sc.sym_apply(inertia, s[0]), sc.cross(h, s[1]))
         f = sc.add(sc.scale(s[1], m), sc.cross(s[0], h))
         k = i
@@ -265,7 +275,7 @@ def _crba(robot: Robot, placements, pi) -> list[list]:
 
 def mass_matrix(robot: Robot, pi, q):
     """M(q) (nv, nv) by the composite-rigid-body algorithm (``_crba``)."""
-    return jnp.stack([_stack(row, q.dtype) for row in _crba(robot, _placements(robot, q), pi)])
+    return _stack_rows(_crba(robot, _placements(robot, q), pi), q.dtype)
 
 
 def bias_torque(robot: Robot, pi, q, qd):
@@ -289,7 +299,7 @@ def mass_and_bias(robot: Robot, pi, q, qd):
 def forward_dynamics(robot: Robot, pi, q, qd, tau):
     """qdd (nv,) = M(q)^-1 (tau - C(q, qd) qd - G(q))."""
     m, bias = mass_and_bias(robot, pi, q, qd)
-    return jnp.linalg.solve(jnp.stack([_stack(row, q.dtype) for row in m]), tau - bias)
+    return jnp.linalg.solve(_stack_rows(m, q.dtype), tau - bias)
 
 
 def poses(robot: Robot, q):
@@ -301,8 +311,8 @@ def poses(robot: Robot, q):
                                                                  sc.apply(rots[frame.parent], pos))
         rots.append(rot)
         origins.append(pos)
-    return (jnp.stack([jnp.stack([_stack(row, q.dtype) for row in rot]) for rot in rots]),
-            jnp.stack([_stack(o, q.dtype) for o in origins]))
+    return (jnp.stack([_stack_rows(rot, q.dtype) for rot in rots]),
+            _stack_rows(origins, q.dtype))
 
 
 def kinetic_energy(robot: Robot, pi, q, qd):
