@@ -8,6 +8,9 @@
 #                                            budget) against the vmapped loop leg by leg (kernel_agreement.py),
 #                                            then the MJX plant on the same arms
 #   bash benchmarks/gpu_robots.sh ur5        the same agreement on 16 384 UR5 arms
+#   bash benchmarks/gpu_robots.sh parts      robot_parts.py on the GPU, 65 536 legs (the leg on its tree) and Panda
+#                                            arms: where the vmapped loop spends its time (run it also on the code
+#                                            before the leg's tree, b1b6f77, from a copy, for the leg's 0.63x)
 # One log, robots.log, and each run's summary.json (agreement.json) come back under OUT.
 set -o pipefail
 export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1 JAXLEG_CACHE_DIR=/tmp/jaxcache
@@ -35,6 +38,9 @@ defaults)
 jax)
   mc panda 65536 240 --robot $ROBOTS/panda.urdf
   mc ur5 65536 200 --robot $ROBOTS/ur5_robot.urdf ;;
+parts)
+  timeout 200 python benchmarks/robot_parts.py --robot leg --arms 65536 2>&1 | tee -a $OUT/robots.log
+  timeout 250 python benchmarks/robot_parts.py --robot $ROBOTS/panda.urdf --arms 65536 2>&1 | tee -a $OUT/robots.log ;;
 panda)
   agree panda 420 --robot $ROBOTS/panda.urdf
   mc panda_mjx 16384 170 --robot $ROBOTS/panda.urdf --plant mjx ;;

@@ -2,6 +2,7 @@
 
     python benchmarks/robot_parts.py                   # the Panda of example-robot-data, 1 024 arms, float32
     python benchmarks/robot_parts.py --arms 256 --robot PATH
+    python benchmarks/robot_parts.py --robot leg       # the paper's leg on its tree (its CoM model's regressor)
 
 One CPU device (``JAX_NUM_CPU_DEVICES=1`` unless set), one process; each part jitted on its own, its compile
 excluded, the median of 5 timed calls: forward dynamics (the plant's, four a plant step), one RK4 plant step
@@ -50,31 +51,38 @@ def _counts(fn, *args) -> tuple[int, int]:
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--robot", default=None, help="an MJCF or URDF (default: example-robot-data's Panda)")
+    parser.add_argument("--robot", default=None, help="an MJCF or URDF (default: example-robot-data's Panda), "
+                        "or 'leg': the paper's leg")
     parser.add_argument("--arms", type=int, default=1024)
     args = parser.parse_args(argv)
     dtype = jnp.float32
-    robot = jaxleg.Robot.from_file(args.robot or _panda())
-    p = robot.params(dtype)
-    n = args.arms
+    leg = args.robot == "leg"
+    robot = jaxleg.Robot.leg() if leg else jaxleg.Robot.from_file(args.robot or _panda())
+    n, params = args.arms, "com" if leg else "base"
     q, qd, qdd = _tree.random_states(robot, jax.random.key(0), n, dtype)
-    pis = jnp.broadcast_to(p.pi, (n,) + p.pi.shape) + 0  # each arm its own inertials, as the plant has them
-    arms = jaxleg.robot.RobotParams(robot, pis)
-    model, theta = _controllers.make_model("base", p), _controllers.nominal_theta("base", p)
+    if leg:  # each leg its own LegParams (lengths included), as the plant has them
+        p = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
+        arms = jax.tree.map(lambda x: jnp.broadcast_to(x, (n,) + x.shape) + 0, p)
+        pis = jnp.broadcast_to(jaxleg.inertial_parameters(p).reshape(2, 10), (n, 2, 10)) + 0
+    else:
+        p = robot.params(dtype)
+        pis = jnp.broadcast_to(p.pi, (n,) + p.pi.shape) + 0  # each arm its own inertials, as the plant has them
+        arms = jaxleg.robot.RobotParams(robot, pis)
+    model, theta = _controllers.make_model(params, p), _controllers.nominal_theta(params, p)
     y = jax.random.normal(jax.random.key(1), (n, robot.nv, theta.shape[0]), dtype)
     tau = jax.random.normal(jax.random.key(2), (n, robot.nv), dtype)
     state = jax.vmap(lambda _: _estimators.rls_sqrt(p0=1e6).init(theta))(jnp.arange(n))
     parts = {
         "forward dynamics": (lambda a, q, qd, t: _newton_euler.forward_dynamics_ne(a, q, qd, t), (arms, q, qd, qdd)),
         "RK4 plant step": (lambda a, q, qd, t: _plant.plant_step(a, q, qd, t, 1e-3)[:2], (arms, q, qd, qdd)),
-        "regressor (base)": (lambda q, qd, a: _controllers.regressor(model, q, qd, a), (q, qd, qdd)),
+        f"regressor ({params})": (lambda q, qd, a: _controllers.regressor(model, q, qd, a), (q, qd, qdd)),
         "model torque": (lambda q, qd, a: _controllers.model_torque(model, theta, q, qd, a), (q, qd, qdd)),
     }
     for form in ("columns", "whole"):
         parts[f"rls-sqrt update, {form}"] = (
             lambda s, y, t, form=form: _estimators._sqrt_update(s, y, t, 1.0, 1.0, jnp.inf, form), (state, y, tau))
     print(banner("float32"))
-    print(f"{robot.name}: nv {robot.nv}, nbody {robot.nbody}, {theta.shape[0]} base parameters, {n} arms vmapped")
+    print(f"{robot.name}: nv {robot.nv}, nbody {robot.nbody}, {theta.shape[0]} {params} parameters, {n} arms vmapped")
     result = {"robot": robot.name, "arms": n, "us_per_arm": {}}
     for name, (fn, inputs) in parts.items():
         run = jax.jit(jax.vmap(fn))

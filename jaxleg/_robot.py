@@ -123,6 +123,24 @@ class Robot:
         return cls.from_mujoco(mujoco.MjModel.from_xml_string(to_mjcf(p)), name="leg")
 
 
+_LEG_AXES = ((0.0, 0.0, 1.0), (0.0, -1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0))  # hip z, -y, x; knee y
+_IDENTITY = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+
+
+def leg_tree(p) -> Robot:
+    """The tree the paper's leg of ``LegParams`` p runs on: ``Robot.leg(p)``'s structure (tested equal), written
+    out without MuJoCo so that p's upper-link length and gravity may be traced values. The hip's three hinges
+    (z, -y, x: R1 = Rz(q1) Ry(-q2) Rx(q3)) are frames 0-2 at the origin, the upper link's inertia on frame 2;
+    the knee (about y) is frame 3 at (0, 0, L1) in it, the lower link's inertia on it. Where p is traced the
+    frames hold tracers: such a robot is for use inside the trace, not a static argument."""
+    from jaxleg._mjcf import JOINT_NAMES
+    origin, knee = (0.0, 0.0, 0.0), (0.0, 0.0, p.upper_length)
+    frames = tuple(Frame(j - 1, knee if j == 3 else origin, _IDENTITY, j, "hinge", axis)
+                   for j, axis in enumerate(_LEG_AXES))
+    return Robot("leg", frames, JOINT_NAMES, ((-np.inf, np.inf),) * LEG.joints, LEG.body_names, (2, 3), (-1, 0),
+                 tuple(p.gravity[i] for i in range(3)))
+
+
 def _name(model, kind, index: int) -> str:
     import mujoco
     return mujoco.mj_id2name(model, getattr(mujoco.mjtObj, kind), index) or f"{kind[6:].lower()} {index}"

@@ -28,7 +28,8 @@ from jaxleg._robot import Robot
 
 
 def _constants(values) -> tuple:
-    return tuple(sc.snap(x) for x in values)
+    """A frame's numbers as Python floats (``sc.snap``); an array (the leg's traced length and gravity) as it is."""
+    return tuple(x if isinstance(x, jax.Array) else sc.snap(x) for x in values)
 
 
 def _turn(axis, sin, cos):
@@ -212,9 +213,23 @@ def _subspaces(robot: Robot, placements) -> list[dict]:
 
 
 def inertial_regressor(robot: Robot, q, qd, qdd, gravity=None):
-    """Y (nv, 10 nbody) with Y @ pi.ravel() = inverse_dynamics(robot, pi, ...): a joint's row takes from each body
-    below it its motion subspace, in the body's axes, dotted with the body's force regressor (6, 10) (each column
-    the force at a unit parameter); zeros where a joint is not on a body's path."""
+    """Y (nv, 10 nbody) with Y @ pi.ravel() = inverse_dynamics(robot, pi, ...) (``regressor_rows`` stacked)."""
+    return _stack_rows(regressor_rows(robot, q, qd, qdd, gravity), q.dtype)
+
+
+def torque_columns(robot: Robot, pis, q, qd, qdd, gravity=None):
+    """(nv, k): column j the torque of inertial parameters pis[:, j], pis (10 nbody, k); Y @ pis with each of Y's
+    entries scaling a row of pis, its structural zeros skipped (elementwise: no matrix product)."""
+    rows = regressor_rows(robot, q, qd, qdd, gravity)
+    columns = [pis[c] for c in range(pis.shape[0])]
+    return jnp.stack([jnp.broadcast_to(sc.as_array(sc.add_all(*map(sc.mul, row, columns)), q.dtype),
+                                       pis.shape[1:]) for row in rows])
+
+
+def regressor_rows(robot: Robot, q, qd, qdd, gravity=None) -> list[list]:
+    """Y as nv rows of 10 nbody scalars (Python zeros where a joint is not on a body's path), Y @ pi.ravel() =
+    inverse_dynamics(robot, pi, ...): a joint's row takes from each body below it its motion subspace, in the
+    body's axes, dotted with the body's force regressor (6, 10) (each column the force at a unit parameter)."""
     placements = _placements(robot, q)
     motion = _forward_pass(robot, placements, qd, qdd, _gravity(robot, gravity))
     units = [tuple(1 if k == c else 0 for k in range(10)) for c in range(10)]
@@ -225,7 +240,7 @@ def inertial_regressor(robot: Robot, q, qd, qdd, gravity=None):
         for j, (sw, sv) in below[i].items():
             for c, (n, f) in enumerate(columns):
                 rows[j][10 * b + c] = sc.add_all(sc.dot(sw, n), sc.dot(sv, f))
-    return _stack_rows(rows, q.dtype)
+    return rows
 
 
 def _moved(body, rot, pos):

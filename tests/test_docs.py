@@ -265,6 +265,7 @@ def test_the_chunk_size_claim_is_the_second_machines_runs():
 
 CPU_RESULTS = ROOT / "benchmarks" / "results" / "2026-12-17-cpu"
 CPU_RESULTS_18 = ROOT / "benchmarks" / "results" / "2026-12-18-cpu"
+CPU_RESULTS_23 = ROOT / "benchmarks" / "results" / "2026-12-23-cpu"
 
 
 def test_the_kernel_agreement_table_is_the_stored_runs():
@@ -535,12 +536,12 @@ def _operands_reading(rows: dict, loads_before: dict) -> list[str]:
 
 
 def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
-    """benchmarks/README.md's kernel-cost table of today's code, from benchmarks/kernel_cost.py (the counts are
-    jax 0.10.2's, the table's; on another JAX the claims that rls-physical's memory limit is above its 1e9 target
-    and that no kernel holds more than 255 values are checked alone), and what the step's stages changed against
-    the stored run of the code before them (commit 35c6ca6), whose own table is the operands section's: what the
-    stacked operands changed against the run before them, counted the same way: nothing of kernels, operations or
-    bytes."""
+    """benchmarks/README.md's kernel-cost table of today's code (the leg on its tree), from benchmarks/kernel_cost.py
+    (the counts are jax 0.10.2's, the table's; on another JAX the claims that rls-physical's memory limit is above
+    its 1e9 target and that no kernel holds more than 255 values are checked alone); the run of the code before the
+    tree (stored) is the step's stages' run (stored, HISTORY.md), and what the stages changed against the code before
+    them (commit 35c6ca6), whose own table is the operands section's: what the stacked operands changed against the
+    run before them, counted the same way: nothing of kernels, operations or bytes."""
     import subprocess
     import sys
 
@@ -552,20 +553,24 @@ def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
     assert float(rows[_NAMES[1]][6]) > 1e9 and all(_most_live(cells)[1] == 0 for cells in rows.values())
     if jax.__version__ != "0.10.2":
         return
-    results = ROOT / "benchmarks" / "results" / "2026-12-22-cpu"
-    stored = _kernel_cost_rows((results / "kernel_cost_stages.md").read_text())
-    assert {name: cells[2:5] + cells[8:] for name, cells in rows.items()} == {
-        name: cells[2:5] + cells[8:] for name, cells in stored.items()}  # the stored run is today's
+    counts = lambda table: {name: cells[2:5] + cells[8:] for name, cells in table.items()}
+    stored = _kernel_cost_rows((CPU_RESULTS_23 / "kernel_cost_tree.md").read_text())
+    assert counts(rows) == counts(stored)  # the stored run is today's
     text = _benchmarks()
     _assert_kernel_cost_table(text, "## The Pallas kernels' cost", rows)
+    results = ROOT / "benchmarks" / "results" / "2026-12-22-cpu"
+    stages = _kernel_cost_rows((results / "kernel_cost_stages.md").read_text())
+    before_tree = _kernel_cost_rows((CPU_RESULTS_23 / "kernel_cost_before_tree.md").read_text())
+    assert counts(before_tree) == counts(stages)  # "gives the kernels, operations and bytes of the stages' run"
+    _assert_kernel_cost_table(text, "### The step's stages", stages)
     before_stages = _kernel_cost_rows((results / "kernel_cost_before_stages.md").read_text())
-    changed = [name for name in rows if rows[name][2:4] != before_stages[name][2:4]]
-    fewer = {int(before_stages[name][4]) - int(rows[name][4]) for name in rows if name not in changed}
+    changed = [name for name in stages if stages[name][2:4] != before_stages[name][2:4]]
+    fewer = {int(before_stages[name][4]) - int(stages[name][4]) for name in stages if name not in changed}
     assert len(fewer) == 1 and min(fewer) > 0 and len(changed) == 1
     flat = " ".join(text.split())
     name = changed[0]
-    then, now = before_stages[name], rows[name]
-    d = int(before_stages[_NAMES[0]][4]) - int(rows[_NAMES[0]][4])
+    then, now = before_stages[name], stages[name]
+    d = int(before_stages[_NAMES[0]][4]) - int(stages[_NAMES[0]][4])
     assert (f"every other strategy's kernels and operations are the same and its kernels load and store {d} bytes "
             "a leg plant step fewer") in flat
     assert (f"{name}: {then[2]} kernels and {_grouped(then[3])} operations before, {now[2]} and {_grouped(now[3])} "
@@ -575,6 +580,73 @@ def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
     assert all(cells[2:5] == before[name][2:5] for name, cells in before_stages.items())
     assert "the code before gives the same bytes as today's in every strategy" in flat
     assert "The operations are the same." in flat[flat.index("### A kernel's operands"):]
+
+
+def test_the_leg_on_its_tree_section_is_the_stored_runs():
+    """benchmarks/README.md's "The leg on its tree": the op counts (today's, computed here, and the stored ones of
+    the code before), the kernels' counts, the laptop pairs and the H100 call's log."""
+    import sys
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        from _common import plant_step_flops
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    import jax
+    import jax.numpy as jnp
+
+    import jaxleg
+    text = _benchmarks()
+    section = text[text.index("### The leg on its tree"):]
+    section = section[:section.index("\n## ")]
+    flat = " ".join(section.split())
+    p_nom = jax.tree.map(lambda x: x.astype(jnp.float32), jaxleg.LegParams.default())
+    now = plant_step_flops(p_nom, jaxleg.LoopConfig(), jaxleg.LoopSettings.default(jnp.float32, p0=1e6),
+                           jaxleg.default_multisine(dtype=jnp.float32))
+    before = json.loads((CPU_RESULTS_23 / "plant_step_flops_before_tree.json").read_text())
+    for key, what in (("plant_step", "an RK4 plant step, operations (`_common.plant_step_flops`)"),
+                      ("control_period", "a control period (computed torque, regressor, square-root RLS)"),
+                      ("per_plant_step", "a leg plant step, in all")):
+        assert f"| {what} | {_grouped(round(before[key]))} | {_grouped(round(now[key]))} |" in section, key
+    tree = _kernel_cost_rows((CPU_RESULTS_23 / "kernel_cost_tree.md").read_text())
+    old = _kernel_cost_rows((CPU_RESULTS_23 / "kernel_cost_before_tree.md").read_text())
+    name = "realistic, com + rls-sqrt"
+    assert (f"| the kernels' operations a leg plant step, {name} (`kernel_cost.py`) | {_grouped(old[name][3])} | "
+            f"{_grouped(tree[name][3])} |") in section
+    more = [int(tree[n][3]) - int(old[n][3]) for n in tree]
+    ratio = max(int(tree[n][3]) / int(old[n][3]) for n in tree)
+    assert f"the kernels run {min(more)} to {max(more)} operations a leg plant step more (at most {ratio:.2f}x" in flat
+    assert ratio <= 1.25  # issue 41's budget for the leg through the generic path
+    extra = {n: int(tree[n][2]) - int(old[n][2]) for n in tree}
+    assert {n for n, k in extra.items() if k} == {"realistic, slotine-li + composite",
+                                                  "realistic, slotine-li + composite, friction columns"}
+    assert set(extra.values()) == {0, 1}
+    assert (f"takes one kernel more ({tree['realistic, slotine-li + composite'][2]}; "
+            f"{tree['realistic, slotine-li + composite, friction columns'][2]} with friction") in flat
+    cell = lambda run: f"{_short(run['montecarlo_steps_per_s'], '.3g')}: {run['ratio']:.2f}x"
+    laptop = lambda name: json.loads((CPU_RESULTS_23 / f"laptop_{name}.json").read_text())
+    for row, name in (("`montecarlo` on its defaults, this CPU (`laptop.py`): leg plant steps/s, against "
+                       "`mujoco.rollout`", "leg"), ("the Panda's arms (`laptop.py --robot panda.urdf`)", "panda")):
+        assert f"| {row} | {cell(laptop(name + '_before_tree'))} | {cell(laptop(name + '_tree'))} |" in section
+    assert laptop("leg_tree")["robot"] is None and laptop("panda_tree")["robot"] == "panda.urdf"
+    h100 = ROOT / "benchmarks" / "results" / "2026-12-23-h100" / "leg_pair"
+    assert "NVIDIA H100 80GB HBM3" in (h100 / "leg_pair.log").read_text()
+    run = {n: json.loads((h100 / f"leg_{n}.json").read_text()) for n in (
+        "realistic_old", "realistic_new", "realistic_xla_old", "realistic_xla_new")}
+    assert all(r["legs"] == 65536 and r["dtype"] == "float32" and r["converged"] == 65536 for r in run.values())
+    speed, compile_s = (lambda n: _short(run[n]["plant_steps_per_s"], ".3g")), (lambda n: f"{run[n]['compile_s']:.1f}")
+    xla = run["realistic_xla_new"]["plant_steps_per_s"] / run["realistic_xla_old"]["plant_steps_per_s"]
+    assert (f"the Pallas kernels ran {speed('realistic_old')} before and {speed('realistic_new')} after (compile "
+            f"{compile_s('realistic_old')} and {compile_s('realistic_new')} s), the vmapped loop (`--kernel xla`) "
+            f"{speed('realistic_xla_old')} and {speed('realistic_xla_new')} ({xla:.2f}x; "
+            f"compile {compile_s('realistic_xla_old')} and {compile_s('realistic_xla_new')} s), converged 65 536 of "
+            "65 536 legs in all four") in flat
+    changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
+    faster = laptop("leg_tree")["montecarlo_steps_per_s"] / laptop("leg_before_tree")["montecarlo_steps_per_s"]
+    assert (f"rose by at most {ratio:.2f}x; the leg's CPU Monte Carlo on its defaults runs {faster:.2f}x faster "
+            f"({laptop('leg_tree')['ratio']:.2f}x `mujoco.rollout`, {laptop('leg_before_tree')['ratio']:.2f}x before, "
+            f"the same session); on one H100 the vmapped loop (`--kernel xla`, not the GPU's default) ran "
+            f"{xla:.2f}x as fast as before") in changelog
 
 
 def test_the_operands_lowering_times_are_the_stored_runs():
@@ -651,35 +723,21 @@ def test_the_first_gpu_calls_time_limits_are_what_the_readme_says():
 
 
 def test_the_operation_counts_are_plant_step_flops():
-    """benchmarks/README.md's op counts of the paper's loop (``_common.plant_step_flops``, float32): today's,
-    computed here, and those of the former dynamics, the link-frame commit and Potter's root, stored from those
-    commits."""
-    import sys
-
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        from _common import plant_step_flops
-    finally:
-        sys.path.remove(str(ROOT / "benchmarks"))
-    import jax
-    import jax.numpy as jnp
-
-    import jaxleg
-    dtype = jnp.float32
-    p_nom = jax.tree.map(lambda x: x.astype(dtype), jaxleg.LegParams.default())
-    now = plant_step_flops(p_nom, jaxleg.LoopConfig(), jaxleg.LoopSettings.default(dtype, p0=1e6),
-                           jaxleg.default_multisine(dtype=dtype))
+    """benchmarks/README.md's op counts of the paper's loop (``_common.plant_step_flops``, float32) at the former
+    dynamics, the link-frame commit, Potter's root and Carlson's (the code before the leg ran on its tree), stored
+    from those commits (today's: "The leg on its tree", its own test)."""
     former = json.loads((CPU_RESULTS / "plant_step_flops_former_dynamics.json").read_text())
     link = json.loads((CPU_RESULTS / "plant_step_flops_link_frame.json").read_text())
     potter = json.loads((CPU_RESULTS_18 / "plant_step_flops_potter.json").read_text())
+    carlson = json.loads((CPU_RESULTS_23 / "plant_step_flops_before_tree.json").read_text())
     text = _benchmarks()
     flat = " ".join(text.split())
     limit = lambda counts: _short(6.7e13 / counts["per_plant_step"], ".2g")
-    assert (f"they are {_grouped(now['plant_step'])}, {_grouped(now['control_period'])} and "
-            f"{_grouped(round(now['per_plant_step']))}, a limit of {limit(now)}") in flat
+    assert (f"they are {_grouped(carlson['plant_step'])}, {_grouped(carlson['control_period'])} and "
+            f"{_grouped(round(carlson['per_plant_step']))}, a limit of {limit(carlson)}") in flat
     section = lambda heading: " ".join(text[text.index(heading):].split())
     link_frame, estimators = section("### The dynamics in each link's frame"), section("### The estimators' arithmetic")
-    carlson = section("### Carlson's triangular square root")
+    carlson_section = section("### Carlson's triangular square root")
     for key, what, rls in (("plant_step", "an RK4 plant step", None),
                            ("control_period", "a control period (computed torque, regressor, {} RLS)", ""),
                            ("per_plant_step", "a leg plant step, in all", None)):
@@ -687,7 +745,7 @@ def test_the_operation_counts_are_plant_step_flops():
                                   f"{_grouped(round(b[key]))} |")
         assert row("Potter", former, link) in link_frame, key
         assert row("Potter", link, potter) in estimators, key
-        assert row("square-root", potter, now) in carlson, key
+        assert row("square-root", potter, carlson) in carlson_section, key
     assert f"| the op-count limit on one H100 (6.7e13 FLOP/s) | {limit(former)} | {limit(link)} |" in link_frame
     assert (f"the same count gave {_grouped(former['plant_step'])}, {_grouped(former['control_period'])} and "
             f"{_grouped(round(former['per_plant_step']))}") in flat
@@ -696,7 +754,7 @@ def test_the_operation_counts_are_plant_step_flops():
             f"{_grouped(former['plant_step'])}") in changelog
     assert (f"a control period of the paper's loop is {_grouped(potter['control_period'])} operations instead of "
             f"{_grouped(link['control_period'])}") in changelog
-    assert (f"a control period of the paper's loop is {_grouped(now['control_period'])} operations instead of "
+    assert (f"a control period of the paper's loop is {_grouped(carlson['control_period'])} operations instead of "
             f"{_grouped(potter['control_period'])}") in changelog
 
 
@@ -982,8 +1040,9 @@ def test_the_robot_loop_section_is_the_stored_runs():
 
 def test_the_leg_s_laptop_row_is_the_stored_run():
     """benchmarks/README.md's targets row of the command's defaults on the leg, from that run's laptop.json."""
-    run = json.loads((ROOT / "benchmarks" / "results" / "2026-12-23-cpu" / "laptop_leg.json").read_text())
+    run = json.loads((CPU_RESULTS_23 / "laptop_leg_tree.json").read_text())
     assert run["legs"] == 1024 and run["duration_s"] == 2.0 and run["dtype"] == "float32" and run["robot"] is None
     row = next(line for line in (ROOT / "benchmarks" / "README.md").read_text().splitlines()
                if line.startswith("| the same on the command's defaults"))
-    assert f"| {run['ratio']:.2f}x (`laptop.py`, 2026-12-23" in row and row.endswith("| met |") and run["ratio"] >= 3
+    assert f"| {run['ratio']:.2f}x (`laptop.py`, 2026-12-23, the leg on its tree" in row and row.endswith("| met |")
+    assert run["ratio"] >= 3

@@ -319,7 +319,9 @@ REALISTIC = dict(q_noise=1e-4, qd_noise=1e-3, effects=jaxleg.PlantEffects.none(d
 def test_monte_carlo_with_the_pallas_kernel_equals_the_vmapped_run(scenario, tmp_path):
     """The realistic scenario's values (noise, velocity-difference acceleration, plant effects, mass and inertia
     spread) by hand: the kernels see the same noise draws as the vmapped loop (kernels that drew none, or others,
-    would differ from it far beyond 1e-9: 1e-3 rad/s of velocity noise enters every regression pair)."""
+    would differ from it far beyond 1e-8: 1e-3 rad/s of velocity noise enters every regression pair). The kernels
+    keep Carlson's triangular root and a CPU's loop Potter's: rounding apart, which the errors of a converged
+    estimate (4e-5 of the parameters in the ideal scenario) carry at 2e-9 of their size."""
     realistic = scenario == "realistic"
     settings = jaxleg.LoopSettings.default(p0=1e6, **(REALISTIC if realistic else {}))
     extra = dict(loop=jaxleg.LoopConfig(n_steps=20, accel="difference"), inertia_spread=0.2) if realistic else {}
@@ -328,7 +330,7 @@ def test_monte_carlo_with_the_pallas_kernel_equals_the_vmapped_run(scenario, tmp
     kernel, _ = montecarlo.run_monte_carlo(_mc_config(kernel="pallas", **extra), p_nom, ref, settings,
                                              tmp_path / "pallas", progress=False)
     for field in montecarlo.LegStats._fields:
-        np.testing.assert_allclose(getattr(kernel, field), getattr(xla, field), rtol=1e-9, atol=1e-14, err_msg=field)
+        np.testing.assert_allclose(getattr(kernel, field), getattr(xla, field), rtol=1e-8, atol=1e-14, err_msg=field)
 
 
 def _pallas_calls(jaxpr) -> int:

@@ -13,8 +13,10 @@ import numpy as np
 import pytest
 
 import jaxleg
+import leg_scalar
 from helpers import random_leg
 from jaxleg import robot as rb
+from jaxleg._robot import leg_tree
 
 ROBOTS = Path(sysconfig.get_paths()["purelib"]) / "cmeel.prefix" / "share" / "example-robot-data" / "robots"
 URDFS = {"panda": "panda_description/urdf/panda.urdf", "ur5": "ur_description/urdf/ur5_robot.urdf",
@@ -207,6 +209,41 @@ def test_the_leg_as_a_robot_is_its_hand_written_dynamics():
         assert _relative(tau_of(robot, pi, q, qd, qdd), leg_tau(p, q, qd, qdd)) <= 1e-12
         assert _relative(mass_of(robot, pi, q), leg_mass(p, q)) <= 1e-12
         assert _relative(regressor_of(robot, q, qd, qdd), leg_regressor(p, q, qd, qdd)) <= 1e-12
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_leg_s_tree_is_the_robot_mujoco_compiles(seed):
+    """The tree the leg's dynamics run on (``leg_tree``, written out so its length can be traced) is Robot.leg(p),
+    MuJoCo's compile of the leg's MJCF: the same frames, joints and bodies."""
+    p = random_leg(seed)
+    compiled, written = rb.Robot.leg(p), leg_tree(p)
+    assert (written.joint_names, written.body_names, written.body_frames, written.body_parents) == (
+        compiled.joint_names, compiled.body_names, compiled.body_frames, compiled.body_parents)
+    assert written.joint_ranges == compiled.joint_ranges
+    np.testing.assert_allclose(np.asarray(written.gravity, float), compiled.gravity, rtol=0, atol=1e-15)
+    for a, b in zip(written.frames, compiled.frames, strict=True):
+        assert (a.parent, a.joint, a.kind) == (b.parent, b.joint, b.kind)
+        for field in ("pos", "rot", "axis", "anchor"):
+            np.testing.assert_allclose(np.asarray(getattr(a, field), float), getattr(b, field), rtol=0, atol=1e-15)
+
+
+def test_the_leg_s_tree_is_its_hand_written_dynamics_with_its_lengths_traced():
+    """The leg's fast dynamics (its tree, L1 and gravity traced: one program for legs of any length, vmapped over
+    them) against the hand-written scalar Newton-Euler that was its fast path (tests/leg_scalar.py), float64,
+    relative 1e-12; and float32 stays float32."""
+    legs = [random_leg(s) for s in range(4)]
+    batch = jax.tree.map(lambda *x: jnp.stack(x), *legs)
+    q, qd, qdd = (np.asarray(x) for x in rb.random_states(rb.Robot.leg(), jax.random.key(3), 4, jnp.float64))
+    pis = jax.vmap(jaxleg.inertial_parameters)(batch)
+    tau = jax.jit(jax.vmap(jaxleg.inverse_dynamics_ne))(batch, q, qd, qdd)
+    mass = jax.jit(jax.vmap(jaxleg.mass_matrix_ne))(batch, q)
+    for i, p in enumerate(legs):
+        assert _relative(tau[i], leg_scalar.inverse_dynamics(p, pis[i], q[i], qd[i], qdd[i])) <= 1e-12
+        assert _relative(mass[i], leg_scalar.mass_matrix(p, pis[i], q[i])) <= 1e-12
+    p32 = jax.tree.map(lambda x: x.astype(jnp.float32), legs[0])
+    q32 = jnp.asarray(q[0], jnp.float32)
+    assert jaxleg.forward_dynamics_ne(p32, q32, q32, q32).dtype == jnp.float32
+    assert jaxleg.inertial_regressor_ne(p32, q32, q32, q32).dtype == jnp.float32
 
 
 @pytest.mark.parametrize("name", ["leg", "branched", pytest.param("ur5", marks=pytest.mark.slow)])
