@@ -323,13 +323,16 @@ def test_the_robot_is_static_structure():
 @pytest.mark.parametrize("name", [pytest.param("panda", marks=pytest.mark.slow), "branched"])  # the Panda: 60 s
 def test_the_top_level_dynamics_take_a_robot(name):
     """jaxleg.mass_matrix, inverse_dynamics, forward_dynamics and coriolis_matrix of a ``RobotParams``: its tree's
-    Lagrangian, equal to the recursive forms; dM/dt - 2C skew-symmetric."""
+    Lagrangian, equal to the recursive forms; dM/dt - 2C skew-symmetric; the fast ones (``*_ne``) its tree's."""
     robot, _ = _model(name)
     p, pi = robot.params(jnp.float64), robot.inertials(jnp.float64)
     (q, qd, qdd), = zip(*_states(robot, 1, seed=9))
     assert _relative(jaxleg.mass_matrix(p, q), rb.mass_matrix(robot, pi, q)) <= 1e-9
     tau = rb.inverse_dynamics(robot, pi, q, qd, qdd)
     assert _relative(jaxleg.inverse_dynamics(p, q, qd, qdd), tau) <= 1e-9
+    assert _relative(jaxleg.inverse_dynamics_ne(p, q, qd, qdd), tau) <= 1e-12
+    assert _relative(jaxleg.inertial_regressor_ne(p, q, qd, qdd) @ pi.ravel(), tau) <= 1e-12
+    assert _relative(jaxleg.forward_dynamics_ne(p, q, qd, tau), qdd) <= 1e-9
     assert _relative(jaxleg.forward_dynamics(p, q, qd, tau), qdd) <= 1e-9
     m_dot = jax.jvp(lambda q: jaxleg.mass_matrix(p, q), (jnp.asarray(q),), (jnp.asarray(qd),))[1]
     skew = np.asarray(m_dot - 2 * jaxleg.coriolis_matrix(p, q, qd))
