@@ -2,10 +2,19 @@
 
 import gc
 import os
+from importlib.metadata import version
 from pathlib import Path
 
-import hypothesis
-import jax
+# XLA's older CPU fusion emitters, which jaxleg's own programs ask for (``jaxleg.compiler_options``: they
+# compile its hundreds of small fusions faster), for every program the tests compile, plain ``jax.jit`` too:
+# the suite is compile-bound. XLA_FLAGS is read when the backend starts, so before jax is imported; the
+# notebooks' kernels and the CLI's subprocesses inherit it. jax 0.11's XLA dropped the option (and rejects it).
+if tuple(int(x) for x in version("jaxlib").split(".")[:2]) < (0, 11):
+    os.environ["XLA_FLAGS"] = " ".join(filter(None, (os.environ.get("XLA_FLAGS"),
+                                                     "--xla_cpu_use_fusion_emitters=false")))
+
+import hypothesis  # noqa: E402
+import jax  # noqa: E402
 import pytest
 
 jax.config.update("jax_enable_x64", os.environ.get("JAXLEG_X64", "1") == "1")

@@ -1,11 +1,19 @@
-"""Shared test fixtures: random physically valid legs and states."""
+"""Shared test fixtures: random physically valid legs and states; a user's environment for the CLI."""
 
+import os
 from pathlib import Path
 
 import jax
 import numpy as np
 
 import jaxleg
+
+
+def user_env(**extra) -> dict:
+    """A bare environment for ``python -m jaxleg`` in a subprocess, as a user's shell runs it: the suite's
+    compilation cache and its XLA flags (tests/conftest.py) kept, nothing else of the suite's; extra added."""
+    kept = {key: os.environ[key] for key in ("JAXLEG_CACHE_DIR", "XLA_FLAGS") if key in os.environ}
+    return {**kept, "PATH": "/usr/bin:/bin", **extra}
 
 
 def random_rotation(rng: np.random.Generator) -> np.ndarray:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from jaxleg import cli, _defaults
-from helpers import documentation
+from helpers import documentation, user_env
 from test_robot import BRANCHED, ROBOTS, URDFS
 
 
@@ -78,7 +78,7 @@ def test_simulate_writes_log_and_summary(tmp_path):
     # a subprocess, as a user runs it (and so the CLI's x64 switch stays out of this test process)
     done = subprocess.run([sys.executable, "-m", "jaxleg", "simulate", "--duration", "1.0", "--params", "inertial",
                            "--estimator", "rls-physical", "--dtype", "float32", "--out", str(out)], capture_output=True, text=True, timeout=600,
-                          env={"JAXLEG_CACHE_DIR": os.environ["JAXLEG_CACHE_DIR"], "PATH": "/usr/bin:/bin"})
+                          env=user_env())
     assert done.returncode == 0, done.stderr
     assert "tracking RMS" in done.stdout
     summary = json.loads((out / "summary.json").read_text())
@@ -102,7 +102,7 @@ def test_simulate_runs_a_robot_from_its_file(tmp_path):
     out = tmp_path / "run"
     done = subprocess.run([sys.executable, "-m", "jaxleg", "simulate", "--robot", str(tmp_path / "branched.xml"),
                            "--duration", "2.0", "--out", str(out)], capture_output=True, text=True, timeout=600,
-                          env={"JAXLEG_CACHE_DIR": os.environ["JAXLEG_CACHE_DIR"], "PATH": "/usr/bin:/bin"})
+                          env=user_env())
     assert done.returncode == 0, done.stderr
     assert "branched (5 joints, 3 bodies)" in done.stdout and "CoM distance" not in done.stdout
     summary = json.loads((out / "summary.json").read_text())
@@ -123,7 +123,7 @@ def test_montecarlo_runs_perturbed_robots_from_a_file(tmp_path):
     done = subprocess.run([sys.executable, "-m", "jaxleg", "montecarlo", "--robot", str(tmp_path / "branched.xml"),
                            "--legs", "4", "--duration", "1.0", "--hold", "0.5", "--scenario", "ideal", "--out",
                            str(out)], capture_output=True, text=True, timeout=600,
-                          env={"JAXLEG_CACHE_DIR": os.environ["JAXLEG_CACHE_DIR"], "PATH": "/usr/bin:/bin"})
+                          env=user_env())
     assert done.returncode == 0, done.stderr
     assert "4 branched robots (5 joints)" in done.stdout and "the Pallas kernels run on GPUs, this is cpu" in done.stdout
     assert "first-moment error" not in done.stdout and "CoM distance error" not in done.stdout
@@ -176,7 +176,7 @@ def test_montecarlo_on_its_defaults_uses_every_core_and_records_the_layout(tmp_p
     out = tmp_path / "mc"
     done = subprocess.run([sys.executable, "-m", "jaxleg", "montecarlo", "--legs", "6", "--duration", "1",
                            "--hold", "0.5", "--out", str(out)], capture_output=True, text=True, timeout=600,
-                          env={"JAXLEG_CACHE_DIR": os.environ["JAXLEG_CACHE_DIR"], "PATH": "/usr/bin:/bin"})
+                          env=user_env())
     assert done.returncode == 0, done.stderr[-2000:]
     cores = len(os.sched_getaffinity(0))
     summary = json.loads((out / "summary.json").read_text())

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from helpers import user_env
+
 pytestmark = pytest.mark.xdist_group("distributed")  # one worker: the runs share the cache and the reference
 
 RUN = ["montecarlo", "--legs", "32", "--chunk", "16", "--block", "8", "--duration", "0.2", "--time-chunk", "0.1",
@@ -41,8 +43,7 @@ def _port() -> int:
 
 
 def _env(cache: Path) -> dict:
-    return {"JAXLEG_CACHE_DIR": str(cache), "PATH": "/usr/bin:/bin", "JAX_NUM_CPU_DEVICES": "1",
-            "PYTHONUNBUFFERED": "1"}
+    return user_env(JAXLEG_CACHE_DIR=str(cache), JAX_NUM_CPU_DEVICES="1", PYTHONUNBUFFERED="1")
 
 
 def _start(cache: Path, args: list, script: str | None = None) -> subprocess.Popen:

@@ -14,9 +14,11 @@ NOTEBOOKS = sorted((Path(__file__).parent.parent / "notebooks").glob("*.ipynb"))
 def test_notebook_executes(path, tmp_path, monkeypatch):
     # The notebooks are compile-bound: at LLVM's optimisation level 0 their kernels compile faster (notebook 04
     # alone: 287 -> 221 CPU s) and IEEE arithmetic is as it is (no fast-math at any level). Not for the suite:
-    # its longer-running tests ran slower so.
-    if "XLA_FLAGS" not in os.environ:
-        monkeypatch.setenv("XLA_FLAGS", "--xla_backend_optimization_level=0")
+    # its longer-running tests ran slower so. Added to the suite's flags (tests/conftest.py), which the kernel
+    # inherits; beside jax 0.10's older emitters it changes little (notebook 04 alone: 115 -> 113 s).
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_backend_optimization_level" not in flags:
+        monkeypatch.setenv("XLA_FLAGS", f"{flags} --xla_backend_optimization_level=0".strip())
     nb = nbformat.read(path, as_version=4)
     source = "\n".join(cell.source for cell in nb.cells if cell.cell_type == "code")
     assert "jaxleg._" not in source, "notebooks use the public API only"

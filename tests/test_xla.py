@@ -19,7 +19,8 @@ def test_the_options_change_the_code_not_the_numbers():
     options = jaxleg.compiler_options()
     if jax.__version_info__ < (0, 11):  # the emitters' switch exists on jax 0.10's XLA
         assert options == {"xla_cpu_use_fusion_emitters": False}
-    tuned, default = (lowered.compile(o)(P_TRUE, P_NOM, REF, settings, jax.random.key(0)) for o in (options, None))
+    other = {"xla_cpu_use_fusion_emitters": True} if options else None  # the suite's default is the options'
+    tuned, default = (lowered.compile(o)(P_TRUE, P_NOM, REF, settings, jax.random.key(0)) for o in (options, other))
     for field in ("q", "theta_hat", "rel_error"):
         np.testing.assert_allclose(getattr(tuned, field), getattr(default, field), rtol=1e-9, atol=1e-12)
 
