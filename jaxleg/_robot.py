@@ -124,7 +124,7 @@ class Robot:
 
 
 _LEG_AXES = ((0.0, 0.0, 1.0), (0.0, -1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 1.0, 0.0))  # hip z, -y, x; knee y
-_IDENTITY = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+_IDENTITY = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)  # a Frame's rot with no rotation
 
 
 def leg_tree(p) -> Robot:
@@ -212,7 +212,7 @@ def _from_mujoco(model, name: str) -> Robot:
         frame_parent = body_frame.get(parent, -1)
         for k, j in enumerate(joints):
             kind = JOINT_TYPES[int(model.jnt_type[j])]
-            placement = (tuple(pos), tuple(rot)) if k == 0 else ((0.0, 0.0, 0.0), tuple(np.eye(3).ravel()))
+            placement = (tuple(pos), tuple(rot)) if k == 0 else ((0.0, 0.0, 0.0), _IDENTITY)
             frames.append(Frame(frame_parent, placement[0], placement[1], dof, kind,
                                 tuple(float(x) for x in model.jnt_axis[j]), tuple(float(x) for x in model.jnt_pos[j])))
             frame_parent = len(frames) - 1

@@ -5,10 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from jaxleg._mjcf import check_plant_rate, vec as _vec
-from jaxleg._robot import Robot, about_com
-
-
-_IDENTITY = tuple(np.eye(3).ravel())  # a Frame's rot with no rotation
+from jaxleg._robot import _IDENTITY, Robot, about_com
 
 
 def _quat(rot: tuple) -> str:
