@@ -18,13 +18,14 @@ parametrisation (docs/monte-carlo.md, "The statistics are over all legs").
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import _base, _controllers, _inertia, _measurement, _regressors, _trajectories, _truth
+from jaxleg import _base, _controllers, _inertia, _measurement, _regressors, _trajectories, _truth, _xla
 from jaxleg._dims import INERTIAL_FIELDS
 from jaxleg._types import Scalar, Theta
 
@@ -70,6 +71,16 @@ def spectrum_of(y_rigid: np.ndarray, y_extra: np.ndarray, cutoff: float, period_
     return WellDetermined(s, vt, float(cutoff), well, float(period_s))
 
 
+@functools.partial(_xla.jit, static_argnums=0)
+def _sampled_regressors(steps: int, model, reference, velocity, control_dt):
+    """The estimator's regressor (steps, nv, n) and its friction columns at the reference's first steps control
+    instants (one program for every study cell and Monte Carlo of the same shapes)."""
+    def regressors(t):
+        ref = reference(t)
+        return _controllers.regressor(model, ref.q, ref.qd, ref.qdd), _measurement.friction_columns(velocity, ref.qd)
+    return jax.vmap(regressors)(jnp.arange(steps, dtype=control_dt.dtype) * control_dt)
+
+
 def well_determined(loop, p_nom, reference, settings, cutoff: float = DEFAULT_CUTOFF) -> WellDetermined:
     """The well-determined directions of loop's estimator on the nominal leg p_nom over one period of reference.
 
@@ -80,14 +91,8 @@ def well_determined(loop, p_nom, reference, settings, cutoff: float = DEFAULT_CU
     period = excitation_period(reference, loop.n_steps * loop.control_dt)
     steps = max(1, int(round(period / loop.control_dt)))
     model = _controllers.make_model(loop.params, p_nom)
-    dtype = p_nom.mass.dtype
     velocity = settings.effects.friction_velocity if loop.friction_columns else None
-
-    def regressors(t):
-        ref = reference(t)
-        y = _controllers.regressor(model, ref.q, ref.qd, ref.qdd)
-        return y, _measurement.friction_columns(velocity, ref.qd)
-    y, extra = jax.jit(jax.vmap(regressors))(jnp.arange(steps, dtype=dtype) * jnp.asarray(loop.control_dt, dtype))
+    y, extra = _sampled_regressors(steps, model, reference, velocity, jnp.asarray(loop.control_dt, p_nom.mass.dtype))
     rows = steps * y.shape[1]  # four joints' torques a control step
     return spectrum_of(np.asarray(y).reshape(rows, y.shape[-1]), np.asarray(extra).reshape(rows, extra.shape[-1]),
                        cutoff, steps * loop.control_dt)

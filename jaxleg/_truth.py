@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxleg import _base, _inertia, _linalg, _newton_euler, _regressors
+from jaxleg import _base, _inertia, _linalg, _newton_euler, _regressors, _xla
 from jaxleg._controllers import Model
 from jaxleg._params import LegParams
 from jaxleg._robot import RobotParams
@@ -47,8 +47,12 @@ class Truth(NamedTuple):
     pinv: jax.Array  # (n, 4 N_FIT_STATES) pseudo-inverse of the same under the model's parametrisation
 
 
+@_xla.jit
 def make_truth(model: Model) -> Truth:
-    """The projector and the fit of ``model`` (its nominal leg's lengths and gravity, its basis)."""
+    """The projector and the fit of ``model`` (its nominal leg's lengths and gravity, its basis).
+
+    Jitted: a Monte Carlo's setup and its summary ask for it once a run, and a study's cells for the same models
+    (traced eagerly, it was some 0.4 s a call of Python dispatch)."""
     p = model.p_nom
     states = _base.fit_states(p.robot, N_FIT_STATES, _FIT_SEED) if isinstance(p, RobotParams) else _fit_states()
     q, qd, qdd = (jnp.asarray(x, p.mass.dtype) for x in states)

@@ -40,7 +40,7 @@ hypothesis.settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "reproduci
 
 # The notebooks take longest (minutes each, in a kernel of their own): each is a group of its own and they
 # start first, slowest first, so that the two xdist workers run two at once and finish together.
-_NOTEBOOK_ORDER = ("03_", "04_", "05_", "02_", "01_")
+_NOTEBOOK_ORDER = ("05_", "03_", "04_", "06_", "02_", "01_")
 
 
 def _notebook_rank(item) -> int:

@@ -145,7 +145,7 @@ def test_a_signal_to_one_process_stops_every_process_and_the_folder_resumes(cach
     import signal as signals
     script = SIGNALLED.format(who=who, signal=signal)
     coordinator = ["--coordinator", f"localhost:{_port()}", "--num-processes", "2"]
-    run = [*RUN, "--duration", "2"]  # 40 pieces: the signal comes after the first, long before the last
+    run = [*RUN, "--duration", "0.5"]  # 10 pieces: the signal comes after the first, long before the last
     start = time.perf_counter()
     procs = [_start(cache, [*run, *coordinator, "--process-id", str(i), "--out", str(tmp_path)], script)
              for i in (0, 1)]
@@ -158,7 +158,7 @@ def test_a_signal_to_one_process_stops_every_process_and_the_folder_resumes(cach
     for _, text, _ in done:
         _clean(text)
     assert "legs.npz" not in [p.name for p in tmp_path.glob("*.npz")]
-    for status, output, _ in _processes(cache, tmp_path, ["--duration", "2"]):
+    for status, output, _ in _processes(cache, tmp_path, ["--duration", "0.5"]):
         assert status == 0, output
     assert _legs(tmp_path)["final_rel_error"].shape == (32,)
 
