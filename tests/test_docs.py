@@ -199,11 +199,77 @@ def test_the_gpu_target_rows_are_the_stored_runs(run, options):
         assert (s["legs"], s["dtype"], s["config"]["execution"]["kernel"], s["converged"]) == (
             65536, "float32", "pallas", converged)
         assert _short(s["plant_steps_per_s"], ".3g") == _short(speed, ".3g")
-    row = next(line for line in _benchmarks().splitlines()
-               if line.startswith("| ") and f"| {options} |" in line)
+    history = (ROOT / "benchmarks" / "HISTORY.md").read_text()
+    h100 = history[history.index("### The GPU targets on one H100 (2026-12-22)"):]
+    row = next(line for line in h100.splitlines() if line.startswith("| ") and f"| {options} |" in line)
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert cells[3] == _short(speed, ".3g") and cells[4] == f"{compile_s:.1f}"
     assert cells[6].startswith(f"converged {converged:,} of 65 536".replace(",", " "))
+
+
+H200_24 = ROOT / "benchmarks" / "results" / "2026-12-24-h200"
+
+
+def _h200_section() -> str:
+    text = (ROOT / "benchmarks" / "README.md").read_text()
+    start = text.index("### The GPU targets and MuJoCo Warp on one H200 (2026-12-24)")
+    return text[start:text.index("\n## ", start)]
+
+
+@pytest.mark.parametrize("run, options", [("ideal", "`--scenario ideal`"), ("realistic", "`--scenario realistic`"),
+                                          ("composite", "`--controller slotine-li --estimator composite`"),
+                                          ("physical", "`--params inertial --estimator rls-physical`")])
+def test_the_h200_target_rows_are_the_stored_runs(run, options):
+    """benchmarks/README.md's H200 targets table (2026-12-24), each row against its run's summary.json: 65 536 legs,
+    float32, the Pallas kernels, the target met where the figure reaches it."""
+    s = json.loads((H200_24 / f"leg_{run}_new.json").read_text())
+    assert (s["legs"], s["dtype"], s["config"]["execution"]["kernel"], s["devices"]) == (
+        65536, "float32", "pallas", ["gpu:NVIDIA H200"])
+    row = next(line for line in _h200_section().splitlines() if line.startswith("| ") and f"| {options} |" in line)
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[3] == _short(s["plant_steps_per_s"], ".3g") and cells[4] == f"{s['compile_s']:.1f}"
+    assert cells[5] == ("met" if s["plant_steps_per_s"] >= float(cells[2].removeprefix(">= ")) else "not met")
+    assert cells[6] == f"converged {s['converged']:,} of 65 536".replace(",", " ")
+
+
+def test_the_h200_warp_leg_parts_and_panda_figures_are_the_stored_runs():
+    """The same section's MuJoCo Warp row (throughput.json), the leg's parts and vmapped speeds before and after its
+    tree (gpu1.log) and the Panda's paragraph (its log, agreement and MJX summary)."""
+    text = " ".join(_h200_section().split())
+    rows = {r["variant"]: r for r in json.loads((H200_24 / "throughput.json").read_text())["rows"]}
+    assert all(r["legs"] == 65536 and r["finite"] == 65536 for r in rows.values())
+    pallas, vmapped, warp = (rows[k]["steps_per_s"] for k in ("jax pallas", "jax closed", "mjwarp open"))
+    assert (f"`jax pallas` {_short(pallas, '.3g')} against `mjwarp open` {_short(warp, '.3g')}: {pallas / warp:.0f}x "
+            f"(the vmapped loop {_short(vmapped, '.3g')}: {vmapped / warp:.1f}x; `mjx-warp closed` "
+            f"{_short(rows['mjx-warp closed']['steps_per_s'], '.3g')})") in text and pallas / warp >= 30
+    assert f"| {rows['jax pallas']['compile_s']:.1f}; MJWarp {rows['mjwarp open']['compile_s']:.1f} | met |" in text
+    log = (H200_24 / "gpu1.log").read_text()
+    old, new = log.index("== parts old code"), log.index("== parts new code")
+    parts = {c: dict(re.findall(r"^(\S[\w ]*?) +([0-9.]+) us/leg$", part, re.M))
+             for c, part in (("old", log[old:new]), ("new", log[new:]))}
+    for name, said in (("forward dynamics", "forward dynamics"), ("RK4 plant step", "RK4 step"),
+                       ("com regressor", "CoM regressor"), ("mass matrix", "mass matrix"),
+                       ("inverse dynamics", "inverse dynamics"), ("ctc torque", "computed torque")):
+        assert f"{said} {parts['old'][name]} / {parts['new'][name]}" in text, name
+    xla = {c: float(re.search(rf"== realistic_xla {c} code.*?throughput ([0-9.e+]+)", log, re.S).group(1))
+           for c in ("old", "new")}
+    assert (f"{_short(xla['new'], '.3g')} today against {_short(xla['old'], '.3g')} on the code before the leg's tree"
+            in text and f"{xla['new'] / xla['old']:.2f}x" in text)
+    agree = json.loads((H200_24 / "agree_panda.json").read_text())
+    mjx = json.loads((H200_24 / "panda_mjx_summary.json").read_text())
+    assert agree["legs"] == mjx["legs"] == 16384 and agree["devices"] == mjx["devices"] == ["gpu:NVIDIA H200"]
+    robots = (H200_24 / "panda_robots.log").read_text()
+    conv = re.findall(r"converged fraction +\S+ \((\d+) of 16384", robots)
+    div = [int(d) for d in re.findall(r"diverged legs +(\d+)", robots)]
+    spaced = lambda n: f"{n:,}".replace(",", " ")  # noqa: E731
+    assert (f"vmapped {_short(agree['xla_steps_per_s'], '.3g')} leg plant steps/s (compile "
+            f"{agree['xla_compile_s']:.1f} s), the Pallas kernels past their size budget (`--kernel pallas`) "
+            f"{_short(agree['pallas_steps_per_s'], '.3g')} (compile {agree['pallas_compile_s']:.0f} s), the MJX plant "
+            f"{_short(mjx['plant_steps_per_s'], '.3g')} (compile {mjx['compile_s']:.1f} s)") in text
+    assert f"converged {conv[1]} / {conv[0]} (Pallas / vmapped), diverged {spaced(div[1])} / {spaced(div[0])}" in text
+    assert f"({div[0] / 16384:.1%}".replace("%", " %") in text or f"({div[1] / 16384:.1%}".replace("%", " %") in text
+    assert f"p50 {agree['xla_final_p50']:.3g} both" in text and f"{agree['pallas_final_p50']:.3g}" in text
+    assert agree["diverged"] == 1 and math.isinf(agree["final_rel_error"])
 
 
 def test_the_robot_rows_are_the_stored_runs():
@@ -640,7 +706,13 @@ def test_the_leg_on_its_tree_section_is_the_stored_runs():
             f"{compile_s('realistic_old')} and {compile_s('realistic_new')} s), the vmapped loop (`--kernel xla`) "
             f"{speed('realistic_xla_old')} and {speed('realistic_xla_new')} ({xla:.2f}x; "
             f"compile {compile_s('realistic_xla_old')} and {compile_s('realistic_xla_new')} s), converged 65 536 of "
-            "65 536 legs in all four") in flat
+            "65 536 legs in all four") in " ".join(text[text.index("### The leg on its tree on one H100"):].split())
+    h200 = {n: json.loads((H200_24 / f"leg_{n}.json").read_text()) for n in ("realistic_xla_old", "realistic_xla_new")}
+    assert all(r["config"]["execution"]["kernel"] == "xla" and r["legs"] == 65536 for r in h200.values())
+    speed = lambda n: _short(h200[n]["plant_steps_per_s"], ".3g")  # noqa: E731
+    ratio_h200 = h200["realistic_xla_new"]["plant_steps_per_s"] / h200["realistic_xla_old"]["plant_steps_per_s"]
+    assert (f"the vmapped loop {speed('realistic_xla_old')} and {speed('realistic_xla_new')} leg plant steps/s "
+            f"({ratio_h200:.2f}x; one H100, 2026-12-23, this change's first form: {xla:.2f}x") in flat
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
     faster = laptop("leg_tree")["montecarlo_steps_per_s"] / laptop("leg_before_tree")["montecarlo_steps_per_s"]
     assert (f"rose by at most {ratio:.2f}x; the leg's CPU Monte Carlo on its defaults runs {faster:.2f}x faster "
