@@ -243,6 +243,10 @@ def test_the_h200_warp_leg_parts_and_panda_figures_are_the_stored_runs():
             f"(the vmapped loop {_short(vmapped, '.3g')}: {vmapped / warp:.1f}x; `mjx-warp closed` "
             f"{_short(rows['mjx-warp closed']['steps_per_s'], '.3g')})") in text and pallas / warp >= 30
     assert f"| {rows['jax pallas']['compile_s']:.1f}; MJWarp {rows['mjwarp open']['compile_s']:.1f} | met |" in text
+    assert (f"| 30x MuJoCo Warp, 65 536 legs | {pallas / warp:.0f}x (Pallas), {vmapped / warp:.1f}x vmapped (one H200, "
+            "2026-12-24, below) | met (Pallas) |") in (ROOT / "benchmarks" / "README.md").read_text()
+    changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
+    assert f"the leg's Pallas kernels {pallas / warp:.0f}x native MuJoCo Warp on 65 536 legs" in changelog
     log = (H200_24 / "gpu1.log").read_text()
     old, new = log.index("== parts old code"), log.index("== parts new code")
     parts = {c: dict(re.findall(r"^(\S[\w ]*?) +([0-9.]+) us/leg$", part, re.M))
