@@ -1,8 +1,9 @@
-"""Native MuJoCo Warp (MJWarp) as a throughput peer: the leg's open loop, one world per leg.
+"""Native MuJoCo Warp (MJWarp) as a throughput peer: the open loop of the leg or of any robot, one world per leg.
 
 Needs ``warp-lang`` (``pip install "mujoco-mjx[warp]"``). MJWarp steps in float32. Each world gets its
 leg's inertials (``jaxleg``'s MJX ``leg_model``, so the same principal frames) and MJWarp's
 ``set_const`` recomputes the constants derived from them (subtree masses, inverse weights) per world.
+A robot (``p_nom`` a ``RobotParams``) is built from ``robot_mjcf``, its bodies' fields written per world.
 """
 
 import time
@@ -13,6 +14,7 @@ import numpy as np
 
 import jaxleg
 from jaxleg import _mjx_plant
+from jaxleg._robot import RobotParams
 
 try:
     import warp as wp
@@ -23,16 +25,23 @@ LEG_FIELDS = ("body_pos", "body_mass", "body_ipos", "body_inertia", "body_iquat"
 DERIVED = ("body_subtreemass", "body_invweight0", "dof_invweight0", "actuator_acc0")
 
 
+def mjcf(p, timestep: float) -> str:
+    """MJCF text of one leg or robot p (a single LegParams or RobotParams)."""
+    if isinstance(p, RobotParams):
+        return jaxleg.robot.robot_mjcf(p.robot, np.asarray(p.pi, np.float64), timestep=timestep)
+    return jaxleg.mjx.to_mjcf(p, timestep=timestep)
+
+
 def pd_gains(p_nom, ref, gains):
-    """(kp, kd) (4,) N m/rad, N m s/rad: the CTC gains times M's diagonal at the reference's start (PD in
-    acceleration units, as the CTC gains); the open-loop rows' torque law."""
-    inertia = np.diagonal(np.asarray(jaxleg.mass_matrix_ne(p_nom, ref(0.0).q)))
+    """(kp, kd) (nv,) N m/rad, N m s/rad (N/m, N s/m on a slide): the CTC gains times M's diagonal at the
+    reference's start (PD in acceleration units, as the CTC gains); the open-loop rows' torque law."""
+    inertia = np.diagonal(np.asarray(jaxleg.mass_matrix_ne(p_nom, ref(0.0).q)))  # the leg's or a robot's
     return inertia * np.asarray(gains.kp), inertia * np.asarray(gains.kd)
 
 
 def c_reference(p, ref, gains_pd, config):
     """Final (q, qd) of one leg p under the same PD hold loop in MuJoCo C, float64: the oracle."""
-    model = mujoco.MjModel.from_xml_string(jaxleg.mjx.to_mjcf(p, timestep=config.plant_dt))
+    model = mujoco.MjModel.from_xml_string(mjcf(p, config.plant_dt))
     data = mujoco.MjData(model)
     r0 = ref(0.0)
     data.qpos[:], data.qvel[:] = np.asarray(r0.q), np.asarray(r0.qd)
@@ -44,7 +53,8 @@ def c_reference(p, ref, gains_pd, config):
 
 
 def open_loop(legs, p_nom, ref, gains, config, repeat: int, check_legs: int = 4) -> dict:
-    """Time MJWarp's open loop over legs (a batched LegParams): a PD torque held over each control period.
+    """Time MJWarp's open loop over legs (a batched LegParams or RobotParams): a PD torque held over each
+    control period.
 
     On a GPU one control period (the torque kernel, ``config.substeps`` RK4 steps, the step counter) is
     captured as a CUDA graph and launched ``config.n_steps`` times. Returns run_s (best of repeat),
@@ -55,15 +65,17 @@ def open_loop(legs, p_nom, ref, gains, config, repeat: int, check_legs: int = 4)
         raise ImportError("the mjwarp row needs warp-lang: pip install 'mujoco-mjx[warp]'")
     from mujoco.mjx.third_party import mujoco_warp as mjw
 
-    if not np.allclose(np.asarray(legs.gravity), np.asarray(p_nom.gravity)):
+    robot = isinstance(p_nom, RobotParams)
+    if not robot and not np.allclose(np.asarray(legs.gravity), np.asarray(p_nom.gravity)):
         raise ValueError("the MJWarp row shares gravity between worlds; these legs' gravity differs")
     start = time.perf_counter()
-    n = int(legs.mass.shape[0])
-    mj = mujoco.MjModel.from_xml_string(jaxleg.mjx.to_mjcf(p_nom, timestep=config.plant_dt))
+    n, nv = int(legs.mass.shape[0]), int(np.asarray(ref(0.0).q).shape[-1])
+    mj = mujoco.MjModel.from_xml_string(mjcf(p_nom, config.plant_dt))
     base = _mjx_plant.base_model(p_nom, config.plant_dt)
     per_leg = jax.vmap(lambda p: _mjx_plant.leg_model(base, p))(legs)
-    model = mjw.put_model(mj, batch_sizes={f: n for f in LEG_FIELDS + DERIVED})
-    for f in LEG_FIELDS:
+    fields = LEG_FIELDS[1:] if robot else LEG_FIELDS  # a robot's bodies keep their positions
+    model = mjw.put_model(mj, batch_sizes={f: n for f in fields + DERIVED})
+    for f in fields:
         getattr(model, f).assign(np.asarray(getattr(per_leg, f), np.float32))
     data = mjw.make_data(mj, nworld=n)
     mjw.set_const(model, data)
@@ -78,7 +90,7 @@ def open_loop(legs, p_nom, ref, gains, config, repeat: int, check_legs: int = 4)
     step = wp.zeros(1, dtype=int)
 
     def period():
-        wp.launch(pd_torque, dim=(n, 4), inputs=[step, q_ref, kp, kd, data.qpos, data.qvel, data.ctrl])
+        wp.launch(pd_torque, dim=(n, nv), inputs=[step, q_ref, kp, kd, data.qpos, data.qvel, data.ctrl])
         for _ in range(config.substeps):
             mjw.step(model, data)
         wp.launch(advance, dim=1, inputs=[step])
