@@ -14,6 +14,7 @@ them as JSON. Needs warp-lang (``pip install "mujoco-mjx[warp]"``).
 
 import argparse
 import json
+import sys
 from importlib.metadata import version
 
 import jax
@@ -34,6 +35,8 @@ args = parser.parse_args()
 
 if args.arms < 1 or args.duration <= 0 or args.repeat < 1:
     parser.error(f"--arms {args.arms}, --duration {args.duration}, --repeat {args.repeat}: expected positive values")
+if _mjwarp.wp is None:
+    sys.exit("robot_mjwarp.py needs warp-lang: pip install 'mujoco-mjx[warp]' (warp-lang 1.20.0 for mujoco-mjx 4.2.0)")
 robot = jaxleg.Robot.from_file(args.robot)
 p_nom = robot.params()
 realistic = scenarios.scenario("realistic")
@@ -43,15 +46,15 @@ arms = jaxleg.perturb(jax.random.key(args.seed), p_nom, args.arms, com_spread=0.
 ref = jaxleg.robot.default_excitation(robot)
 gains = jaxleg.LoopSettings.default(joints=robot.nv).gains
 device = jax.devices()[0]
-banner = (f"device: {device.platform} {device.device_kind}, MJWarp on {_mjwarp.wp.get_device() if _mjwarp.wp else '-'}"
-          f", dtype: float32, jax {jax.__version__}, mujoco {version('mujoco')}, mujoco-mjx {version('mujoco-mjx')}, "
-          f"warp-lang {version('warp-lang') if _mjwarp.wp else 'not installed'}")
+banner = (f"device: {device.platform} {device.device_kind}, MJWarp on {_mjwarp.wp.get_device()}, dtype: float32, "
+          f"jax {jax.__version__}, mujoco {version('mujoco')}, mujoco-mjx {version('mujoco-mjx')}, "
+          f"warp-lang {version('warp-lang')}")
 print(banner)
 found = _mjwarp.open_loop(arms, p_nom, ref, gains, config, args.repeat)
 steps = args.arms * config.n_steps * config.substeps / found["run_s"]
 print(f"mjwarp open  {robot.name}, {args.arms} arms ({robot.nv} joints), {args.duration:g} s: {steps:.3g} arm plant "
       f"steps/s, setup {found['setup_s']:.1f} s, run {found['run_s']:.2f} s, {found['finite']}/{args.arms} finite, "
-      f"max |q - MuJoCo C's| at the end, first 4 arms: {found['c_gap_rad']:.2g}")
+      f"max |q - MuJoCo C's| at the end, first {min(4, args.arms)} arms: {found['c_gap_rad']:.2g}")
 if args.out:
     with open(args.out, "w") as f:
         json.dump(dict(banner=banner, robot=robot.name, arms=args.arms, duration_s=args.duration, seed=args.seed,

@@ -64,7 +64,7 @@ def test_trajectory_fit_through_the_simulation_finds_a_physical_leg_that_reprodu
     log = jaxleg.rollout(config, p_true, P_NOM, REF, jaxleg.LoopSettings.default(p0=1.0), jax.random.key(0))
     model = jaxleg.make_model("inertial", P_NOM)
     fit = jaxleg.identification.trajectory_fit(config, model, log.q, log.qd, log.tau, iters=400, physical=True,
-                                               progress=False)  # at 150 the parameters were a third of the way
+                                               progress=False)  # at 150: 0.31 of the nominal leg's error
     assert fit.losses.min() < 2e-3 * fit.losses[0]
     assert bool(jaxleg.is_physical(fit.theta))
     offline = jaxleg.identification.least_squares(model, log.q, log.qd, log.qdd, log.tau)  # the identifiable part
