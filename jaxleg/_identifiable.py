@@ -57,7 +57,8 @@ def spectrum_of(y_rigid: np.ndarray, y_extra: np.ndarray, cutoff: float, period_
     """The ``WellDetermined`` of a stacked regressor: rigid-body columns (rows, n), co-estimated ones (rows, m).
 
     The rigid-body columns are projected off the span of the co-estimated ones first (their information's
-    Schur complement); singular values are per root of the number of samples (rows / 4).
+    Schur complement); singular values are per root of the number of samples (rows / 4). Fewer rows than
+    columns (a run shorter than the parameters need) leave the rest of the n directions at singular value 0.
     """
     if not 0.0 < cutoff < 1.0:
         raise ValueError(f"cutoff = {cutoff!r}; expected a fraction of the largest singular value in (0, 1)")
@@ -66,7 +67,9 @@ def spectrum_of(y_rigid: np.ndarray, y_extra: np.ndarray, cutoff: float, period_
         u, s, _ = np.linalg.svd(np.asarray(y_extra, np.float64), full_matrices=False)
         u = u[:, s > s[0] * 1e-10]
         y = y - u @ (u.T @ y)
-    _, s, vt = np.linalg.svd(y / np.sqrt(y.shape[0] / 4), full_matrices=False)
+    _, seen, vt = np.linalg.svd(y / np.sqrt(y.shape[0] / 4), full_matrices=True)  # vt (n, n) for any rows
+    s = np.zeros(y.shape[1])
+    s[:seen.shape[0]] = seen
     well = np.flatnonzero(s >= cutoff * s[0])
     return WellDetermined(s, vt, float(cutoff), well, float(period_s))
 

@@ -42,6 +42,21 @@ def test_the_spectrum_is_the_information_matrix_s_eigen_decomposition(params):
     np.testing.assert_array_equal(well.well_determined, np.flatnonzero(well.singular_values >= 0.01 * well.singular_values[0]))
 
 
+def test_a_run_shorter_than_the_parameters_need_leaves_the_unseen_directions_at_zero():
+    """3 control steps of the leg's 20 inertial parameters: 12 torque rows, so at least 8 directions no torque
+    of the run sees. Every one of the 20 directions is reported (an orthonormal basis), the singular values the
+    square roots of the information's eigenvalues as above, the unseen ones zero and never well determined."""
+    loop = jaxleg.LoopConfig(params="inertial", n_steps=3)
+    well = jaxleg.identification.well_determined(loop, P_NOM, REF, SETTINGS)
+    assert well.singular_values.shape == (20,) and well.directions.shape == (20, 20)
+    np.testing.assert_allclose(well.directions @ well.directions.T, np.eye(20), atol=1e-12)
+    y, _ = _reference_rows("inertial")
+    info = np.einsum("kmi,kmj->ij", y[:3], y[:3]) / 3
+    np.testing.assert_allclose(well.singular_values, np.sqrt(np.maximum(np.linalg.eigvalsh(info)[::-1], 0)),
+                               atol=1e-7 * well.singular_values[0])
+    assert np.all(well.singular_values[12:] == 0) and np.all(well.well_determined < 12)
+
+
 def test_with_friction_columns_the_spectrum_is_the_schur_complement_s():
     """The rigid-body information less what the friction columns can explain too: F_rr - F_rf F_ff^-1 F_fr."""
     loop = jaxleg.LoopConfig(params="com", n_steps=500, friction_columns=True)
