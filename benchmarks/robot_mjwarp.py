@@ -3,8 +3,8 @@
     python benchmarks/robot_mjwarp.py --robot panda.urdf --arms 16384 --duration 2   # a GPU host
     python benchmarks/robot_mjwarp.py --robot panda.urdf --arms 4 --duration 0.05    # a check on a CPU
 
-The arms are those of ``python -m jaxleg montecarlo --robot PATH --legs N --seed S`` in the realistic scenario
-(CoM +-20 %, masses +-10 %, inertias +-20 %: the same draws), one MJWarp world each with its own inertials and
+The arms are those of ``python -m jaxleg montecarlo --robot PATH --legs N --seed S --dtype float32`` in the realistic
+scenario (CoM +-20 %, masses +-10 %, inertias +-20 %: the same draws), one MJWarp world each with its own inertials and
 derived constants. Each 10 ms hold applies a PD torque toward the robot's default excitation (the CTC gains times
 M's diagonal), then 10 RK4 steps of 1 ms; on a GPU one period is a CUDA graph. Prints arm plant steps per second
 (arms x control steps x substeps / wall s), the setup time, how many arms stayed finite and the largest gap to
@@ -18,6 +18,7 @@ import sys
 from importlib.metadata import version
 
 import jax
+import jax.numpy as jnp
 
 import jaxleg
 from jaxleg import scenarios
@@ -38,13 +39,13 @@ if args.arms < 1 or args.duration <= 0 or args.repeat < 1:
 if _mjwarp.wp is None:
     sys.exit("robot_mjwarp.py needs warp-lang: pip install 'mujoco-mjx[warp]' (warp-lang 1.20.0 for mujoco-mjx 4.2.0)")
 robot = jaxleg.Robot.from_file(args.robot)
-p_nom = robot.params()
+p_nom = robot.params(jnp.float32)  # the float32 Monte Carlo's nominal arm, so its draws
 realistic = scenarios.scenario("realistic")
 config = jaxleg.LoopConfig(params="base", n_steps=int(round(args.duration / jaxleg.LoopConfig().control_dt)))
 arms = jaxleg.perturb(jax.random.key(args.seed), p_nom, args.arms, com_spread=0.2,
                       mass_spread=realistic.mass_spread, inertia_spread=realistic.inertia_spread)
-ref = jaxleg.robot.default_excitation(robot)
-gains = jaxleg.LoopSettings.default(joints=robot.nv).gains
+ref = jaxleg.robot.default_excitation(robot, dtype=jnp.float32)
+gains = jaxleg.LoopSettings.default(jnp.float32, joints=robot.nv).gains
 device = jax.devices()[0]
 banner = (f"device: {device.platform} {device.device_kind}, MJWarp on {_mjwarp.wp.get_device()}, dtype: float32, "
           f"jax {jax.__version__}, mujoco {version('mujoco')}, mujoco-mjx {version('mujoco-mjx')}, "

@@ -229,7 +229,29 @@ def test_the_h200_target_rows_are_the_stored_runs(run, options):
     cells = [c.strip() for c in row.strip("|").split("|")]
     assert cells[3] == _short(s["plant_steps_per_s"], ".3g") and cells[4] == f"{s['compile_s']:.1f}"
     assert cells[5] == ("met" if s["plant_steps_per_s"] >= float(cells[2].removeprefix(">= ")) else "not met")
-    assert cells[6] == f"converged {s['converged']:,} of 65 536".replace(",", " ")
+    spaced = lambda n: f"{n:,}".replace(",", " ")  # noqa: E731
+    assert cells[6] == (f"converged {spaced(s['converged'])} of 65 536, all directions "
+                        f"{spaced(s['converged_all_directions'])}")
+
+
+def test_the_h200_compile_row_is_the_four_runs():
+    """The compile row: the four runs' compile times, those within 10 s first, and how many are over."""
+    compile_s = {run: json.loads((H200_24 / f"leg_{run}_new.json").read_text())["compile_s"]
+                 for run in ("ideal", "realistic", "composite", "physical")}
+    within = sorted(f"{c:.1f}" for c in compile_s.values() if c <= 10)
+    over = [n for n, c in compile_s.items() if c > 10]
+    assert over == ["composite", "physical"]
+    assert (f"| Monte Carlo compile | | <= 10 s | {', '.join(within)}; composite {compile_s['composite']:.1f}, "
+            f"rls-physical {compile_s['physical']:.1f} | | not met (two of four) | |") in _h200_section()
+
+
+def test_the_panda_on_cpu_mjwarp_sentence_is_the_stored_run():
+    """HISTORY.md's check of robot_mjwarp.py on this CPU's Warp backend, from the JSON it wrote."""
+    run = json.loads((ROOT / "benchmarks" / "results" / "2026-12-24-cpu" / "robot_mjwarp_panda.json").read_text())
+    assert (run["robot"], run["arms"], run["duration_s"]) == ("panda", 4, 0.05) and "warp-lang 1.20.0" in run["banner"]
+    flat = " ".join((ROOT / "benchmarks" / "HISTORY.md").read_text().split())
+    assert (f"{run['finite']} of {run['arms']} arms finite, within {_short(run['c_gap_rad'], '.2g')} rad of MuJoCo C "
+            "(float64) at the end") in flat
 
 
 def test_the_h200_warp_leg_parts_and_panda_figures_are_the_stored_runs():
@@ -242,7 +264,12 @@ def test_the_h200_warp_leg_parts_and_panda_figures_are_the_stored_runs():
     assert (f"`jax pallas` {_short(pallas, '.3g')} against `mjwarp open` {_short(warp, '.3g')}: {pallas / warp:.0f}x "
             f"(the vmapped loop {_short(vmapped, '.3g')}: {vmapped / warp:.1f}x; `mjx-warp closed` "
             f"{_short(rows['mjx-warp closed']['steps_per_s'], '.3g')})") in text and pallas / warp >= 30
-    assert f"| {rows['jax pallas']['compile_s']:.1f}; MJWarp {rows['mjwarp open']['compile_s']:.1f} | met |" in text
+    gap = re.search(r"mjwarp open .* 4 legs: ([0-9.e-]+) rad", (H200_24 / "throughput.log").read_text()).group(1)
+    assert (f"| {rows['jax pallas']['compile_s']:.1f}; MJWarp {rows['mjwarp open']['compile_s']:.1f} | met | every "
+            f"leg finite; MJWarp within {_short(float(gap), '.2g')} rad of MuJoCo C on 4 legs |") in text
+    ideal = json.loads((H200_24 / "leg_ideal_new.json").read_text())
+    assert (f"times one `rollout_legs` call ({rows['jax pallas']['run_s']:.2f} s); the ideal Monte Carlo's "
+            f"{_short(ideal['plant_steps_per_s'], '.2g')} its run ({ideal['run_s']:.1f} s)") in text
     assert (f"| 30x MuJoCo Warp, 65 536 legs | {pallas / warp:.0f}x (Pallas), {vmapped / warp:.1f}x vmapped (one H200, "
             "2026-12-24, below) | met (Pallas) |") in (ROOT / "benchmarks" / "README.md").read_text()
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
@@ -255,6 +282,8 @@ def test_the_h200_warp_leg_parts_and_panda_figures_are_the_stored_runs():
                        ("com regressor", "CoM regressor"), ("mass matrix", "mass matrix"),
                        ("inverse dynamics", "inverse dynamics"), ("ctc torque", "computed torque")):
         assert f"{said} {parts['old'][name]} / {parts['new'][name]}" in text, name
+    slowed = sorted(parts["new"], key=lambda k: float(parts["new"][k]) / float(parts["old"][k]))[-2:]
+    assert set(slowed) == {"com regressor", "ctc torque"} and "the regressor and the torque slowed most" in text
     xla = {c: float(re.search(rf"== realistic_xla {c} code.*?throughput ([0-9.e+]+)", log, re.S).group(1))
            for c in ("old", "new")}
     assert (f"{_short(xla['new'], '.3g')} today against {_short(xla['old'], '.3g')} on the code before the leg's tree"
@@ -271,7 +300,7 @@ def test_the_h200_warp_leg_parts_and_panda_figures_are_the_stored_runs():
             f"{_short(agree['pallas_steps_per_s'], '.3g')} (compile {agree['pallas_compile_s']:.0f} s), the MJX plant "
             f"{_short(mjx['plant_steps_per_s'], '.3g')} (compile {mjx['compile_s']:.1f} s)") in text
     assert f"converged {conv[1]} / {conv[0]} (Pallas / vmapped), diverged {spaced(div[1])} / {spaced(div[0])}" in text
-    assert f"({div[0] / 16384:.1%}".replace("%", " %") in text or f"({div[1] / 16384:.1%}".replace("%", " %") in text
+    assert f"/ {spaced(div[0])} ({div[1] / 16384:.1%}".replace("%", " %") in text  # the Pallas run's, first named
     assert f"p50 {agree['xla_final_p50']:.3g} both" in text and f"{agree['pallas_final_p50']:.3g}" in text
     assert agree["diverged"] == 1 and math.isinf(agree["final_rel_error"])
 
