@@ -33,10 +33,14 @@ def mjcf(p, timestep: float) -> str:
 
 
 def pd_gains(p_nom, ref, gains):
-    """(kp, kd) (nv,) N m/rad, N m s/rad (N/m, N s/m on a slide): the CTC gains times M's diagonal at the
-    reference's start (PD in acceleration units, as the CTC gains); the open-loop rows' torque law."""
-    inertia = np.diagonal(np.asarray(jaxleg.mass_matrix_ne(p_nom, ref(0.0).q)))  # the leg's or a robot's
-    return inertia * np.asarray(gains.kp), inertia * np.asarray(gains.kd)
+    """(kp, kd) (nv,) N m/rad, N m s/rad (N/m, N s/m on a slide): the CTC gains times each joint's effective
+    inertia 1/(M^-1)_ii at the reference's start (PD in acceleration units, as the CTC gains); the open-loop
+    rows' torque law. The effective inertia is what a joint feels with the others free: on a coupled arm it is
+    far below M's diagonal (the Panda's first joint at its excitation's start: 0.048 against 1.63 kg m^2), and
+    gains on the diagonal made the 10 ms hold diverge on most Panda arms, in MuJoCo C alike."""
+    inertia = np.asarray(jaxleg.mass_matrix_ne(p_nom, ref(0.0).q), np.float64)  # the leg's or a robot's
+    effective = 1.0 / np.diagonal(np.linalg.inv(inertia))
+    return effective * np.asarray(gains.kp), effective * np.asarray(gains.kd)
 
 
 def c_reference(p, ref, gains_pd, config):

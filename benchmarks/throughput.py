@@ -14,7 +14,7 @@ Rows (leg plant steps per second = legs x control steps x substeps / wall s, bes
   jax pallas   the same loop by jaxleg.kernels.rollout_legs: each control step of a block of 128 legs runs as
                four Pallas kernels (GPU only; legs a multiple of 128)
   mjx closed   the same rollout with the MJX plant (LoopConfig(plant="mjx"))
-  mjx open     MJX alone: a PD torque (the CTC gains times M's diagonal) per 10 ms hold, then 10
+  mjx open     MJX alone: a PD torque (the CTC gains times 1/(M^-1)_ii) per 10 ms hold, then 10
                mjx.step; no model, no estimator
   mjx-warp closed  the same rollout with MJX's Warp implementation as the plant
                (mjx_base_model(..., impl="warp"); float32; needs warp-lang)
