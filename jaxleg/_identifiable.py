@@ -67,7 +67,8 @@ def spectrum_of(y_rigid: np.ndarray, y_extra: np.ndarray, cutoff: float, period_
         u, s, _ = np.linalg.svd(np.asarray(y_extra, np.float64), full_matrices=False)
         u = u[:, s > s[0] * 1e-10]
         y = y - u @ (u.T @ y)
-    _, seen, vt = np.linalg.svd(y / np.sqrt(y.shape[0] / 4), full_matrices=True)  # vt (n, n) for any rows
+    # vt (n, n) for any rows; U only as wide as it must be (rows x rows where rows < n)
+    _, seen, vt = np.linalg.svd(y / np.sqrt(y.shape[0] / 4), full_matrices=y.shape[0] < y.shape[1])
     s = np.zeros(y.shape[1])
     s[:seen.shape[0]] = seen
     well = np.flatnonzero(s >= cutoff * s[0])
