@@ -254,6 +254,18 @@ def test_the_panda_on_cpu_mjwarp_sentence_is_the_stored_run():
             "(float64) at the end") in flat
 
 
+def test_the_h200_panda_mjwarp_sentence_is_the_stored_run():
+    """The H200 section's MuJoCo Warp figure for the Panda (16 384 arms, 2 s, warp-lang 1.20.0) and its finite count,
+    from the JSON robot_mjwarp.py wrote; fewer than half the arms finite is why it is called no peer."""
+    run = json.loads((H200_24 / "panda_mjwarp_diagonal_gains.json").read_text())
+    assert (run["robot"], run["arms"], run["duration_s"]) == ("panda", 16384, 2.0)
+    assert "NVIDIA H200" in run["banner"] and "warp-lang 1.20.0" in run["banner"]
+    text = " ".join(_h200_section().split())
+    spaced = lambda n: f"{n:,}".replace(",", " ")  # noqa: E731
+    assert (f"{_short(run['steps_per_s'], '.3g')} (setup {run['setup_s']:.1f} s), but only {spaced(run['finite'])} "
+            f"of {spaced(run['arms'])} arms stayed finite") in text and run["finite"] < run["arms"] / 2
+
+
 def test_the_h200_warp_leg_parts_and_panda_figures_are_the_stored_runs():
     """The same section's MuJoCo Warp row (throughput.json), the leg's parts and vmapped speeds before and after its
     tree (gpu1.log) and the Panda's paragraph (its log, agreement and MJX summary)."""
