@@ -1155,6 +1155,39 @@ def test_the_robot_loop_section_is_the_stored_runs():
     assert f"the Panda's mass matrix compiled to {c0 / t0:.1f} times the operations it has" in changelog
 
 
+def test_the_level_and_defaults_section_is_the_stored_runs():
+    """benchmarks/README.md's "A level one kernel, the Monte Carlo on XLA's defaults": emitters.py's table and its
+    compile sentence, the laptop pairs and the directions the prose and the library's choice rest on."""
+    results = ROOT / "benchmarks" / "results" / "2026-12-24-cpu"
+    text = _benchmarks()
+    flat = " ".join(text.split())
+    emitters = json.loads((results / "emitters.json").read_text())
+    assert emitters["devices"] == 2 and emitters["arms"] == 1024 and "jax 0.10.2" in emitters["banner"]
+    cell = lambda r: (f"{r['us_min']:.3f} / {r['us_p25']:.3f} / {r['us_median']:.3f}, compile "  # noqa: E731
+                      f"{r['compile_s']:.1f} s")
+    for row, name in (("the leg", "leg"), ("the Panda", "panda")):
+        old, new = (emitters["robots"][name][k] for k in ("compiler_options()", "XLA defaults"))
+        assert f"| {row} | {cell(old)} | {cell(new)} |" in text, row
+        assert new["compile_s"] < old["compile_s"]  # "compile it faster" (docs/command-line.md)
+    leg, panda = emitters["robots"]["leg"], emitters["robots"]["panda"]
+    assert abs(leg["XLA defaults"]["us_median"] / leg["compiler_options()"]["us_median"] - 1) < 0.05  # "as fast"
+    assert panda["XLA defaults"]["us_median"] < 0.9 * panda["compiler_options()"]["us_median"]  # "faster"
+    simulate = json.loads((results / "emitters_simulate.json").read_text())["simulate_compile_s"]
+    older, default = simulate["compiler_options()"][0], simulate["XLA defaults"][0]
+    assert older < default and f"`rollout`: {older:.1f} s against {default:.1f}" in flat
+    laptop = {n: json.loads((results / f"{n}.json").read_text()) for n in (
+        "laptop_panda", "laptop_panda_before", "laptop_leg", "laptop_leg_before")}
+    pair = lambda r: (f"{_short(r['montecarlo_steps_per_s'], '.3g')} against "  # noqa: E731
+                      f"{_short(r['rollout_steps_per_s'], '.3g')} ({r['ratio']:.2f}x)")
+    for robot, name in (("the Panda", "laptop_panda"), ("the leg", "laptop_leg")):
+        assert f"{robot} {pair(laptop[name + '_before'])}, then {pair(laptop[name])}" in flat, robot
+        assert laptop[name]["montecarlo_steps_per_s"] > laptop[name + "_before"]["montecarlo_steps_per_s"]
+    rollouts = [laptop[n]["rollout_steps_per_s"] for n in ("laptop_panda", "laptop_panda_before")]
+    assert f"ran {max(rollouts) / min(rollouts):.2f}x apart in the two runs" in flat
+    assert laptop["laptop_panda"]["ratio"] < 3 and "Panda's 3x is not met" in flat
+    assert f"{laptop['laptop_panda']['ratio']:.2f}x on 2026-12-24" in flat  # the targets table
+
+
 def test_the_leg_s_laptop_row_is_the_stored_run():
     """benchmarks/README.md's targets row of the command's defaults on the leg, from that run's laptop.json."""
     run = json.loads((CPU_RESULTS_23 / "laptop_leg_tree.json").read_text())

@@ -6,7 +6,8 @@ of a chunk are split into blocks of ``block`` legs, the blocks sharded over all
 ``jax.devices()`` (``shard_map``) and each block vmapped, so every leg is
 computed by the same program whatever the number of devices: results are bit
 for bit those of one device. One exception, measured with jax 0.10.2: in float32
-on a CPU with ``compiler_options()`` (XLA's older fusion emitters), one device and
+on a CPU with XLA's older fusion emitters (``compiler_options()``, which the Monte
+Carlo's programs do not ask for; the test suite's ``XLA_FLAGS`` do), one device and
 several agree only to float32's rounding, which the adaptive loop grows to about
 1e-5 in the final relative errors. XLA compiles a one-device program unpartitioned,
 and those emitters then make slightly different code. Any two counts above one

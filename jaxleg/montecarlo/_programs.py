@@ -89,9 +89,11 @@ def make_programs(config: MonteCarloConfig, shared: Shared, mjx_model) -> tuple[
                                      readout(loop.params, sh.setup.model.p_nom), p_true)
 
     def on_devices(fn, specs):
-        # check_vma off: MJX's step loops carry fields (qacc_warmstart) that start device-invariant
+        # check_vma off: MJX's step loops carry fields (qacc_warmstart) that start device-invariant. XLA's default
+        # options, not compiler_options(): its older CPU emitters, faster for one leg's program, run a batched
+        # block no faster (the leg) or slower (a robot) and compile it slower (benchmarks/README.md).
         in_axes = tuple(None if s == shared_spec else 0 for s in specs)
-        return _xla.jit(jax.shard_map(jax.vmap(fn, in_axes=in_axes), mesh=mesh, in_specs=specs,
+        return jax.jit(jax.shard_map(jax.vmap(fn, in_axes=in_axes), mesh=mesh, in_specs=specs,
                                       out_specs=legs_spec, check_vma=False))
 
     def build_segment(n):
