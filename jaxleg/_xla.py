@@ -1,12 +1,13 @@
 """The XLA compile options of jaxleg's top-level programs.
 
-XLA's CPU backend emits its fusions through MLIR by default. This leg's
+XLA's CPU backend emits its fusions through MLIR by default. One leg's
 programs are hundreds of small fusions, and for them jax 0.10's older LLVM
-emitters compile in about half the time and run faster: on the project's 2-core
-CPU the single-leg 10 s ``rollout`` compiles in 5 s instead of 11 s, and the
-batched loop (1 024 legs, float32) runs at 3.7e5 to 4.0e5 leg steps/s instead of
-1.8e5 to 2.3e5 (``benchmarks/README.md``). Later XLA releases drop the option (jax 0.11.2
-rejects it), so it is asked for only where the running XLA accepts it.
+emitters compile faster: on the project's 2-core CPU the single-leg 10 s
+``rollout`` compiled in 3.8 s against 6.0 (2026-12-24). A batch of legs or arms
+(the Monte Carlo's programs, which compile with XLA's defaults) runs as fast or
+faster without them and compiles faster (``benchmarks/emitters.py``). Later XLA
+releases drop the option (jax 0.11.2 rejects it), so it is asked for only where
+the running XLA accepts it.
 """
 
 import functools
