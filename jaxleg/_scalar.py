@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
-import functools
 
 import jax
 import jax.numpy as jnp
@@ -113,24 +112,8 @@ def sin_cos(q):
     return jax.lax.platform_dependent(q, cpu=once, default=lambda q: (jnp.sin(q), jnp.cos(q)))
 
 
-@functools.cache
-def _add_pairs(k: int):
-    """The reduction's computation for k operands, one object per k: eager calls then reuse its compiled form."""
-    return lambda a, b: tuple(x + y for x, y in zip(a, b))
-
-
 def _computed_once(*values) -> list:
-    """values, each summed with a stacked zero: one variadic reduction (one kernel) per shape and dtype."""
-    out = list(values)
-    groups = {}
-    for i, v in enumerate(values):
-        groups.setdefault((jnp.shape(v), jnp.result_type(v)), []).append(i)
-    for (_, dtype), where in groups.items():
-        stacked = tuple(jnp.stack([values[i], jnp.zeros_like(values[i])]) for i in where)
-        sums = jax.lax.reduce(stacked, (jnp.zeros((), dtype),) * len(where), _add_pairs(len(where)), (0,))
-        for i, x in zip(where, sums):
-            out[i] = x
-    return out
+    return [jnp.sum(jnp.stack([v, jnp.zeros_like(v)]), axis=0) for v in values]
 
 
 def materialize(tree):
@@ -138,8 +121,7 @@ def materialize(tree):
     it: it fuses an elementwise producer into each of its consumers, so a tree's recursion, written out, is
     recomputed from its inputs for every output (6x the Panda's mass matrix; ``optimization_barrier`` does not stop
     it there). A sum with a stacked zero is a reduction, which XLA keeps as a kernel of its own: the same values.
-    The leaves go into one variadic reduction, so a level of a recursion is one kernel, not one a value (the
-    Panda's forward dynamics: 33 kernels against 357). Other platforms pass them through."""
+    Other platforms pass them through."""
     leaves, treedef = jax.tree.flatten(tree)
     where = [i for i, x in enumerate(leaves) if not is_number(x)]
     if not where:

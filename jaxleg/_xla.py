@@ -3,7 +3,7 @@
 XLA's CPU backend emits its fusions through MLIR by default. One leg's
 programs are hundreds of small fusions, and for them jax 0.10's older LLVM
 emitters compile faster: on the project's 2-core CPU the single-leg 10 s
-``rollout`` compiled in 3.8 s against 6.0 (2026-12-24). A batch of legs or arms
+``rollout`` compiled in 3.2 s against 5.9 (2026-12-24). A batch of legs or arms
 (the Monte Carlo's programs, which compile with XLA's defaults) runs as fast or
 faster without them and compiles faster (``benchmarks/emitters.py``). Later XLA
 releases drop the option (jax 0.11.2 rejects it), so it is asked for only where

@@ -1155,8 +1155,8 @@ def test_the_robot_loop_section_is_the_stored_runs():
     assert f"the Panda's mass matrix compiled to {c0 / t0:.1f} times the operations it has" in changelog
 
 
-def test_the_level_and_defaults_section_is_the_stored_runs():
-    """benchmarks/README.md's "A level one kernel, the Monte Carlo on XLA's defaults": emitters.py's table and its
+def test_the_xla_defaults_section_is_the_stored_runs():
+    """benchmarks/README.md's "The Monte Carlo on XLA's defaults": emitters.py's table and its
     compile sentence, the laptop pairs and the directions the prose and the library's choice rest on."""
     results = ROOT / "benchmarks" / "results" / "2026-12-24-cpu"
     text = _benchmarks()
@@ -1170,7 +1170,7 @@ def test_the_level_and_defaults_section_is_the_stored_runs():
         assert f"| {row} | {cell(old)} | {cell(new)} |" in text, row
         assert new["compile_s"] < old["compile_s"]  # "compile it faster" (docs/command-line.md)
     leg, panda = emitters["robots"]["leg"], emitters["robots"]["panda"]
-    assert abs(leg["XLA defaults"]["us_median"] / leg["compiler_options()"]["us_median"] - 1) < 0.05  # "as fast"
+    assert leg["XLA defaults"]["us_median"] < 1.05 * leg["compiler_options()"]["us_median"]  # "as fast or faster"
     assert panda["XLA defaults"]["us_median"] < 0.9 * panda["compiler_options()"]["us_median"]  # "faster"
     simulate = json.loads((results / "emitters_simulate.json").read_text())["simulate_compile_s"]
     older, default = simulate["compiler_options()"][0], simulate["XLA defaults"][0]
@@ -1182,9 +1182,7 @@ def test_the_level_and_defaults_section_is_the_stored_runs():
     for robot, name in (("the Panda", "laptop_panda"), ("the leg", "laptop_leg")):
         assert f"{robot} {pair(laptop[name + '_before'])}, then {pair(laptop[name])}" in flat, robot
         assert laptop[name]["montecarlo_steps_per_s"] > laptop[name + "_before"]["montecarlo_steps_per_s"]
-    rollouts = [laptop[n]["rollout_steps_per_s"] for n in ("laptop_panda", "laptop_panda_before")]
-    assert f"ran {max(rollouts) / min(rollouts):.2f}x apart in the two runs" in flat
-    assert laptop["laptop_panda"]["ratio"] < 3 and "Panda's 3x is not met" in flat
+    assert laptop["laptop_panda"]["ratio"] < 3 and "The Panda's 3x is not met." in flat
     assert f"{laptop['laptop_panda']['ratio']:.2f}x on 2026-12-24" in flat  # the targets table
 
 
