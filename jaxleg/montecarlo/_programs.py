@@ -94,7 +94,7 @@ def make_programs(config: MonteCarloConfig, shared: Shared, mjx_model) -> tuple[
         # block no faster (the leg) or slower (a robot) and compile it slower (benchmarks/README.md).
         in_axes = tuple(None if s == shared_spec else 0 for s in specs)
         return jax.jit(jax.shard_map(jax.vmap(fn, in_axes=in_axes), mesh=mesh, in_specs=specs,
-                                      out_specs=legs_spec, check_vma=False))
+                                     out_specs=legs_spec, check_vma=False))
 
     def build_segment(n):
         specs = (shared_spec, shared_spec) + (legs_spec,) * 3
