@@ -32,27 +32,38 @@ def mjcf(p, timestep: float) -> str:
     return jaxleg.mjx.to_mjcf(p, timestep=timestep)
 
 
-def pd_gains(p_nom, ref, gains):
-    """(kp, kd) (nv,) N m/rad, N m s/rad (N/m, N s/m on a slide): the CTC gains times each joint's effective
-    inertia 1/(M^-1)_ii at the reference's start (PD in acceleration units, as the CTC gains); the open-loop
-    rows' torque law. The effective inertia is what a joint feels with the others free: on a coupled arm it is
-    far below M's diagonal (the Panda's first joint at its excitation's start: 0.048 against 1.63 kg m^2), and
-    gains on the diagonal made the 10 ms hold diverge on most Panda arms, in MuJoCo C alike."""
-    inertia = np.asarray(jaxleg.mass_matrix_ne(p_nom, ref(0.0).q), np.float64)  # the leg's or a robot's
-    effective = 1.0 / np.diagonal(np.linalg.inv(inertia))
-    return effective * np.asarray(gains.kp), effective * np.asarray(gains.kd)
+def hold_law(p_nom, ref, gains, config):
+    """The open-loop rows' torque law, tau_k = kp (q_ref_k - q) - kd qd + g_k over the k-th 10 ms hold:
+    (kp, kd) (nv,) N m/rad, N m s/rad (N/m, N s/m on a slide) and (q_ref, g) (n_steps, nv) rad, N m, float64.
+
+    kp, kd are the CTC gains times each joint's effective inertia 1/(M^-1)_ii at the reference's start, g the
+    nominal gravity torque along the reference (p_nom: the leg's or a robot's). The effective inertia is what a
+    joint feels with the others free; on a coupled arm it is far below M's diagonal (the Panda's first joint:
+    0.048 against 1.63 kg m^2), and gains on the diagonal made the 10 ms hold diverge on most Panda arms. Gains
+    that low cannot hold the leg's hip against gravity alone (it sagged toward the gimbal lock: 24 % of 65 536
+    legs over 10 s): the gravity feed-forward holds it. In MuJoCo C both stay bounded on 64 of 64 (the leg, 10 s;
+    the Panda, 2 s)."""
+    q0 = ref(0.0).q
+    effective = 1.0 / np.diagonal(np.linalg.inv(np.asarray(jaxleg.mass_matrix_ne(p_nom, q0), np.float64)))
+    q_ref = jax.vmap(lambda k: ref(k * config.control_dt).q)(np.arange(config.n_steps))
+    g = jax.vmap(lambda q: jaxleg.bias_torque_ne(p_nom, q, jax.numpy.zeros_like(q)))(q_ref)
+    return (effective * np.asarray(gains.kp), effective * np.asarray(gains.kd),
+            np.asarray(q_ref, np.float64), np.asarray(g, np.float64))
 
 
-def c_reference(p, ref, gains_pd, config):
-    """Final (q, qd) of one leg p under the same PD hold loop in MuJoCo C, float64: the oracle."""
+def c_reference(p, ref, law, config):
+    """Final (q, qd) of one leg p from ref's start under the hold law (hold_law's four arrays) in MuJoCo C,
+    float64: the oracle; NaN where MuJoCo found the simulation unstable (it resets the state then)."""
     model = mujoco.MjModel.from_xml_string(mjcf(p, config.plant_dt))
     data = mujoco.MjData(model)
+    kp, kd, q_ref, g = law
     r0 = ref(0.0)
     data.qpos[:], data.qvel[:] = np.asarray(r0.q), np.asarray(r0.qd)
-    kp, kd = gains_pd
     for k in range(config.n_steps):
-        data.ctrl[:] = kp * (np.asarray(ref(k * config.control_dt).q) - data.qpos) - kd * data.qvel
+        data.ctrl[:] = kp * (q_ref[k] - data.qpos) - kd * data.qvel + g[k]
         mujoco.mj_step(model, data, config.substeps)
+    if data.warning[mujoco.mjtWarning.mjWARN_BADQACC].number:  # MuJoCo went unstable and reset the state
+        return np.full_like(data.qpos, np.nan), np.full_like(data.qvel, np.nan)
     return data.qpos.copy(), data.qvel.copy()
 
 
@@ -87,14 +98,12 @@ def open_loop(legs, p_nom, ref, gains, config, repeat: int, check_legs: int = 4)
     r0 = ref(0.0)
     q0 = np.tile(np.asarray(r0.q, np.float32), (n, 1))
     qd0 = np.tile(np.asarray(r0.qd, np.float32), (n, 1))
-    kp_np, kd_np = pd_gains(p_nom, ref, gains)
-    kp, kd = (wp.array(g.astype(np.float32), dtype=float) for g in (kp_np, kd_np))
-    q_ref = wp.array(np.stack([np.asarray(ref(k * config.control_dt).q) for k in range(config.n_steps)])
-                     .astype(np.float32), dtype=float)
+    law = hold_law(p_nom, ref, gains, config)
+    kp, kd, q_ref, g = (wp.array(a.astype(np.float32), dtype=float) for a in law)
     step = wp.zeros(1, dtype=int)
 
     def period():
-        wp.launch(pd_torque, dim=(n, nv), inputs=[step, q_ref, kp, kd, data.qpos, data.qvel, data.ctrl])
+        wp.launch(pd_torque, dim=(n, nv), inputs=[step, q_ref, g, kp, kd, data.qpos, data.qvel, data.ctrl])
         for _ in range(config.substeps):
             mjw.step(model, data)
         wp.launch(advance, dim=1, inputs=[step])
@@ -125,20 +134,22 @@ def open_loop(legs, p_nom, ref, gains, config, repeat: int, check_legs: int = 4)
         best = min(best, time.perf_counter() - start)
     q = data.qpos.numpy()
     finite = int(np.sum(np.all(np.isfinite(q), axis=1) & np.all(np.isfinite(data.qvel.numpy()), axis=1)))
-    gap = max(np.max(np.abs(c_reference(jax.tree.map(lambda x: np.asarray(x[i], np.float64), legs), ref,
-                                        (kp_np, kd_np), config)[0] - q[i]))
+    gap = max(np.max(np.abs(c_reference(jax.tree.map(lambda x: np.asarray(x[i], np.float64), legs), ref, law,
+                                        config)[0] - q[i]))
               for i in range(min(check_legs, n)))
     return dict(run_s=best, setup_s=setup_s, finite=finite, c_gap_rad=float(gap))
 
 
 if wp is not None:
     @wp.kernel
-    def pd_torque(step: wp.array(dtype=int), q_ref: wp.array2d(dtype=float), kp: wp.array(dtype=float),
-                  kd: wp.array(dtype=float), qpos: wp.array2d(dtype=float), qvel: wp.array2d(dtype=float),
-                  ctrl: wp.array2d(dtype=float)):
-        """ctrl = kp (q_ref[step] - qpos) - kd qvel, a world and a joint per thread."""
+    def pd_torque(step: wp.array(dtype=int), q_ref: wp.array2d(dtype=float), g: wp.array2d(dtype=float),
+                  kp: wp.array(dtype=float), kd: wp.array(dtype=float), qpos: wp.array2d(dtype=float),
+                  qvel: wp.array2d(dtype=float), ctrl: wp.array2d(dtype=float)):
+        """ctrl = kp (q_ref[step] - qpos) - kd qvel + g[step] (hold_law), a world and a joint per thread."""
         world, joint = wp.tid()
-        ctrl[world, joint] = kp[joint] * (q_ref[step[0], joint] - qpos[world, joint]) - kd[joint] * qvel[world, joint]
+        k = step[0]
+        ctrl[world, joint] = (kp[joint] * (q_ref[k, joint] - qpos[world, joint]) - kd[joint] * qvel[world, joint]
+                              + g[k, joint])
 
     @wp.kernel
     def advance(step: wp.array(dtype=int)):

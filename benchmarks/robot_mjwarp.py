@@ -6,7 +6,8 @@
 The arms are those of ``python -m jaxleg montecarlo --robot PATH --legs N --seed S --dtype float32`` in the realistic
 scenario (CoM +-20 %, masses +-10 %, inertias +-20 %: the same draws), one MJWarp world each with its own inertials and
 derived constants. Each 10 ms hold applies a PD torque toward the robot's default excitation (the CTC gains times
-each joint's effective inertia 1/(M^-1)_ii: `_mjwarp.pd_gains`), then 10 RK4 steps of 1 ms; on a GPU one period
+each joint's effective inertia 1/(M^-1)_ii) plus the nominal gravity torque (`_mjwarp.hold_law`), then 10 RK4
+steps of 1 ms; on a GPU one period
 is a CUDA graph. Prints arm plant steps per second (arms x control steps x substeps / wall s), the setup time, how
 many arms stayed finite and the largest gap to MuJoCo C (float64) on the first 4 arms, with the device, versions
 and dtype (float32: MJWarp's); --out writes them as JSON. Needs warp-lang (``pip install "mujoco-mjx[warp]"``).

@@ -14,12 +14,12 @@ Rows (leg plant steps per second = legs x control steps x substeps / wall s, bes
   jax pallas   the same loop by jaxleg.kernels.rollout_legs: each control step of a block of 128 legs runs as
                four Pallas kernels (GPU only; legs a multiple of 128)
   mjx closed   the same rollout with the MJX plant (LoopConfig(plant="mjx"))
-  mjx open     MJX alone: a PD torque (the CTC gains times 1/(M^-1)_ii) per 10 ms hold, then 10
+  mjx open     MJX alone: a PD torque plus nominal gravity (_mjwarp.hold_law) per 10 ms hold, then 10
                mjx.step; no model, no estimator
   mjx-warp closed  the same rollout with MJX's Warp implementation as the plant
                (mjx_base_model(..., impl="warp"); float32; needs warp-lang)
-  mjwarp open  native MuJoCo Warp, one world per leg with its own inertials (set_const per world): a PD
-               torque per 10 ms hold, then 10 RK4 steps, one period captured as a CUDA graph on a GPU
+  mjwarp open  native MuJoCo Warp, one world per leg with its own inertials (set_const per world): the
+               same torque per 10 ms hold, then 10 RK4 steps, one period captured as a CUDA graph on a GPU
                (benchmarks/_mjwarp.py; float32; needs warp-lang); checked against MuJoCo C on 4 legs
   mj.rollout   MuJoCo C's threaded mujoco.rollout, RK4, open loop, constant torque (CPU only)
 With --chunk C, more legs than C run as n / C calls of one program compiled for C legs, one after
@@ -124,7 +124,7 @@ def pallas_loop(legs):
 
 def mjx_open(base):
     r0 = ref(jnp.zeros((), dtype))
-    kp, kd = (jnp.asarray(g, dtype) for g in _mjwarp.pd_gains(p_nom, ref, settings.gains))
+    kp, kd, q_ref, g = (jnp.asarray(a, dtype) for a in _mjwarp.hold_law(p_nom, ref, settings.gains, config))
 
     def run(legs):
         def one(p):
@@ -132,7 +132,7 @@ def mjx_open(base):
             data = mjx.make_data(base).replace(qpos=r0.q, qvel=r0.qd)
 
             def hold(k, d):
-                d = d.replace(ctrl=kp * (ref(k * config.control_dt).q - d.qpos) - kd * d.qvel)
+                d = d.replace(ctrl=kp * (q_ref[k] - d.qpos) - kd * d.qvel + g[k])
                 return jax.lax.fori_loop(0, config.substeps, lambda _, d: mjx.step(model, d), d)
             d = jax.lax.fori_loop(0, config.n_steps, hold, data)
             return jnp.all(jnp.isfinite(d.qpos)), jnp.zeros((), dtype)
