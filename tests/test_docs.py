@@ -254,16 +254,45 @@ def test_the_panda_on_cpu_mjwarp_sentence_is_the_stored_run():
             "(float64) at the end") in flat
 
 
-def test_the_h200_panda_mjwarp_sentence_is_the_stored_run():
-    """The H200 section's MuJoCo Warp figure for the Panda (16 384 arms, 2 s, warp-lang 1.20.0) and its finite count,
-    from the JSON robot_mjwarp.py wrote; fewer than half the arms finite is why it is called no peer."""
-    run = json.loads((H200_24 / "panda_mjwarp_diagonal_gains.json").read_text())
-    assert (run["robot"], run["arms"], run["duration_s"]) == ("panda", 16384, 2.0)
-    assert "NVIDIA H200" in run["banner"] and "warp-lang 1.20.0" in run["banner"]
+def test_the_h200_panda_mjwarp_sentences_are_the_stored_runs():
+    """The H200 section's MuJoCo Warp figures for the Panda (16 384 arms, 2 s, warp-lang 1.20.0) from the JSON
+    robot_mjwarp.py wrote: under hold_law every arm finite, and the ratios to the vmapped loop and the Pallas
+    kernels (agree_panda.json); with the gains on M's diagonal fewer than half finite."""
     text = " ".join(_h200_section().split())
     spaced = lambda n: f"{n:,}".replace(",", " ")  # noqa: E731
-    assert (f"{_short(run['steps_per_s'], '.3g')} (setup {run['setup_s']:.1f} s), but only {spaced(run['finite'])} "
-            f"of {spaced(run['arms'])} arms stayed finite") in text and run["finite"] < run["arms"] / 2
+    runs = {name: json.loads((H200_24 / f"{name}.json").read_text())
+            for name in ("panda_mjwarp", "panda_mjwarp_diagonal_gains")}
+    for run in runs.values():
+        assert (run["robot"], run["arms"], run["duration_s"]) == ("panda", 16384, 2.0)
+        assert "NVIDIA H200" in run["banner"] and "warp-lang 1.20.0" in run["banner"]
+    now, diagonal = runs["panda_mjwarp"], runs["panda_mjwarp_diagonal_gains"]
+    agree = json.loads((H200_24 / "agree_panda.json").read_text())
+    assert now["finite"] == now["arms"] and (f"{_short(now['steps_per_s'], '.3g')} (setup {now['setup_s']:.1f} s), "
+                                             f"{spaced(now['arms'])} of {spaced(now['arms'])} arms finite, within "
+                                             f"{_short(now['c_gap_rad'], '.2g')} rad of MuJoCo C") in text
+    assert (f"the vmapped loop {agree['xla_steps_per_s'] / now['steps_per_s']:.1f}x and the Pallas kernels "
+            f"{agree['pallas_steps_per_s'] / now['steps_per_s']:.1f}x MuJoCo Warp") in text
+    assert diagonal["finite"] < diagonal["arms"] / 2
+    assert f"only {spaced(diagonal['finite'])} of {spaced(diagonal['arms'])} arms stayed finite" in text
+    changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
+    assert f"{_short(now['steps_per_s'], '.3g')} arm plant steps/s, every arm finite" in changelog
+
+
+def test_the_h200_leg_mjwarp_rerun_is_the_stored_run():
+    """The leg's MuJoCo Warp row again under hold_law (throughput.py's JSON), and the effective inertia's gains
+    alone, whose finite count is why the law has its gravity feed-forward."""
+    text = " ".join(_h200_section().split())
+    rows = {r["variant"]: r for r in json.loads((H200_24 / "leg_throughput_hold_law.json").read_text())["rows"]}
+    assert all(r["legs"] == 65536 and r["finite"] == 65536 for r in rows.values())
+    pallas, vmapped, warp = (rows[k]["steps_per_s"] for k in ("jax pallas", "jax closed", "mjwarp open"))
+    gap = re.search(r"mjwarp open .* 4 legs: ([0-9.e-]+) rad", (H200_24 / "leg_throughput_hold_law.log").read_text())
+    assert (f"`jax pallas` {_short(pallas, '.3g')} against `mjwarp open` {_short(warp, '.3g')}: {pallas / warp:.0f}x "
+            f"(the vmapped loop {_short(vmapped, '.3g')}: {vmapped / warp:.1f}x), every leg finite, MJWarp within "
+            f"{_short(float(gap.group(1)), '.2g')} rad of MuJoCo C on 4 legs") in text
+    alone = next(r for r in json.loads((H200_24 / "leg_throughput_effective_gains.json").read_text())["rows"]
+                 if r["variant"] == "mjwarp open")
+    assert alone["legs"] == 65536 and alone["finite"] < 65536
+    assert f"{alone['finite']:,}".replace(",", " ") + " of 65 536 legs stayed finite" in text
 
 
 def test_the_h200_warp_leg_parts_and_panda_figures_are_the_stored_runs():
