@@ -231,17 +231,28 @@ def ctc_paper() -> Controller:
     return _clipped(law)
 
 
-def pd_gravity(inertia) -> Controller:
-    """tau = inertia (kp e + kd de) + G_hat(q): PD plus the estimated gravity torque.
+def pd_gravity(inertia=None) -> Controller:
+    """tau = K_P e + K_D de + G_hat(q): PD plus the estimated gravity torque.
 
-    inertia (4,) kg m^2 scales the acceleration-level gains to torques (the loop
-    uses the diagonal of the nominal M at the start of the reference).
+    By default K_P = P M_nom(q) P and K_D = D M_nom(q) D (N m/rad, N m s/rad) with P = diag(kp)^(1/2),
+    D = diag(kd)^(1/2) and M_nom(q) the nominal mass matrix at the measured state: symmetric positive definite,
+    and every mode of the arm gets the acceleration-level gains (Slotine-Li's K_D is built alike). inertia (nv,)
+    kg m^2 instead gives constant diagonal gains, inertia kp and inertia kd. On M's diagonal at the reference's
+    start the leg diverged in the realistic scenario and the Panda in the ideal one (tests/test_closed_loop.py,
+    tests/test_robot_loop.py):
+    a coupled joint feels far less inertia than its diagonal entry, so the 100 Hz hold over-drives it.
     """
     def law(model, theta_hat, gains, q, qd, reference, t, hold):
         ref = reference(t)
         zero = jnp.zeros_like(q)
-        return inertia * (gains.kp * (ref.q - q) + gains.kd * (ref.qd - qd)) + model_torque(model, theta_hat, q, zero,
-                                                                                             zero)
+        e, de = ref.q - q, ref.qd - qd
+        if inertia is None:
+            m = _newton_euler.mass_matrix_ne(model.p_nom, q)
+            p, d = jnp.sqrt(gains.kp), jnp.sqrt(gains.kd)
+            feedback = p * _linalg.matmul(m, p * e) + d * _linalg.matmul(m, d * de)
+        else:
+            feedback = inertia * (gains.kp * e + gains.kd * de)
+        return feedback + model_torque(model, theta_hat, q, zero, zero)
     return _clipped(law)
 
 
@@ -274,17 +285,9 @@ def slotine_li_control() -> Controller:
     return _clipped(law, _slotine_li_signals)
 
 
-def pd_gravity_at(model: Model, q) -> Controller:
-    """``pd_gravity`` scaled by the diagonal of the nominal mass matrix at q (4,) rad (the loop's: the reference's
-    start)."""
-    return pd_gravity(jnp.diagonal(_newton_euler.mass_matrix_ne(model.p_nom, q)))
-
-
 def make_controller(name: str, *, hold_compensation: bool = True, inertia=None) -> Controller:
-    """The controller called ``name`` (one of CONTROLLERS): "ctc" takes hold_compensation, "pd-gravity" inertia."""
-    if name == "pd-gravity" and inertia is None:
-        raise ValueError("controller = 'pd-gravity' with inertia = None; expected the (4,) kg m^2 that scale "
-                         "its gains to torques")
+    """The controller called ``name`` (one of CONTROLLERS): "ctc" takes hold_compensation, "pd-gravity" inertia
+    (see ``pd_gravity``)."""
     factories = {"ctc": lambda: ctc(hold_compensation), "ctc-paper": ctc_paper,
                  "pd-gravity": lambda: pd_gravity(inertia), "slotine-li": slotine_li_control}
     if name not in factories:
@@ -296,14 +299,13 @@ def make_controller(name: str, *, hold_compensation: bool = True, inertia=None) 
 _LOOP_FACTORIES = {
     "ctc": lambda model, reference, hold_compensation: ctc(hold_compensation),
     "ctc-paper": lambda model, reference, hold_compensation: ctc_paper(),
-    "pd-gravity": lambda model, reference, hold_compensation: pd_gravity_at(
-        model, reference(jnp.zeros((), model.basis.dtype)).q),  # scaled at the reference's start
+    "pd-gravity": lambda model, reference, hold_compensation: pd_gravity(),
     "slotine-li": lambda model, reference, hold_compensation: slotine_li_control(),
 }
 
 
 def loop_controller(name: str, model: Model, reference, hold_compensation: bool = True) -> Controller:
-    """The controller called ``name`` as the closed loop builds it: "pd-gravity" scaled at reference(0)."""
+    """The controller called ``name`` as the closed loop builds it."""
     if name not in _LOOP_FACTORIES:
         raise ValueError(f"controller = {name!r}; expected one of {CONTROLLERS}")
     return _LOOP_FACTORIES[name](model, reference, hold_compensation)

@@ -193,6 +193,8 @@ def test_a_setup_built_once_gives_the_same_run_and_a_mismatched_one_is_refused()
 
 
 def test_controllers_are_factories_and_ctc_without_compensation_is_the_lagrangian_law():
+    """Computed torque and PD + gravity (on the mass matrix, and on given inertias) against the Lagrangian's
+    inverse dynamics."""
     q, qd = jnp.array([0.1, -0.3, 0.2, 0.5]), jnp.array([0.4, 0.1, -0.2, 0.3])
     model, gains, t = jaxleg.make_model("com", P_NOM), jaxleg.Gains.default(), 0.37
     theta = jaxleg.nominal_theta("com", P_NOM)
@@ -204,8 +206,17 @@ def test_controllers_are_factories_and_ctc_without_compensation_is_the_lagrangia
     assert float(jnp.max(jnp.abs(held - tau))) > 1e-3  # the mid-hold evaluation differs
     limited = gains._replace(torque_limit=jnp.full(4, 0.5))
     assert float(jnp.max(jnp.abs(jaxleg.ctc().torque(model, theta, limited, q, qd, REF, t, 0.01)))) <= 0.5
-    with pytest.raises(ValueError, match="'pd-gravity' with inertia = None"):
-        jaxleg.make_controller("pd-gravity")
+    uneven = gains._replace(kp=jnp.array([100.0, 40.0, 70.0, 20.0]), kd=jnp.array([20.0, 9.0, 15.0, 6.0]))
+    gravity = jaxleg.inverse_dynamics(P_NOM, q, 0 * qd, 0 * qd)  # the Lagrangian's G, and M x below
+    inertia = lambda x: jaxleg.inverse_dynamics(P_NOM, q, 0 * qd, x) - gravity  # noqa: E731
+    p, d = jnp.sqrt(uneven.kp), jnp.sqrt(uneven.kd)
+    pd = jaxleg.make_controller("pd-gravity").torque(model, theta, uneven, q, qd, REF, t, 0.01)
+    np.testing.assert_allclose(pd, p * inertia(p * (ref.q - q)) + d * inertia(d * (ref.qd - qd)) + gravity,
+                               rtol=1e-10)
+    diagonal = jnp.array([0.3, 0.2, 0.1, 0.05])
+    pd = jaxleg.make_controller("pd-gravity", inertia=diagonal).torque(model, theta, uneven, q, qd, REF, t, 0.01)
+    np.testing.assert_allclose(pd, diagonal * (uneven.kp * (ref.q - q) + uneven.kd * (ref.qd - qd)) + gravity,
+                               rtol=1e-10)
     with pytest.raises(ValueError, match="controller = 'pid'"):
         jaxleg.make_controller("pid")
 
@@ -229,3 +240,35 @@ def test_settings_are_grouped_and_replace_routes_single_fields():
     assert float(changed.speed_limit) == 10.0 and float(changed.gains.kp[0]) == 1.0
     with pytest.raises(ValueError, match="LoopSettings.p_zero: no such setting"):
         settings.replace(p_zero=1.0)
+
+
+def _pd_gravity_run(p_nom, p_true, ref, settings, config, inertia):
+    """rollout with the loop's pd-gravity replaced by pd_gravity(inertia) (None: the loop's own law)."""
+    from jaxleg import _controllers
+    own = _controllers._LOOP_FACTORIES["pd-gravity"]
+    _controllers._LOOP_FACTORIES["pd-gravity"] = lambda model, reference, hold: jaxleg.pd_gravity(inertia)
+    jax.clear_caches()  # rollout's traces of the loop's own law
+    try:
+        return jaxleg.rollout(config, p_true, p_nom, ref, settings, KEY)
+    finally:
+        _controllers._LOOP_FACTORIES["pd-gravity"] = own
+        jax.clear_caches()
+
+
+def test_pd_gravity_on_the_mass_matrix_holds_where_gains_on_its_diagonal_diverge():
+    """PD + gravity's default gains, P M_nom(q) P and D M_nom(q) D, against constant gains on M's diagonal at the
+    reference's start, nothing else changed: the leg in the realistic scenario (noise, friction, bias, a plant
+    20 % off in its CoM and inertias, 10 % in its masses), 10 s. The diagonal diverges; the default tracks."""
+    realistic = jaxleg.scenarios.scenario("realistic")
+    effects = jaxleg.PlantEffects.none(jnp.float64, 4, damping=realistic.damping, friction=realistic.friction,
+                                       sensor_bias=realistic.sensor_bias)
+    settings = jaxleg.LoopSettings.default(q_noise=realistic.q_noise, qd_noise=realistic.qd_noise, effects=effects)
+    config = jaxleg.LoopConfig(controller="pd-gravity", accel=realistic.accel).validate()
+    p_true = P_TRUE.replace(mass=P_NOM.mass * (1 + realistic.mass_spread),
+                            inertia=P_NOM.inertia * (1 + realistic.inertia_spread))
+    diagonal = jnp.diagonal(jaxleg.mass_matrix_ne(P_NOM, REF(0.0).q))
+    runs = {name: _pd_gravity_run(P_NOM, p_true, REF, settings, config, inertia)
+            for name, inertia in (("default", None), ("diagonal", diagonal))}
+    assert bool(runs["diagonal"].diverged[-1])
+    tracking = _tracking_rms(runs["default"])
+    assert not bool(runs["default"].diverged[-1]) and tracking < 0.2, tracking

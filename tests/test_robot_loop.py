@@ -282,3 +282,21 @@ def test_a_monte_carlo_of_perturbed_robots_and_its_folder_names_the_robot(tmp_pa
     assert other.digest() != robot.digest()
     with pytest.raises(montecarlo.FolderError, match="robot.digest"):
         montecarlo.run_monte_carlo(config, other.params(jnp.float64), reference, settings, tmp_path, progress=False)
+
+
+@pytest.mark.slow  # two Panda loops, ~35 s of compile each
+def test_pd_gravity_on_the_mass_matrix_holds_the_panda_where_gains_on_its_diagonal_diverge():
+    """As tests/test_closed_loop.py's for the leg, on the Panda in ideal sensing (its plant 20 % off in its masses,
+    10 % in its first moments), 3 s: its first and third joints, nearly aligned at the excitation's start, feel
+    under 1/30 of their diagonal inertia, and constant gains on the diagonal diverge; the default holds."""
+    from test_closed_loop import _pd_gravity_run
+    robot, _ = _model("panda")
+    config = jaxleg.LoopConfig(params="base", controller="pd-gravity", n_steps=300).validate()
+    settings = jaxleg.LoopSettings.default(jnp.float64, joints=robot.nv)
+    reference = jaxleg.robot.default_excitation(robot, dtype=jnp.float64)
+    p_nom = robot.params(jnp.float64)
+    m = np.asarray(jaxleg.mass_matrix_ne(p_nom, reference(0.0).q))
+    assert np.all((np.diagonal(m) * np.diagonal(np.linalg.inv(m)))[[0, 2]] > 30)  # docs/closed-loop.md
+    runs = {name: _pd_gravity_run(p_nom, _perturbed(robot), reference, settings, config, inertia)
+            for name, inertia in (("default", None), ("diagonal", jnp.asarray(np.diagonal(m))))}
+    assert bool(runs["diagonal"].diverged[-1]) and not bool(runs["default"].diverged[-1])
