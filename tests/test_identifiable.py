@@ -135,6 +135,9 @@ def test_fractions_print_two_significant_digits_and_never_a_converged_leg_as_zer
     assert fmt(1 / 16384) == "0.000061" and fmt(2 / 16384) == "0.00012" and fmt(16383 / 16384) == "0.999939"
     lo, hi = montecarlo.wilson_interval(0, 16384)
     assert fmt(hi) == "0.00023"
+    for n in (1, 7, 256, 16384, 65536):  # the closed form's ends at p = 0 and p = 1 are exactly 0 and 1
+        assert montecarlo.wilson_interval(0, n)[0] == 0.0 and montecarlo.wilson_interval(n, n)[1] == 1.0
+        assert fmt(montecarlo.wilson_interval(n, n)[1]) == "1"
 
 
 def test_the_realistic_scenario_s_values_follow_from_their_sources():

@@ -80,7 +80,8 @@ def wilson_interval(successes: int, n: int, z: float = Z95) -> list[float]:
     p = successes / n
     centre = (p + z**2 / (2 * n)) / (1 + z**2 / n)
     half = z * math.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / (1 + z**2 / n)
-    return [max(0.0, centre - half), min(1.0, centre + half)]
+    # at p = 0 (p = 1) the lower (upper) end is exactly 0 (1); rounding would leave 1 - 1e-16 (256 of 256)
+    return [0.0 if successes == 0 else max(0.0, centre - half), 1.0 if successes == n else min(1.0, centre + half)]
 
 
 def quantile_interval(x, q: float = 0.5, level: float = 0.95) -> list[float | None]:
