@@ -966,21 +966,13 @@ def _assert_the_kernel_cost_reading(rows: dict, text: str):
             f"({_short(one_chunk, '.2g')} in one chunk: {100 * one_chunk / compute[paper]:.0f} %)") in flat
 
 
-@pytest.mark.slow  # four traces of rls-physical, about 60 s
-def test_the_longer_kernels_claim_is_what_kernel_cost_prints():
-    import subprocess
-    import sys
-
-    import jax
-    if jax.__version__ != "0.10.2":
-        pytest.skip("the counts are jax 0.10.2's")
-    out = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "kernel_cost.py"), "--only",
-                          "realistic, inertial + rls-physical", "--max-ops", "2000", "4000", "8000"],
-                         capture_output=True, text=True, timeout=900, check=True).stdout
-    flat = " ".join(_benchmarks().split())
-    section = flat[flat.index("### The relative error's denominator"):]
-    assert f"`--max-ops 2000 4000 8000` on rls-physical now: {_max_ops_sentence(out)}; their most live values " \
-           f"{_max_ops_live(out)}." in section
+def test_the_longer_kernels_rerun_is_the_stored_output():
+    """HISTORY.md's 2026-12-18 rls-physical sentence at --max-ops 2000 4000 8000 was not stored; its rerun on
+    2026-12-24's code is, and the sentence after it is that output."""
+    out = ROOT / "benchmarks" / "results" / "2026-12-24-cpu" / "kernel_cost_max_ops.md"
+    assert "jax 0.10.2" in out.read_text()
+    flat = " ".join((ROOT / "benchmarks" / "HISTORY.md").read_text().split())
+    assert (f"the same command) {_max_ops_sentence(out)}; their most live values {_max_ops_live(out)}.") in flat
 
 
 def test_the_lowering_times_now_are_the_stored_runs():
