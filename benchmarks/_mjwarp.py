@@ -9,6 +9,7 @@ A robot (``p_nom`` a ``RobotParams``) is built from ``robot_mjcf``, its bodies' 
 import time
 
 import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 
@@ -41,12 +42,12 @@ def hold_law(p_nom, ref, gains, config):
     joint feels with the others free; on a coupled arm it is far below M's diagonal (the Panda's first joint:
     0.048 against 1.63 kg m^2), and gains on the diagonal made the 10 ms hold diverge on most Panda arms. Gains
     that low cannot hold the leg's hip against gravity alone (it sagged toward the gimbal lock: 24 % of 65 536
-    legs over 10 s): the gravity feed-forward holds it. In MuJoCo C both stay bounded on 64 of 64 (the leg, 10 s;
-    the Panda, 2 s)."""
+    legs over 10 s): the gravity feed-forward holds it. In MuJoCo C, 512 of 512 legs (10 s) and 512 of 512 Panda
+    arms (2 s) stay stable under it."""
     q0 = ref(0.0).q
     effective = 1.0 / np.diagonal(np.linalg.inv(np.asarray(jaxleg.mass_matrix_ne(p_nom, q0), np.float64)))
     q_ref = jax.vmap(lambda k: ref(k * config.control_dt).q)(np.arange(config.n_steps))
-    g = jax.vmap(lambda q: jaxleg.bias_torque_ne(p_nom, q, jax.numpy.zeros_like(q)))(q_ref)
+    g = jax.vmap(lambda q: jaxleg.bias_torque_ne(p_nom, q, jnp.zeros_like(q)))(q_ref)
     return (effective * np.asarray(gains.kp), effective * np.asarray(gains.kd),
             np.asarray(q_ref, np.float64), np.asarray(g, np.float64))
 

@@ -239,8 +239,8 @@ def pd_gravity(inertia=None) -> Controller:
     and every mode of the arm gets the acceleration-level gains (Slotine-Li's K_D is built alike). inertia (nv,)
     kg m^2 instead gives constant diagonal gains, inertia kp and inertia kd. On M's diagonal at the reference's
     start the leg diverged in the realistic scenario and the Panda in the ideal one (tests/test_closed_loop.py,
-    tests/test_robot_loop.py):
-    a coupled joint feels far less inertia than its diagonal entry, so the 100 Hz hold over-drives it.
+    tests/test_robot_loop.py): a coupled joint feels far less inertia than its diagonal entry, so the 100 Hz
+    hold over-drives it.
     """
     def law(model, theta_hat, gains, q, qd, reference, t, hold):
         ref = reference(t)
