@@ -292,6 +292,8 @@ def test_the_h200_leg_mjwarp_rerun_is_the_stored_run():
     alone = next(r for r in json.loads((H200_24 / "leg_throughput_effective_gains.json").read_text())["rows"]
                  if r["variant"] == "mjwarp open")
     assert alone["legs"] == 65536 and alone["finite"] < 65536
+    panda = json.loads((H200_24 / "panda_mjwarp_effective_gains.json").read_text())
+    assert panda["finite"] == panda["arms"] == 16384 and "the Panda's arms all did" in text
     assert f"{alone['finite']:,}".replace(",", " ") + " of 65 536 legs stayed finite" in text
 
 
