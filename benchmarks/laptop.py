@@ -11,7 +11,8 @@ at 1 ms, one thread per core, holding each leg's gravity torque at the start. Wi
 that robot's perturbed arms (``jaxleg.robot.robot_mjcf`` of each arm's inertials for MuJoCo), from the
 start of its default excitation. Both rates are leg
 plant steps per second of wall time (legs x 1 ms steps / s; the command's excludes its compile).
-Prints the device, versions, dtype, the command's layout and the ratio; writes OUT/laptop.json.
+Prints the device, versions, dtype, the command's layout, the folder its jaxleg came from and the ratio; writes
+OUT/laptop.json.
 """
 
 import argparse
@@ -109,17 +110,20 @@ def main(argv=None) -> int:
     ours = summary["plant_steps_per_s"]
     theirs, finite = _rollout_rate(summary, args.legs, args.duration, args.threads, args.repeat, args.robot)
     versions = {n: md.version(n) for n in ("jax", "jaxlib", "mujoco", "jaxleg")}
+    # the code the command ran: `python -m` puts the working directory ahead of PYTHONPATH
+    where = subprocess.run([sys.executable, "-c", "import jaxleg; print(jaxleg.__file__)"], capture_output=True,
+                           text=True).stdout.strip()
     layout = summary["layout"]
     result = {"robot": None if args.robot is None else args.robot.name, "legs": args.legs,
               "duration_s": args.duration, "dtype": "float32", "scenario": summary["scenario"],
               "montecarlo_steps_per_s": ours, "montecarlo_compile_s": summary["compile_s"], "layout": layout,
               "rollout_steps_per_s": theirs, "rollout_threads": args.threads, "rollout_finite": finite,
               "ratio": ours / theirs, "cores": len(os.sched_getaffinity(0)), "versions": versions,
-              "devices": summary["devices"]}
+              "devices": summary["devices"], "jaxleg_path": str(Path(where).parent)}
     (args.out / "laptop.json").write_text(json.dumps(result, indent=2))
     what = "the paper's leg" if args.robot is None else f"the robot {args.robot.name}"
     print(f"{result['cores']} cores, versions {versions}, float32, {args.legs} arms of {what}, {args.duration:g} s, "
-          f"scenario {summary['scenario']}")
+          f"scenario {summary['scenario']}, jaxleg from {result['jaxleg_path']}")
     print(f"  montecarlo (defaults: {layout['devices']} {layout['platform']} devices, {layout['devices_from']}; "
           f"chunks of {layout['chunk']}, {layout['block']} legs per device): {ours:.3g} leg plant steps/s "
           f"(compile {summary['compile_s']:.1f} s, not counted)")

@@ -136,8 +136,9 @@ def _sqrt_update(state: SqrtRLSState, y, tau, forgetting, noise, max_trace, form
 
     ``form`` "columns": Carlson's, on the upper triangular root as its columns, so a compiled kernel carries
     n (n + 1) / 2 values, not n^2 (only the upper entries are read; the new root's lower ones are zeros).
-    "whole": Potter's on the whole root, a rank-one update a torque (n steps on growing columns, each a kernel of
-    its own on a CPU, were the largest cost of a robot's loop there).
+    "whole": Potter's on the whole root, a rank-one correction a torque, the root written once
+    (``potter_sequence``; n steps on growing columns, each a kernel of its own on a CPU, were the largest cost
+    of a robot's loop there).
     "" (default): "whole" on a CPU, "columns" elsewhere. Both give the same P to rounding.
     """
     unforget = jax.lax.rsqrt(jnp.asarray(forgetting, y.dtype))
@@ -155,9 +156,8 @@ def _sqrt_update(state: SqrtRLSState, y, tau, forgetting, noise, max_trace, form
                           for j, column in enumerate(columns)], axis=1), theta
 
     def whole(root, theta, y, tau):
-        root = root * unforget
-        for y_i, tau_i in zip(y, tau):
-            root, gain, inverse_root = _square_root.potter(root, y_i, r)
+        root, gains, inverse_roots = _square_root.potter_sequence(root * unforget, y, r)
+        for y_i, tau_i, gain, inverse_root in zip(y, tau, gains, inverse_roots):
             theta = theta + gain * ((tau_i - jnp.sum(y_i * theta)) * inverse_root**2)
         return root * jnp.sqrt(_cap(jnp.sum(root**2), max_trace)), theta
 

@@ -1,5 +1,5 @@
 """Square roots of a covariance, P = S S^T: the upper triangular one built from any factor and updated by one
-scalar measurement without forming P (Carlson 1973), and Potter's update of a root of any shape (1963)."""
+scalar measurement without forming P (Carlson 1973), and Potter's updates of a root of any shape (1963)."""
 
 from __future__ import annotations
 
@@ -45,16 +45,28 @@ def carlson_columns(columns, y_i, r, inverse_sqrt_r):
     return new, k, inverse
 
 
-def potter(root, y_i, r):
-    """One scalar measurement's update of a square root S (n, n) of any shape, P = S S^T (Potter 1963):
-    f = S^T y_i, alpha = r + f.f, S <- S - (S f) f^T / (alpha + sqrt(r alpha)), so S S^T becomes
-    P - P y_i y_i^T P / alpha. No recursion over the columns: two reductions and a rank-one update of the whole
-    root (S does not stay triangular), what XLA compiles well on a CPU. Returns (the new root, P y_i,
-    1 / sqrt(alpha))."""
-    f = _linalg.matmul(y_i, root)  # S^T y_i
-    alpha = r + jnp.sum(f * f)
-    k = _linalg.matmul(root, f)  # S f = P y_i
-    inverse = jax.lax.rsqrt(alpha)
-    gamma = inverse / (jnp.sqrt(alpha) + jnp.sqrt(r))  # 1 / (alpha + sqrt(r alpha))
-    return root - (gamma * k)[:, None] * f, k, inverse
+def potter_sequence(root, y, r):
+    """Potter's updates of S (n, n) by the scalar measurements y (m, n) in turn, the root written once.
 
+    The i-th is Potter's (1963): S_i = S_{i-1} - gamma_i k_i f_i^T with f_i = S_{i-1}^T y_i,
+    alpha_i = r + f_i.f_i, k_i = S_{i-1} f_i = P_{i-1} y_i and gamma_i = 1 / (alpha_i + sqrt(r alpha_i)), so
+    S_i S_i^T = P_{i-1} - P_{i-1} y_i y_i^T P_{i-1} / alpha_i (S does not stay triangular). With
+    S_{i-1} = S - sum_{j<i} gamma_j k_j f_j^T both vectors follow from products with S itself and corrections
+    in n dimensions: f_i = S^T y_i - sum_j gamma_j (k_j . y_i) f_j, k_i = S f_i - sum_j gamma_j (f_j . f_i) k_j.
+    The root is read 2 m times and written once instead of m times: its passes over memory are what the
+    update costs on a CPU. Returns (the new root, the gains P_{i-1} y_i (m, n), 1 / sqrt(alpha_i) (m,)).
+    """
+    fs, ks, gammas, inverses = [], [], [], []
+    for y_i in y:
+        f = _linalg.matmul(y_i, root)
+        for f_j, k_j, gamma_j in zip(fs, ks, gammas):
+            f = f - (gamma_j * jnp.sum(k_j * y_i)) * f_j
+        alpha = r + jnp.sum(f * f)
+        k = _linalg.matmul(root, f)
+        for f_j, k_j, gamma_j in zip(fs, ks, gammas):
+            k = k - (gamma_j * jnp.sum(f_j * f)) * k_j
+        inverse = jax.lax.rsqrt(alpha)
+        fs.append(f), ks.append(k), inverses.append(inverse)
+        gammas.append(inverse / (jnp.sqrt(alpha) + jnp.sqrt(r)))
+    correction = sum((gamma * k)[:, None] * f for f, k, gamma in zip(fs, ks, gammas))
+    return root - correction, jnp.stack(ks), jnp.stack(inverses)
