@@ -278,6 +278,41 @@ def test_the_h200_panda_mjwarp_sentences_are_the_stored_runs():
     assert f"{_short(now['steps_per_s'], '.3g')} arm plant steps/s, every arm finite" in changelog
 
 
+def test_the_h200_panda_peers_are_the_stored_runs():
+    """The Panda's four GPU rows on one H200 (16 384 arms, 2 s, realistic): MuJoCo Warp, the MJX plant and the vmapped
+    loop from one call's log, the Pallas kernels from the next call's, each figure and ratio from its JSON."""
+    text = " ".join(_h200_section().split())
+    peers = H200_24 / "peers"
+    warp = json.loads((peers / "panda_mjwarp.json").read_text())
+    runs = {k: json.loads((peers / f"panda_{k}_summary.json").read_text()) for k in ("mjx", "xla", "pallas")}
+    assert (warp["robot"], warp["arms"], warp["duration_s"], warp["finite"]) == ("panda", 16384, 2.0, 16384)
+    assert "NVIDIA H200" in warp["banner"] and "warp-lang 1.20.0" in warp["banner"]
+    for name, run in runs.items():
+        assert run["legs"] == 16384 and run["dtype"] == "float32" and run["scenario"] == "realistic"
+        assert run["devices"] == ["gpu:NVIDIA H200"] and run["config"]["loop"]["n_steps"] == 200
+        assert run["config"]["loop"]["plant"] == ("mjx" if name == "mjx" else "jax")
+    assert runs["xla"]["config"]["execution"]["kernel"] == "xla"
+    assert runs["pallas"]["config"]["execution"]["kernel"] == "pallas"
+    one_call = (peers / "peers.log").read_text()
+    assert one_call.count("143771 MiB") == 1 and "mjwarp open  panda, 16384 arms" in one_call
+    assert one_call.count("throughput ") == 2  # the MJX plant and the vmapped loop; the Pallas row's 100 s ran out
+    steps = {k: r["plant_steps_per_s"] for k, r in runs.items()}
+    ratio = {k: v / warp["steps_per_s"] for k, v in steps.items()}
+    assert (f"native MuJoCo Warp {_short(warp['steps_per_s'], '.3g')} arm plant steps/s "
+            f"(setup {warp['setup_s']:.1f} s, 16 384 of 16 384 arms finite), the MJX plant {_short(steps['mjx'], '.3g')} (compile "
+            f"{runs['mjx']['compile_s']:.0f} s) and the vmapped loop {_short(steps['xla'], '.3g')} (compile "
+            f"{runs['xla']['compile_s']:.1f} s)") in text
+    pallas = runs["pallas"]
+    assert f"the Pallas kernels {_short(steps['pallas'], '.3g')} (compile {pallas['compile_s']:.0f} s" in text
+    assert (f"Against MuJoCo Warp: the vmapped loop {ratio['xla']:.1f}x, the Pallas kernels {ratio['pallas']:.1f}x, "
+            f"the MJX plant {ratio['mjx']:.2f}x") in text
+    warm = (peers / "peers_warm.log").read_text()
+    assert "kernel pallas" in warm and "throughput" not in warm
+    changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
+    assert (f"its compile {pallas['compile_s']:.0f} s): vmapped {ratio['xla']:.1f}x and Pallas {ratio['pallas']:.1f}x "
+            "MuJoCo Warp") in changelog
+
+
 def test_the_h200_leg_mjwarp_rerun_is_the_stored_run():
     """The leg's MuJoCo Warp row again under hold_law (throughput.py's JSON), and the effective inertia's gains
     alone, whose finite count is why the law has its gravity feed-forward."""
