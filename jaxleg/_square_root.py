@@ -53,8 +53,8 @@ def potter_sequence(root, y, r):
     S_i S_i^T = P_{i-1} - P_{i-1} y_i y_i^T P_{i-1} / alpha_i (S does not stay triangular). With
     S_{i-1} = S - sum_{j<i} gamma_j k_j f_j^T both vectors follow from products with S itself and corrections
     in n dimensions: f_i = S^T y_i - sum_j gamma_j (k_j . y_i) f_j, k_i = S f_i - sum_j gamma_j (f_j . f_i) k_j.
-    The root is read 2 m times and written once instead of m times: its passes over memory are what the
-    update costs on a CPU. Returns (the new root, the gains P_{i-1} y_i (m, n), 1 / sqrt(alpha_i) (m,)).
+    The root is read 2 m times and written once instead of m times. Returns (the new root, the gains
+    P_{i-1} y_i (m, n), 1 / sqrt(alpha_i) (m,)).
     """
     fs, ks, gammas, inverses = [], [], [], []
     for y_i in y:
@@ -66,7 +66,9 @@ def potter_sequence(root, y, r):
         for f_j, k_j, gamma_j in zip(fs, ks, gammas):
             k = k - (gamma_j * jnp.sum(f_j * f)) * k_j
         inverse = jax.lax.rsqrt(alpha)
-        fs.append(f), ks.append(k), inverses.append(inverse)
+        fs.append(f)
+        ks.append(k)
+        inverses.append(inverse)
         gammas.append(inverse / (jnp.sqrt(alpha) + jnp.sqrt(r)))
     correction = sum((gamma * k)[:, None] * f for f, k, gamma in zip(fs, ks, gammas))
     return root - correction, jnp.stack(ks), jnp.stack(inverses)

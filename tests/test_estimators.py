@@ -71,6 +71,24 @@ def test_both_square_root_forms_equal_regularised_least_squares(form):
     assert lower == 0.0 if form == "columns" else lower > 1e-3 * np.max(np.abs(state.sqrt_cov))
 
 
+def test_potter_sequence_is_the_measurements_rank_one_updates_of_p_in_turn():
+    """potter_sequence against its definition: m scalar updates of P = S S^T in turn, P <- P - P y y^T P / alpha
+    with alpha = r + y^T P y, for a full (not triangular) root; the gains P_{i-1} y_i and 1 / sqrt(alpha_i)."""
+    from jaxleg._square_root import potter_sequence
+    rng = np.random.default_rng(7)
+    n, m, r = 6, 4, 0.3
+    root, y = rng.normal(size=(n, n)), rng.normal(size=(m, n))
+    new, gains, inverses = potter_sequence(jnp.asarray(root), jnp.asarray(y), r)
+    cov = root @ root.T
+    for i in range(m):
+        k = cov @ y[i]
+        alpha = r + y[i] @ k
+        np.testing.assert_allclose(gains[i], k, rtol=1e-12)
+        np.testing.assert_allclose(inverses[i], alpha**-0.5, rtol=1e-12)
+        cov = cov - np.outer(k, k) / alpha
+    np.testing.assert_allclose(new @ new.T, cov, rtol=1e-10, atol=1e-13)
+
+
 def test_plain_rls_turns_nan_where_its_innovation_matrix_is_indefinite():
     """The rls docstring: r I + Y P Y^T not positive definite (a P gone indefinite) gives NaN, not a gain."""
     y, tau, _ = _leg_regressors(1, 3)
