@@ -246,12 +246,15 @@ def test_the_h200_compile_row_is_the_four_runs():
 
 
 def test_the_panda_on_cpu_mjwarp_sentence_is_the_stored_run():
-    """HISTORY.md's check of robot_mjwarp.py on this CPU's Warp backend, from the JSON it wrote."""
-    run = json.loads((ROOT / "benchmarks" / "results" / "2026-12-24-cpu" / "robot_mjwarp_panda.json").read_text())
-    assert (run["robot"], run["arms"], run["duration_s"]) == ("panda", 4, 0.05) and "warp-lang 1.20.0" in run["banner"]
+    """HISTORY.md's checks of robot_mjwarp.py on this CPU's Warp backend (the effective inertia's gains, then
+    hold_law), from the JSON each wrote."""
     flat = " ".join((ROOT / "benchmarks" / "HISTORY.md").read_text().split())
-    assert (f"{run['finite']} of {run['arms']} arms finite, within {_short(run['c_gap_rad'], '.2g')} rad of MuJoCo C "
-            "(float64) at the end") in flat
+    for name in ("robot_mjwarp_panda", "robot_mjwarp_panda_hold_law"):
+        run = json.loads((ROOT / "benchmarks" / "results" / "2026-12-24-cpu" / f"{name}.json").read_text())
+        assert (run["robot"], run["arms"], run["duration_s"]) == ("panda", 4, 0.05)
+        assert "warp-lang 1.20.0" in run["banner"] and f"{name}.json`" in flat
+        assert (f"{run['finite']} of {run['arms']} arms finite, within {_short(run['c_gap_rad'], '.2g')} rad of "
+                "MuJoCo C (float64) at the end") in flat
 
 
 def test_the_h200_panda_mjwarp_sentences_are_the_stored_runs():
@@ -299,9 +302,9 @@ def test_the_h200_panda_peers_are_the_stored_runs():
     steps = {k: r["plant_steps_per_s"] for k, r in runs.items()}
     ratio = {k: v / warp["steps_per_s"] for k, v in steps.items()}
     assert (f"native MuJoCo Warp {_short(warp['steps_per_s'], '.3g')} arm plant steps/s "
-            f"(setup {warp['setup_s']:.1f} s, 16 384 of 16 384 arms finite), the MJX plant {_short(steps['mjx'], '.3g')} (compile "
-            f"{runs['mjx']['compile_s']:.0f} s) and the vmapped loop {_short(steps['xla'], '.3g')} (compile "
-            f"{runs['xla']['compile_s']:.1f} s)") in text
+            f"(setup {warp['setup_s']:.1f} s, 16 384 of 16 384 arms finite), the MJX plant "
+            f"{_short(steps['mjx'], '.3g')} (compile {runs['mjx']['compile_s']:.0f} s) and the vmapped loop "
+            f"{_short(steps['xla'], '.3g')} (compile {runs['xla']['compile_s']:.1f} s)") in text
     pallas = runs["pallas"]
     assert f"the Pallas kernels {_short(steps['pallas'], '.3g')} (compile {pallas['compile_s']:.0f} s" in text
     assert (f"Against MuJoCo Warp: the vmapped loop {ratio['xla']:.1f}x, the Pallas kernels {ratio['pallas']:.1f}x, "
