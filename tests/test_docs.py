@@ -1245,6 +1245,11 @@ def test_the_xla_defaults_section_is_the_stored_runs():
         assert laptop[name]["montecarlo_steps_per_s"] > laptop[name + "_before"]["montecarlo_steps_per_s"]
     assert laptop["laptop_panda"]["ratio"] < 3 and "The Panda's 3x is not met." in flat
     assert f"{laptop['laptop_panda']['ratio']:.2f}x on 2026-12-24" in flat  # the targets table
+    latest = json.loads((results / "laptop_panda_potter.json").read_text())
+    assert (latest["robot"], latest["legs"], latest["duration_s"], latest["dtype"]) == ("panda.urdf", 1024, 2.0,
+                                                                                         "float32")
+    assert latest["jaxleg_path"].endswith("jaxleg") and latest["rollout_finite"] == 1024 and latest["ratio"] < 3
+    assert f"the Panda {pair(latest)}" in flat and f"{latest['ratio']:.2f}x on the latest code" in flat
 
 
 def test_the_leg_s_laptop_row_is_the_stored_run():
