@@ -10,7 +10,9 @@ legs (the command's perturbation, per-leg models) open loop for the same simulat
 at 1 ms, one thread per core, holding each leg's gravity torque at the start. With ``--robot PATH`` both run
 that robot's perturbed arms (``jaxleg.robot.robot_mjcf`` of each arm's inertials for MuJoCo), from the
 start of its default excitation. Both rates are leg
-plant steps per second of wall time (legs x 1 ms steps / s; the command's excludes its compile).
+plant steps per second of wall time (legs x 1 ms steps / s; the command's excludes its compile), each the best of
+``--repeat`` (default 2): the command runs that many times, each into a fresh folder (the later ones compile from
+its cache), and the rollout that many times on the same models; every run's rate is kept in laptop.json.
 Prints the device, versions, dtype, the command's layout, the folder its jaxleg came from and the ratio; writes
 OUT/laptop.json.
 """
@@ -56,8 +58,8 @@ def _arms(summary: dict, legs: int, robot_path) -> tuple[list, list, np.ndarray]
 
 
 def _rollout_rate(summary: dict, legs: int, duration: float, threads: int, repeat: int,
-                  robot_path=None) -> tuple[float, int]:
-    """mujoco.rollout's leg plant steps/s (best of repeat) on the command's legs, and how many stayed finite."""
+                  robot_path=None) -> tuple[list, int]:
+    """mujoco.rollout's leg plant steps/s of each of repeat runs on the command's legs, and how many stayed finite."""
     import mujoco
     from mujoco import rollout
 
@@ -75,12 +77,12 @@ def _rollout_rate(summary: dict, legs: int, duration: float, threads: int, repea
     control = np.stack(gravity)[:, None]
     steps = int(round(duration / plant_dt))
     rollout.rollout(models[:2], data, initial[:2], control[:2], nstep=10)  # the thread pool warmed
-    best = np.inf
+    times = []
     for _ in range(repeat):
         start = time.perf_counter()
         states, _ = rollout.rollout(models, data, initial, control, nstep=steps)
-        best = min(best, time.perf_counter() - start)
-    return legs * steps / best, int(np.sum(np.all(np.isfinite(states[:, -1]), axis=-1)))
+        times.append(time.perf_counter() - start)
+    return [legs * steps / t for t in times], int(np.sum(np.all(np.isfinite(states[:, -1]), axis=-1)))
 
 
 def main(argv=None) -> int:
@@ -88,27 +90,34 @@ def main(argv=None) -> int:
     parser.add_argument("--legs", type=int, default=1024)
     parser.add_argument("--duration", type=float, default=2.0, help="simulated s per leg")
     parser.add_argument("--threads", type=int, default=len(os.sched_getaffinity(0)), help="mujoco.rollout threads")
-    parser.add_argument("--repeat", type=int, default=2, help="mujoco.rollout repetitions (the best is kept)")
+    parser.add_argument("--repeat", type=int, default=2, help="runs of each side (the best of each is kept)")
     parser.add_argument("--robot", type=Path, default=None, metavar="PATH", help="a robot's MJCF or URDF file")
     parser.add_argument("--out", type=Path, default=Path("runs/laptop"))
     args = parser.parse_args(argv)
     if args.legs < 1:
         parser.error(f"argument --legs: {args.legs}; expected >= 1")
+    if args.repeat < 1:
+        parser.error(f"argument --repeat: {args.repeat}; expected >= 1")
     if args.robot is not None and not args.robot.is_file():
         parser.error(f"argument --robot: {str(args.robot)!r}: no such file; expected an MJCF or URDF file")
     args.out.mkdir(parents=True, exist_ok=True)
-    folder = Path(tempfile.mkdtemp(dir=args.out, prefix="montecarlo_"))  # a fresh folder: no resumed timing
-    command = [sys.executable, "-m", "jaxleg", "montecarlo", "--legs", str(args.legs), "--duration",
-               f"{args.duration:g}", "--dtype", "float32", "--out", str(folder)]
-    command += [] if args.robot is None else ["--robot", str(args.robot)]
-    print("$", " ".join(command[1:]), flush=True)
-    done = subprocess.run(command, capture_output=True, text=True)
-    if done.returncode:
-        print(done.stderr[-3000:], file=sys.stderr)
-        return done.returncode
-    summary = json.loads((folder / "summary.json").read_text())
+    summaries = []
+    for _ in range(args.repeat):
+        folder = Path(tempfile.mkdtemp(dir=args.out, prefix="montecarlo_"))  # a fresh folder: no resumed timing
+        command = [sys.executable, "-m", "jaxleg", "montecarlo", "--legs", str(args.legs), "--duration",
+                   f"{args.duration:g}", "--dtype", "float32", "--out", str(folder)]
+        command += [] if args.robot is None else ["--robot", str(args.robot)]
+        print("$", " ".join(command[1:]), flush=True)
+        done = subprocess.run(command, capture_output=True, text=True)
+        if done.returncode:
+            print(done.stderr[-3000:], file=sys.stderr)
+            return done.returncode
+        summaries.append(json.loads((folder / "summary.json").read_text()))
+    runs = [s["plant_steps_per_s"] for s in summaries]
+    summary = summaries[int(np.argmax(runs))]
     ours = summary["plant_steps_per_s"]
-    theirs, finite = _rollout_rate(summary, args.legs, args.duration, args.threads, args.repeat, args.robot)
+    rollout_runs, finite = _rollout_rate(summary, args.legs, args.duration, args.threads, args.repeat, args.robot)
+    theirs = max(rollout_runs)
     versions = {n: md.version(n) for n in ("jax", "jaxlib", "mujoco", "jaxleg")}
     # the code the command ran: `python -m` puts the working directory ahead of PYTHONPATH
     where = subprocess.run([sys.executable, "-c", "import jaxleg; print(jaxleg.__file__)"], capture_output=True,
@@ -116,8 +125,10 @@ def main(argv=None) -> int:
     layout = summary["layout"]
     result = {"robot": None if args.robot is None else args.robot.name, "legs": args.legs,
               "duration_s": args.duration, "dtype": "float32", "scenario": summary["scenario"],
-              "montecarlo_steps_per_s": ours, "montecarlo_compile_s": summary["compile_s"], "layout": layout,
-              "rollout_steps_per_s": theirs, "rollout_threads": args.threads, "rollout_finite": finite,
+              "montecarlo_steps_per_s": ours, "montecarlo_runs_steps_per_s": runs,
+              "montecarlo_compile_s": summaries[0]["compile_s"], "layout": layout,
+              "rollout_steps_per_s": theirs, "rollout_runs_steps_per_s": rollout_runs, "repeat": args.repeat,
+              "rollout_threads": args.threads, "rollout_finite": finite,
               "ratio": ours / theirs, "cores": len(os.sched_getaffinity(0)), "versions": versions,
               "devices": summary["devices"], "jaxleg_path": str(Path(where).parent)}
     (args.out / "laptop.json").write_text(json.dumps(result, indent=2))
@@ -125,10 +136,10 @@ def main(argv=None) -> int:
     print(f"{result['cores']} cores, versions {versions}, float32, {args.legs} arms of {what}, {args.duration:g} s, "
           f"scenario {summary['scenario']}, jaxleg from {result['jaxleg_path']}")
     print(f"  montecarlo (defaults: {layout['devices']} {layout['platform']} devices, {layout['devices_from']}; "
-          f"chunks of {layout['chunk']}, {layout['block']} legs per device): {ours:.3g} leg plant steps/s "
-          f"(compile {summary['compile_s']:.1f} s, not counted)")
+          f"chunks of {layout['chunk']}, {layout['block']} legs per device): {ours:.3g} leg plant steps/s, the best "
+          f"of {', '.join(f'{r:.3g}' for r in runs)} (compile {summaries[0]['compile_s']:.1f} s, not counted)")
     print(f"  mujoco.rollout (RK4, 1 ms, {args.threads} threads, open loop, {finite}/{args.legs} finite): "
-          f"{theirs:.3g} leg plant steps/s")
+          f"{theirs:.3g} leg plant steps/s, the best of {', '.join(f'{r:.3g}' for r in rollout_runs)}")
     print(f"  ratio {ours / theirs:.2f}x; wrote {args.out / 'laptop.json'}")
     return 0
 
