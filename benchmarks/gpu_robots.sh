@@ -28,6 +28,7 @@ python -c "import jax, mujoco; print('jax', jax.__version__, 'mujoco', mujoco.__
   | tee -a $OUT/robots.log
 mc() {  # name, legs, time limit s, montecarlo options
   name=$1 legs=$2 limit=$3; shift 3
+  rm -rf /tmp/mc_$name  # a folder of an earlier call on this machine would resume, not run
   timeout $limit python -m jaxleg montecarlo --legs $legs --duration 2 --dtype float32 --out /tmp/mc_$name "$@" 2>&1 \
     | grep -v "it/s\]" | tee -a $OUT/robots.log
   cp /tmp/mc_$name/summary.json $OUT/${name}_summary.json
