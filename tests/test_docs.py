@@ -1259,6 +1259,8 @@ def test_the_xla_defaults_section_is_the_stored_runs():
             f"{_short(best['rollout_steps_per_s'], '.3g')} (of {runs('rollout_runs_steps_per_s')}), "
             f"{best['ratio']:.2f}x") in flat
     assert f"{best['ratio']:.2f}x each side the best of two" in flat
+    changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
+    assert f"On the Panda, {best['ratio']:.2f}x (`benchmarks/README.md`)" in changelog
 
 
 def test_the_leg_s_laptop_row_is_the_stored_run():
