@@ -13,8 +13,8 @@
 #                                            native MuJoCo Warp, the MJX plant and the vmapped loop (~480 s on an H200)
 #   bash benchmarks/gpu_robots.sh pallas     the Pallas kernels on those arms (their compile alone took 462 s on an
 #                                            H200: it does not fit beside peers), into the compile cache
-#   bash benchmarks/gpu_robots.sh cache      the next call: the Pallas row again (90 s: from the cache, or the cache does
-#                                            not hold it), then the MJX and vmapped rows into the cache
+#   bash benchmarks/gpu_robots.sh cache      the next call: the Pallas row again (90 s: from the cache, or the cache
+#                                            does not hold it), then the MJX and vmapped rows into the cache
 #   bash benchmarks/gpu_robots.sh all        the call after: the four rows in one call, the programs from the cache
 #   bash benchmarks/gpu_robots.sh parts      robot_parts.py on the GPU, 65 536 legs (the leg on its tree) and Panda
 #                                            arms: where the vmapped loop spends its time (run it also on the code
@@ -75,5 +75,6 @@ all)
   mc panda_pallas 16384 120 --robot $ROBOTS/panda.urdf --kernel pallas ;;
 ur5)
   agree ur5 500 --robot $ROBOTS/ur5_robot.urdf ;;
-*) echo "usage: bash benchmarks/gpu_robots.sh [defaults|jax|panda|ur5|mjwarp|parts|peers|pallas|cache|all]" >&2; exit 2 ;;
+*) echo "usage: bash benchmarks/gpu_robots.sh [defaults|jax|panda|ur5|mjwarp|parts|peers|pallas|cache|all]" >&2
+   exit 2 ;;
 esac
