@@ -101,12 +101,13 @@ def main(argv=None) -> int:
     if args.robot is not None and not args.robot.is_file():
         parser.error(f"argument --robot: {str(args.robot)!r}: no such file; expected an MJCF or URDF file")
     args.out.mkdir(parents=True, exist_ok=True)
+    base = [sys.executable, "-m", "jaxleg", "montecarlo", "--legs", str(args.legs), "--duration",
+            f"{args.duration:g}", "--dtype", "float32"]
+    base += [] if args.robot is None else ["--robot", str(args.robot)]
     summaries = []
     for _ in range(args.repeat):
         folder = Path(tempfile.mkdtemp(dir=args.out, prefix="montecarlo_"))  # a fresh folder: no resumed timing
-        command = [sys.executable, "-m", "jaxleg", "montecarlo", "--legs", str(args.legs), "--duration",
-                   f"{args.duration:g}", "--dtype", "float32", "--out", str(folder)]
-        command += [] if args.robot is None else ["--robot", str(args.robot)]
+        command = base + ["--out", str(folder)]
         print("$", " ".join(command[1:]), flush=True)
         done = subprocess.run(command, capture_output=True, text=True)
         if done.returncode:

@@ -1251,7 +1251,8 @@ def test_the_xla_defaults_section_is_the_stored_runs():
     assert latest["jaxleg_path"].endswith("jaxleg") and latest["rollout_finite"] == 1024 and latest["ratio"] < 3
     assert f"the Panda {pair(latest)}" in flat and f"{latest['ratio']:.2f}x on the latest code" in flat
     best = json.loads((results / "laptop_panda_best2.json").read_text())  # each side the best of --repeat 2
-    assert (best["robot"], best["legs"], best["repeat"], best["rollout_finite"]) == ("panda.urdf", 1024, 2, 1024)
+    assert (best["robot"], best["legs"], best["duration_s"], best["dtype"], best["repeat"], best["rollout_finite"]) == (
+        "panda.urdf", 1024, 2.0, "float32", 2, 1024) and best["jaxleg_path"].endswith("jaxleg")
     assert best["montecarlo_steps_per_s"] == max(best["montecarlo_runs_steps_per_s"]) and best[
         "rollout_steps_per_s"] == max(best["rollout_runs_steps_per_s"]) and best["ratio"] < 3
     runs = lambda key: ", ".join(_short(r, ".3g") for r in best[key])  # noqa: E731
