@@ -14,7 +14,8 @@
 #   bash benchmarks/gpu_robots.sh pallas     the Pallas kernels on those arms (their compile alone took 462 s on an
 #                                            H200: it does not fit beside peers), into the compile cache
 #   bash benchmarks/gpu_robots.sh cache      the next call: the Pallas row again (90 s: from the cache, or the cache
-#                                            does not hold it), then the MJX and vmapped rows into the cache
+#                                            does not hold it), then the MJX and vmapped rows into the cache; it and
+#                                            the two others carry .gpurobots too (a call's tree replaces the last's)
 #   bash benchmarks/gpu_robots.sh all        the call after: the four rows in one call, the programs from the cache
 #   bash benchmarks/gpu_robots.sh parts      robot_parts.py on the GPU, 65 536 legs (the leg on its tree) and Panda
 #                                            arms: where the vmapped loop spends its time (run it also on the code
@@ -65,14 +66,14 @@ pallas)
   mc panda_pallas 16384 560 --robot $ROBOTS/panda.urdf --kernel pallas ;;
 cache)
   mc panda_pallas 16384 90 --robot $ROBOTS/panda.urdf --kernel pallas || exit 3
-  mc panda_mjx 16384 170 --robot $ROBOTS/panda.urdf --plant mjx
-  mc panda_xla 16384 250 --robot $ROBOTS/panda.urdf --kernel xla ;;
+  mc panda_mjx 16384 240 --robot $ROBOTS/panda.urdf --plant mjx  # 170 s did not finish it (2026-12-24, one H200)
+  mc panda_xla 16384 160 --robot $ROBOTS/panda.urdf --kernel xla ;;
 all)
   timeout 150 python benchmarks/robot_mjwarp.py --robot $ROBOTS/panda.urdf --arms 16384 --duration 2 \
     --out $OUT/panda_mjwarp.json 2>&1 | grep -v "^Module " | tee -a $OUT/robots.log
-  mc panda_mjx 16384 120 --robot $ROBOTS/panda.urdf --plant mjx
-  mc panda_xla 16384 120 --robot $ROBOTS/panda.urdf --kernel xla
-  mc panda_pallas 16384 120 --robot $ROBOTS/panda.urdf --kernel pallas ;;
+  mc panda_mjx 16384 100 --robot $ROBOTS/panda.urdf --plant mjx
+  mc panda_xla 16384 90 --robot $ROBOTS/panda.urdf --kernel xla
+  mc panda_pallas 16384 90 --robot $ROBOTS/panda.urdf --kernel pallas ;;
 ur5)
   agree ur5 500 --robot $ROBOTS/ur5_robot.urdf ;;
 *) echo "usage: bash benchmarks/gpu_robots.sh [defaults|jax|panda|ur5|mjwarp|parts|peers|pallas|cache|all]" >&2

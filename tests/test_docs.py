@@ -282,9 +282,11 @@ def test_the_h200_panda_mjwarp_sentences_are_the_stored_runs():
 
 
 def test_the_h200_panda_peers_are_the_stored_runs():
-    """The Panda's four GPU rows on one H200 (16 384 arms, 2 s, realistic): MuJoCo Warp, the MJX plant and the vmapped
-    loop from one call's log, the Pallas kernels from the next call's, each figure and ratio from its JSON."""
-    text = " ".join(_h200_section().split())
+    """The Panda's four GPU rows on one H200 (16 384 arms, 2 s, realistic, HISTORY.md since 2026-12-24): MuJoCo Warp,
+    the MJX plant and the vmapped loop from one call's log, the Pallas kernels from the next call's, each figure and
+    ratio from its JSON."""
+    history = (ROOT / "benchmarks" / "HISTORY.md").read_text()
+    text = " ".join(history[history.index("### The Panda's four GPU rows in two calls"):].split())
     peers = H200_24 / "peers"
     warp = json.loads((peers / "panda_mjwarp.json").read_text())
     runs = {k: json.loads((peers / f"panda_{k}_summary.json").read_text()) for k in ("mjx", "xla", "pallas")}
@@ -315,6 +317,46 @@ def test_the_h200_panda_peers_are_the_stored_runs():
     assert (f"its compile {pallas['compile_s']:.0f} s): vmapped {ratio['xla']:.1f}x and Pallas {ratio['pallas']:.1f}x "
             "MuJoCo Warp") in changelog
 
+
+
+def test_the_h200_panda_one_call_is_the_stored_runs():
+    """Three of the Panda's four GPU rows in one call (gpu_robots.sh all) after two calls that filled the compile
+    cache: each figure, compile time and ratio from its JSON, the call's log holding MuJoCo Warp, the vmapped loop and
+    the Pallas kernels and not the MJX plant, the cache's effect from the first two calls' logs."""
+    text = " ".join(_h200_section().split())
+    one = H200_24 / "one_call"
+    warp = json.loads((one / "panda_mjwarp.json").read_text())
+    runs = {k: json.loads((one / f"{k}.json").read_text())
+            for k in ("panda_xla_summary", "panda_pallas_summary", "call1_panda_pallas_summary")}
+    assert (warp["robot"], warp["arms"], warp["duration_s"], warp["finite"]) == ("panda", 16384, 2.0, 16384)
+    assert "NVIDIA H200" in warp["banner"] and "warp-lang 1.20.0" in warp["banner"]
+    for name, run in runs.items():
+        assert (run["legs"], run["dtype"], run["scenario"], run["devices"]) == (
+            16384, "float32", "realistic", ["gpu:NVIDIA H200"])
+        assert run["config"]["execution"]["kernel"] == ("xla" if "xla" in name else "pallas")
+    xla, pallas, first = (runs[k] for k in runs)
+    call = (one / "call3_all.log").read_text()
+    assert call.count("143771 MiB") == 1 and "mjwarp open  panda, 16384 arms" in call
+    started, wrote = "loop.plant = 'mjx'", "wrote /tmp/mc_panda_mjx/"  # the MJX row started and wrote nothing
+    assert call.count("throughput ") == 2 and started in call and wrote not in call
+    for run in (xla, pallas):
+        assert f"throughput {run['plant_steps_per_s']:.3g} leg plant steps/s, compile {run['compile_s']:.1f} s" in call
+    cache = (one / "call2_cache.log").read_text()
+    compiles = [float(c) for c in re.findall(r"compile ([0-9.]+) s", cache)]
+    assert len(compiles) == 2 and started in cache and wrote not in cache
+    assert f"compile {first['compile_s']:.1f} s" in (one / "call1_pallas.log").read_text()
+    assert first["compile_s"] > 5 * compiles[0] > 5 * pallas["compile_s"]  # the cache served the Pallas kernels
+    ratio = lambda r: r["plant_steps_per_s"] / warp["steps_per_s"]  # noqa: E731
+    assert (f"compiled the Pallas kernels into the compile cache (compile {first['compile_s']:.0f} s, "
+            f"{_short(first['plant_steps_per_s'], '.3g')}), `cache` served them from it (compile {compiles[0]:.1f} s) "
+            f"and compiled the vmapped loop ({compiles[1]:.0f} s)") in text
+    assert (f"native MuJoCo Warp {_short(warp['steps_per_s'], '.3g')} (setup {warp['setup_s']:.1f} s, 16 384 of "
+            f"16 384 arms finite), the vmapped loop {_short(xla['plant_steps_per_s'], '.3g')} (compile "
+            f"{xla['compile_s']:.1f} s) and the Pallas kernels {_short(pallas['plant_steps_per_s'], '.3g')} (compile "
+            f"{pallas['compile_s']:.1f} s): against MuJoCo Warp {ratio(xla):.1f}x and {ratio(pallas):.1f}x") in text
+    changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
+    assert (f"the Pallas compile {pallas['compile_s']:.1f} s): vmapped {ratio(xla):.1f}x and Pallas "
+            f"{ratio(pallas):.1f}x MuJoCo Warp") in changelog
 
 def test_the_h200_leg_mjwarp_rerun_is_the_stored_run():
     """The leg's MuJoCo Warp row again under hold_law (throughput.py's JSON), and the effective inertia's gains
