@@ -283,7 +283,9 @@ def _crba(robot: Robot, placements, pi) -> list[list]:
             if sk is not None:
                 rows[up.joint][frame.joint] = rows[frame.joint][up.joint] = sc.add_all(sc.dot(sk[0], n),
                                                                                          sc.dot(sk[1], f))
-            n, f = sc.materialize(_to_parent(rot, pos, n, f))
+            # not materialized: each transported force feeds two sums, and XLA's fusion recomputing it there
+            # ran the Panda's Monte Carlo faster on a CPU than a kernel each (benchmarks/README.md)
+            n, f = _to_parent(rot, pos, n, f)
             k = up.parent
     return rows
 
