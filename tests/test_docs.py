@@ -776,8 +776,12 @@ def test_the_kernel_cost_rows_are_what_kernel_cost_prints():
     if jax.__version__ != "0.10.2":
         return
     counts = lambda table: {name: cells[2:5] + cells[8:] for name, cells in table.items()}
-    stored = _kernel_cost_rows((CPU_RESULTS_23 / "kernel_cost_tree.md").read_text())
+    stored = _kernel_cost_rows((ROOT / "benchmarks" / "results" / "2026-12-24-cpu" / "kernel_cost_transport.md"
+                                ).read_text())
     assert counts(rows) == counts(stored)  # the stored run is today's
+    tree = _kernel_cost_rows((CPU_RESULTS_23 / "kernel_cost_tree.md").read_text())  # "one operation more in two rows"
+    more = {n: int(stored[n][3]) - int(tree[n][3]) for n in stored}
+    assert sorted(more.values()) == [0] * 5 + [1] * 2 and counts(stored).keys() == counts(tree).keys()
     text = _benchmarks()
     _assert_kernel_cost_table(text, "## The Pallas kernels' cost", rows)
     results = ROOT / "benchmarks" / "results" / "2026-12-22-cpu"
@@ -1257,6 +1261,42 @@ def test_the_robot_loop_section_is_the_stored_runs():
             f"`mujoco.rollout` on the same arms, {laptop['laptop_panda_before']['ratio']:.2f}x before") in changelog
     assert f"the Panda's mass matrix compiled to {c0 / t0:.1f} times the operations it has" in changelog
 
+
+
+def test_the_column_transport_pairs_are_the_stored_runs():
+    """benchmarks/README.md's column-transport paragraph and the targets table's Panda row: four laptop.py pairs of
+    the change and its parent (each from its own jaxleg), every figure, the mean gain, the rollout's spread and how
+    many runs reach 3x, from the JSON each wrote; and the leg's pair."""
+    folder = ROOT / "benchmarks" / "results" / "2026-12-24-cpu" / "transport"
+    runs = {k: [json.loads((folder / f"laptop_panda_{k}_{i}.json").read_text()) for i in range(1, 5)]
+            for k in ("new", "old")}
+    new, old = runs["new"], runs["old"]
+    for run in new + old:
+        assert (run["robot"], run["legs"], run["duration_s"], run["dtype"], run["repeat"], run["rollout_finite"]) == (
+            "panda.urdf", 1024, 2.0, "float32", 2, 1024)
+        assert run["montecarlo_steps_per_s"] == max(run["montecarlo_runs_steps_per_s"])
+    assert {r["jaxleg_path"] for r in new}.isdisjoint({r["jaxleg_path"] for r in old})
+    flat = " ".join((ROOT / "benchmarks" / "README.md").read_text().split())
+    rate = lambda rs: ", ".join(_short(r["montecarlo_steps_per_s"], ".3g") for r in rs)  # noqa: E731
+    ratios = lambda rs: ", ".join(f"{r['ratio']:.2f}x" for r in rs)  # noqa: E731
+    gain = sum(r["montecarlo_steps_per_s"] for r in new) / sum(r["montecarlo_steps_per_s"] for r in old)
+    assert gain > 1 and f"the command {rate(new)} against {rate(old)} ({gain:.2f}x in all)" in flat
+    assert f"the ratios {ratios(new)} against {ratios(old)}" in flat
+    rollout = [r["rollout_steps_per_s"] for r in new + old]
+    assert (f"moved between {_short(min(rollout), '.3g')} and {_short(max(rollout), '.3g')} from run to run"
+            in flat)
+    held = sum(r["ratio"] >= 3 for r in new)
+    assert held == 1 and "The Panda's 3x holds in one run of four." in flat
+    assert f"| {ratios(new)} in four `laptop.py --robot` runs" in flat
+    assert f"before it {ratios(old)}, interleaved" in flat
+    assert "| not met (one run of four) |" in flat
+    leg = {k: json.loads((folder / f"laptop_leg_{k}_1.json").read_text()) for k in ("new", "old")}
+    assert leg["new"]["robot"] is None and leg["new"]["legs"] == 1024
+    assert (f"{_short(leg['new']['montecarlo_steps_per_s'], '.3g')} against "
+            f"{_short(leg['old']['montecarlo_steps_per_s'], '.3g')} ({leg['new']['ratio']:.2f}x against "
+            f"{leg['old']['ratio']:.2f}x)") in flat
+    changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
+    assert f"the Panda's Monte Carlo {gain:.2f}x faster in four interleaved `laptop.py --robot` pairs" in changelog
 
 def test_the_xla_defaults_section_is_the_stored_runs():
     """benchmarks/README.md's "The Monte Carlo on XLA's defaults": emitters.py's table and its
