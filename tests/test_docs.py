@@ -318,7 +318,6 @@ def test_the_h200_panda_peers_are_the_stored_runs():
             "MuJoCo Warp") in changelog
 
 
-
 def test_the_h200_panda_one_call_is_the_stored_runs():
     """Three of the Panda's four GPU rows in one call (gpu_robots.sh all) after two calls that filled the compile
     cache: each figure, compile time and ratio from its JSON, the call's log holding MuJoCo Warp, the vmapped loop and
@@ -334,7 +333,8 @@ def test_the_h200_panda_one_call_is_the_stored_runs():
         assert (run["legs"], run["dtype"], run["scenario"], run["devices"]) == (
             16384, "float32", "realistic", ["gpu:NVIDIA H200"])
         assert run["config"]["execution"]["kernel"] == ("xla" if "xla" in name else "pallas")
-    xla, pallas, first = (runs[k] for k in runs)
+    xla, pallas, first = (runs[k] for k in ("panda_xla_summary", "panda_pallas_summary",
+                                            "call1_panda_pallas_summary"))
     call = (one / "call3_all.log").read_text()
     assert call.count("143771 MiB") == 1 and "mjwarp open  panda, 16384 arms" in call
     started, wrote = "loop.plant = 'mjx'", "wrote /tmp/mc_panda_mjx/"  # the MJX row started and wrote nothing
@@ -357,6 +357,12 @@ def test_the_h200_panda_one_call_is_the_stored_runs():
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
     assert (f"the Pallas compile {pallas['compile_s']:.1f} s): vmapped {ratio(xla):.1f}x and Pallas "
             f"{ratio(pallas):.1f}x MuJoCo Warp") in changelog
+    script = (ROOT / "benchmarks" / "gpu_robots.sh").read_text()
+    assert "  mc panda_mjx 16384 100 " in script[script.index("\nall)"):]  # "did not finish in its 100 s"
+    mjx = json.loads((H200_24 / "peers" / "panda_mjx_summary.json").read_text())["plant_steps_per_s"]
+    peers_warp = json.loads((H200_24 / "peers" / "panda_mjwarp.json").read_text())["steps_per_s"]
+    assert f"the earlier peers call's {_short(mjx, '.3g')} ({mjx / peers_warp:.2f}x" in text
+
 
 def test_the_h200_leg_mjwarp_rerun_is_the_stored_run():
     """The leg's MuJoCo Warp row again under hold_law (throughput.py's JSON), and the effective inertia's gains
@@ -1262,7 +1268,6 @@ def test_the_robot_loop_section_is_the_stored_runs():
     assert f"the Panda's mass matrix compiled to {c0 / t0:.1f} times the operations it has" in changelog
 
 
-
 def test_the_column_transport_pairs_are_the_stored_runs():
     """benchmarks/README.md's column-transport paragraph and the targets table's Panda row: four laptop.py pairs of
     the change and its parent (each from its own jaxleg), every figure, the mean gain, the rollout's spread and how
@@ -1297,6 +1302,7 @@ def test_the_column_transport_pairs_are_the_stored_runs():
             f"{leg['old']['ratio']:.2f}x)") in flat
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
     assert f"the Panda's Monte Carlo {gain:.2f}x faster in four interleaved `laptop.py --robot` pairs" in changelog
+
 
 def test_the_xla_defaults_section_is_the_stored_runs():
     """benchmarks/README.md's "The Monte Carlo on XLA's defaults": emitters.py's table and its
