@@ -66,7 +66,7 @@ pallas)
   mc panda_pallas 16384 560 --robot $ROBOTS/panda.urdf --kernel pallas ;;
 cache)
   mc panda_pallas 16384 90 --robot $ROBOTS/panda.urdf --kernel pallas || exit 3
-  mc panda_mjx 16384 240 --robot $ROBOTS/panda.urdf --plant mjx  # 170 s did not finish it (2026-12-24, one H200)
+  mc panda_mjx 16384 240 --robot $ROBOTS/panda.urdf --plant mjx  # 170 s did not finish it (one H200), 130 s did (one H100)
   mc panda_xla 16384 160 --robot $ROBOTS/panda.urdf --kernel xla ;;
 all)
   timeout 150 python benchmarks/robot_mjwarp.py --robot $ROBOTS/panda.urdf --arms 16384 --duration 2 \

@@ -319,10 +319,12 @@ def test_the_h200_panda_peers_are_the_stored_runs():
 
 
 def test_the_h200_panda_one_call_is_the_stored_runs():
-    """Three of the Panda's four GPU rows in one call (gpu_robots.sh all) after two calls that filled the compile
-    cache: each figure, compile time and ratio from its JSON, the call's log holding MuJoCo Warp, the vmapped loop and
-    the Pallas kernels and not the MJX plant, the cache's effect from the first two calls' logs."""
-    text = " ".join(_h200_section().split())
+    """Three of the Panda's four GPU rows in one call (gpu_robots.sh all, HISTORY.md since 2026-12-25) after two calls
+    that filled the compile cache: each figure, compile time and ratio from its JSON, the call's log holding MuJoCo
+    Warp, the vmapped loop and the Pallas kernels and not the MJX plant, the cache's effect from the first two calls'
+    logs."""
+    history = (ROOT / "benchmarks" / "HISTORY.md").read_text()
+    text = " ".join(history[history.index("### The Panda's GPU rows from the compile cache (2026-12-24"):].split())
     one = H200_24 / "one_call"
     warp = json.loads((one / "panda_mjwarp.json").read_text())
     runs = {k: json.loads((one / f"{k}.json").read_text())
@@ -357,11 +359,55 @@ def test_the_h200_panda_one_call_is_the_stored_runs():
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
     assert (f"the Pallas compile {pallas['compile_s']:.1f} s): vmapped {ratio(xla):.1f}x and Pallas "
             f"{ratio(pallas):.1f}x MuJoCo Warp") in changelog
-    script = (ROOT / "benchmarks" / "gpu_robots.sh").read_text()
-    assert "  mc panda_mjx 16384 100 " in script[script.index("\nall)"):]  # "did not finish in its 100 s"
     mjx = json.loads((H200_24 / "peers" / "panda_mjx_summary.json").read_text())["plant_steps_per_s"]
     peers_warp = json.loads((H200_24 / "peers" / "panda_mjwarp.json").read_text())["steps_per_s"]
     assert f"the earlier peers call's {_short(mjx, '.3g')} ({mjx / peers_warp:.2f}x" in text
+
+
+def test_the_h100_panda_one_call_is_the_stored_runs():
+    """The Panda's four GPU rows in one call (gpu_robots.sh all, one H100) after two calls that filled the compile
+    cache: each figure, compile time and ratio from its JSON and the call's log, every row of the four in it, the
+    cache's effect from the first two calls' logs, the arm-by-arm counts from the three summaries."""
+    text = " ".join(_h200_section().split())
+    one = ROOT / "benchmarks" / "results" / "2026-12-25-h100" / "one_call"
+    warp = json.loads((one / "panda_mjwarp.json").read_text())
+    names = ("panda_mjx_summary", "panda_xla_summary", "panda_pallas_summary", "call1_panda_pallas_summary",
+             "call2_panda_mjx_summary")
+    runs = {k: json.loads((one / f"{k}.json").read_text()) for k in names}
+    assert (warp["robot"], warp["arms"], warp["duration_s"], warp["finite"]) == ("panda", 16384, 2.0, 16384)
+    assert "NVIDIA H100" in warp["banner"] and "warp-lang 1.20.0" in warp["banner"]
+    for name, run in runs.items():
+        assert (run["legs"], run["dtype"], run["scenario"], run["devices"]) == (
+            16384, "float32", "realistic", ["gpu:NVIDIA H100 80GB HBM3"])
+        assert run["config"]["loop"]["plant"] == ("mjx" if "mjx" in name else "jax")
+        assert run["config"]["execution"]["kernel"] == ("pallas" if "pallas" in name else "xla")
+    mjx, xla, pallas, first, cached_mjx = (runs[k] for k in names)
+    call = (one / "call3_all.log").read_text()
+    assert call.count("81559 MiB") == 1 and "mjwarp open  panda, 16384 arms" in call and call.count("throughput ") == 3
+    for run in (mjx, xla, pallas):
+        assert f"throughput {run['plant_steps_per_s']:.3g} leg plant steps/s, compile {run['compile_s']:.1f} s" in call
+    cache = (one / "call2_cache.log").read_text()
+    compiles = [float(c) for c in re.findall(r"compile ([0-9.]+) s", cache)]
+    assert len(compiles) == 3 and compiles[1] == round(cached_mjx["compile_s"], 1)
+    assert f"compile {first['compile_s']:.1f} s" in (one / "call1_pallas.log").read_text()
+    assert first["compile_s"] > 5 * max(compiles[0], pallas["compile_s"])  # the cache served the Pallas kernels
+    ratio = lambda r: r["plant_steps_per_s"] / warp["steps_per_s"]  # noqa: E731
+    assert (f"compiled the Pallas kernels into the compile cache (compile {first['compile_s']:.0f} s, "
+            f"{_short(first['plant_steps_per_s'], '.3g')}), `cache` served them from it (compile {compiles[0]:.1f} s) "
+            f"and compiled the MJX plant ({compiles[1]:.0f} s) and the vmapped loop ({compiles[2]:.1f} s)") in text
+    assert (f"native MuJoCo Warp {_short(warp['steps_per_s'], '.3g')} (setup {warp['setup_s']:.1f} s, 16 384 of "
+            f"16 384 arms finite), the MJX plant {_short(mjx['plant_steps_per_s'], '.3g')} (compile "
+            f"{mjx['compile_s']:.1f} s), the vmapped loop {_short(xla['plant_steps_per_s'], '.3g')} (compile "
+            f"{xla['compile_s']:.1f} s) and the Pallas kernels {_short(pallas['plant_steps_per_s'], '.3g')} (compile "
+            f"{pallas['compile_s']:.1f} s): against MuJoCo Warp {ratio(mjx):.2f}x, {ratio(xla):.1f}x and "
+            f"{ratio(pallas):.1f}x") in text
+    counts = lambda key: " / ".join(f"{r[key]:,}".replace(",", " ") for r in (mjx, xla, pallas))  # noqa: E731
+    assert f"converged {counts('converged')} (MJX / vmapped / Pallas), diverged {counts('diverged')}" in text
+    changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
+    assert (f"MJX {ratio(mjx):.2f}x, vmapped {ratio(xla):.1f}x and Pallas {ratio(pallas):.1f}x MuJoCo Warp "
+            f"in one call (one H100") in changelog
+    script = (ROOT / "benchmarks" / "gpu_robots.sh").read_text()
+    assert "  mc panda_mjx 16384 240 " in script[script.index("\ncache)"):]  # the 130 s compile fit
 
 
 def test_the_h200_leg_mjwarp_rerun_is_the_stored_run():
