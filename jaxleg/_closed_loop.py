@@ -61,14 +61,35 @@ def initial_state(config: LoopConfig, p_true: LegParams, p_nom: LegParams | Setu
     return LoopState(ref0.q, ref0.qd, q_meas0, qd_meas0, est0, filt, jnp.zeros((), bool))
 
 
-def _segment(config: LoopConfig, setup: Setup, p_true: LegParams, reference, settings: LoopSettings, key: jax.Array,
-             state: LoopState, k0, mjx_model, unroll: bool) -> tuple[LoopState, Log]:
+def _segment_step(config: LoopConfig, setup: Setup, p_true: LegParams, reference, settings: LoopSettings,
+                  key: jax.Array, mjx_model, unroll: bool):
     laws = _step.make_laws(config, setup, reference, settings, mjx_model, unroll)
     leg = _step.plant_leg(config, setup, laws, p_true, settings)
-    step = _step.step_function(setup, laws, leg, reference, settings,
-                               _measurement.noise_source(key, setup.theta_nom.dtype,
-                                                         joints_of(setup.model.p_nom)))
+    return _step.step_function(setup, laws, leg, reference, settings,
+                               _measurement.noise_source(key, setup.theta_nom.dtype, joints_of(setup.model.p_nom)))
+
+
+def _segment(config: LoopConfig, setup: Setup, p_true: LegParams, reference, settings: LoopSettings, key: jax.Array,
+             state: LoopState, k0, mjx_model, unroll: bool) -> tuple[LoopState, Log]:
+    step = _segment_step(config, setup, p_true, reference, settings, key, mjx_model, unroll)
     return jax.lax.scan(step, state, k0 + jnp.arange(config.n_steps))
+
+
+def segment_kept(config: LoopConfig, p_true: LegParams, setup: Setup, reference, settings: LoopSettings, key: Key,
+                 state: LoopState, k0, keep, mjx_model=None, *, unroll: bool = False):
+    """``rollout_segment`` keeping of each step's Log row only ``keep(row)`` (a pytree, stacked over the steps)
+    and the last row whole: (state, kept, last row): a run of many legs need not hold every step's estimate (the
+    Monte Carlo's statistics read scalars of each step). Arguments as in ``rollout_segment``, the setup built."""
+    check_dtypes(p_true, setup, reference, settings)
+    step = _segment_step(config, setup, p_true, reference, settings, key, mjx_model, unroll)
+    steps = k0 + jnp.arange(config.n_steps)
+    empty = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(step, state, steps[0])[1])
+
+    def kept_step(carry, k):
+        state, row = step(carry[0], k)
+        return (state, row), keep(row)
+    (state, last), kept = jax.lax.scan(kept_step, (state, empty), steps)
+    return state, kept, last
 
 
 def check_dtypes(p_true: LegParams, p_nom, reference, settings: LoopSettings) -> None:

@@ -166,6 +166,28 @@ def test_segments_chain_into_the_whole_rollout(accel):  # carries its filter sta
         np.testing.assert_allclose(joined, getattr(whole, field), rtol=1e-8, atol=1e-12, err_msg=field)
 
 
+
+def test_a_kept_segment_is_the_rollout_segments_rows_and_last_row():
+    """segment_kept (what the Monte Carlo scans) keeps keep(row) of each step of rollout_segment's Log, and its
+    last row and state whole."""
+    from jaxleg import _closed_loop, _step
+    config = jaxleg.LoopConfig(n_steps=30)
+    p_true = P_NOM.replace(com=P_NOM.com.at[:, 2].multiply(1.2))
+    settings = jaxleg.LoopSettings.default(p0=1e4, q_noise=1e-4)
+    ref, key = jaxleg.default_multisine(), jax.random.key(5)
+    state = jaxleg.initial_state(config, p_true, P_NOM, ref, settings, key)
+    want_state, log = jaxleg.rollout_segment(config, p_true, P_NOM, ref, settings, key, state, 7)
+    setup = _step.make_setup(config, P_NOM)
+    keep = lambda row: (row.rel_error, jnp.sum(row.q ** 2))  # noqa: E731
+    got_state, (rel, q_sq), last = jax.jit(lambda st: _closed_loop.segment_kept(config, p_true, setup, ref, settings,
+                                                                               key, st, 7, keep))(state)
+    np.testing.assert_allclose(rel, log.rel_error, rtol=1e-10)
+    np.testing.assert_allclose(q_sq, np.sum(np.asarray(log.q) ** 2, axis=1), rtol=1e-10)
+    for field in _step.Log._fields:
+        np.testing.assert_allclose(getattr(last, field), getattr(log, field)[-1], rtol=1e-10, err_msg=field)
+    for got, want in zip(jax.tree.leaves(got_state), jax.tree.leaves(want_state)):
+        np.testing.assert_allclose(got, want, rtol=1e-10)
+
 def test_sensor_bias_biases_the_estimate_but_not_the_motion():
     config = jaxleg.LoopConfig(n_steps=300)
     p_true = P_NOM.replace(com=P_NOM.com.at[:, 2].multiply(1.2))

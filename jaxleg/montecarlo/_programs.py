@@ -15,7 +15,7 @@ from jaxleg._defaults import PALLAS_BLOCK
 from jaxleg._loop_config import LoopConfig, LoopSettings
 from jaxleg._params import LegParams
 from jaxleg.montecarlo._config import MonteCarloConfig
-from jaxleg.montecarlo._stats import Criteria, readout, segment_stats
+from jaxleg.montecarlo._stats import Criteria, log_records, readout, segment_stats, step_record
 
 
 class Shared(NamedTuple):
@@ -78,15 +78,19 @@ def make_programs(config: MonteCarloConfig, shared: Shared, mjx_model) -> tuple[
                                           block=min(PALLAS_BLOCK, p_true.mass.shape[0]),
                                           interpret=jax.devices()[0].platform == "cpu")
         read = readout(loop.params, fixed.setup.model.p_nom)
-        stats = lambda lg, p: segment_stats(lg, k0, loop.n_steps, sh.judge, loop.control_dt, read, p)
+        stats = lambda lg, p: segment_stats(*log_records(sh.judge.rows, lg), k0, loop.n_steps, sh.judge,
+                                            loop.control_dt, read, p)
         return state, jax.vmap(stats)(log, p_true)
 
     def segment_leg(n, sh, k0, p_true, key, state):
-        state, log = _closed_loop.rollout_segment(loop._replace(n_steps=n), p_true, sh.setup, sh.reference,
-                                                  sh.settings, key, state, k0, mjx_model,
-                                                  unroll=config.execution.unroll)
-        return state, segment_stats(log, k0, loop.n_steps, sh.judge, loop.control_dt,
-                                     readout(loop.params, sh.setup.model.p_nom), p_true)
+        # each step's statistics taken inside the scan: the Log's (K, n) estimates of every leg, held and read
+        # after it, were 1 100 MiB of temporaries a device for 512 Panda arms over 2 s (benchmarks/README.md)
+        state, records, last = _closed_loop.segment_kept(loop._replace(n_steps=n), p_true, sh.setup, sh.reference,
+                                                         sh.settings, key, state, k0,
+                                                         lambda row: step_record(sh.judge.rows, row), mjx_model,
+                                                         unroll=config.execution.unroll)
+        return state, segment_stats(records, last, k0, loop.n_steps, sh.judge, loop.control_dt,
+                                    readout(loop.params, sh.setup.model.p_nom), p_true)
 
     def on_devices(fn, specs):
         # check_vma off: MJX's step loops carry fields (qacc_warmstart) that start device-invariant. XLA's default

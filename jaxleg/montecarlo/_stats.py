@@ -124,24 +124,47 @@ def readout(params: str, p_nom: LegParams) -> Readout:
     return Readout(estimate, truth)
 
 
-def segment_stats(log: _step.Log, k0, total_steps: int, judge: Criteria, control_dt: float,
-                   read: Readout, p_true: LegParams) -> Partial:
-    """The statistics of one leg's Log of steps k0, k0 + 1, ... of a run of total_steps (p_true: its plant)."""
-    k = k0 + jnp.arange(log.rel_error.shape[0])
-    n = judge.rows.shape[0]
-    well = _identifiable.well_determined_error(judge.rows, log.theta_hat[:, :n], log.theta_true[:, :n])
-    last = lambda error: jnp.max(jnp.where(~(error < judge.tol), k, -1)).astype(jnp.int32)
-    in_window = (k >= total_steps - tracking_window(total_steps, control_dt))[:, None]
+class StepRecord(NamedTuple):
+    """What a leg's statistics keep of each control step (``step_record``; leading axis K in a segment): scalars,
+    not the estimate, so a run of many legs holds no (K, n) histories."""
+
+    rel_error: jax.Array  # () all identifiable directions (``Log.rel_error``)
+    well_determined_error: jax.Array  # () the well-determined directions
+    tracking_sq: jax.Array  # () rad^2, |q - q_ref|^2
+    physical: jax.Array  # () bool, ``Log.physical``
+    diverged: jax.Array  # () bool, ``Log.diverged``
+
+
+def step_record(rows: jax.Array, row: _step.Log) -> StepRecord:
+    """One Log row's ``StepRecord``; rows (n, n) the well-determined directions (``Criteria.rows``)."""
+    n = rows.shape[0]
+    well = _identifiable.well_determined_error(rows, row.theta_hat[:n], row.theta_true[:n])
+    return StepRecord(row.rel_error, well, jnp.sum((row.q - row.q_ref) ** 2), row.physical, row.diverged)
+
+
+def log_records(rows: jax.Array, log: _step.Log) -> tuple[StepRecord, _step.Log]:
+    """A whole Log's (K rows) records and its last row, what ``segment_stats`` reads."""
+    return jax.vmap(lambda row: step_record(rows, row))(log), jax.tree.map(lambda x: x[-1], log)
+
+
+def segment_stats(records: StepRecord, last: _step.Log, k0, total_steps: int, judge: Criteria, control_dt: float,
+                  read: Readout, p_true: LegParams) -> Partial:
+    """The statistics of one leg's steps k0, k0 + 1, ... of a run of total_steps: their records (K,) and the last
+    step's Log row (p_true: its plant)."""
+    k = k0 + jnp.arange(records.rel_error.shape[0])
+    all_directions, well = records.rel_error, records.well_determined_error
+    last_above = lambda error: jnp.max(jnp.where(~(error < judge.tol), k, -1)).astype(jnp.int32)
+    in_window = k >= total_steps - tracking_window(total_steps, control_dt)
     in_period = k >= total_steps - jnp.minimum(judge.period_steps, total_steps)
-    theta, theta_hat = log.theta_true[-1], log.theta_hat[-1]
+    theta, theta_hat = last.theta_true, last.theta_hat
     per_param = jnp.abs(theta_hat - theta) / jnp.maximum(jnp.abs(theta), jnp.finfo(theta.dtype).tiny)
     first, com = read.estimate(theta_hat)
     true_first, true_com, mass, floor = read.truth(p_true)
-    return Partial(log.rel_error[::ERROR_STRIDE], well[::ERROR_STRIDE], log.rel_error[0], well[0], last(well),
-                    last(log.rel_error), jnp.sum(jnp.where(in_window, (log.q - log.q_ref) ** 2, 0.0)),
-                    jnp.sum(jnp.where(in_period, well, 0.0)), per_param, log.rel_error[-1], well[-1],
-                    jnp.sum(~log.physical).astype(jnp.int32), theta_hat, theta, first, true_first, com, true_com,
-                    mass, floor, log.diverged[-1])
+    return Partial(all_directions[::ERROR_STRIDE], well[::ERROR_STRIDE], all_directions[0], well[0], last_above(well),
+                   last_above(all_directions), jnp.sum(jnp.where(in_window, records.tracking_sq, 0.0)),
+                   jnp.sum(jnp.where(in_period, well, 0.0)), per_param, all_directions[-1], well[-1],
+                   jnp.sum(~records.physical).astype(jnp.int32), theta_hat, theta, first, true_first, com, true_com,
+                   mass, floor, last.diverged)
 
 
 def join(before: Partial | None, after: Partial) -> Partial:
@@ -186,5 +209,6 @@ def leg_stats(log: _step.Log, p_true: LegParams, p_nom: LegParams, config: Monte
     """
     total, loop = log.rel_error.shape[0], config.loop
     judge = criteria(config, well, log.theta_hat.dtype)
-    part = segment_stats(log, 0, total, judge, loop.control_dt, readout(loop.params, p_nom), p_true)
+    part = segment_stats(*log_records(judge.rows, log), 0, total, judge, loop.control_dt,
+                         readout(loop.params, p_nom), p_true)
     return finish_stats(part, total, loop.control_dt, config.convergence.hold, int(judge.period_steps))
