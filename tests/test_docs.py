@@ -318,6 +318,44 @@ def test_the_h200_panda_peers_are_the_stored_runs():
             "MuJoCo Warp") in changelog
 
 
+def _gpu_panda_runs(folder: Path, names: tuple, card: str) -> tuple[dict, dict]:
+    """A GPU call's MuJoCo Warp row and the Monte Carlo summaries names, checked to be 16 384 Panda arms, 2 s,
+    float32, realistic, on card, each summary's plant and kernel those its name says."""
+    warp = json.loads((folder / "panda_mjwarp.json").read_text())
+    runs = {k: json.loads((folder / f"{k}.json").read_text()) for k in names}
+    assert (warp["robot"], warp["arms"], warp["duration_s"], warp["finite"]) == ("panda", 16384, 2.0, 16384)
+    assert card.split(" 80GB")[0] in warp["banner"] and "warp-lang 1.20.0" in warp["banner"]
+    for name, run in runs.items():
+        assert (run["legs"], run["dtype"], run["scenario"], run["devices"]) == (
+            16384, "float32", "realistic", [f"gpu:{card}"])
+        assert run["config"]["loop"]["plant"] == ("mjx" if "mjx" in name else "jax")
+        assert run["config"]["execution"]["kernel"] == ("pallas" if "pallas" in name else "xla")
+    return warp, runs
+
+
+def _cache_compiles(folder: Path, first: dict, pallas: dict, count: int) -> list:
+    """The count compile times of a GPU session's second call (call2_cache.log), the first call's Pallas compile
+    (its summary first) in its log and more than 5x the Pallas kernels' from the cache, in the second call and in
+    the last (its summary pallas): the cache served them."""
+    compiles = [float(c) for c in re.findall(r"compile ([0-9.]+) s", (folder / "call2_cache.log").read_text())]
+    assert len(compiles) == count
+    assert f"compile {first['compile_s']:.1f} s" in (folder / "call1_pallas.log").read_text()
+    assert first["compile_s"] > 5 * max(compiles[0], pallas["compile_s"])
+    return compiles
+
+
+def _cache_sentence(first: dict, compiles: list) -> str:
+    """How the one-call paragraphs tell the first two calls, up to what the second compiled."""
+    return (f"compiled the Pallas kernels into the compile cache (compile {first['compile_s']:.0f} s, "
+            f"{_short(first['plant_steps_per_s'], '.3g')}), `cache` served them from it (compile {compiles[0]:.1f} s) "
+            "and compiled ")
+
+
+def _warp_clause(warp: dict) -> str:
+    return (f"native MuJoCo Warp {_short(warp['steps_per_s'], '.3g')} (setup {warp['setup_s']:.1f} s, 16 384 of "
+            "16 384 arms finite), ")
+
+
 def test_the_h200_panda_one_call_is_the_stored_runs():
     """Three of the Panda's four GPU rows in one call (gpu_robots.sh all, HISTORY.md since 2026-12-25) after two calls
     that filled the compile cache: each figure, compile time and ratio from its JSON, the call's log holding MuJoCo
@@ -326,15 +364,8 @@ def test_the_h200_panda_one_call_is_the_stored_runs():
     history = (ROOT / "benchmarks" / "HISTORY.md").read_text()
     text = " ".join(history[history.index("### The Panda's GPU rows from the compile cache (2026-12-24"):].split())
     one = H200_24 / "one_call"
-    warp = json.loads((one / "panda_mjwarp.json").read_text())
-    runs = {k: json.loads((one / f"{k}.json").read_text())
-            for k in ("panda_xla_summary", "panda_pallas_summary", "call1_panda_pallas_summary")}
-    assert (warp["robot"], warp["arms"], warp["duration_s"], warp["finite"]) == ("panda", 16384, 2.0, 16384)
-    assert "NVIDIA H200" in warp["banner"] and "warp-lang 1.20.0" in warp["banner"]
-    for name, run in runs.items():
-        assert (run["legs"], run["dtype"], run["scenario"], run["devices"]) == (
-            16384, "float32", "realistic", ["gpu:NVIDIA H200"])
-        assert run["config"]["execution"]["kernel"] == ("xla" if "xla" in name else "pallas")
+    warp, runs = _gpu_panda_runs(one, ("panda_xla_summary", "panda_pallas_summary", "call1_panda_pallas_summary"),
+                                 "NVIDIA H200")
     xla, pallas, first = (runs[k] for k in ("panda_xla_summary", "panda_pallas_summary",
                                             "call1_panda_pallas_summary"))
     call = (one / "call3_all.log").read_text()
@@ -343,17 +374,12 @@ def test_the_h200_panda_one_call_is_the_stored_runs():
     assert call.count("throughput ") == 2 and started in call and wrote not in call
     for run in (xla, pallas):
         assert f"throughput {run['plant_steps_per_s']:.3g} leg plant steps/s, compile {run['compile_s']:.1f} s" in call
+    compiles = _cache_compiles(one, first, pallas, 2)
     cache = (one / "call2_cache.log").read_text()
-    compiles = [float(c) for c in re.findall(r"compile ([0-9.]+) s", cache)]
-    assert len(compiles) == 2 and started in cache and wrote not in cache
-    assert f"compile {first['compile_s']:.1f} s" in (one / "call1_pallas.log").read_text()
-    assert first["compile_s"] > 5 * compiles[0] > 5 * pallas["compile_s"]  # the cache served the Pallas kernels
+    assert started in cache and wrote not in cache and compiles[0] > pallas["compile_s"]
     ratio = lambda r: r["plant_steps_per_s"] / warp["steps_per_s"]  # noqa: E731
-    assert (f"compiled the Pallas kernels into the compile cache (compile {first['compile_s']:.0f} s, "
-            f"{_short(first['plant_steps_per_s'], '.3g')}), `cache` served them from it (compile {compiles[0]:.1f} s) "
-            f"and compiled the vmapped loop ({compiles[1]:.0f} s)") in text
-    assert (f"native MuJoCo Warp {_short(warp['steps_per_s'], '.3g')} (setup {warp['setup_s']:.1f} s, 16 384 of "
-            f"16 384 arms finite), the vmapped loop {_short(xla['plant_steps_per_s'], '.3g')} (compile "
+    assert _cache_sentence(first, compiles) + f"the vmapped loop ({compiles[1]:.0f} s)" in text
+    assert (_warp_clause(warp) + f"the vmapped loop {_short(xla['plant_steps_per_s'], '.3g')} (compile "
             f"{xla['compile_s']:.1f} s) and the Pallas kernels {_short(pallas['plant_steps_per_s'], '.3g')} (compile "
             f"{pallas['compile_s']:.1f} s): against MuJoCo Warp {ratio(xla):.1f}x and {ratio(pallas):.1f}x") in text
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
@@ -370,33 +396,20 @@ def test_the_h100_panda_one_call_is_the_stored_runs():
     cache's effect from the first two calls' logs, the arm-by-arm counts from the three summaries."""
     text = " ".join(_h200_section().split())
     one = ROOT / "benchmarks" / "results" / "2026-12-25-h100" / "one_call"
-    warp = json.loads((one / "panda_mjwarp.json").read_text())
     names = ("panda_mjx_summary", "panda_xla_summary", "panda_pallas_summary", "call1_panda_pallas_summary",
              "call2_panda_mjx_summary")
-    runs = {k: json.loads((one / f"{k}.json").read_text()) for k in names}
-    assert (warp["robot"], warp["arms"], warp["duration_s"], warp["finite"]) == ("panda", 16384, 2.0, 16384)
-    assert "NVIDIA H100" in warp["banner"] and "warp-lang 1.20.0" in warp["banner"]
-    for name, run in runs.items():
-        assert (run["legs"], run["dtype"], run["scenario"], run["devices"]) == (
-            16384, "float32", "realistic", ["gpu:NVIDIA H100 80GB HBM3"])
-        assert run["config"]["loop"]["plant"] == ("mjx" if "mjx" in name else "jax")
-        assert run["config"]["execution"]["kernel"] == ("pallas" if "pallas" in name else "xla")
+    warp, runs = _gpu_panda_runs(one, names, "NVIDIA H100 80GB HBM3")
     mjx, xla, pallas, first, cached_mjx = (runs[k] for k in names)
     call = (one / "call3_all.log").read_text()
     assert call.count("81559 MiB") == 1 and "mjwarp open  panda, 16384 arms" in call and call.count("throughput ") == 3
     for run in (mjx, xla, pallas):
         assert f"throughput {run['plant_steps_per_s']:.3g} leg plant steps/s, compile {run['compile_s']:.1f} s" in call
-    cache = (one / "call2_cache.log").read_text()
-    compiles = [float(c) for c in re.findall(r"compile ([0-9.]+) s", cache)]
-    assert len(compiles) == 3 and compiles[1] == round(cached_mjx["compile_s"], 1)
-    assert f"compile {first['compile_s']:.1f} s" in (one / "call1_pallas.log").read_text()
-    assert first["compile_s"] > 5 * max(compiles[0], pallas["compile_s"])  # the cache served the Pallas kernels
+    compiles = _cache_compiles(one, first, pallas, 3)
+    assert compiles[1] == round(cached_mjx["compile_s"], 1)
     ratio = lambda r: r["plant_steps_per_s"] / warp["steps_per_s"]  # noqa: E731
-    assert (f"compiled the Pallas kernels into the compile cache (compile {first['compile_s']:.0f} s, "
-            f"{_short(first['plant_steps_per_s'], '.3g')}), `cache` served them from it (compile {compiles[0]:.1f} s) "
-            f"and compiled the MJX plant ({compiles[1]:.0f} s) and the vmapped loop ({compiles[2]:.1f} s)") in text
-    assert (f"native MuJoCo Warp {_short(warp['steps_per_s'], '.3g')} (setup {warp['setup_s']:.1f} s, 16 384 of "
-            f"16 384 arms finite), the MJX plant {_short(mjx['plant_steps_per_s'], '.3g')} (compile "
+    assert (_cache_sentence(first, compiles) + f"the MJX plant ({compiles[1]:.0f} s) and the vmapped loop "
+            f"({compiles[2]:.1f} s)") in text
+    assert (_warp_clause(warp) + f"the MJX plant {_short(mjx['plant_steps_per_s'], '.3g')} (compile "
             f"{mjx['compile_s']:.1f} s), the vmapped loop {_short(xla['plant_steps_per_s'], '.3g')} (compile "
             f"{xla['compile_s']:.1f} s) and the Pallas kernels {_short(pallas['plant_steps_per_s'], '.3g')} (compile "
             f"{pallas['compile_s']:.1f} s): against MuJoCo Warp {ratio(mjx):.2f}x, {ratio(xla):.1f}x and "
@@ -1314,25 +1327,38 @@ def test_the_robot_loop_section_is_the_stored_runs():
     assert f"the Panda's mass matrix compiled to {c0 / t0:.1f} times the operations it has" in changelog
 
 
-def test_the_column_transport_pairs_are_the_stored_runs():
-    """benchmarks/README.md's column-transport paragraph and the targets table's Panda row: four laptop.py pairs of
-    the change and its parent (each from its own jaxleg), every figure, the mean gain, the rollout's spread and how
-    many runs reach 3x, from the JSON each wrote; and the leg's pair."""
-    folder = ROOT / "benchmarks" / "results" / "2026-12-24-cpu" / "transport"
-    runs = {k: [json.loads((folder / f"laptop_panda_{k}_{i}.json").read_text()) for i in range(1, 5)]
-            for k in ("new", "old")}
-    new, old = runs["new"], runs["old"]
+def _laptop_pairs(folder: Path, pairs: int) -> tuple[list, list]:
+    """The laptop.py --robot runs of a change ("new") and its parent ("old"), pairs of each, checked to be the
+    Panda command's defaults, each side the best of its two runs, each from its own jaxleg."""
+    new, old = ([json.loads((folder / f"laptop_panda_{k}_{i}.json").read_text()) for i in range(1, pairs + 1)]
+                for k in ("new", "old"))
     for run in new + old:
         assert (run["robot"], run["legs"], run["duration_s"], run["dtype"], run["repeat"], run["rollout_finite"]) == (
             "panda.urdf", 1024, 2.0, "float32", 2, 1024)
         assert run["montecarlo_steps_per_s"] == max(run["montecarlo_runs_steps_per_s"])
     assert {r["jaxleg_path"] for r in new}.isdisjoint({r["jaxleg_path"] for r in old})
-    flat = " ".join((ROOT / "benchmarks" / "README.md").read_text().split())
+    return new, old
+
+
+def _pair_sentences(new: list, old: list, flat: str) -> tuple:
+    """The gain of laptop pairs (new over old, all runs' best rates) and the formatter of their ratios, their
+    command and ratio sentences asserted in flat."""
     rate = lambda rs: ", ".join(_short(r["montecarlo_steps_per_s"], ".3g") for r in rs)  # noqa: E731
     ratios = lambda rs: ", ".join(f"{r['ratio']:.2f}x" for r in rs)  # noqa: E731
     gain = sum(r["montecarlo_steps_per_s"] for r in new) / sum(r["montecarlo_steps_per_s"] for r in old)
     assert gain > 1 and f"the command {rate(new)} against {rate(old)} ({gain:.2f}x in all)" in flat
     assert f"the ratios {ratios(new)} against {ratios(old)}" in flat
+    return gain, ratios
+
+
+def test_the_column_transport_pairs_are_the_stored_runs():
+    """The column-transport paragraph and the targets table's Panda row of 2026-12-24 (HISTORY.md): four laptop.py
+    pairs of the change and its parent (each from its own jaxleg), every figure, the mean gain, the rollout's spread
+    and how many runs reach 3x, from the JSON each wrote; and the leg's pair."""
+    folder = ROOT / "benchmarks" / "results" / "2026-12-24-cpu" / "transport"
+    new, old = _laptop_pairs(folder, 4)
+    flat = " ".join(_benchmarks().split())  # HISTORY.md since 2026-12-25
+    gain, ratios = _pair_sentences(new, old, flat)
     rollout = [r["rollout_steps_per_s"] for r in new + old]
     assert (f"moved between {_short(min(rollout), '.3g')} and {_short(max(rollout), '.3g')} from run to run"
             in flat)
@@ -1349,6 +1375,34 @@ def test_the_column_transport_pairs_are_the_stored_runs():
     changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
     assert f"the Panda's Monte Carlo {gain:.2f}x faster in four interleaved `laptop.py --robot` pairs" in changelog
 
+
+
+def test_the_scan_statistics_pairs_are_the_stored_runs():
+    """benchmarks/README.md's paragraph on each step's statistics taken in the scan and the targets table's Panda
+    row: three laptop.py pairs of the change and its parent (each from its own jaxleg), the temporaries each
+    compiled (program_memory.py), every figure, the gain, the rollout's spread and how many runs reach 3x."""
+    folder = ROOT / "benchmarks" / "results" / "2026-12-25-cpu" / "scan_stats"
+    new, old = _laptop_pairs(folder, 3)
+    memory = {k: json.loads((folder / f"program_memory_{k}.json").read_text()) for k in ("new", "old")}
+    assert memory["new"]["jaxleg_path"] != memory["old"]["jaxleg_path"]
+    temps = {}
+    for k, m in memory.items():
+        assert "--legs 1024 --duration 2.0 --dtype float32 --robot" in m["command"] and "2 device(s)" in m["banner"]
+        temps[k] = next(p["temp_bytes"] for p in m["programs"] if p["name"] == "segment 200") / 2 ** 20
+    flat = " ".join((ROOT / "benchmarks" / "README.md").read_text().split())
+    assert f"{temps['new']:.1f} MiB against {round(temps['old'], -2):,.0f} MiB".replace(",", " ") in flat
+    gain, ratios = _pair_sentences(new, old, flat)
+    rollout = [r["rollout_steps_per_s"] for r in new + old]
+    assert f"moved between {_short(min(rollout), '.2g')} and {_short(max(rollout), '.2g')}." in flat
+    held = sum(r["ratio"] >= 3 for r in new)
+    assert held == 2 and "3x holds in two runs of three." in flat
+    assert f"| {ratios(new)} in three `laptop.py --robot` runs" in flat
+    assert f"before it {ratios(old)}, interleaved" in flat and "| not met (two runs of three) |" in flat
+    changelog = " ".join((ROOT / "CHANGELOG.md").read_text().split())
+    assert (f"the Panda's Monte Carlo {gain:.2f}x faster in three interleaved `laptop.py --robot` pairs "
+            f"({ratios(new)} `mujoco.rollout`") in changelog
+    assert f"{temps['new']:.1f} MiB of temporaries a device against {round(temps['old'], -2):,.0f}".replace(
+        ",", " ") in changelog
 
 def test_the_xla_defaults_section_is_the_stored_runs():
     """benchmarks/README.md's "The Monte Carlo on XLA's defaults": emitters.py's table and its
