@@ -132,14 +132,13 @@ class StepRecord(NamedTuple):
     well_determined_error: jax.Array  # () the well-determined directions
     tracking_sq: jax.Array  # () rad^2, |q - q_ref|^2
     physical: jax.Array  # () bool, ``Log.physical``
-    diverged: jax.Array  # () bool, ``Log.diverged``
 
 
 def step_record(rows: jax.Array, row: _step.Log) -> StepRecord:
     """One Log row's ``StepRecord``; rows (n, n) the well-determined directions (``Criteria.rows``)."""
     n = rows.shape[0]
     well = _identifiable.well_determined_error(rows, row.theta_hat[:n], row.theta_true[:n])
-    return StepRecord(row.rel_error, well, jnp.sum((row.q - row.q_ref) ** 2), row.physical, row.diverged)
+    return StepRecord(row.rel_error, well, jnp.sum((row.q - row.q_ref) ** 2), row.physical)
 
 
 def log_records(rows: jax.Array, log: _step.Log) -> tuple[StepRecord, _step.Log]:
@@ -150,7 +149,7 @@ def log_records(rows: jax.Array, log: _step.Log) -> tuple[StepRecord, _step.Log]
 def segment_stats(records: StepRecord, last: _step.Log, k0, total_steps: int, judge: Criteria, control_dt: float,
                   read: Readout, p_true: LegParams) -> Partial:
     """The statistics of one leg's steps k0, k0 + 1, ... of a run of total_steps: their records (K,) and the last
-    step's Log row (p_true: its plant)."""
+    step's Log row (its estimate, its diverged flag; p_true: its plant)."""
     k = k0 + jnp.arange(records.rel_error.shape[0])
     all_directions, well = records.rel_error, records.well_determined_error
     last_above = lambda error: jnp.max(jnp.where(~(error < judge.tol), k, -1)).astype(jnp.int32)
