@@ -324,7 +324,7 @@ def _gpu_panda_runs(folder: Path, names: tuple, card: str) -> tuple[dict, dict]:
     warp = json.loads((folder / "panda_mjwarp.json").read_text())
     runs = {k: json.loads((folder / f"{k}.json").read_text()) for k in names}
     assert (warp["robot"], warp["arms"], warp["duration_s"], warp["finite"]) == ("panda", 16384, 2.0, 16384)
-    assert card.split(" 80GB")[0] in warp["banner"] and "warp-lang 1.20.0" in warp["banner"]
+    assert card in warp["banner"] and "warp-lang 1.20.0" in warp["banner"]
     for name, run in runs.items():
         assert (run["legs"], run["dtype"], run["scenario"], run["devices"]) == (
             16384, "float32", "realistic", [f"gpu:{card}"])
